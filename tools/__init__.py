@@ -1,0 +1,1 @@
+"""The ``wmr-hil`` command line: wires controller, plant, bus and firmware together."""

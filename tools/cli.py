@@ -1,0 +1,96 @@
+"""``wmr-hil``: the command line of the bench."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from tools.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict, apply_override
+
+log = logging.getLogger("wmr_hil")
+
+
+def _scenario(path: str | None, overrides: list[str]) -> Scenario:
+    if path:
+        return load_scenario(path, overrides)
+    data: dict = {}
+    for item in overrides:
+        apply_override(data, item)
+    return scenario_from_dict(data)  # the embedded default is the paper's scenario
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from tools.metrics import compute_metrics
+    from tools.report import metrics_table
+    from tools.simulation import run_simulation
+    from tools.variants import VARIANTS, variant_overrides
+
+    names = list(VARIANTS) if args.variant == ["all"] else (args.variant or ["paper"])
+    base = list(args.set or [])
+    if args.mode:
+        base.append(f"simulation.mode='{args.mode}'")
+    if args.duration:
+        base.append(f"simulation.duration={args.duration}")
+    scenarios = [(n, _scenario(args.scenario, base + list(variant_overrides(n)))) for n in names]
+    rows, runs = [], {}
+    for name, sc in scenarios:
+        res = run_simulation(sc)
+        m = compute_metrics(res)
+        m["wall_time_s"] = res.wall_time_s
+        m["real_time_factor"] = sc.simulation.duration / res.wall_time_s if res.wall_time_s else None
+        rows.append((f"{name} [{sc.simulation.mode}]", m))
+        runs[name] = {"mode": sc.simulation.mode, "metrics": m}
+        if args.plots:
+            plot_dir = Path(args.plots) / name if len(scenarios) > 1 else Path(args.plots)
+            from tools.plots import plot_run
+
+            for p in plot_run(res, plot_dir, name):
+                log.info("wrote %s", p)
+    print(f"scenario: {scenarios[0][1].name}   duration {scenarios[0][1].simulation.duration:g} s")
+    print(metrics_table(rows))
+    if args.json:
+        doc = runs[names[0]] | {"scenario": scenarios[0][1].name, "variant": names[0]}
+        if len(names) > 1:
+            doc["variants"] = runs
+        Path(args.json).write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="closed loop in one process (no CAN)")
+    s.add_argument("--scenario", help="scenario TOML file (default: the paper's, embedded)")
+    s.add_argument("--mode", choices=("continuous", "digital"))
+    s.add_argument("--duration", type=float, help="simulated time [s]")
+    s.add_argument("--variant", action="append", help="controller variant (repeatable, or 'all')")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
+    s.add_argument("--json", metavar="FILE", help="write metrics as JSON")
+    s.add_argument("--plots", metavar="DIR", help="write the paper's Figs. 3-6 as PNG")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (ScenarioError, ValueError, OSError) as exc:
+        print(f"wmr-hil {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except FloatingPointError as exc:
+        print(f"wmr-hil {args.command}: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print(f"wmr-hil {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

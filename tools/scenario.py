@@ -1,0 +1,204 @@
+"""Scenario files (TOML): loading, validation with field-naming errors, and overrides.
+
+Every configuration dataclass of the project declares its fields with ``setting(...)``
+(metadata ``doc``, ``lo``, ``hi``, ``choices``, ``length``); ``build`` checks a TOML table
+against such a class. A bad file is refused as a whole with ``ScenarioError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import MISSING, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from controller.config import ControllerConfig
+from controller.model import RobotModel
+from controller.reference_config import ReferenceConfig
+from controller.settings import setting
+from plant_emulator.disturbances import DisturbanceConfig
+from plant_emulator.robot import InitialState, RobotParameters
+
+MODES = ("continuous", "digital")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the field and the allowed values."""
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """How the in-process closed loop is run (``wmr-hil simulate``)."""
+
+    mode: str = setting("digital", "continuous: controller at the integrator rate on the exact "
+                        "state; digital: sampled controller on encoder counts with ZOH", choices=MODES)
+    duration: float = setting(20.0, "simulated time [s]", 1e-3, 1e5)
+    integrator_step: float = setting(2.5e-4, "largest RK4 step of the plant [s]", 1e-7, 0.1)
+    sample_rate: float = setting(1000.0, "digital: controller sample rate [Hz]", 1.0, 1e5)
+    actuation_delay: float = setting(0.0, "digital: delay from sample to torque application [s]",
+                                     0.0, 1.0)
+    counts_per_rev: int = setting(4096, "digital: encoder increments per wheel revolution", 1, 2**24)
+    torque_quantum: float = setting(0.001, "digital: torque set-point resolution [N·m] "
+                                    "(1 per mille of a 1 N·m rated torque)", 0.0, 100.0)
+    torque_limit: float = setting(10.0, "digital: torque saturation |τ| [N·m] (0x6072)", 1e-6, 1e4)
+    record_every: int = setting(1, "keep every n-th sample in the time series", 1, 10**6)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete run description; each part is validated on load."""
+
+    name: str = "paper"
+    description: str = ""
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    robot: RobotParameters = field(default_factory=RobotParameters)
+    initial: InitialState = field(default_factory=InitialState)
+    disturbance: tuple[DisturbanceConfig, ...] = (DisturbanceConfig(),)
+    model: RobotModel = field(default_factory=RobotModel)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+
+
+SECTIONS: dict[str, type] = {
+    "reference": ReferenceConfig, "robot": RobotParameters, "initial": InitialState,
+    "model": RobotModel, "controller": ControllerConfig, "simulation": SimulationConfig,
+}
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_number(name: str, value: Any, meta: dict, integer: bool) -> float | int:
+    if not _is_number(value) or (integer and not isinstance(value, int)):
+        raise ScenarioError(f"{name} = {value!r} must be {'an integer' if integer else 'a number'}")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{name} = {value!r} must be finite")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ScenarioError(f"{name} = {value!r} is outside the allowed range [{lo}, {hi}]")
+    return value
+
+
+def _check_value(name: str, value: Any, type_name: str, meta: dict) -> Any:
+    if type_name == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{name} = {value!r} must be true or false")
+        return value
+    if type_name == "str":
+        choices = meta.get("choices")
+        if not isinstance(value, str) or (choices and value not in choices):
+            raise ScenarioError(f"{name} = {value!r} must be one of {', '.join(choices or ())}")
+        return value
+    if type_name in ("float", "int"):
+        return _check_number(name, value, meta, type_name == "int")
+    length = meta.get("length")
+    if length is not None:
+        if not isinstance(value, (list, tuple)) or len(value) != length:
+            raise ScenarioError(f"{name} = {value!r} must be a list of {length} numbers")
+        return tuple(_check_number(f"{name}[{i}]", v, meta, False) for i, v in enumerate(value))
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(f"{name} = {value!r} must be a list")
+    return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+
+
+def build(cls: type, table: Any, prefix: str) -> Any:
+    """An instance of the dataclass ``cls`` from a TOML table, every field checked."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{prefix} must be a table")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ScenarioError(f"{prefix}.{unknown[0]} is not a known setting; known: {', '.join(known)}")
+    values = {}
+    for name, value in table.items():
+        f = known[name]
+        values[name] = _check_value(f"{prefix}.{name}", value, str(f.type), dict(f.metadata))
+    try:
+        obj = cls(**values)
+        check = getattr(obj, "check", None)
+        if check is not None:
+            check()
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{prefix}: {exc}") from None
+    return obj
+
+
+def _check_disturbance(d: DisturbanceConfig, name: str) -> None:
+    for i, term in enumerate(d.terms):
+        if (not isinstance(term, (list, tuple)) or len(term) != 4 or term[0] not in (0, 1)
+                or not all(_is_number(v) and math.isfinite(v) for v in term)):
+            raise ScenarioError(f"{name}.terms[{i}] = {term!r} must be [channel 0|1, amplitude, "
+                                "frequency Hz, phase rad]")
+
+
+def _check_reference(r: ReferenceConfig) -> None:
+    if r.kind == "waypoints":
+        pts = r.waypoints
+        if len(pts) < 3 or not all(isinstance(p, (list, tuple)) and len(p) == 2
+                                   and all(_is_number(c) for c in p) for p in pts):
+            raise ScenarioError("reference.waypoints must be a list of at least 3 [X, Y] pairs")
+
+
+def scenario_from_dict(data: dict[str, Any]) -> Scenario:
+    """Validate a parsed TOML document into a ``Scenario``."""
+    allowed = set(SECTIONS) | {"scenario", "disturbance"}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ScenarioError(f"[{unknown[0]}] is not a known section; known: {', '.join(sorted(allowed))}")
+    meta = data.get("scenario", {})
+    if not isinstance(meta, dict) or set(meta) - {"name", "description"}:
+        raise ScenarioError("[scenario] may hold only name and description")
+    parts = {key: build(cls, data.get(key, {}), key) for key, cls in SECTIONS.items()}
+    raw = data.get("disturbance", [{"kind": "paper"}])
+    if isinstance(raw, dict):
+        raw = [raw]
+    if not isinstance(raw, list):
+        raise ScenarioError("disturbance must be a table or an array of tables")
+    dist = tuple(build(DisturbanceConfig, d, f"disturbance[{i}]") for i, d in enumerate(raw))
+    for i, d in enumerate(dist):
+        _check_disturbance(d, f"disturbance[{i}]")
+    _check_reference(parts["reference"])
+    return Scenario(name=str(meta.get("name", "unnamed")), description=str(meta.get("description", "")),
+                    disturbance=dist, **parts)
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override (``section.key=value`` in TOML syntax) and validate a scenario file."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {p}: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p} is not valid TOML: {exc}") from None
+    for item in overrides:
+        apply_override(data, item)
+    return scenario_from_dict(data)
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    """Set ``section.key=value`` (value in TOML syntax, e.g. ``controller.adaptive=false``)."""
+    key, sep, raw = item.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not sep or not dot or not name:
+        raise ScenarioError(f"override {item!r} must look like section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word such as tanh is taken as a string
+    target = data.setdefault(section, {})
+    if not isinstance(target, dict):
+        raise ScenarioError(f"override {item!r}: [{section}] is not a single table")
+    target[name] = value
+
+
+def with_simulation(scenario: Scenario, **changes: Any) -> Scenario:
+    """A copy of ``scenario`` with simulation settings replaced (validated)."""
+    sim = replace(scenario.simulation, **changes)
+    table = {f.name: getattr(sim, f.name) for f in fields(sim)
+             if f.default is not MISSING or f.default_factory is not MISSING}
+    return replace(scenario, simulation=build(SimulationConfig, table, "simulation"))

@@ -1,0 +1,143 @@
+"""In-process closed loop: the controller of ``controller/`` on the plant of ``plant_emulator/``.
+
+* continuous: the controller runs at every integrator step on the exact state;
+* digital: the controller samples at ``sample_rate`` on encoder counts (odometry + wheel-rate
+  estimator), its torque is quantised, saturated, held (ZOH) and applied after
+  ``actuation_delay``.
+
+Errors in the recorded series are the *true* posture errors (plant pose vs reference), which is
+what tracking quality means; the controller itself only sees what its sensors give it.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.posture import posture_error
+from controller.quantisation import quantise
+from controller.reference_config import build_reference
+from controller.state_estimation import EncoderStateEstimator
+from controller.tracking_controller import TrackingController
+from plant_emulator.disturbances import build_disturbance
+from plant_emulator.encoder import IncrementalEncoder
+from plant_emulator.robot import RobotPlant
+from tools.scenario import Scenario
+
+COLUMNS = ("t", "x", "y", "theta", "v", "omega", "x_r", "y_r", "theta_r", "e1", "e2", "e3",
+           "k1", "k2", "k3", "v_c", "omega_c", "f1", "f2", "delta1", "delta2",
+           "tau_r_cmd", "tau_l_cmd", "tau_r", "tau_l", "v_est", "omega_est")
+
+
+@dataclass
+class SimulationResult:
+    """Time series of a run, one row per recorded sample; columns named by ``COLUMNS``."""
+
+    scenario: Scenario
+    data: np.ndarray
+    wall_time_s: float = 0.0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[:, COLUMNS.index(name)]
+
+
+def run_simulation(scenario: Scenario) -> SimulationResult:
+    """Run ``scenario`` in the mode its ``simulation.mode`` names."""
+    import time
+
+    start = time.perf_counter()
+    if scenario.simulation.mode == "continuous":
+        rows = _run_continuous(scenario)
+    else:
+        rows = _run_digital(scenario)
+    data = np.array(rows, dtype=float)
+    return SimulationResult(scenario, data, time.perf_counter() - start)
+
+
+def _parts(scenario: Scenario):
+    sim = scenario.simulation
+    ref = build_reference(scenario.reference)
+    dist = build_disturbance(scenario.disturbance, sim.duration + 1.0)
+    plant = RobotPlant(scenario.robot, scenario.initial, dist, sim.integrator_step)
+    ctrl = TrackingController(scenario.controller, scenario.model)
+    return sim, ref, dist, plant, ctrl
+
+
+def _row(t, plant, r, out, delta, tau_cmd, tau):
+    e1, e2, e3 = posture_error(r.x, r.y, r.theta, plant.x, plant.y, plant.theta)
+    return (t, plant.x, plant.y, plant.theta, plant.v, plant.omega, r.x, r.y, r.theta, e1, e2, e3,
+            out.k1, out.k2, out.k3, out.v_c, out.omega_c, out.f1, out.f2, delta[0], delta[1],
+            tau_cmd[0], tau_cmd[1], tau[0], tau[1], out.v, out.omega)
+
+
+def _run_continuous(scenario: Scenario) -> list[tuple]:
+    sim, ref, dist, plant, ctrl = _parts(scenario)
+    h = sim.integrator_step
+    n = int(round(sim.duration / h))
+    ctrl.start(plant.v, plant.omega)
+    rows = []
+    every = sim.record_every
+    for k in range(n + 1):
+        t = k * h
+        r = ref.sample(t)
+        out = ctrl.compute(r, plant.x, plant.y, plant.theta, plant.v, plant.omega)
+        tau = (out.tau_r, out.tau_l)
+        if k % every == 0:
+            rows.append(_row(t, plant, r, out, dist.value(t), tau, tau))
+        if k == n:
+            break
+        ctrl.advance(out, out.tau_r, out.tau_l, h)
+        plant.advance(out.tau_r, out.tau_l, h)
+    return rows
+
+
+def _run_digital(scenario: Scenario) -> list[tuple]:
+    sim, ref, dist, plant, ctrl = _parts(scenario)
+    cfg = scenario.controller
+    period = 1.0 / sim.sample_rate
+    n = int(round(sim.duration * sim.sample_rate))
+    enc = IncrementalEncoder(sim.counts_per_rev)
+    phi_r, phi_l = plant.wheel_angles()
+    counts0 = (enc.count(phi_r), enc.count(phi_l))
+    est = EncoderStateEstimator(scenario.model, sim.counts_per_rev, cfg.velocity_estimator,
+                                cfg.estimator_bandwidth_hz, scenario.initial.pose, counts0,
+                                (0.0, 0.0), cfg.estimator_feedforward)
+    x, y, theta = scenario.initial.pose
+    v = omega = 0.0  # the firmware knows where the robot starts, not how fast it moves
+    ctrl.start(v, omega)
+    quantum, limit, delay = sim.torque_quantum, sim.torque_limit, sim.actuation_delay
+    pending: collections.deque[tuple[float, float, float]] = collections.deque()
+    applied = (0.0, 0.0)
+    rows = []
+    every = sim.record_every
+    for k in range(n + 1):
+        t = k * period
+        if k > 0:
+            phi_r, phi_l = plant.wheel_angles()
+            x, y, theta, v, omega = est.update(enc.count(phi_r), enc.count(phi_l), period,
+                                               ctrl.predicted_acceleration())
+        r = ref.sample(t)
+        out = ctrl.compute(r, x, y, theta, v, omega)
+        if not (math.isfinite(out.tau_r) and math.isfinite(out.tau_l)):
+            raise FloatingPointError(f"controller produced a non-finite torque at t = {t:.6f} s")
+        tq = (quantise(out.tau_r, quantum, limit), quantise(out.tau_l, quantum, limit))
+        ctrl.advance(out, tq[0], tq[1], period)
+        if k % every == 0:
+            rows.append(_row(t, plant, r, out, dist.value(t), (out.tau_r, out.tau_l), tq))
+        if k == n:
+            break
+        pending.append((t + delay, tq[0], tq[1]))
+        t_end = t + period
+        now = t
+        while pending and pending[0][0] < t_end - 1e-12:
+            t_apply, a_r, a_l = pending.popleft()
+            if t_apply > now:
+                plant.advance(applied[0], applied[1], t_apply - now)
+                now = t_apply
+            applied = (a_r, a_l)
+        plant.advance(applied[0], applied[1], t_end - now)
+        plant.t = t_end  # keep the plant clock on the sample grid (no round-off drift)
+    return rows
