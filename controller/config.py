@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 from controller.gain_tuner import SIGN_GRADIENT, SIGN_PRINTED
 from controller.observer import INPUT_ETA, INPUT_VELOCITY
-from controller.torque_law import LAW_CONSISTENT, LAW_PRINTED, SWITCH_SIGN, SWITCH_TANH
 from controller.settings import setting
+from controller.torque_law import LAW_CONSISTENT, LAW_PRINTED, SWITCH_SIGN, SWITCH_TANH
 from controller.velocity_estimation import FINITE_DIFFERENCE, TRACKING_LOOP
 
 GAIN_INPUT_MEASURED = "measured"

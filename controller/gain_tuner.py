@@ -45,7 +45,7 @@ def project(value: float, lo: float, hi: float) -> float:
 class GainTuner:
     """State k = (k1, k2, k3) and its projected Euler update k' = Π(k + k̇ T)."""
 
-    __slots__ = ("k1", "k2", "k3", "lambdas", "a", "sign", "bounds", "adaptive")
+    __slots__ = ("a", "adaptive", "bounds", "k1", "k2", "k3", "lambdas", "sign")
 
     def __init__(self, k_initial: tuple[float, float, float],
                  lambdas: tuple[float, float, float], a: float,

@@ -15,7 +15,7 @@ class Odometry:
     the chord/arc ratio). θ is kept unwrapped.
     """
 
-    __slots__ = ("x", "y", "theta", "_n_r", "_n_l", "_rad_per_count", "_r", "_b")
+    __slots__ = ("_b", "_n_l", "_n_r", "_r", "_rad_per_count", "theta", "x", "y")
 
     def __init__(self, model: RobotModel, counts_per_rev: int, x: float, y: float,
                  theta: float, count_r: int = 0, count_l: int = 0) -> None:

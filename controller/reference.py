@@ -7,8 +7,10 @@ Units: metres, radians, seconds.
 
 from __future__ import annotations
 
+import itertools
 import math
-from typing import NamedTuple, Protocol, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple, Protocol
 
 
 class ReferenceSample(NamedTuple):
@@ -116,7 +118,7 @@ def _spline_second_derivatives(knots: Sequence[float], values: Sequence[float],
             a[i, (i + 1) % m] += hn
             rhs[i] = 6 * ((values[i + 1] - values[i]) / hn - (values[i] - values[i - 1]) / hp)
         sol = list(np.linalg.solve(a, rhs))
-        return sol + [sol[0]]
+        return [*sol, sol[0]]
     a[0, 0] = a[-1, -1] = 1.0
     for i in range(1, n - 1):
         a[i, i - 1], a[i, i], a[i, i + 1] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
@@ -140,7 +142,7 @@ class WaypointSpline:
         if closed and pts[0] != pts[-1]:
             pts.append(pts[0])
         knots = [0.0]
-        for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+        for (x0, y0), (x1, y1) in itertools.pairwise(pts):
             d = math.hypot(x1 - x0, y1 - y0)
             if d <= 0.0:
                 raise ValueError("consecutive waypoints must differ")

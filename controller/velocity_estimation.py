@@ -33,7 +33,7 @@ class RateEstimator(Protocol):
 class FiniteDifference:
     """ω̂ = 2π (n_k − n_{k−1}) / (N dt)."""
 
-    __slots__ = ("_last", "_k", "rate")
+    __slots__ = ("_k", "_last", "rate")
 
     def __init__(self, counts_per_rev: int, count0: int = 0, rate0: float = 0.0) -> None:
         self._k = 2.0 * math.pi / counts_per_rev
@@ -50,7 +50,7 @@ class FiniteDifference:
 class TrackingLoop:
     """Second-order angle tracking loop with optional acceleration feed-forward (see module)."""
 
-    __slots__ = ("angle", "rate", "_k", "_wn", "_dt", "_alpha", "_beta_dt", "_offset")
+    __slots__ = ("_alpha", "_beta_dt", "_dt", "_k", "_offset", "_wn", "angle", "rate")
 
     def __init__(self, counts_per_rev: int, bandwidth_hz: float, count0: int = 0,
                  rate0: float = 0.0) -> None:

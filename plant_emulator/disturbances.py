@@ -7,8 +7,9 @@ which the integrator uses to sample time-only disturbances on its grid in one ve
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -84,7 +85,7 @@ class RandomWalk:
     def __init__(self, sigma: tuple[float, float], seed: int, duration: float,
                  step: float = 0.01) -> None:
         rng = np.random.default_rng(seed)
-        n = int(math.ceil(duration / step)) + 2
+        n = math.ceil(duration / step) + 2
         incr = rng.standard_normal((n, 2)) * np.asarray(sigma) * math.sqrt(step)
         incr[0] = 0.0
         self.grid = np.arange(n) * step

@@ -9,7 +9,7 @@ import random
 class IncrementalEncoder:
     """count = ⌊φ N / 2π⌋ (+ optional integer count noise); N increments per revolution."""
 
-    __slots__ = ("counts_per_rev", "_scale", "_noise", "_rng")
+    __slots__ = ("_noise", "_rng", "_scale", "counts_per_rev")
 
     def __init__(self, counts_per_rev: int, noise_counts: float = 0.0, seed: int = 0) -> None:
         if counts_per_rev < 1:

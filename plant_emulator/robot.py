@@ -39,8 +39,23 @@ class InitialState:
 class RobotPlant:
     """Fixed-step RK4 integration of the robot with wheel torques held over each ``advance``."""
 
-    __slots__ = ("params", "disturbance", "max_step", "t", "x", "y", "theta", "v", "omega", "s",
-                 "theta0", "_inv_m", "_inv_i", "_inv_r", "_b")
+    __slots__ = (
+        "_b",
+        "_inv_i",
+        "_inv_m",
+        "_inv_r",
+        "disturbance",
+        "max_step",
+        "omega",
+        "params",
+        "s",
+        "t",
+        "theta",
+        "theta0",
+        "v",
+        "x",
+        "y",
+    )
 
     def __init__(self, params: RobotParameters, initial: InitialState, disturbance: Disturbance,
                  max_step: float, t0: float = 0.0) -> None:

@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from tools.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict, apply_override
+from tools.scenario import Scenario, ScenarioError, apply_override, load_scenario, scenario_from_dict
 
 log = logging.getLogger("wmr_hil")
 

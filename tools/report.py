@@ -19,7 +19,7 @@ def metrics_table(rows: list[tuple[str, dict]]) -> str:
     """A fixed-width table, one row per (label, metrics)."""
     header = ["run"] + [title for _, title in COLUMNS]
     body = [[label] + [_fmt(m[key]) for key, _ in COLUMNS] for label, m in rows]
-    widths = [max(len(r[i]) for r in [header] + body) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [header] + body]
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [header, *body]]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)

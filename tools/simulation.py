@@ -76,7 +76,7 @@ def _row(t, plant, r, out, delta, tau_cmd, tau):
 def _run_continuous(scenario: Scenario) -> list[tuple]:
     sim, ref, dist, plant, ctrl = _parts(scenario)
     h = sim.integrator_step
-    n = int(round(sim.duration / h))
+    n = round(sim.duration / h)
     ctrl.start(plant.v, plant.omega)
     rows = []
     every = sim.record_every
@@ -98,7 +98,7 @@ def _run_digital(scenario: Scenario) -> list[tuple]:
     sim, ref, dist, plant, ctrl = _parts(scenario)
     cfg = scenario.controller
     period = 1.0 / sim.sample_rate
-    n = int(round(sim.duration * sim.sample_rate))
+    n = round(sim.duration * sim.sample_rate)
     enc = IncrementalEncoder(sim.counts_per_rev)
     phi_r, phi_l = plant.wheel_angles()
     counts0 = (enc.count(phi_r), enc.count(phi_l))
