@@ -23,7 +23,7 @@ SWITCH_TANH = "tanh"
 def switching(x: float, epsilon: float) -> float:
     """sign(x) for ε = 0, else the boundary layer tanh(x/ε)."""
     if epsilon <= 0.0:
-        return (x > 0.0) - (x < 0.0)
+        return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
     return math.tanh(x / epsilon)
 
 

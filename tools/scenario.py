@@ -162,7 +162,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     for i, d in enumerate(dist):
         _check_disturbance(d, f"disturbance[{i}]")
     _check_reference(parts["reference"])
-    return Scenario(name=str(meta.get("name", "unnamed")), description=str(meta.get("description", "")),
+    return Scenario(name=str(meta.get("name", "paper")), description=str(meta.get("description", "")),
                     disturbance=dist, **parts)
 
 
