@@ -70,7 +70,8 @@ class NumpyTrackingController:
         if dt != self.dt:
             self.dt, self.d = dt, np.exp(-self.p * dt)
         g = 1.0 / np.cosh(self.a * vel) ** 2
-        rates = self.lam * np.array([-e12[0] ** 2 * g[0], -e12[1] ** 2 * g[1], e12[1] * math.sin(e3) * ref.v * g[1]])
+        rates = self.lam * np.array([-e12[0] ** 2 * g[0], -e12[1] ** 2 * g[1],
+                                     e12[1] * math.sin(e3) * ref.v * g[1]])
         self.k = np.clip(self.k + rates * dt, self.kmin, self.kmax)
         return tau
 
@@ -100,7 +101,8 @@ def bench_step(n: int = 20000) -> dict:
         assert abs(tau[0] - out.tau_r) < 1e-9 and abs(tau[1] - out.tau_l) < 1e-9, (tau, out)
     result = {}
     for name in ("plain_floats", "numpy"):
-        ctrl = TrackingController(cfg, model) if name == "plain_floats" else NumpyTrackingController(cfg, model)
+        plain_ctrl = name == "plain_floats"
+        ctrl = TrackingController(cfg, model) if plain_ctrl else NumpyTrackingController(cfg, model)
         arrays = [(r, np.array(p), np.array(v)) for r, p, v in inputs] if name == "numpy" else None
         times = []
         gc.disable()
@@ -135,7 +137,8 @@ def bench_floor() -> dict:
         data: dict = {}
         apply_override(data, f"controller.velocity_estimator='{est}'")
         m = compute_metrics(run_simulation(scenario_from_dict(data)))
-        out[est] = {"rms_error_last10s": m["rms_error_last10s"], "observer_rms_vs_delta": m["observer_rms_vs_delta"]}
+        out[est] = {"rms_error_last10s": m["rms_error_last10s"],
+                    "observer_rms_vs_delta": m["observer_rms_vs_delta"]}
     out["ratio"] = out["finite_difference"]["rms_error_last10s"] / out["tracking_loop"]["rms_error_last10s"]
     return out
 
