@@ -29,8 +29,8 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
     paths = []
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(res["x_r"], res["y_r"], "k--", label="reference")
-    ax.plot(res["x"], res["y"], "C0", label="robot")
+    ax.plot(res["x"], res["y"], "C0", lw=2.5, alpha=0.6, label="robot")
+    ax.plot(res["x_r"], res["y_r"], "k--", lw=1, label="reference")
     ax.plot(res["x"][0], res["y"][0], "C0o")
     ax.set(xlabel="X [m]", ylabel="Y [m]", title="Fig. 3 trajectory" + title, aspect="equal")
     ax.legend()
@@ -55,9 +55,9 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
     total = total_disturbance(res)
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for i, (ax, unit) in enumerate(zip(axes, ("N", "N·m"))):
-        ax.plot(t, res[f"delta{i + 1}"], "k", label=f"δ{i + 1}")
         ax.plot(t, total[:, i], "C2", lw=0.8, alpha=0.7, label=f"F{i + 1} = (M̄V̇c + δ){i + 1}")
         ax.plot(t, res[f"f{i + 1}"], "C3", lw=0.8, label=f"F̂{i + 1}")
+        ax.plot(t, res[f"delta{i + 1}"], "k", lw=1.5, label=f"δ{i + 1}")
         lim = np.percentile(np.abs(np.concatenate((res[f"delta{i + 1}"], res[f"f{i + 1}"]))), 99)
         ax.set(ylabel=f"[{unit}]", ylim=(-1.5 * lim - 0.5, 1.5 * lim + 0.5))
         ax.legend(loc="upper right", fontsize=8)
