@@ -59,6 +59,32 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_vcan(args: argparse.Namespace) -> int:
+    from tools.vcan import VcanError, vcan_down, vcan_up
+
+    try:
+        print((vcan_up if args.action == "up" else vcan_down)(args.name))
+    except VcanError as exc:
+        print(f"wmr-hil vcan: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_dbc(args: argparse.Namespace) -> int:
+    from bus.codecs import codecs_from_od
+    from bus.dbc import dbc_text
+    from bus.object_dictionary import load_od
+
+    nodes = tuple(args.nodes)
+    text = dbc_text(codecs_from_od(load_od(nodes[0], args.eds) if args.eds else load_od(nodes[0]), nodes))
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.output).write_text(text, encoding="utf-8")
+        print(f"wrote {args.output} ({len(nodes)} drives)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -72,6 +98,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE", help="write metrics as JSON")
     s.add_argument("--plots", metavar="DIR", help="write the paper's Figs. 3-6 as PNG")
     s.set_defaults(func=cmd_simulate)
+
+    v = sub.add_parser("vcan", help="create or remove a virtual SocketCAN interface (root)")
+    v.add_argument("action", choices=("up", "down"))
+    v.add_argument("name", nargs="?", default="vcan0")
+    v.set_defaults(func=cmd_vcan)
+
+    d = sub.add_parser("dbc", help="write a DBC of the cyclic frames")
+    d.add_argument("-o", "--output", default="-", help="file (default: standard output)")
+    d.add_argument("--nodes", type=int, nargs="+", default=[1, 2], help="drive node ids (default 1 2)")
+    d.add_argument("--eds", help="EDS of the drives (default: the emulated drive's)")
+    d.set_defaults(func=cmd_dbc)
     return p
 
 

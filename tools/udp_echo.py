@@ -1,0 +1,55 @@
+"""A CAN peer process for transport tests and benchmarks (over any ``bus.transport`` bus).
+
+    python -m tools.udp_echo echo   GROUP PORT COUNT   # answer each frame 0x100 with 0x101, same data
+    python -m tools.udp_echo stream GROUP PORT COUNT   # send COUNT frames 0x102 with a sequence number
+
+Prints ``ready`` once its socket has joined the group, and ``done N`` at the end.
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+import time
+
+import can
+
+from bus.transport import open_udp_multicast
+
+REQUEST, REPLY, STREAM = 0x100, 0x101, 0x102
+
+
+def echo(bus: can.BusABC, count: int, idle_timeout: float = 10.0) -> int:
+    answered = 0
+    while answered < count:
+        msg = bus.recv(idle_timeout)
+        if msg is None:
+            break
+        if msg.arbitration_id == REQUEST:
+            bus.send(can.Message(arbitration_id=REPLY, data=msg.data, is_extended_id=False))
+            answered += 1
+    return answered
+
+
+def stream(bus: can.BusABC, count: int) -> int:
+    for seq in range(count):
+        bus.send(can.Message(arbitration_id=STREAM, data=struct.pack("<I", seq), is_extended_id=False))
+        if seq % 64 == 63:
+            time.sleep(0.0005)  # a real 1 Mbit/s bus carries ≤ 9000 8-byte frames/s; stay near that
+    return count
+
+
+def main(argv: list[str]) -> int:
+    mode, group, port, count = argv[0], argv[1], int(argv[2]), int(argv[3])
+    bus = open_udp_multicast(group, port)
+    print("ready", flush=True)
+    if mode == "stream":
+        time.sleep(0.2)  # let the receiver start reading
+    n = echo(bus, count) if mode == "echo" else stream(bus, count)
+    print(f"done {n}", flush=True)
+    bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
