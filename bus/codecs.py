@@ -91,7 +91,9 @@ class PdoCodec:
     """Pack/unpack one PDO's mapped objects with a single precompiled ``struct``.
 
     ``encode`` and ``decode`` take and give the values of ``fields`` (object indices) in the
-    order the caller names them; the mapping's own order is handled inside.
+    order the caller names them; the mapping's own order is handled inside. Both are generated
+    once from the mapping (as ``collections.namedtuple`` generates its class), so that the hot
+    path is one function call with the limits inlined and one ``struct`` call.
     """
 
     def __init__(self, mapping: tuple[MappedObject, ...], fields: tuple[int, ...]) -> None:
@@ -103,31 +105,46 @@ class PdoCodec:
         # position of each requested field in the mapping (None: not mapped)
         self._slots = tuple(indices.index(f) if f in indices else None for f in fields)
         self._limits = tuple(_limits(m) for m in mapping)
-        self._template = [0] * len(mapping)
+        self.encode = self._make_encoder()
+        self.decode = self._make_decoder()
 
-    def encode(self, *values: int) -> bytes:
-        """Bytes of the PDO for ``values`` of ``fields``; saturates set-points, wraps the rest."""
-        raw = list(self._template)
-        for slot, value in zip(self._slots, values):
-            if slot is None:
+    def _make_encoder(self):
+        args = [f"v{i}" for i in range(len(self.fields))]
+        lines = [f"def encode({', '.join(args)}):"]
+        packed = []
+        for slot, (lo, hi, saturate) in enumerate(self._limits):
+            if slot not in self._slots:
+                packed.append("0")
                 continue
-            lo, hi, saturate = self._limits[slot]
-            value = int(value)
-            if value < lo or value > hi:
-                if saturate:
-                    value = lo if value < lo else hi
-                else:
-                    span = hi - lo + 1
-                    value = (value - lo) % span + lo
-            raw[slot] = value
-        return self.struct.pack(*raw)
+            v = args[self._slots.index(slot)]
+            lines.append(f"    {v} = int({v})")
+            if saturate:
+                lines.append(f"    if {v} > {hi}: {v} = {hi}")
+                lines.append(f"    elif {v} < {lo}: {v} = {lo}")
+            elif lo < 0:  # two's-complement wrap
+                lines.append(f"    {v} = (({v} - {lo}) & {hi - lo}) + {lo}")
+            else:
+                lines.append(f"    {v} = {v} & {hi}")
+            packed.append(v)
+        lines.append(f"    return _pack({', '.join(packed)})")
+        namespace = {"_pack": self.struct.pack}
+        exec("\n".join(lines), namespace)
+        encode = namespace["encode"]
+        encode.__doc__ = "Bytes of the PDO for values of ``fields``; saturates set-points, wraps the rest."
+        return encode
 
-    def decode(self, data: bytes) -> tuple[int | None, ...] | None:
-        """Values of ``fields`` (None where unmapped), or None if the length is wrong."""
-        if len(data) != self.length:
-            return None
-        raw = self.struct.unpack(data)
-        return tuple(None if s is None else raw[s] for s in self._slots)
+    def _make_decoder(self):
+        names = [f"r{i}" for i in range(len(self.mapping))]
+        values = ", ".join("None" if s is None else names[s] for s in self._slots)
+        src = (f"def decode(data):\n"
+               f"    if len(data) != {self.length}: return None\n"
+               f"    {', '.join(names)}, = _unpack(data)\n"
+               f"    return ({values},)\n")
+        namespace = {"_unpack": self.struct.unpack}
+        exec(src, namespace)
+        decode = namespace["decode"]
+        decode.__doc__ = "Values of ``fields`` (None where unmapped), or None if the length is wrong."
+        return decode
 
     def is_mapped(self, field: int) -> bool:
         """Whether object ``field`` is mapped into this PDO."""
@@ -185,18 +202,16 @@ class FrameCodec:
             self._by_id[cob_id.sdo_tx(n)] = (self._sdo_tx, n)
         self._by_id[cob_id.heartbeat(cob_id.MASTER_NODE_ID)] = (self._heartbeat, cob_id.MASTER_NODE_ID)
 
-    def encode_rpdo(self, controlword: int, target_torque: int) -> bytes:
-        return self.rpdo.encode(controlword, target_torque)
+        self.encode_rpdo = rpdo.encode  # (controlword, target_torque) -> bytes
+        self.encode_tpdo = tpdo.encode  # (statusword, position, sample_time_us) -> bytes
 
-    def encode_tpdo(self, statusword: int, position: int, sample_time_us: int) -> bytes:
-        return self.tpdo.encode(statusword, position, sample_time_us)
-
-    def decode(self, can_id: int, data: bytes):
+    def decode(self, can_id: int, data: bytes | bytearray):
+        """The typed frame for (can_id, data), or a ``DecodeError``; never raises."""
         entry = self._by_id.get(can_id)
         if entry is None:
             return DecodeError(can_id, "unknown id")
         handler, node = entry
-        return handler(can_id, node, bytes(data))
+        return handler(can_id, node, data)
 
     @staticmethod
     def _sync(can_id: int, node: int, data: bytes):
@@ -216,13 +231,15 @@ class FrameCodec:
         values = self.rpdo.decode(data)
         if values is None:
             return DecodeError(can_id, f"RPDO1 with {len(data)} bytes, expected {self.rpdo.length}")
-        return RxPdo1(node, values[0] or 0, values[1] or 0)
+        cw, torque = values
+        return RxPdo1(node, cw or 0, torque)
 
     def _tpdo(self, can_id: int, node: int, data: bytes):
         values = self.tpdo.decode(data)
         if values is None:
             return DecodeError(can_id, f"TPDO1 with {len(data)} bytes, expected {self.tpdo.length}")
-        return TxPdo1(node, values[0] or 0, values[1] or 0, values[2])
+        sw, position, stamp = values
+        return TxPdo1(node, sw or 0, position, stamp)
 
     @staticmethod
     def _heartbeat(can_id: int, node: int, data: bytes):
@@ -235,15 +252,19 @@ class FrameCodec:
         if len(data) != 8:
             return DecodeError(can_id, f"EMCY with {len(data)} bytes")
         code, reg, vendor = _EMCY.unpack(data)
-        return Emergency(node, code, reg, vendor)
+        return Emergency(node, code, reg, bytes(vendor))
 
     @staticmethod
-    def _sdo_rx(can_id: int, node: int, data: bytes):
-        return SdoFrame(node, True, data) if len(data) == 8 else DecodeError(can_id, "SDO not 8 bytes")
+    def _sdo(can_id: int, node: int, data: bytes, to_server: bool):
+        if len(data) != 8:
+            return DecodeError(can_id, "SDO not 8 bytes")
+        return SdoFrame(node, to_server, bytes(data))
 
-    @staticmethod
-    def _sdo_tx(can_id: int, node: int, data: bytes):
-        return SdoFrame(node, False, data) if len(data) == 8 else DecodeError(can_id, "SDO not 8 bytes")
+    def _sdo_rx(self, can_id: int, node: int, data: bytes):
+        return self._sdo(can_id, node, data, True)
+
+    def _sdo_tx(self, can_id: int, node: int, data: bytes):
+        return self._sdo(can_id, node, data, False)
 
 
 def codecs_from_od(od, nodes: tuple[int, ...]) -> FrameCodec:

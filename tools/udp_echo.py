@@ -39,6 +39,42 @@ def stream(bus: can.BusABC, count: int) -> int:
     return count
 
 
+def round_trips_ns(bus: can.BusABC, count: int, timeout: float = 2.0) -> list[int]:
+    """Send ``count`` requests to an ``echo`` peer; the round-trip time of each [ns]."""
+    out = []
+    clock = time.perf_counter_ns
+    for seq in range(count):
+        data = struct.pack("<I", seq)
+        t0 = clock()
+        bus.send(can.Message(arbitration_id=REQUEST, data=data, is_extended_id=False))
+        while True:
+            msg = bus.recv(timeout)
+            if msg is None:
+                raise TimeoutError(f"no reply to request {seq}")
+            if msg.arbitration_id == REPLY and bytes(msg.data) == data:
+                break
+        out.append(clock() - t0)
+    return out
+
+
+def measure_ping_pong(count: int, group: str, port: int) -> list[int]:
+    """Start an echo peer process on (group, port) and measure ``count`` round trips [ns]."""
+    import subprocess
+
+    peer = subprocess.Popen([sys.executable, "-m", "tools.udp_echo", "echo", group, str(port), str(count)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        if peer.stdout.readline().strip() != "ready":
+            raise RuntimeError("echo peer did not start")
+        bus = open_udp_multicast(group, port)
+        try:
+            return round_trips_ns(bus, count)
+        finally:
+            bus.shutdown()
+    finally:
+        peer.wait(10)
+
+
 def main(argv: list[str]) -> int:
     mode, group, port, count = argv[0], argv[1], int(argv[2]), int(argv[3])
     bus = open_udp_multicast(group, port)
