@@ -1,0 +1,53 @@
+"""The canopen package on a bus that the bench's own receive loop reads.
+
+The cyclic frames (SYNC, PDOs) never go through canopen: a process reads the bus itself, decodes
+them with ``bus.codecs``, and hands every other frame (SDO, NMT, heartbeat) to canopen with
+``deliver``. So the drive side serves its object dictionary with canopen's SDO server, and the
+master side uses canopen's SDO client, without a Notifier thread on the cyclic path. A master
+that blocks on SDO transfers at bring-up starts a Notifier just for that phase (``sdo_phase``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Iterator
+
+import can
+import canopen
+
+from bus.object_dictionary import EDS_PATH, load_od
+
+
+def network_on(bus: can.BusABC) -> canopen.Network:
+    """A canopen Network that sends on ``bus`` and receives only what ``deliver`` gives it."""
+    return canopen.Network(bus)
+
+
+def deliver(network: canopen.Network, msg: can.Message) -> None:
+    """Hand one received frame to canopen's subscribers (SDO server/client, NMT, heartbeat)."""
+    network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+
+
+def local_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_PATH) -> canopen.LocalNode:
+    """A drive's object dictionary served by canopen's SDO server on ``network``."""
+    node = canopen.LocalNode(node_id, load_od(node_id, eds))
+    network.add_node(node)
+    return node
+
+
+def remote_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_PATH) -> canopen.RemoteNode:
+    """A drive seen from the master: canopen's SDO client for its object dictionary."""
+    node = canopen.RemoteNode(node_id, load_od(node_id, eds))
+    network.add_node(node)
+    return node
+
+
+@contextlib.contextmanager
+def sdo_phase(network: canopen.Network, bus: can.BusABC) -> Iterator[canopen.Network]:
+    """Run a Notifier that feeds ``network`` while blocking SDO transfers are made."""
+    notifier = can.Notifier(bus, network.listeners, 0.05)
+    try:
+        yield network
+    finally:
+        notifier.stop(1.0)
