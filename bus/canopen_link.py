@@ -10,8 +10,8 @@ that blocks on SDO transfers at bring-up starts a Notifier just for that phase (
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import can
 import canopen

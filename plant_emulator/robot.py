@@ -117,3 +117,45 @@ class RobotPlant:
             w1 += k6 * (b0 + 4.0 * bm + b1)
             d0 = d1
         self.t, self.x, self.y, self.theta, self.s, self.v, self.omega = t, x, y, th, s, v1, w1
+
+    def advance_drivetrain(self, drivetrain, duration: float) -> None:
+        """Integrate ``duration`` [s] with wheel torques from ``drivetrain`` (state-dependent:
+        torque lag, friction). Classical RK4 with the torques evaluated at every stage."""
+        if drivetrain.p.is_ideal:
+            self.advance(drivetrain.cmd_r, drivetrain.cmd_l, duration)
+            return
+        if duration <= 0.0:
+            return
+        n = max(1, math.ceil(duration / self.max_step - 1e-9))
+        h = duration / n
+        half = 0.5 * h
+        dist = self.disturbance.value
+        for i in range(n):
+            s0 = i * h
+            t0 = self.t
+            d0, dm, d1 = dist(t0), dist(t0 + half), dist(t0 + h)
+            v1, w1, th1 = self.v, self.omega, self.theta
+            a0, b0 = self._accel(drivetrain, s0, v1, w1, d0)
+            v2, w2 = v1 + half * a0, w1 + half * b0
+            a1, b1 = self._accel(drivetrain, s0 + half, v2, w2, dm)
+            v3, w3 = v1 + half * a1, w1 + half * b1
+            a2, b2 = self._accel(drivetrain, s0 + half, v3, w3, dm)
+            v4, w4 = v1 + h * a2, w1 + h * b2
+            a3, b3 = self._accel(drivetrain, s0 + h, v4, w4, d1)
+            th2, th3, th4 = th1 + half * w1, th1 + half * w2, th1 + h * w3
+            k6 = h / 6.0
+            cos, sin = math.cos, math.sin
+            self.x += k6 * (v1 * cos(th1) + 2.0 * (v2 * cos(th2) + v3 * cos(th3)) + v4 * cos(th4))
+            self.y += k6 * (v1 * sin(th1) + 2.0 * (v2 * sin(th2) + v3 * sin(th3)) + v4 * sin(th4))
+            self.theta += k6 * (w1 + 2.0 * (w2 + w3) + w4)
+            self.s += k6 * (v1 + 2.0 * (v2 + v3) + v4)
+            self.v = v1 + k6 * (a0 + 2.0 * (a1 + a2) + a3)
+            self.omega = w1 + k6 * (b0 + 2.0 * (b1 + b2) + b3)
+            self.t = t0 + h
+        drivetrain.finish(duration)
+
+    def _accel(self, drivetrain, s: float, v: float, w: float, d: tuple[float, float]) -> tuple[float, float]:
+        """(v̇, ω̇) of eq. (3) for wheel torques from ``drivetrain`` at the stage state (v, ω)."""
+        inv_r, b = self._inv_r, self._b
+        tr, tl = drivetrain.wheel_torques(s, (v + b * w) * inv_r, (v - b * w) * inv_r)
+        return ((tr + tl) * inv_r - d[0]) * self._inv_m, (b * (tr - tl) * inv_r - d[1]) * self._inv_i

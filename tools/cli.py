@@ -85,6 +85,12 @@ def cmd_dbc(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plant(args: argparse.Namespace) -> int:
+    from tools.plant_cli import run_plant
+
+    return run_plant(_scenario(args.scenario, args.set or []), args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -109,6 +115,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--nodes", type=int, nargs="+", default=[1, 2], help="drive node ids (default 1 2)")
     d.add_argument("--eds", help="EDS of the drives (default: the emulated drive's)")
     d.set_defaults(func=cmd_dbc)
+
+    from tools.plant_cli import add_transport_args
+
+    pl = sub.add_parser("plant", help="run the plant emulator process (two CiA 402 drives + robot)")
+    pl.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    pl.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    pl.add_argument("--mode", choices=("realtime", "lockstep"))
+    pl.add_argument("--out", help="MCAP part to write")
+    pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
+    add_transport_args(pl)
+    pl.set_defaults(func=cmd_plant)
     return p
 
 
@@ -127,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"wmr-hil {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a process entry point exits with one line, never a traceback
+        log.debug("fatal error", exc_info=True)
+        print(f"wmr-hil {args.command}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ from controller.config import ControllerConfig
 from controller.model import RobotModel
 from controller.reference_config import ReferenceConfig
 from controller.settings import setting
+from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import DisturbanceConfig
+from plant_emulator.drivetrain import MotorParameters
 from plant_emulator.robot import InitialState, RobotParameters
 
 MODES = ("continuous", "digital")
@@ -58,11 +60,15 @@ class Scenario:
     model: RobotModel = field(default_factory=RobotModel)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    motor: MotorParameters = field(default_factory=MotorParameters)
+    injection: InjectionConfig = field(default_factory=InjectionConfig)
 
 
 SECTIONS: dict[str, type] = {
     "reference": ReferenceConfig, "robot": RobotParameters, "initial": InitialState,
     "model": RobotModel, "controller": ControllerConfig, "simulation": SimulationConfig,
+    "plant": PlantConfig, "motor": MotorParameters, "injection": InjectionConfig,
 }
 
 

@@ -1,0 +1,69 @@
+"""Configuration of the plant process: drives, encoders, injection of bus and drive faults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from plant_emulator.settings import setting
+
+MODES = ("realtime", "lockstep")
+JITTER = ("uniform", "exponential", "normal")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How the plant process runs."""
+
+    mode: str = setting("lockstep", "lockstep: one control period of physics per SYNC, no wall clock; "
+                        "realtime: physics follows the wall clock, encoders latched at SYNC arrival",
+                        choices=MODES)
+    nodes: tuple[int, int] = setting((1, 2), "CANopen node ids of the (right, left) wheel drives", 1, 127,
+                                     length=2)
+    counts_per_rev: int = setting(4096, "encoder increments per motor revolution (0x608F default)", 1, 2**24)
+    encoder_noise_counts: float = setting(0.0, "std. dev. of integer count noise added at each latch",
+                                          0.0, 1e4)
+    seed: int = setting(1, "seed of encoder noise and of every random injection", 0, 2**32 - 1)
+    truth_every: int = setting(1, "log ground truth every n-th SYNC", 1, 10**6)
+    hold_until_sync: bool = setting(True, "brake the robot until the first SYNC in NMT operational "
+                                    "(physics time 0 = that SYNC)")
+
+
+@dataclass(frozen=True)
+class InjectionConfig:
+    """What real buses and drives do, injected by the plant; each acts only after the first SYNC
+    in operational (bring-up over SDO is left alone) and is logged when it acts.
+
+    rx = frames the plant receives (SYNC, RPDO, heartbeat from the master); tx = frames it sends.
+    """
+
+    latency_rx_us: float = setting(0.0, "fixed delay added to every received frame [µs]", 0.0, 1e6)
+    latency_tx_us: float = setting(0.0, "fixed delay added to every sent frame [µs]", 0.0, 1e6)
+    jitter_rx_us: float = setting(0.0, "jitter scale on received frames [µs]", 0.0, 1e6)
+    jitter_tx_us: float = setting(0.0, "jitter scale on sent frames [µs]", 0.0, 1e6)
+    jitter: str = setting("uniform", "jitter distribution: uniform [0, scale], exponential (mean = scale), "
+                          "normal (|N(0, scale)|)", choices=JITTER)
+    drop_rx: float = setting(0.0, "probability that a received frame is lost", 0.0, 1.0)
+    drop_tx: float = setting(0.0, "probability that a sent frame is lost", 0.0, 1.0)
+    duplicate_tx: float = setting(0.0, "probability that a sent frame goes out twice", 0.0, 1.0)
+    reorder_tx: float = setting(0.0, "probability that a sent frame is held back behind the next one",
+                                0.0, 1.0)
+    corrupt_tx: float = setting(0.0, "probability that a sent frame has one payload byte flipped", 0.0, 1.0)
+    corrupt_rx: float = setting(0.0, "probability that a received frame has one payload byte flipped",
+                                0.0, 1.0)
+    babble_id: int = setting(0, "CAN id a babbling node floods (0: none)", 0, 0x7FF)
+    babble_rate_hz: float = setting(0.0, "frames per second of the babbling node", 0.0, 1e5)
+    babble_start_s: float = setting(0.0, "plant time the babbling starts [s]", 0.0, 1e6)
+    babble_duration_s: float = setting(1e9, "how long it babbles [s]", 0.0, 1e9)
+    drive_fault_node: int = setting(0, "node id of a drive that faults (0: none)", 0, 127)
+    drive_fault_time_s: float = setting(0.0, "plant time of that drive fault [s]", 0.0, 1e6)
+    wire_bitrate: float = setting(0.0, "emulate a physical bus at this bit rate [bit/s] (0: off): frames "
+                                  "serialised, delayed by their bits (worst-case stuffing off), "
+                                  "arbitration by id", 0.0, 1e7)
+    stop_tpdo_node: int = setting(0, "node id whose TPDOs stop (0: none), from stop_tpdo_time_s", 0, 127)
+    stop_tpdo_time_s: float = setting(0.0, "plant time the TPDOs of stop_tpdo_node stop [s]", 0.0, 1e6)
+
+    @property
+    def any_frame_effect(self) -> bool:
+        return any((self.latency_rx_us, self.latency_tx_us, self.jitter_rx_us, self.jitter_tx_us,
+                    self.drop_rx, self.drop_tx, self.duplicate_tx, self.reorder_tx, self.corrupt_tx,
+                    self.corrupt_rx, self.wire_bitrate))

@@ -1,0 +1,343 @@
+"""An emulated CiA 402 servo drive in cyclic synchronous torque mode, as seen on the bus.
+
+Behaves like a real drive: boot-up message, NMT states, heartbeat producer, SDO server for its
+object dictionary (canopen's), the CiA 402 power state machine driven by the controlword,
+synchronous RPDO1 (everything received before SYNC k takes effect at SYNC k), TPDO1 on every SYNC
+with the position latched at that SYNC, EMCY on every fault, and the watchdogs of real drives:
+no SYNC within 0x2003 µs, no RPDO for 0x2002 SYNC periods, or the master's heartbeat (0x1016)
+lost → fault reaction: torque to zero, EMCY, statusword fault bit. A target torque beyond 0x6072
+saturates and sets statusword bit 11 (internal limit active).
+
+The drive does no physics: the plant process gives it the encoder count at each SYNC and takes
+the torque it applies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from bus import cia402, cob_id, emcy_codes
+from bus.canopen_link import local_drive
+from bus.cia402 import State
+from bus.codecs import (
+    HB_BOOTUP,
+    HB_OPERATIONAL,
+    HB_PRE_OPERATIONAL,
+    HB_STOPPED,
+    NMT_PRE_OPERATIONAL,
+    NMT_RESET_COMMUNICATION,
+    NMT_RESET_NODE,
+    NMT_START,
+    NMT_STOP,
+    FrameCodec,
+    encode_emcy,
+    encode_heartbeat,
+)
+from bus.object_dictionary import (
+    CONSUMER_HEARTBEAT,
+    CONTROLWORD,
+    CYCLE_PERIOD,
+    ENCODER_RESOLUTION,
+    GEAR_RATIO,
+    MAX_TORQUE,
+    MODES_DISPLAY,
+    MODES_OF_OPERATION,
+    POSITION_ACTUAL,
+    PRODUCER_HEARTBEAT,
+    QUICK_STOP_OPTION,
+    RATED_TORQUE,
+    RECEIVE_DIAGNOSTICS,
+    RPDO_WATCHDOG_CYCLES,
+    STATUSWORD,
+    SYNC_WATCHDOG_US,
+    TORQUE_ACTUAL,
+    VELOCITY_ACTUAL,
+)
+
+SUPPORTED_MODES = (0, 4, cia402.MODE_CYCLIC_SYNC_TORQUE)  # none, profile torque, CST (0x6502)
+ABORT_VALUE_RANGE = 0x06090030
+Send = Callable[[int, bytes], None]
+Event = Callable[[str, str], None]
+
+
+class EmulatedDrive:
+    """One drive. ``send(can_id, data)`` puts a frame on the bus; ``event(kind, text)`` logs."""
+
+    def __init__(self, node_id: int, codec: FrameCodec, network: canopen.Network, send: Send,
+                 event: Event) -> None:
+        self.id = node_id
+        self.codec = codec
+        self.send = send
+        self.event = event
+        self.node = local_drive(network, node_id)
+        # canopen's NmtSlave would start its own heartbeat thread on a 0x1017 write; NMT and the
+        # heartbeat are this class's job (they run on the process's own loop)
+        self.node._write_callbacks.remove(self.node.nmt.on_write)
+        self.node.add_read_callback(self._on_sdo_read)
+        self.node.add_write_callback(self._on_sdo_write)
+        self.diagnostics = {"malformed": 0, "rejected": 0, "watchdog_trips": 0, "saturated": 0}
+        self._reset_application()
+        self.nmt_state = HB_BOOTUP
+
+    # ----------------------------------------------------------------- configuration (OD)
+    def _reset_application(self) -> None:
+        self.node.data_store.clear()
+        od = self.node.object_dictionary
+        self.rated_torque_mnm = od[RATED_TORQUE].default
+        self.max_torque_permille = od[MAX_TORQUE].default
+        self.rpdo_watchdog_cycles = od[RPDO_WATCHDOG_CYCLES].default
+        self.sync_window_ns = od[SYNC_WATCHDOG_US].default * 1000
+        self.heartbeat_ms = od[PRODUCER_HEARTBEAT].default
+        self._set_consumer(od[CONSUMER_HEARTBEAT][1].default)
+        self.cycle_period_us = od[CYCLE_PERIOD].default
+        self.quick_stop_option = od[QUICK_STOP_OPTION].default
+        self.increments = od[ENCODER_RESOLUTION][1].default
+        self.gear = (od[GEAR_RATIO][1].default, od[GEAR_RATIO][2].default)
+        self.mode = 0
+        self.state = State.SWITCH_ON_DISABLED  # NOT READY TO SWITCH ON passes at power-up (transition 1)
+        self.controlword = 0
+        self.pending: tuple[int, int] | None = None  # (controlword, target torque ‰) for the next SYNC
+        self.target_permille = 0
+        self.applied_permille = 0
+        self.saturated = False
+        self.fault_code = 0
+        self.error_register = 0
+        self.position = 0
+        self.velocity = 0
+        self.rpdo_seen = False
+        self.cycles_without_rpdo = 0
+        self.last_sync_ns: int | None = None
+        self.last_master_hb_ns: int | None = None
+        self.next_heartbeat_ns: int | None = None
+        self._hb_warned = False
+
+    def _set_consumer(self, entry: int) -> None:
+        self.consumer_node = (entry >> 16) & 0x7F
+        self.consumer_ms = entry & 0xFFFF
+
+    def _on_sdo_read(self, index: int, subindex: int, od) -> int | None:
+        live = {STATUSWORD: self.statusword, MODES_DISPLAY: self.mode, POSITION_ACTUAL: self.position,
+                VELOCITY_ACTUAL: self.velocity, TORQUE_ACTUAL: self.applied_permille,
+                CONTROLWORD: self.controlword, MODES_OF_OPERATION: self.mode, 0x1001: self.error_register}
+        if index in live:
+            value = live[index]
+            return value() if callable(value) else value
+        if index == RECEIVE_DIAGNOSTICS and subindex:
+            keys = ("malformed", "rejected", "watchdog_trips", "saturated")
+            return self.diagnostics[keys[subindex - 1]] & 0xFFFFFFFF
+        return None
+
+    def _on_sdo_write(self, index: int, subindex: int, od, data: bytes) -> None:
+        value = od.decode_raw(data)
+        if index == MODES_OF_OPERATION:
+            if value not in SUPPORTED_MODES:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.mode = value
+        elif index == CONTROLWORD:
+            self._apply_controlword(value)
+        elif index == RATED_TORQUE:
+            if value <= 0:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.rated_torque_mnm = value
+        elif index == MAX_TORQUE:
+            self.max_torque_permille = value
+        elif index == RPDO_WATCHDOG_CYCLES:
+            self.rpdo_watchdog_cycles = value
+        elif index == SYNC_WATCHDOG_US:
+            self.sync_window_ns = value * 1000
+        elif index == PRODUCER_HEARTBEAT:
+            self.heartbeat_ms = value
+            self.next_heartbeat_ns = None
+        elif index == CONSUMER_HEARTBEAT and subindex == 1:
+            self._set_consumer(value)
+        elif index == CYCLE_PERIOD:
+            if value <= 0:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.cycle_period_us = value
+        elif index == QUICK_STOP_OPTION:
+            self.quick_stop_option = value
+        elif index == ENCODER_RESOLUTION and subindex == 1:
+            if value <= 0:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.increments = value
+        elif index == GEAR_RATIO and subindex in (1, 2):
+            if value <= 0:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            self.gear = (value, self.gear[1]) if subindex == 1 else (self.gear[0], value)
+
+    # ----------------------------------------------------------------- NMT and heartbeat
+    def boot(self, now_ns: int) -> None:
+        """Power-up / reset: boot-up message, then PRE-OPERATIONAL with heartbeat."""
+        self.nmt_state = HB_PRE_OPERATIONAL
+        self.send(cob_id.heartbeat(self.id), encode_heartbeat(HB_BOOTUP))
+        self.next_heartbeat_ns = None
+        self.event("nmt", f"drive {self.id} boot-up")
+
+    def on_nmt(self, command: int, now_ns: int) -> None:
+        if command == NMT_START:
+            self.nmt_state = HB_OPERATIONAL
+        elif command == NMT_STOP:
+            self.nmt_state = HB_STOPPED
+            if self.state == State.OPERATION_ENABLED:
+                self.state = State.SWITCH_ON_DISABLED
+                self.event("cia402", f"drive {self.id} NMT stopped: operation disabled")
+        elif command == NMT_PRE_OPERATIONAL:
+            self.nmt_state = HB_PRE_OPERATIONAL
+        elif command in (NMT_RESET_NODE, NMT_RESET_COMMUNICATION):
+            self._reset_application()
+            self.boot(now_ns)
+            return
+        else:
+            self.diagnostics["malformed"] += 1
+            self.event("bad_input", f"drive {self.id}: unknown NMT command 0x{command:02X}")
+            return
+        self.event("nmt", f"drive {self.id} NMT state {self.nmt_state}")
+
+    def heartbeat_due(self, now_ns: int) -> bool:
+        """Send the heartbeat if its period (0x1017) has passed; returns whether it was sent."""
+        if self.heartbeat_ms <= 0 or self.nmt_state == HB_BOOTUP:
+            return False
+        if self.next_heartbeat_ns is not None and now_ns < self.next_heartbeat_ns:
+            return False
+        self.send(cob_id.heartbeat(self.id), encode_heartbeat(self.nmt_state))
+        self.next_heartbeat_ns = now_ns + self.heartbeat_ms * 1_000_000
+        return True
+
+    def on_master_heartbeat(self, node: int, now_ns: int) -> None:
+        if self.consumer_ms and node == self.consumer_node:
+            self.last_master_hb_ns = now_ns
+
+    # ----------------------------------------------------------------- CiA 402 state machine
+    def statusword(self) -> int:
+        sw = cia402.STATE_BITS[self.state] | cia402.SW_REMOTE
+        if self.state in (State.SWITCHED_ON, State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
+            sw |= cia402.SW_VOLTAGE_ENABLED
+        if self.saturated:
+            sw |= cia402.SW_INTERNAL_LIMIT
+        return sw
+
+    def _apply_controlword(self, cw: int) -> None:
+        previous = self.controlword
+        self.controlword = cw
+        old = self.state
+        if self.state == State.FAULT:
+            if cw & cia402.CW_FAULT_RESET and not previous & cia402.CW_FAULT_RESET:  # rising edge
+                self.state = State.SWITCH_ON_DISABLED  # transition 15
+                self.fault_code = 0
+                self.error_register = 0
+                self.send(cob_id.emcy(self.id), encode_emcy(emcy_codes.NO_ERROR, 0))
+        else:
+            command = cia402.command_of(cw)
+            self.state = _TRANSITIONS.get((self.state, command), self.state)
+            if self.state == State.QUICK_STOP_ACTIVE and self.quick_stop_option in (1, 2, 3, 4):
+                self.state = State.SWITCH_ON_DISABLED  # quick stop completed (zero torque at once)
+        if self.state != old:
+            self.event("cia402", f"drive {self.id}: {old.value} -> {self.state.value}")
+
+    def fault(self, code: int, reason: str, watchdog: bool = False) -> None:
+        """Fault reaction (transitions 13, 14): torque to zero, FAULT, EMCY."""
+        if watchdog:
+            self.diagnostics["watchdog_trips"] += 1
+        if self.state == State.FAULT:
+            return
+        old = self.state
+        self.state = State.FAULT
+        self.fault_code = code
+        self.error_register |= emcy_codes.ERR_REG_GENERIC | (
+            emcy_codes.ERR_REG_COMMUNICATION if code & 0xF000 == 0x8000 else 0)
+        self.applied_permille = 0
+        self.send(cob_id.emcy(self.id), encode_emcy(code, self.error_register, self.id.to_bytes(1, "little")))
+        self.event("fault", f"drive {self.id}: {reason} (EMCY 0x{code:04X}) in {old.value}")
+
+    # ----------------------------------------------------------------- cyclic frames
+    def on_rpdo(self, controlword: int, target_permille: int) -> None:
+        """RPDO1: held until the next SYNC (synchronous transmission type)."""
+        if self.nmt_state != HB_OPERATIONAL:
+            self.diagnostics["rejected"] += 1
+            return
+        self.pending = (controlword, target_permille)
+        self.rpdo_seen = True
+
+    def on_sync(self, now_ns: int) -> None:
+        """SYNC: watchdog bookkeeping, then the pending RPDO takes effect."""
+        self.last_sync_ns = now_ns
+        if self.pending is not None:
+            self.cycles_without_rpdo = 0
+            cw, target = self.pending
+            self.pending = None
+            self._apply_controlword(cw)
+            self.target_permille = target
+        elif self.rpdo_seen:
+            self.cycles_without_rpdo += 1
+            if (self.rpdo_watchdog_cycles and self.cycles_without_rpdo > self.rpdo_watchdog_cycles
+                    and self.state == State.OPERATION_ENABLED):
+                self.fault(emcy_codes.RPDO_TIMEOUT,
+                           f"no RPDO for {self.cycles_without_rpdo} SYNC periods", watchdog=True)
+        self._update_torque()
+
+    def _update_torque(self) -> None:
+        target = self.target_permille
+        if self.state != State.OPERATION_ENABLED or self.mode != cia402.MODE_CYCLIC_SYNC_TORQUE:
+            if target:
+                self.diagnostics["rejected"] += 1
+            self.applied_permille = 0
+            self.saturated = False
+            return
+        limit = self.max_torque_permille
+        was = self.saturated
+        self.saturated = abs(target) > limit
+        if self.saturated:
+            self.diagnostics["saturated"] += 1
+            if not was:
+                self.send(cob_id.emcy(self.id), encode_emcy(emcy_codes.EXCESS_TORQUE, self.error_register))
+                self.event("saturation", f"drive {self.id}: target {target} ‰ beyond max torque {limit} ‰")
+            target = limit if target > 0 else -limit
+        self.applied_permille = target
+
+    def torque_nm(self) -> float:
+        """Motor torque the drive applies now [N·m]."""
+        return self.applied_permille * self.rated_torque_mnm * 1e-6
+
+    def tpdo(self, count: int, sample_time_us: int) -> bytes | None:
+        """TPDO1 for the count latched at this SYNC, or None outside NMT operational."""
+        if self.nmt_state != HB_OPERATIONAL:
+            return None
+        self.velocity = round((count - self.position) * 1e6 / self.cycle_period_us)  # increments/s
+        self.position = count
+        return self.codec.encode_tpdo(self.statusword(), count, sample_time_us)
+
+    def check_watchdogs(self, now_ns: int) -> None:
+        """Time-based watchdogs: SYNC window (0x2003) and master heartbeat (0x1016)."""
+        if self.nmt_state != HB_OPERATIONAL or self.state != State.OPERATION_ENABLED:
+            return
+        if self.sync_window_ns and self.last_sync_ns is not None and now_ns - self.last_sync_ns > self.sync_window_ns:
+            self.fault(emcy_codes.SYNC_TIMEOUT,
+                       f"no SYNC for {(now_ns - self.last_sync_ns) / 1e6:.1f} ms", watchdog=True)
+        elif (self.consumer_ms and self.last_master_hb_ns is not None
+              and now_ns - self.last_master_hb_ns > self.consumer_ms * 1_000_000):
+            self.fault(emcy_codes.HEARTBEAT_LOST,
+                       f"master heartbeat lost for {(now_ns - self.last_master_hb_ns) / 1e6:.1f} ms",
+                       watchdog=True)
+
+
+# (state, command) -> next state; the CiA 402 transitions 2–12 and 16
+_TRANSITIONS = {
+    (State.SWITCH_ON_DISABLED, "shutdown"): State.READY_TO_SWITCH_ON,            # 2
+    (State.READY_TO_SWITCH_ON, "switch_on"): State.SWITCHED_ON,                  # 3
+    (State.READY_TO_SWITCH_ON, "enable_operation"): State.SWITCHED_ON,           # 3 (then 4 next)
+    (State.SWITCHED_ON, "enable_operation"): State.OPERATION_ENABLED,            # 4
+    (State.OPERATION_ENABLED, "switch_on"): State.SWITCHED_ON,                   # 5
+    (State.SWITCHED_ON, "shutdown"): State.READY_TO_SWITCH_ON,                   # 6
+    (State.READY_TO_SWITCH_ON, "disable_voltage"): State.SWITCH_ON_DISABLED,     # 7
+    (State.READY_TO_SWITCH_ON, "quick_stop"): State.SWITCH_ON_DISABLED,          # 7
+    (State.OPERATION_ENABLED, "shutdown"): State.READY_TO_SWITCH_ON,             # 8
+    (State.OPERATION_ENABLED, "disable_voltage"): State.SWITCH_ON_DISABLED,      # 9
+    (State.SWITCHED_ON, "disable_voltage"): State.SWITCH_ON_DISABLED,            # 10
+    (State.SWITCHED_ON, "quick_stop"): State.SWITCH_ON_DISABLED,                 # 10
+    (State.OPERATION_ENABLED, "quick_stop"): State.QUICK_STOP_ACTIVE,            # 11
+    (State.QUICK_STOP_ACTIVE, "disable_voltage"): State.SWITCH_ON_DISABLED,      # 12
+    (State.QUICK_STOP_ACTIVE, "enable_operation"): State.OPERATION_ENABLED,      # 16
+}

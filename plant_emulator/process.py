@@ -1,0 +1,291 @@
+"""The plant process: two emulated drives, the world, the link and the MCAP part.
+
+One thread, one loop: read the bus with a bounded timeout, handle each frame, run the timers
+(heartbeats, watchdogs, injections). SYNC is the heartbeat of the world:
+
+* lockstep: at SYNC k the drives latch the encoders at physics time t_k, apply the torque of
+  the RPDO received before SYNC k, send TPDO1; then physics advances exactly one communication
+  cycle period (0x1006, written by the master). Nothing waits on the wall clock; identical
+  inputs give identical frames.
+* realtime: physics follows the monotonic clock from the first SYNC; at each SYNC it is
+  integrated up to the SYNC's arrival instant with the torque held since the previous SYNC,
+  then the encoders are latched, so transport latency and OS jitter move the sample instants.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from bus import cob_id
+from bus.canopen_link import deliver, network_on
+from bus.cia402 import State
+from bus.codecs import (
+    DecodeError,
+    Emergency,
+    Heartbeat,
+    NmtCommand,
+    RxPdo1,
+    SdoFrame,
+    Sync,
+    TxPdo1,
+    codecs_from_od,
+)
+from bus.object_dictionary import load_od
+from plant_emulator.config import InjectionConfig, PlantConfig
+from plant_emulator.disturbances import Disturbance
+from plant_emulator.drive import EmulatedDrive
+from plant_emulator.drivetrain import MotorParameters
+from plant_emulator.link import PlantLink
+from plant_emulator.robot import InitialState, RobotParameters
+from plant_emulator.world import World
+from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
+from runlog.writer import NullLog, RunLog, stamp
+
+log = logging.getLogger("wmr_hil.plant")
+TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
+
+
+@dataclass
+class PlantParts:
+    """Everything the plant process is built from (validated configuration objects)."""
+
+    plant: PlantConfig
+    injection: InjectionConfig
+    robot: RobotParameters
+    initial: InitialState
+    motor: MotorParameters
+    disturbance: Disturbance
+    integrator_step: float
+
+
+class PlantProcess:
+    """The world behind two CiA 402 drives, on ``bus``."""
+
+    def __init__(self, parts: PlantParts, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self.parts = parts
+        self.cfg = parts.plant
+        self.bus = bus
+        self.clock = clock
+        self.runlog = runlog or NullLog()
+        self.lockstep = self.cfg.mode == "lockstep"
+        nodes = self.cfg.nodes
+        self.codec = codecs_from_od(load_od(nodes[0]), nodes)
+        self.network = network_on(bus)
+        self.link = PlantLink(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
+        self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
+        self.world = World(parts.robot, parts.initial, parts.disturbance, parts.motor, self.cfg.counts_per_rev,
+                           parts.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
+        self.gear = parts.motor.gear_ratio
+        self.t0_ns: int | None = None  # monotonic time of physics t = 0 (first SYNC in operational)
+        self.syncs = 0
+        self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0}
+        self.last_counts = self.world.counts()
+        self._latch_ns: dict[int, int] = {}     # drive → time of the last latch sent in a TPDO
+        self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
+        self._fault_injected = False
+        self._tpdo_stopped = False
+        self._ch_frames = self.runlog.channel("/can/frames", CAN_FRAME)
+        self._ch_truth = self.runlog.channel("/plant/truth", PLANT_TRUTH)
+        self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
+        self._own_ids = {self.codec.tpdo_ids[n] for n in nodes} | {cob_id.heartbeat(n) for n in nodes} | {
+            cob_id.emcy(n) for n in nodes} | {cob_id.sdo_tx(n) for n in nodes}
+        if parts.injection.babble_id:
+            self._own_ids.add(parts.injection.babble_id)
+        self.running = True
+
+    # ----------------------------------------------------------------- logging
+    def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
+        self.runlog.write(self._ch_frames, now_ns, now_ns, {
+            "header": {"stamp": stamp(now_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
+            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
+            "direction": direction, "source": "plant", "kind": kind})
+
+    def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
+        self.counters["frames_tx"] += 1
+        self._frame_record(can_id, data, "tx", self.clock(), "sent")
+
+    def _send(self, can_id: int, data: bytes) -> None:
+        self.link.send(can_id, data, self.clock())
+
+    def _event(self, kind: str, text: str) -> None:
+        level = "error" if kind == "fault" else "warning" if kind in ("bad_input", "saturation") else "info"
+        self.runlog.log(self.clock(), level, text, "/plant/log")
+        log.info("%s: %s", kind, text)
+
+    def _on_injection(self, kind: str, can_id: int | None, detail: str) -> None:
+        now = self.clock()
+        self.runlog.write(self._ch_inj, now, now, {"kind": kind, "can_id": can_id, "detail": detail,
+                                                   "t": self.plant_time(now)})
+
+    def plant_time(self, now_ns: int) -> float:
+        return self.world.t if self.lockstep or self.t0_ns is None else (now_ns - self.t0_ns) * 1e-9
+
+    # ----------------------------------------------------------------- frames
+    def handle(self, msg: can.Message, now_ns: int) -> None:
+        """One received frame; never raises for bad input (counted, logged, dropped)."""
+        self.counters["frames_rx"] += 1
+        can_id = msg.arbitration_id
+        if can_id in self._own_ids:  # udp_multicast hands a sender its own frames (python-can #1349)
+            self.counters["echo"] += 1
+            return
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            self._bad(can_id, bytes(msg.data), now_ns, "error, remote or extended frame")
+            return
+        frame = self.codec.decode(can_id, msg.data)
+        data = bytes(msg.data)
+        kind = type(frame).__name__
+        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, DecodeError) else frame.reason)
+        if isinstance(frame, Sync):
+            self.on_sync(frame.counter, now_ns)
+        elif isinstance(frame, RxPdo1):
+            drive = self.drives[frame.node]
+            if drive.nmt_state == 0x05 and frame.node in self._latch_ns:
+                self._rpdo_basis[frame.node] = self._latch_ns[frame.node]
+            drive.on_rpdo(frame.controlword, frame.target_torque)
+        elif isinstance(frame, NmtCommand):
+            for n, drive in self.drives.items():
+                if frame.node in (0, n):
+                    drive.on_nmt(frame.command, now_ns)
+        elif isinstance(frame, Heartbeat):
+            for drive in self.drives.values():
+                drive.on_master_heartbeat(frame.node, now_ns)
+        elif isinstance(frame, SdoFrame) and frame.to_server:
+            deliver(self.network, msg)
+        elif isinstance(frame, (TxPdo1, Emergency, SdoFrame)):
+            self.counters["echo"] += 1  # frames of other nodes' roles: nothing to do for a drive
+        else:
+            self._bad(can_id, data, now_ns, frame.reason if isinstance(frame, DecodeError) else kind)
+
+    def _bad(self, can_id: int, data: bytes, now_ns: int, reason: str) -> None:
+        key = "unknown_id" if reason == "unknown id" else "malformed"
+        self.counters[key] += 1
+        node = can_id & 0x7F
+        if key == "malformed" and node in self.drives:
+            self.drives[node].diagnostics["malformed"] += 1
+        if self.counters[key] <= 20 or self.counters[key] % 1000 == 0:  # rate-limit the log, not the count
+            self._event("bad_input", f"0x{can_id:03X} [{len(data)}] {data.hex()}: {reason} "
+                                     f"({self.counters[key]} {key.replace('_', ' ')} so far)")
+
+    # ----------------------------------------------------------------- SYNC: the world moves
+    def on_sync(self, counter: int | None, now_ns: int) -> None:
+        operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
+        if not operational:
+            return
+        if self.t0_ns is None:
+            self.t0_ns = now_ns
+            self.link.active = True
+            self._event("plant", "first SYNC in operational: physics time 0, brake released")
+        elif not self.lockstep:
+            self.world.advance_to((now_ns - self.t0_ns) * 1e-9)
+        self._inject_at(self.world.t, now_ns)
+        latency = []
+        for n, drive in self.drives.items():
+            applied_from = self._rpdo_basis.pop(n, None) if drive.pending is not None else None
+            drive.on_sync(now_ns)
+            if applied_from is not None:
+                latency.append((now_ns - applied_from) / 1000.0)
+        counts = self.world.counts()
+        sample_ns = self.clock() if not self.lockstep else now_ns
+        stamp_us = (round(self.world.t * 1e6) if self.lockstep else sample_ns // 1000) & 0xFFFF
+        right, left = (self.drives[n] for n in self.cfg.nodes)
+        self.world.command(right.torque_nm() * self.gear, left.torque_nm() * self.gear)
+        for n, count in zip(self.cfg.nodes, counts):
+            if self._tpdo_stopped and n == self.parts.injection.stop_tpdo_node:
+                continue
+            data = self.drives[n].tpdo(count, stamp_us)
+            if data is not None:
+                self._latch_ns[n] = sample_ns
+                self.link.send(self.codec.tpdo_ids[n], data, self.clock())
+        self.syncs += 1
+        if self.syncs % self.cfg.truth_every == 0:
+            self._log_truth(counter, counts, sample_ns, max(latency) if latency else None)
+        self.last_counts = counts
+        if self.lockstep:
+            self.world.advance(right.cycle_period_us * 1e-6)
+
+    def _inject_at(self, t: float, now_ns: int) -> None:
+        inj = self.parts.injection
+        if inj.drive_fault_node in self.drives and not self._fault_injected and t >= inj.drive_fault_time_s:
+            self._fault_injected = True
+            self._on_injection("drive_fault", None, f"drive {inj.drive_fault_node} at t = {t:.4f} s")
+            from bus import emcy_codes
+
+            self.drives[inj.drive_fault_node].fault(emcy_codes.DEVICE_FAULT, "injected device fault")
+        if inj.stop_tpdo_node and not self._tpdo_stopped and t >= inj.stop_tpdo_time_s:
+            self._tpdo_stopped = True
+            self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")
+        if inj.babble_id:
+            if inj.babble_start_s <= t < inj.babble_start_s + inj.babble_duration_s:
+                self.link.start_babble(now_ns)
+            else:
+                self.link.stop_babble()
+
+    def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None) -> None:
+        p = self.world.plant
+        dt = self.world.drivetrain
+        phi = p.wheel_angles()
+        applied = self.world.applied_torques()
+        self.runlog.write(self._ch_truth, self.clock(), sample_ns, {
+            "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
+            "omega": p.omega, "delta": list(self.parts.disturbance.value(p.t)),
+            "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),
+            "wheel_angle": list(phi), "sample_time_ns": sample_ns, "actuation_latency_us": latency_us,
+            "drive_states": [d.state.value for d in self.drives.values()]})
+
+    # ----------------------------------------------------------------- the loop
+    def boot(self) -> None:
+        now = self.clock()
+        for drive in self.drives.values():
+            drive.boot(now)
+
+    def timers(self, now_ns: int) -> None:
+        for drive in self.drives.values():
+            drive.heartbeat_due(now_ns)
+            drive.check_watchdogs(now_ns)
+        for msg in self.link.pump(now_ns):
+            self.handle(msg, self.clock())
+
+    def step(self, timeout_s: float) -> None:
+        """Wait at most ``timeout_s`` for a frame, handle what arrived, run the timers."""
+        due = self.link.next_due_ns()
+        if due is not None:
+            timeout_s = max(0.0, min(timeout_s, (due - self.clock()) * 1e-9))
+        try:
+            msg = self.bus.recv(timeout_s)
+        except can.CanError as exc:  # e.g. a datagram on the group that is not a python-can frame
+            self.counters["malformed"] += 1
+            self._event("bad_input", f"unreadable frame: {exc}")
+            msg = None
+        now = self.clock()
+        while msg is not None:
+            admitted = self.link.admit(msg, now)
+            if admitted is not None:
+                self.handle(admitted, now)
+            try:
+                msg = self.bus.recv(0.0)
+            except can.CanError as exc:
+                self.counters["malformed"] += 1
+                self._event("bad_input", f"unreadable frame: {exc}")
+                msg = None
+            now = self.clock()
+        self.timers(now)
+
+    def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None) -> None:
+        self.boot()
+        end = None if max_wall_s is None else self.clock() + int(max_wall_s * 1e9)
+        while self.running and not should_stop():
+            self.step(TIMER_PERIOD_S)
+            if end is not None and self.clock() >= end:
+                break
+
+    def summary(self) -> dict:
+        return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters,
+                "drives": {n: {"state": d.state.value, "nmt": d.nmt_state, **d.diagnostics}
+                           for n, d in self.drives.items()},
+                "faulted": [n for n, d in self.drives.items() if d.state == State.FAULT]}

@@ -1,0 +1,144 @@
+"""The MCAP part writer of one process.
+
+Chunked and zstd-compressed; every finished chunk goes straight to the OS (no user-space
+buffer), so a process killed mid-run leaves a file readable up to its last complete chunk.
+Messages are JSON; ``log_time`` is when the record was observed, ``publish_time`` when it was
+produced, both ``time.monotonic_ns()``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from runlog.schemas import LEVELS
+
+PROFILE = "wmr-hil"
+
+
+class _RawFile:
+    """Unbuffered file for the MCAP writer: each write reaches the OS at once."""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def tell(self) -> int:
+        return os.lseek(self._fd, 0, os.SEEK_CUR)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def stamp(ns: int) -> dict[str, int]:
+    """A {sec, nsec} time from nanoseconds."""
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _clean(obj: Any) -> Any:
+    """JSON has no NaN/inf: they are logged as null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+class RunLog:
+    """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
+
+    def __init__(self, path: str | Path, producer: str, chunk_size: int = 256 * 1024) -> None:
+        self.path = Path(path)
+        self.producer = producer
+        self._file = _RawFile(self.path)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library=f"wmr-hil {producer}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+        self.closed = False
+        self._log_channel: int | None = None
+
+    def channel(self, topic: str, schema: dict) -> int:
+        """Channel id of ``topic`` (registered on first use) with the JSON Schema ``schema``."""
+        cid = self._channels.get(topic)
+        if cid is not None:
+            return cid
+        name = schema["title"]
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self._writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            self._schemas[name] = sid
+        cid = self._writer.register_channel(topic, "json", sid, {"producer": self.producer})
+        self._channels[topic] = cid
+        self._seq[cid] = 0
+        return cid
+
+    def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
+        """Add one JSON message; NaN and inf are logged as null, never lost."""
+        try:
+            data = self._dumps(message)
+        except ValueError:
+            data = self._dumps(_clean(message))
+        seq = self._seq[channel_id] = self._seq[channel_id] + 1
+        self._writer.add_message(channel_id, log_ns, data.encode(), publish_ns, seq)
+
+    def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
+        """A ``foxglove.Log`` event."""
+        from runlog.schemas import FOXGLOVE_LOG
+
+        cid = self.channel(topic, FOXGLOVE_LOG)
+        self.write(cid, t_ns, t_ns, {"timestamp": stamp(t_ns), "level": LEVELS.get(level, 0),
+                                     "message": message, "name": self.producer, "file": "", "line": 0})
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+
+    def close(self) -> None:
+        """Finish the file (summary and index). Safe to call twice."""
+        if self.closed:
+            return
+        self.closed = True
+        self._writer.finish()
+        self._file.close()
+
+
+class NullLog:
+    """Logging switched off: the same interface, nothing written (for on/off measurements)."""
+
+    path = None
+    closed = False
+
+    def channel(self, topic: str, schema: dict) -> int:
+        return 0
+
+    def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
+        pass
+
+    def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
+        pass
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
