@@ -98,6 +98,9 @@ class PlantProcess:
         if parts.injection.babble_id:
             self._own_ids.add(parts.injection.babble_id)
         self.running = True
+        # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
+        # them); everything here runs on the monotonic clock
+        self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
@@ -142,7 +145,8 @@ class PlantProcess:
         kind = type(frame).__name__
         self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, DecodeError) else frame.reason)
         if isinstance(frame, Sync):
-            self.on_sync(frame.counter, now_ns)
+            arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
+            self.on_sync(frame.counter, now_ns, arrival)
         elif isinstance(frame, RxPdo1):
             drive = self.drives[frame.node]
             if drive.nmt_state == 0x05 and frame.node in self._latch_ns:
@@ -173,7 +177,7 @@ class PlantProcess:
                                      f"({self.counters[key]} {key.replace('_', ' ')} so far)")
 
     # ----------------------------------------------------------------- SYNC: the world moves
-    def on_sync(self, counter: int | None, now_ns: int) -> None:
+    def on_sync(self, counter: int | None, now_ns: int, arrival_ns: int | None = None) -> None:
         operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
         if not operational:
             return
@@ -204,7 +208,8 @@ class PlantProcess:
                 self.link.send(self.codec.tpdo_ids[n], data, self.clock())
         self.syncs += 1
         if self.syncs % self.cfg.truth_every == 0:
-            self._log_truth(counter, counts, sample_ns, max(latency) if latency else None)
+            self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
+                            arrival_ns if arrival_ns is not None else now_ns)
         self.last_counts = counts
         if self.lockstep:
             self.world.advance(right.cycle_period_us * 1e-6)
@@ -226,7 +231,7 @@ class PlantProcess:
             else:
                 self.link.stop_babble()
 
-    def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None) -> None:
+    def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
         p = self.world.plant
         dt = self.world.drivetrain
         phi = p.wheel_angles()
@@ -235,7 +240,8 @@ class PlantProcess:
             "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
             "omega": p.omega, "delta": list(self.parts.disturbance.value(p.t)),
             "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),
-            "wheel_angle": list(phi), "sample_time_ns": sample_ns, "actuation_latency_us": latency_us,
+            "wheel_angle": list(phi), "sample_time_ns": sample_ns, "sync_arrival_ns": arrival_ns,
+            "actuation_latency_us": latency_us,
             "drive_states": [d.state.value for d in self.drives.values()]})
 
     # ----------------------------------------------------------------- the loop
@@ -252,7 +258,9 @@ class PlantProcess:
             self.handle(msg, self.clock())
 
     def step(self, timeout_s: float) -> None:
-        """Wait at most ``timeout_s`` for a frame, handle what arrived, run the timers."""
+        """Log in idle time, wait at most ``timeout_s`` for a frame, handle it, run the timers."""
+        if self.runlog.drain(4):
+            timeout_s = 0.0  # more to log: only look at the bus, do not block
         due = self.link.next_due_ns()
         if due is not None:
             timeout_s = max(0.0, min(timeout_s, (due - self.clock()) * 1e-9))

@@ -48,6 +48,8 @@ PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "counts": _arr("latched encoder counts (R, L)", 2),
     "wheel_angle": _arr("true wheel angles (R, L) [rad]", 2),
     "sample_time_ns": _int("monotonic time of the encoder latch [ns]"),
+    "sync_arrival_ns": _int("monotonic time the SYNC arrived (kernel receive time stamp where the "
+                            "transport has one) [ns]"),
     "actuation_latency_us": {"type": ["number", "null"],
                              "description": "from the sample the applied torque was computed from to its "
                                             "application [µs]"},

@@ -4,6 +4,11 @@ Chunked and zstd-compressed; every finished chunk goes straight to the OS (no us
 buffer), so a process killed mid-run leaves a file readable up to its last complete chunk.
 Messages are JSON; ``log_time`` is when the record was observed, ``publish_time`` when it was
 produced, both ``time.monotonic_ns()``.
+
+Hot path: ``write`` only queues the message (a tuple append). The owner calls ``drain`` in its
+idle time — after the cycle's frames are out — which encodes a bounded number of queued
+messages; encoding and chunk compression therefore never sit between a SYNC and its answer.
+The queue is drained completely when it grows past ``max_pending`` and at ``close``.
 """
 
 from __future__ import annotations
@@ -65,7 +70,8 @@ def _clean(obj: Any) -> Any:
 class RunLog:
     """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
 
-    def __init__(self, path: str | Path, producer: str, chunk_size: int = 256 * 1024) -> None:
+    def __init__(self, path: str | Path, producer: str, chunk_size: int = 64 * 1024,
+                 max_pending: int = 20000) -> None:
         self.path = Path(path)
         self.producer = producer
         self._file = _RawFile(self.path)
@@ -76,7 +82,8 @@ class RunLog:
         self._seq: dict[int, int] = {}
         self._dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
         self.closed = False
-        self._log_channel: int | None = None
+        self._pending: list[tuple[int, int, int, dict]] = []
+        self._max_pending = max_pending
 
     def channel(self, topic: str, schema: dict) -> int:
         """Channel id of ``topic`` (registered on first use) with the JSON Schema ``schema``."""
@@ -94,7 +101,28 @@ class RunLog:
         return cid
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
-        """Add one JSON message; NaN and inf are logged as null, never lost."""
+        """Queue one message (encoded later by ``drain``); ``message`` must not be mutated after."""
+        self._pending.append((channel_id, log_ns, publish_ns, message))
+        if len(self._pending) > self._max_pending:
+            self.drain(len(self._pending))
+
+    def drain(self, max_messages: int = 8) -> int:
+        """Encode and add up to ``max_messages`` queued messages; returns how many are left."""
+        pending = self._pending
+        if not pending:
+            return 0
+        batch = pending[:max_messages]
+        del pending[:max_messages]
+        for channel_id, log_ns, publish_ns, message in batch:
+            self._add(channel_id, log_ns, publish_ns, message)
+        return len(pending)
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def _add(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
+        """Encode one JSON message; NaN and inf are logged as null, never lost."""
         try:
             data = self._dumps(message)
         except ValueError:
@@ -118,6 +146,7 @@ class RunLog:
         if self.closed:
             return
         self.closed = True
+        self.drain(len(self._pending))
         self._writer.finish()
         self._file.close()
 
@@ -133,6 +162,11 @@ class NullLog:
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
         pass
+
+    def drain(self, max_messages: int = 8) -> int:
+        return 0
+
+    pending = 0
 
     def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
         pass
