@@ -10,7 +10,7 @@ that blocks on SDO transfers at bring-up starts a Notifier just for that phase (
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
@@ -43,11 +43,30 @@ def remote_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_P
     return node
 
 
+class _Tap(can.Listener):
+    """Sees every frame of the SDO phase; keeps the Notifier alive on unreadable ones (a
+    datagram on the group that is not a python-can frame raises in ``recv``)."""
+
+    def __init__(self, on_frame: Callable[[can.Message], None] | None) -> None:
+        self.on_frame = on_frame
+        self.errors = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.on_frame is not None:
+            self.on_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.errors += 1
+
+
 @contextlib.contextmanager
-def sdo_phase(network: canopen.Network, bus: can.BusABC) -> Iterator[canopen.Network]:
-    """Run a Notifier that feeds ``network`` while blocking SDO transfers are made."""
-    notifier = can.Notifier(bus, network.listeners, 0.05)
+def sdo_phase(network: canopen.Network, bus: can.BusABC,
+              on_frame: Callable[[can.Message], None] | None = None) -> Iterator[_Tap]:
+    """Run a Notifier that feeds ``network`` (and ``on_frame``) while blocking SDO transfers are
+    made; yields the tap, whose ``errors`` counts the frames that could not be read."""
+    tap = _Tap(on_frame)
+    notifier = can.Notifier(bus, [*network.listeners, tap], 0.05)
     try:
-        yield network
+        yield tap
     finally:
         notifier.stop(1.0)

@@ -5,10 +5,16 @@ One control step is two calls, so that the observer is fed the torque that was r
 
     out = ctrl.compute(ref, x, y, theta, v, omega)    # τ from the current state
     ctrl.advance(out, tau_r_applied, tau_l_applied, T)  # observer and gains to the next sample
+
+``actuation_delay_samples`` says how many sample periods pass between a command and its
+application: 0 for a drive that applies at once, 1 for CiA 402 synchronous RPDOs (a torque sent
+after SYNC k takes effect at SYNC k+1). The observer's momentum balance and the estimator's
+feed-forward use the torque actually held over each interval, not the one just computed.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from typing import NamedTuple
 
@@ -47,8 +53,12 @@ class ControlOutput(NamedTuple):
 class TrackingController:
     """Kanayama law with online gains, disturbance observer and backstepping torque law."""
 
-    def __init__(self, config: ControllerConfig, model: RobotModel) -> None:
+    def __init__(self, config: ControllerConfig, model: RobotModel, actuation_delay_samples: int = 0) -> None:
         config.check()
+        if actuation_delay_samples < 0:
+            raise ValueError("actuation_delay_samples must be >= 0")
+        # commands in flight to the actuators, oldest first: (force, moment) [N, N·m]
+        self._in_flight = collections.deque([(0.0, 0.0)] * actuation_delay_samples)
         self.config, self.model = config, model
         self.gains = GainTuner(config.k_initial, config.learning_rates, config.activation_a,
                                tuple(zip(config.k_min, config.k_max)), config.gain_sign,
@@ -88,8 +98,11 @@ class TrackingController:
 
     def advance(self, out: ControlOutput, tau_r: float, tau_l: float, dt: float) -> None:
         """Propagate observer (11) and the gain tuner over ``dt`` [s] with the applied torques."""
-        force, moment = self.model.generalised_force(tau_r, tau_l)
-        self._applied = (force, moment)
+        command = self.model.generalised_force(tau_r, tau_l)
+        if self._in_flight:
+            self._in_flight.append(command)
+            command = self._in_flight.popleft()
+        force, moment = self._applied = command
         if self.observer.use_eta:
             self.observer.advance(out.eta1, out.eta2, force, moment, dt)
             self._track_vc_rate(out.v_c, out.omega_c, dt)

@@ -24,8 +24,9 @@ class PlantConfig:
                                           0.0, 1e4)
     seed: int = setting(1, "seed of encoder noise and of every random injection", 0, 2**32 - 1)
     truth_every: int = setting(1, "log ground truth every n-th SYNC", 1, 10**6)
-    hold_until_sync: bool = setting(True, "brake the robot until the first SYNC in NMT operational "
-                                    "(physics time 0 = that SYNC)")
+    hold_until_enabled: bool = setting(True, "holding brake engaged until both drives are in OPERATION "
+                                       "ENABLED (physics time 0 = that SYNC); false: from the first "
+                                       "SYNC in NMT operational")
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,13 @@ class InjectionConfig:
     corrupt_tx: float = setting(0.0, "probability that a sent frame has one payload byte flipped", 0.0, 1.0)
     corrupt_rx: float = setting(0.0, "probability that a received frame has one payload byte flipped",
                                 0.0, 1.0)
+    stop_heartbeat_node: int = setting(0, "node id whose heartbeat stops (0: none), from stop_heartbeat_time_s",
+                                       0, 127)
+    stop_heartbeat_time_s: float = setting(0.0, "plant time the heartbeat of stop_heartbeat_node stops [s]",
+                                           0.0, 1e6)
+    repeat_tpdo_node: int = setting(0, "node id that keeps repeating its last TPDO (stale latch) (0: none)",
+                                    0, 127)
+    repeat_tpdo_time_s: float = setting(0.0, "plant time from which repeat_tpdo_node repeats [s]", 0.0, 1e6)
     babble_id: int = setting(0, "CAN id a babbling node floods (0: none)", 0, 0x7FF)
     babble_rate_hz: float = setting(0.0, "frames per second of the babbling node", 0.0, 1e5)
     babble_start_s: float = setting(0.0, "plant time the babbling starts [s]", 0.0, 1e6)

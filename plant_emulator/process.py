@@ -90,6 +90,9 @@ class PlantProcess:
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
         self._fault_injected = False
         self._tpdo_stopped = False
+        self._tpdo_repeating = False
+        self._heartbeat_stopped = False
+        self._last_tpdo: dict[int, bytes] = {}
         self._ch_frames = self.runlog.channel("/can/frames", CAN_FRAME)
         self._ch_truth = self.runlog.channel("/plant/truth", PLANT_TRUTH)
         self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
@@ -160,7 +163,8 @@ class PlantProcess:
             for drive in self.drives.values():
                 drive.on_master_heartbeat(frame.node, now_ns)
         elif isinstance(frame, SdoFrame) and frame.to_server:
-            deliver(self.network, msg)
+            if self.drives[frame.node].nmt_state != 0x04:  # no SDO in NMT STOPPED (CiA 301)
+                deliver(self.network, msg)
         elif isinstance(frame, (TxPdo1, Emergency, SdoFrame)):
             self.counters["echo"] += 1  # frames of other nodes' roles: nothing to do for a drive
         else:
@@ -181,11 +185,10 @@ class PlantProcess:
         operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
         if not operational:
             return
-        if self.t0_ns is None:
-            self.t0_ns = now_ns
+        if not self.link.active:
             self.link.active = True
-            self._event("plant", "first SYNC in operational: physics time 0, brake released")
-        elif not self.lockstep:
+            self._event("plant", "first SYNC in operational: injections active")
+        if self.t0_ns is not None and not self.lockstep:
             self.world.advance_to((now_ns - self.t0_ns) * 1e-9)
         self._inject_at(self.world.t, now_ns)
         latency = []
@@ -194,24 +197,33 @@ class PlantProcess:
             drive.on_sync(now_ns)
             if applied_from is not None:
                 latency.append((now_ns - applied_from) / 1000.0)
+        if self.t0_ns is None and (not self.cfg.hold_until_enabled or all(
+                d.state == State.OPERATION_ENABLED for d in self.drives.values())):
+            self.t0_ns = now_ns
+            self._event("plant", "physics time 0: brake released")
         counts = self.world.counts()
         sample_ns = self.clock() if not self.lockstep else now_ns
         stamp_us = (round(self.world.t * 1e6) if self.lockstep else sample_ns // 1000) & 0xFFFF
         right, left = (self.drives[n] for n in self.cfg.nodes)
         self.world.command(right.torque_nm() * self.gear, left.torque_nm() * self.gear)
+        inj = self.parts.injection
         for n, count in zip(self.cfg.nodes, counts):
-            if self._tpdo_stopped and n == self.parts.injection.stop_tpdo_node:
+            if self._tpdo_stopped and n == inj.stop_tpdo_node:
+                continue
+            if self._tpdo_repeating and n == inj.repeat_tpdo_node and n in self._last_tpdo:
+                self.link.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
                 continue
             data = self.drives[n].tpdo(count, stamp_us)
             if data is not None:
                 self._latch_ns[n] = sample_ns
+                self._last_tpdo[n] = data
                 self.link.send(self.codec.tpdo_ids[n], data, self.clock())
         self.syncs += 1
         if self.syncs % self.cfg.truth_every == 0:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
                             arrival_ns if arrival_ns is not None else now_ns)
         self.last_counts = counts
-        if self.lockstep:
+        if self.lockstep and self.t0_ns is not None:
             self.world.advance(right.cycle_period_us * 1e-6)
 
     def _inject_at(self, t: float, now_ns: int) -> None:
@@ -225,6 +237,13 @@ class PlantProcess:
         if inj.stop_tpdo_node and not self._tpdo_stopped and t >= inj.stop_tpdo_time_s:
             self._tpdo_stopped = True
             self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")
+        if inj.repeat_tpdo_node and not self._tpdo_repeating and t >= inj.repeat_tpdo_time_s:
+            self._tpdo_repeating = True
+            self._on_injection("repeat_tpdo", None, f"drive {inj.repeat_tpdo_node} repeats its last TPDO")
+        if inj.stop_heartbeat_node in self.drives and not self._heartbeat_stopped and t >= inj.stop_heartbeat_time_s:
+            self._heartbeat_stopped = True
+            self.drives[inj.stop_heartbeat_node].heartbeat_ms = 0
+            self._on_injection("stop_heartbeat", None, f"drive {inj.stop_heartbeat_node} stops its heartbeat")
         if inj.babble_id:
             if inj.babble_start_s <= t < inj.babble_start_s + inj.babble_duration_s:
                 self.link.start_babble(now_ns)

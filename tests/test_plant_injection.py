@@ -5,7 +5,6 @@ import itertools
 import json
 import signal
 import socket
-import statistics
 import subprocess
 import sys
 import time
@@ -152,7 +151,7 @@ def test_wire_time_emulation_and_arbitration(tmp_path):
     by_sync = {}
     for dt, i, can_id, _ in tpdos(frames):
         by_sync.setdefault(i, []).append((dt, can_id))
-    firsts, seconds, gaps = [], [], []
+    firsts, seconds = [], []
     for i, got in by_sync.items():
         if i == 0:
             continue  # the first SYNC is handled before the wire is active
@@ -160,12 +159,33 @@ def test_wire_time_emulation_and_arbitration(tmp_path):
         assert (id1, id2) == (0x181, 0x182)           # arbitration: lower id first
         firsts.append(t1)
         seconds.append(t2)
-        gaps.append(t2 - t1)
-    # SYNC (55 bits) then two 8-byte TPDOs (111 bits each) at 125 kbit/s; every frame is late by
-    # its wire time, each by the loop's wake-up on top (so medians, and a floor that must hold)
+    # SYNC (55 bits) then two 8-byte TPDOs (111 bits each) at 125 kbit/s: floors that must hold
+    # whatever the wake-up jitter of either process (the exact schedule: test_wire_schedule_*)
     assert min(firsts) >= (55 + 111) / 125000
     assert min(seconds) >= (55 + 2 * 111) / 125000
-    assert statistics.median(gaps) >= 0.8 * 111 / 125000
+
+
+def test_wire_schedule_is_exact():
+    import can
+
+    from plant_emulator.config import InjectionConfig
+    from plant_emulator.link import PlantLink
+
+    bus = can.Bus(interface="virtual", channel=f"wire-{time.monotonic_ns()}")
+    sent, handled = [], []
+    link = PlantLink(bus, InjectionConfig(wire_bitrate=125000), 1, lambda *a: None,
+                     lambda can_id, data, now: sent.append((can_id, now)))
+    link.active = True
+    sync = can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False)
+    assert link.admit(sync, 0) is None                 # on the wire now, not yet received
+    link.send(0x182, bytes(8), 0)                      # queued at the same instant …
+    link.send(0x181, bytes(8), 0)
+    while (due := link.next_due_ns()) is not None:
+        handled += [(m.arbitration_id, due) for m in link.pump(due)]
+    bus.shutdown()
+    # … arbitration: 0x080, then 0x181 before 0x182; each holds the wire for its bits at 125 kbit/s
+    assert handled == [(0x80, 440_000)]
+    assert sent == [(0x181, 440_000 + 888_000), (0x182, 440_000 + 2 * 888_000)]
 
 
 def test_lockstep_is_deterministic(tmp_path):

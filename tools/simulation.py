@@ -57,12 +57,12 @@ def run_simulation(scenario: Scenario) -> SimulationResult:
     return SimulationResult(scenario, data, time.perf_counter() - start)
 
 
-def _parts(scenario: Scenario):
+def _parts(scenario: Scenario, delay_samples: int = 0):
     sim = scenario.simulation
     ref = build_reference(scenario.reference)
     dist = build_disturbance(scenario.disturbance, sim.duration + 1.0)
     plant = RobotPlant(scenario.robot, scenario.initial, dist, sim.integrator_step)
-    ctrl = TrackingController(scenario.controller, scenario.model)
+    ctrl = TrackingController(scenario.controller, scenario.model, delay_samples)
     return sim, ref, dist, plant, ctrl
 
 
@@ -95,9 +95,11 @@ def _run_continuous(scenario: Scenario) -> list[tuple]:
 
 
 def _run_digital(scenario: Scenario) -> list[tuple]:
-    sim, ref, dist, plant, ctrl = _parts(scenario)
+    period = 1.0 / scenario.simulation.sample_rate
+    # the controller knows the actuation pipeline in whole samples (as the firmware knows that
+    # its RPDOs are synchronous); a fractional remainder stays unmodelled
+    sim, ref, dist, plant, ctrl = _parts(scenario, int(scenario.simulation.actuation_delay / period + 1e-9))
     cfg = scenario.controller
-    period = 1.0 / sim.sample_rate
     n = round(sim.duration * sim.sample_rate)
     enc = IncrementalEncoder(sim.counts_per_rev)
     phi_r, phi_l = plant.wheel_angles()
