@@ -55,6 +55,13 @@ class DisturbanceObserver:
         meas2 = self.u2 - self.m2 * (x2 - self.x2) / dt
         return d1 * self.f1 + (1.0 - d1) * meas1, d2 * self.f2 + (1.0 - d2) * meas2
 
+    def set_interval(self, dt: float) -> None:
+        """The last held torque was applied for ``dt`` [s] (measured), not the interval announced
+        at ``advance``: a real-time loop's sample instants jitter."""
+        if dt > 0.0 and dt != self.dt and self.dt > 0.0:
+            self.dt = dt
+            self.d1, self.d2 = math.exp(-self.p1 * dt), math.exp(-self.p2 * dt)
+
     def advance(self, x1: float, x2: float, force: float, moment: float, dt: float) -> None:
         """Commit the current sample (drive signal x) and hold B̄τ = (force, moment) for ``dt`` [s]."""
         self.f1, self.f2 = self.estimate(x1, x2)

@@ -81,8 +81,14 @@ class TrackingController:
             self.observer.reset(v, omega)
 
     def compute(self, ref: ReferenceSample, x: float, y: float, theta: float, v: float,
-                omega: float) -> ControlOutput:
-        """Torques for the pose (x, y, θ) [m, m, rad] and velocity (v, ω) [m/s, rad/s]."""
+                omega: float, dt: float | None = None) -> ControlOutput:
+        """Torques for the pose (x, y, θ) [m, m, rad] and velocity (v, ω) [m/s, rad/s].
+
+        ``dt`` [s]: the measured time since the previous sample, where it differs from the period
+        announced to ``advance`` (real-time jitter); the observer then uses it.
+        """
+        if dt is not None:
+            self.observer.set_interval(dt)
         e1, e2, e3 = posture_error(ref.x, ref.y, ref.theta, x, y, theta)
         g = self.gains
         k1, k2, k3 = g.k1, g.k2, g.k3

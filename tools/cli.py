@@ -91,6 +91,12 @@ def cmd_plant(args: argparse.Namespace) -> int:
     return run_plant(_scenario(args.scenario, args.set or []), args)
 
 
+def cmd_firmware(args: argparse.Namespace) -> int:
+    from tools.firmware_cli import run_firmware
+
+    return run_firmware(_scenario(args.scenario, args.set or []), args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -126,6 +132,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
     add_transport_args(pl)
     pl.set_defaults(func=cmd_plant)
+
+    fw = sub.add_parser("firmware", help="run the controller firmware process (CANopen master)")
+    fw.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    fw.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    fw.add_argument("--mode", choices=("realtime", "lockstep"))
+    fw.add_argument("--rate", type=float, help="control rate [Hz]")
+    fw.add_argument("--duration", type=float, help="trajectory time [s]")
+    fw.add_argument("--out", help="MCAP part to write")
+    add_transport_args(fw)
+    fw.set_defaults(func=cmd_firmware)
     return p
 
 

@@ -17,6 +17,7 @@ from controller.config import ControllerConfig
 from controller.model import RobotModel
 from controller.reference_config import ReferenceConfig
 from controller.settings import setting
+from firmware_sim.config import FirmwareConfig
 from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import DisturbanceConfig
 from plant_emulator.drivetrain import MotorParameters
@@ -63,12 +64,13 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     motor: MotorParameters = field(default_factory=MotorParameters)
     injection: InjectionConfig = field(default_factory=InjectionConfig)
+    firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
 
 
 SECTIONS: dict[str, type] = {
     "reference": ReferenceConfig, "robot": RobotParameters, "initial": InitialState,
     "model": RobotModel, "controller": ControllerConfig, "simulation": SimulationConfig,
-    "plant": PlantConfig, "motor": MotorParameters, "injection": InjectionConfig,
+    "plant": PlantConfig, "motor": MotorParameters, "injection": InjectionConfig, "firmware": FirmwareConfig,
 }
 
 

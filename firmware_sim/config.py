@@ -1,0 +1,61 @@
+"""Firmware configuration (scenario section ``[firmware]``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.settings import setting
+
+MODES = ("realtime", "lockstep")
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """The cyclic executive, the drives it brings up, its safety limits."""
+
+    mode: str = setting("lockstep", "realtime: absolute deadlines on the monotonic clock; lockstep: the "
+                        "next SYNC as soon as a cycle is done", choices=MODES)
+    rate_hz: float = setting(1000.0, "control rate = SYNC rate [Hz] (500 and 1000 are the tested ones)",
+                             1.0, 5000.0)
+    duration_s: float = setting(20.0, "trajectory time to run [s]", 0.0, 1e6)
+    nodes: tuple[int, int] = setting((1, 2), "node ids of the (right, left) wheel drives", 1, 127, length=2)
+    polarity: tuple[int, int] = setting((1, 1), "+1 or −1 per drive: sign from wheel (forward) to motor",
+                                        -1, 1, length=2)
+    rated_torque_mnm: int = setting(1000, "motor rated torque 0x6076 to write [mN·m] (0: use the drive's)",
+                                    0, 2**31 - 1)
+    max_torque_nm: float = setting(10.0, "wheel torque limit [N·m], written as 0x6072 (‰ of rated)",
+                                   1e-6, 1e4)
+    tpdo_budget: float = setting(0.6, "realtime: part of the period to wait for both TPDOs", 0.05, 0.95)
+    lockstep_tpdo_timeout_s: float = setting(0.5, "lockstep: how long to wait for both TPDOs", 0.001, 60.0)
+    missing_tpdo_limit: int = setting(3, "consecutive cycles without a fresh TPDO of a drive → FAULT", 1, 1000)
+    heartbeat_ms: int = setting(100, "master heartbeat period (0x77F) [ms]", 1, 65535)
+    drive_heartbeat_ms: int = setting(100, "heartbeat period written to the drives (0x1017) [ms]", 1, 65535)
+    drive_heartbeat_timeout_ms: int = setting(400, "a drive's heartbeat older than this → FAULT [ms]", 1, 65535)
+    master_heartbeat_timeout_ms: int = setting(500, "drives fault when the master's heartbeat is older "
+                                               "(0x1016) [ms]; 0 disables", 0, 65535)
+    sync_watchdog_periods: float = setting(20.0, "realtime: drive SYNC watchdog window (0x2003, if the drive "
+                                           "has it) in periods", 1.0, 1e6)
+    lockstep_sync_watchdog_ms: float = setting(1000.0, "lockstep: drive SYNC watchdog window [ms]", 1.0, 6e4)
+    rpdo_watchdog_cycles: int = setting(3, "drive RPDO watchdog (0x2002, if the drive has it) [SYNC periods]",
+                                        0, 255)
+    bringup_timeout_s: float = setting(5.0, "boot-up, SDO and enable must finish within this [s]", 0.1, 600.0)
+    enable_cycles: int = setting(100, "cycles allowed to walk the CiA 402 state machine to OPERATION ENABLED",
+                                 3, 100000)
+    fault_hold_cycles: int = setting(20, "cycles of zero torque + quick stop sent after a FAULT before "
+                                     "shutting down", 1, 100000)
+    rt_priority: int = setting(80, "SCHED_FIFO priority asked for in realtime mode (0: do not ask)", 0, 99)
+    cpu: int = setting(-1, "CPU to pin the firmware to in realtime mode (-1: do not pin)", -1, 1023)
+    lock_memory: bool = setting(True, "mlockall(MCL_CURRENT | MCL_FUTURE) in realtime mode")
+    eds: str = setting("", "EDS of the drives ('': the emulated drive's bus/wmr_drive.eds)")
+    nan_test_time_s: float = setting(-1.0, "test hook: make the measured velocity NaN from this trajectory "
+                                     "time on (-1: never)", -1.0, 1e6)
+
+    def check(self) -> None:
+        if 0 in self.polarity:
+            raise ValueError("firmware.polarity entries must be +1 or -1")
+        if self.nodes[0] == self.nodes[1]:
+            raise ValueError("firmware.nodes must be two different node ids")
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.rate_hz)

@@ -1,0 +1,471 @@
+"""The firmware: bring-up, then the fixed-rate cycle  SYNC → TPDOs → estimate → control → RPDOs.
+
+Each cycle k (realtime: woken at the absolute deadline k·T on the monotonic clock; lockstep: as
+soon as cycle k−1 is done):
+
+1. send SYNC (counter 1…240); the drives latch their encoders;
+2. wait a bounded budget for a *fresh* TPDO1 of each drive (a TPDO whose sample time stamp
+   0x2001 repeats the last one is stale and not used); the time spent waiting is used to encode
+   the MCAP queue;
+3. RUNNING: odometry and wheel-rate estimation from the unwrapped counts with the sample interval
+   measured by the drives' stamps, the controller, quantisation to ‰ of rated torque; other modes:
+   the CiA 402 walk (READY), quick stop (FAULT), disable (STOPPING), all with zero torque;
+4. send RPDO1 to each drive (applied by the drives at SYNC k+1);
+5. account the cycle (wake latency, compute time, miss) and log it.
+
+Overrun policy (realtime): a cycle that finishes after the next deadline is a miss; the next
+cycle starts at the next deadline still in the future, the skipped ones are counted, and the
+executive never bursts to catch up.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import canopen
+
+from bus import cia402, cob_id
+from bus.canopen_link import network_on
+from bus.cia402 import State, decode_state
+from bus.codecs import (
+    NMT_STOP,
+    DecodeError,
+    Emergency,
+    Heartbeat,
+    SdoFrame,
+    TxPdo1,
+    codecs_from_od,
+    encode_heartbeat,
+    encode_sync,
+)
+from bus.object_dictionary import EDS_PATH, load_od
+from controller.config import ControllerConfig
+from controller.model import RobotModel
+from controller.reference_config import ReferenceConfig, build_reference
+from controller.state_estimation import EncoderStateEstimator
+from controller.tracking_controller import TrackingController
+from firmware_sim.config import FirmwareConfig
+from firmware_sim.drives import BringUpError, DriveScaling, bring_up
+from firmware_sim.realtime import gc_off_hot_path, gc_restore, request_realtime
+from firmware_sim.safety import Mode, SafetyMachine
+from runlog.schemas import (
+    CAN_FRAME,
+    CONTROLLER_STATE,
+    FIRMWARE_CYCLE,
+    FOXGLOVE_FRAME_TRANSFORM,
+    FOXGLOVE_POSE_IN_FRAME,
+    REFERENCE,
+)
+from runlog.writer import NullLog, RunLog, stamp
+
+POSE_EVERY = 10        # cycles between Foxglove pose messages
+HB_OPERATIONAL = 0x05
+HB_BOOTUP = 0x00
+
+
+@dataclass
+class FirmwareParts:
+    firmware: FirmwareConfig
+    controller: ControllerConfig
+    model: RobotModel
+    reference: ReferenceConfig
+    initial_pose: tuple[float, float, float]
+
+
+@dataclass
+class Sample:
+    """One drive's fresh TPDO of this cycle."""
+
+    statusword: int
+    position: int
+    stamp_us: int | None
+    arrival_ns: int
+
+
+class Firmware:
+    """The CANopen master and controller on ``bus``."""
+
+    def __init__(self, parts: FirmwareParts, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self.parts = parts
+        self.cfg = cfg = parts.firmware
+        self.bus = bus
+        self.clock = clock
+        self.runlog = runlog or NullLog()
+        self.realtime = cfg.mode == "realtime"
+        self.nodes = cfg.nodes
+        eds = Path(cfg.eds) if cfg.eds else EDS_PATH
+        self.codec = codecs_from_od(load_od(self.nodes[0], eds), self.nodes)
+        self.network = network_on(bus)
+        self.remotes: dict[int, canopen.RemoteNode] = {}
+        for n in self.nodes:
+            node = canopen.RemoteNode(n, load_od(n, eds))
+            self.network.add_node(node)
+            self.remotes[n] = node
+        self.safety = SafetyMachine(self._on_mode)
+        self.scaling: dict[int, DriveScaling] = {}
+        self.exit_reason = ""
+        self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "missing_tpdo": 0, "stale_tpdo": 0,
+                         "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0}
+        self.granted: dict[str, str] = {}
+        self._sync_counter = 0
+        self._missing_run = {n: 0 for n in self.nodes}
+        self._stale_seen = {n: False for n in self.nodes}
+        self._last_stamp: dict[int, int | None] = {n: None for n in self.nodes}
+        self._last_pos: dict[int, int] = {}
+        self._unwrapped: dict[int, int] = {}
+        self._last_hb = {n: 0 for n in self.nodes}
+        self._statusword = {n: 0 for n in self.nodes}
+        self._cw = {n: 0 for n in self.nodes}
+        self._torque = {n: 0 for n in self.nodes}
+        self._pending_fault: str | None = None
+        self._next_hb_ns = 0
+        self._mode_cycles = 0
+        self.t_traj = 0.0
+        self._t_us = 0  # trajectory time in whole µs (the drives' stamps), exact
+        self.ctrl: TrackingController | None = None
+        self.est: EncoderStateEstimator | None = None
+        self.traj = build_reference(parts.reference)
+        self._ch = {name: self.runlog.channel(topic, schema) for name, topic, schema in (
+            ("cycle", "/firmware/cycle", FIRMWARE_CYCLE), ("state", "/controller/state", CONTROLLER_STATE),
+            ("ref", "/reference", REFERENCE), ("frames", "/can/frames", CAN_FRAME),
+            ("pose", "/robot/pose", FOXGLOVE_POSE_IN_FRAME), ("ref_pose", "/reference/pose", FOXGLOVE_POSE_IN_FRAME),
+            ("tf", "/tf", FOXGLOVE_FRAME_TRANSFORM))}
+
+    # ----------------------------------------------------------------- logging helpers
+    def _log(self, level: str, text: str) -> None:
+        self.runlog.log(self.clock(), level, text, "/firmware/log")
+
+    def _on_mode(self, old: Mode, new: Mode, why: str) -> None:
+        self._mode_cycles = 0
+        self._log("error" if new == Mode.FAULT else "info",
+                  f"{old.value} -> {new.value}" + (f": {why}" if why else ""))
+
+    def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
+        self.runlog.write(self._ch["frames"], t_ns, t_ns, {
+            "header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
+            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
+            "direction": direction, "source": "firmware", "kind": kind})
+
+    def _send(self, can_id: int, data: bytes, kind: str) -> int:
+        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        t = self.clock()
+        self._frame(can_id, data, "tx", t, kind)
+        return t
+
+    # ----------------------------------------------------------------- receiving
+    def _collect(self, deadline_ns: int, running: bool) -> dict[int, Sample]:
+        """Frames until a fresh TPDO of every drive arrived or ``deadline_ns`` passed."""
+        fresh: dict[int, Sample] = {}
+        runlog = self.runlog
+        while len(fresh) < len(self.nodes):
+            now = self.clock()
+            if now >= deadline_ns:
+                break
+            timeout = (deadline_ns - now) * 1e-9
+            if runlog.drain(2):
+                timeout = 0.0  # keep encoding while the bus is quiet, never block on the log
+            try:
+                msg = self.bus.recv(timeout)
+            except can.CanError:
+                self.counters["malformed"] += 1
+                continue
+            if msg is not None:
+                self._on_frame(msg, self.clock(), fresh, running)
+        return fresh
+
+    def _on_frame(self, msg: can.Message, now: int, fresh: dict[int, Sample], running: bool) -> None:
+        frame = self.codec.decode(msg.arbitration_id, msg.data)
+        if isinstance(frame, TxPdo1):
+            self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "TxPdo1")
+            node = frame.node
+            if node in fresh:
+                return  # a duplicate of the one already taken
+            if running and frame.sample_time_us is not None and frame.sample_time_us == self._last_stamp[node]:
+                self.counters["stale_tpdo"] += 1
+                self._stale_seen[node] = True
+                return
+            fresh[node] = Sample(frame.statusword, frame.position, frame.sample_time_us, now)
+        elif isinstance(frame, Emergency):
+            self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "Emergency")
+            if frame.error_code:
+                self.counters["emcy"] += 1
+                self._pending_fault = self._pending_fault or (
+                    f"EMCY 0x{frame.error_code:04X} from drive {frame.node} (error register "
+                    f"0x{frame.error_register:02X})")
+        elif isinstance(frame, Heartbeat):
+            if frame.node in self._last_hb:
+                self._last_hb[frame.node] = now
+                if frame.state == HB_BOOTUP and self.safety.mode == Mode.RUNNING:
+                    self._pending_fault = self._pending_fault or f"drive {frame.node} rebooted (boot-up message)"
+            else:
+                self.counters["echo"] += 1  # our own heartbeat back from udp_multicast
+        elif isinstance(frame, DecodeError):
+            self.counters["unknown_id" if frame.reason == "unknown id" else "malformed"] += 1
+        elif isinstance(frame, SdoFrame):
+            pass
+        else:
+            self.counters["echo"] += 1  # SYNC, RPDO, NMT: our own frames handed back (python-can #1349)
+
+    # ----------------------------------------------------------------- one cycle
+    def _unwrap(self, node: int, position: int) -> int:
+        last = self._last_pos.get(node)
+        if last is None:
+            self._unwrapped[node] = position
+        else:
+            self._unwrapped[node] += ((position - last + 2**31) % 2**32) - 2**31
+        self._last_pos[node] = position
+        return self._unwrapped[node] * self.scaling[node].polarity
+
+    def _start_running(self, samples: dict[int, Sample]) -> None:
+        """The first sample with both drives enabled is trajectory time 0."""
+        right, left = self.nodes
+        counts = (self._unwrap(right, samples[right].position), self._unwrap(left, samples[left].position))
+        cpr = self.scaling[right].counts_per_wheel_rev
+        c = self.parts.controller
+        self.est = EncoderStateEstimator(self.parts.model, cpr, c.velocity_estimator, c.estimator_bandwidth_hz,
+                                         self.parts.initial_pose, counts, (0.0, 0.0), c.estimator_feedforward)
+        # synchronous RPDOs: a torque sent in cycle k is applied at SYNC k+1
+        self.ctrl = TrackingController(c, self.parts.model, actuation_delay_samples=1)
+        self.ctrl.start(0.0, 0.0)
+        self.t_traj = 0.0
+        self._t_us = 0
+        self._pose = (*self.parts.initial_pose, 0.0, 0.0)
+        for n in self.nodes:
+            self._last_stamp[n] = samples[n].stamp_us
+
+    def _control(self, samples: dict[int, Sample], cycle: int) -> None:
+        right, left = self.nodes
+        first = self.est is None
+        if first:
+            self._start_running(samples)
+            dt = 1.0 / self.cfg.rate_hz
+            x, y, th, v, w = self._pose
+        else:
+            stamps = [samples[n].stamp_us for n in self.nodes]
+            last = self._last_stamp[right]
+            dt_us = ((stamps[0] - last) & 0xFFFF) if stamps[0] is not None and last is not None else 0
+            dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
+            for n in self.nodes:
+                self._last_stamp[n] = samples[n].stamp_us
+            counts_r = self._unwrap(right, samples[right].position)
+            counts_l = self._unwrap(left, samples[left].position)
+            self._t_us += dt_us or round(dt * 1e6)
+            self.t_traj = self._t_us * 1e-6
+            x, y, th, v, w = self.est.update(counts_r, counts_l, dt, self.ctrl.predicted_acceleration())
+        if 0.0 <= self.cfg.nan_test_time_s <= self.t_traj:
+            v = math.nan
+        ref = self.traj.sample(self.t_traj)
+        out = self.ctrl.compute(ref, x, y, th, v, w, None if first else dt)
+        if not all(math.isfinite(q) for q in (out.tau_r, out.tau_l, out.e1, out.e2, out.e3, v, w)):
+            self._zero_torque()
+            self.safety.fault(f"non-finite value in the control path at t = {self.t_traj:.4f} s "
+                              f"(τ = {out.tau_r}, {out.tau_l}; V = {v}, {w})", cycle)
+            return
+        sr, sl = self.scaling[right], self.scaling[left]
+        pr, pl = sr.permille(out.tau_r), sl.permille(out.tau_l)
+        tq = (sr.wheel_torque(pr), sl.wheel_torque(pl))
+        self.ctrl.advance(out, tq[0], tq[1], 1.0 / self.cfg.rate_hz)
+        self._cw[right] = self._cw[left] = cia402.CMD_ENABLE_OPERATION
+        self._torque[right], self._torque[left] = pr, pl
+        now = self.clock()
+        self.runlog.write(self._ch["state"], now, now, {
+            "t": self.t_traj, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3],
+            "v_c": [out.v_c, out.omega_c], "eta": [out.eta1, out.eta2], "f_hat": [out.f1, out.f2],
+            "velocity": [v, w], "pose": [x, y, th], "tau": [out.tau_r, out.tau_l], "tau_q": list(tq),
+            "torque_permille": [pr, pl]})
+        self.runlog.write(self._ch["ref"], now, now, {"t": self.t_traj, "x": ref.x, "y": ref.y,
+                                                      "theta": ref.theta, "v": ref.v, "omega": ref.omega})
+        if cycle % POSE_EVERY == 0:
+            self._log_poses(now, (x, y, th), ref)
+
+    def _log_poses(self, now: int, pose: tuple[float, float, float], ref) -> None:
+        def pose_msg(px, py, yaw, frame="world"):
+            return {"timestamp": stamp(now), "frame_id": frame, "pose": {
+                "position": {"x": px, "y": py, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}}}
+
+        self.runlog.write(self._ch["pose"], now, now, pose_msg(*pose))
+        self.runlog.write(self._ch["ref_pose"], now, now, pose_msg(ref.x, ref.y, ref.theta))
+        self.runlog.write(self._ch["tf"], now, now, {
+            "timestamp": stamp(now), "parent_frame_id": "world", "child_frame_id": "robot_estimate",
+            "translation": {"x": pose[0], "y": pose[1], "z": 0.0},
+            "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(pose[2] / 2), "w": math.cos(pose[2] / 2)}})
+
+    def _zero_torque(self, cw: int | None = None) -> None:
+        for n in self.nodes:
+            self._torque[n] = 0
+            if cw is not None:
+                self._cw[n] = cw
+
+    def _walk_to_enabled(self, samples: dict[int, Sample]) -> bool:
+        """READY: the controlword that moves each drive on towards OPERATION ENABLED."""
+        enabled = True
+        for n in self.nodes:
+            sample = samples.get(n)
+            state = decode_state(sample.statusword) if sample else None
+            if state != State.OPERATION_ENABLED:
+                enabled = False
+            if state == State.FAULT and self._cw[n] & cia402.CW_FAULT_RESET:
+                self._cw[n] = 0x0000  # fault reset acts on a rising edge: drop the bit first
+            elif state is not None:
+                self._cw[n] = cia402.NEXT_COMMAND_TO_ENABLE.get(state, cia402.CMD_SHUTDOWN)
+            self._torque[n] = 0
+        return enabled
+
+    def _check_samples(self, samples: dict[int, Sample], cycle: int) -> None:
+        for n in self.nodes:
+            if n in samples:
+                self._missing_run[n] = 0
+                self._stale_seen[n] = False
+                self._statusword[n] = samples[n].statusword
+                if self.safety.mode == Mode.RUNNING and samples[n].statusword & cia402.SW_FAULT:
+                    self.safety.fault(f"drive {n} statusword 0x{samples[n].statusword:04X}: fault bit set", cycle)
+            else:
+                self.counters["missing_tpdo"] += 1
+                self._missing_run[n] += 1
+                if self._missing_run[n] >= self.cfg.missing_tpdo_limit and self.safety.mode == Mode.RUNNING:
+                    what = "stale TPDO (sample time stamp repeated)" if self._stale_seen[n] else "no TPDO"
+                    self.safety.fault(f"drive {n}: {what} for {self._missing_run[n]} consecutive cycles", cycle)
+        if self._pending_fault:
+            self.safety.fault(self._pending_fault, cycle)
+            self._pending_fault = None
+        now = self.clock()
+        for n, last in self._last_hb.items():
+            if last and now - last > self.cfg.drive_heartbeat_timeout_ms * 1_000_000:
+                if self.safety.mode in (Mode.READY, Mode.RUNNING):
+                    self.safety.fault(f"drive {n} heartbeat lost ({(now - last) / 1e6:.0f} ms)", cycle)
+
+    def _heartbeat(self, now: int) -> None:
+        if now >= self._next_hb_ns:
+            self._send(cob_id.heartbeat(cob_id.MASTER_NODE_ID), encode_heartbeat(HB_OPERATIONAL), "Heartbeat")
+            self._next_hb_ns = now + self.cfg.heartbeat_ms * 1_000_000
+
+    def cycle(self, k: int, deadline_ns: int, wake_ns: int) -> int:
+        """One control cycle; returns the time the RPDOs went out."""
+        period = self.cfg.period_ns
+        self._sync_counter = self._sync_counter % 240 + 1
+        sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
+        budget = int(period * self.cfg.tpdo_budget) if self.realtime else int(self.cfg.lockstep_tpdo_timeout_s * 1e9)
+        mode = self.safety.mode
+        samples = self._collect(sync_ns + budget, mode == Mode.RUNNING)
+        t_compute = self.clock()
+        self._check_samples(samples, k)
+        mode = self.safety.mode
+        self._mode_cycles += 1
+        if mode == Mode.READY:
+            if self._walk_to_enabled(samples) and len(samples) == len(self.nodes):
+                self.safety.go(Mode.RUNNING, "both drives in OPERATION ENABLED")
+                self._control(samples, k)
+            elif self._mode_cycles > self.cfg.enable_cycles:
+                states = {n: decode_state(s) for n, s in self._statusword.items()}
+                self.safety.fault(f"drives not enabled after {self.cfg.enable_cycles} cycles: {states}", k)
+        elif mode == Mode.RUNNING:
+            if len(samples) == len(self.nodes):
+                self._control(samples, k)
+            # else: hold the last command for this cycle (the next dt spans the gap)
+            if self.t_traj >= self.cfg.duration_s and self.safety.mode == Mode.RUNNING:
+                self.safety.go(Mode.STOPPING, f"trajectory done at t = {self.t_traj:.3f} s")
+                self.exit_reason = self.exit_reason or f"run complete ({self.t_traj:.3f} s)"
+        if self.safety.mode == Mode.FAULT:
+            self._zero_torque(cia402.CMD_QUICK_STOP)
+            if self._mode_cycles >= self.cfg.fault_hold_cycles:
+                self.safety.go(Mode.STOPPING, "fault hold time over")
+        elif self.safety.mode == Mode.STOPPING:
+            self._zero_torque(cia402.CMD_DISABLE_VOLTAGE)
+        compute_ns = self.clock() - t_compute
+        rpdo_ns = 0
+        for n in self.nodes:
+            rpdo_ns = self._send(self.codec.rpdo_ids[n], self.codec.encode_rpdo(self._cw[n], self._torque[n]),
+                                 "RxPdo1")
+        self._heartbeat(rpdo_ns)
+        miss = self.realtime and rpdo_ns > deadline_ns + period
+        missing = [n for n in self.nodes if n not in samples]
+        stamps = [samples[n].stamp_us for n in self.nodes if n in samples]
+        age = None
+        if stamps and self.realtime:
+            latch_us = max(stamps)
+            age = ((rpdo_ns // 1000) - latch_us) & 0xFFFF
+        self.counters["cycles"] += 1
+        self.counters["misses"] += miss
+        self.runlog.write(self._ch["cycle"], rpdo_ns, wake_ns, {
+            "cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
+            "tpdo_rx_ns": [samples[n].arrival_ns if n in samples else None for n in self.nodes],
+            "rpdo_sent_ns": rpdo_ns, "compute_ns": compute_ns, "wake_latency_ns": wake_ns - deadline_ns,
+            "miss": miss, "missing_tpdo": missing, "sample_age_us": age})
+        return rpdo_ns
+
+    # ----------------------------------------------------------------- the run
+    def _stopped(self) -> bool:
+        return all(decode_state(sw) in (State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON, State.FAULT, None)
+                   for sw in self._statusword.values())
+
+    def run(self, should_stop: Callable[[], bool]) -> int:
+        """Bring up, run the cycles, shut down; returns the exit status (0 ok, 1 fault)."""
+        cfg = self.cfg
+        if self.realtime:
+            self.granted = request_realtime(cfg.rt_priority, cfg.cpu, cfg.lock_memory)
+            self._log("info", f"real-time: {self.granted}")
+        try:
+            self.scaling = bring_up(self.network, self.bus, self.remotes, cfg, self._log)
+        except BringUpError as exc:
+            self.safety.fault(f"bring-up: {exc}")
+            self.exit_reason = f"FAULT: bring-up: {exc}"
+            return 1
+        now = self.clock()
+        self._last_hb = {n: now for n in self.nodes}
+        self.safety.go(Mode.READY, "drives configured, NMT operational")
+        gc_off_hot_path()
+        try:
+            self._loop(should_stop)
+        finally:
+            gc_restore()
+            self.network.nmt.send_command(NMT_STOP)
+        if self.safety.cause:
+            self.exit_reason = f"FAULT: {self.safety.cause}"
+            return 1
+        return 0
+
+    def _loop(self, should_stop: Callable[[], bool]) -> None:
+        period = self.cfg.period_ns
+        k = 0
+        deadline = self.clock() + period
+        stop_cycles = 0
+        while True:
+            if self.realtime:
+                now = self.clock()
+                if deadline > now:
+                    time.sleep((deadline - now) * 1e-9)
+                wake = self.clock()
+            else:
+                wake = deadline = self.clock()
+            self.cycle(k, deadline, wake)
+            k += 1
+            if should_stop() and self.safety.mode in (Mode.INIT, Mode.READY, Mode.RUNNING):
+                self.safety.go(Mode.STOPPING, "stop requested")
+                self.exit_reason = self.exit_reason or "stopped by signal"
+            if self.safety.mode == Mode.STOPPING:
+                stop_cycles += 1
+                if (stop_cycles > 2 and self._stopped()) or stop_cycles > 50:
+                    self.safety.go(Mode.STOPPED, "drives disabled" if self._stopped() else "drives did not report")
+                    break
+            if self.realtime:
+                deadline += period
+                now = self.clock()
+                if now > deadline:  # overrun: skip to the next deadline in the future, no burst
+                    skipped = (now - deadline) // period + 1
+                    self.counters["skipped"] += skipped
+                    deadline += skipped * period
+                while self.runlog.pending and self.clock() < deadline - 150_000:
+                    self.runlog.drain(4)
+
+    def summary(self) -> dict:
+        return {"mode": self.safety.mode.value, "cause": self.safety.cause, "t": self.t_traj, **self.counters,
+                "realtime": self.granted,
+                "drives": {n: (decode_state(sw).value if decode_state(sw) else hex(sw))
+                           for n, sw in self._statusword.items()}}

@@ -1,0 +1,60 @@
+"""``wmr-hil firmware``: run the controller firmware as its own OS process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+
+from bus.transport import open_bus
+from firmware_sim.firmware import Firmware, FirmwareParts
+from runlog.writer import NullLog, RunLog
+from tools.plant_cli import StopFlag, transport_from_args
+from tools.scenario import Scenario, ScenarioError, build
+
+
+def firmware_parts(sc: Scenario) -> FirmwareParts:
+    return FirmwareParts(sc.firmware, sc.controller, sc.model, sc.reference, sc.initial.pose)
+
+
+def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
+    """Apply --mode/--rate/--duration to the scenario's [firmware] section, validated."""
+    from dataclasses import fields
+
+    from firmware_sim.config import FirmwareConfig
+
+    table = {f.name: getattr(sc.firmware, f.name) for f in fields(FirmwareConfig)}
+    if args.mode:
+        table["mode"] = args.mode
+    if args.rate:
+        table["rate_hz"] = float(args.rate)
+    if getattr(args, "duration", None) is not None:
+        table["duration_s"] = float(args.duration)
+    try:
+        fw = build(FirmwareConfig, table, "firmware")
+    except ScenarioError:
+        raise
+    return replace(sc, firmware=fw)
+
+
+def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
+    sc = with_firmware_args(sc, args)
+    bus, desc = open_bus(transport_from_args(args))
+    runlog = RunLog(args.out, "firmware") if args.out else NullLog()
+    fw = Firmware(firmware_parts(sc), bus, runlog)
+    runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
+                                 "transport": desc})
+    stop = StopFlag()
+    stop.install()
+    print(f"firmware: {desc}, mode {sc.firmware.mode}, {sc.firmware.rate_hz:g} Hz, drives {sc.firmware.nodes}",
+          flush=True)
+    try:
+        status = fw.run(stop)
+    finally:
+        runlog.close()
+        bus.shutdown()
+    print("summary " + json.dumps(fw.summary()), flush=True)
+    reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
+    print(f"firmware: {reason}", file=sys.stderr)
+    return status
