@@ -26,7 +26,8 @@ class FirmwareConfig:
     max_torque_nm: float = setting(10.0, "wheel torque limit [N·m], written as 0x6072 (‰ of rated)",
                                    1e-6, 1e4)
     tpdo_budget: float = setting(0.6, "realtime: part of the period to wait for both TPDOs", 0.05, 0.95)
-    lockstep_tpdo_timeout_s: float = setting(0.5, "lockstep: how long to wait for both TPDOs", 0.001, 60.0)
+    lockstep_tpdo_timeout_s: float = setting(0.1, "lockstep: how long to wait for both TPDOs (keep "
+                                             "missing_tpdo_limit × this below the drives' watchdogs)", 0.001, 60.0)
     missing_tpdo_limit: int = setting(3, "consecutive cycles without a fresh TPDO of a drive → FAULT", 1, 1000)
     heartbeat_ms: int = setting(100, "master heartbeat period (0x77F) [ms]", 1, 65535)
     drive_heartbeat_ms: int = setting(100, "heartbeat period written to the drives (0x1017) [ms]", 1, 65535)

@@ -353,6 +353,8 @@ class Firmware:
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
         budget = int(period * self.cfg.tpdo_budget) if self.realtime else int(self.cfg.lockstep_tpdo_timeout_s * 1e9)
         mode = self.safety.mode
+        if mode in (Mode.FAULT, Mode.STOPPING):
+            budget = min(budget, 20_000_000)  # zero torque is going out anyway; do not wait on a dead drive
         samples = self._collect(sync_ns + budget, mode == Mode.RUNNING)
         t_compute = self.clock()
         self._check_samples(samples, k)
@@ -451,7 +453,7 @@ class Firmware:
                 self.exit_reason = self.exit_reason or "stopped by signal"
             if self.safety.mode == Mode.STOPPING:
                 stop_cycles += 1
-                if (stop_cycles > 2 and self._stopped()) or stop_cycles > 50:
+                if (stop_cycles > 2 and self._stopped()) or stop_cycles > 20:
                     self.safety.go(Mode.STOPPED, "drives disabled" if self._stopped() else "drives did not report")
                     break
             if self.realtime:

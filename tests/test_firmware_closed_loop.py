@@ -1,0 +1,141 @@
+"""The firmware against the real plant process over udp_multicast: the paper scenario in
+lockstep agrees with the in-process digital simulation; every fault path ends in FAULT with zero
+torque on the wire; SIGTERM leaves both drives disabled."""
+
+import functools
+
+import numpy as np
+import pytest
+from bench_processes import run_bench
+
+from tools.metrics import compute_metrics
+from tools.scenario import apply_override, scenario_from_dict
+from tools.simulation import run_simulation
+
+PERIOD_CYCLES_PER_S = 1000
+
+
+@functools.cache
+def digital_reference():
+    data = {}
+    apply_override(data, "simulation.actuation_delay=0.001")  # synchronous RPDO: one period
+    return run_simulation(scenario_from_dict(data))
+
+
+def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
+    run = run_bench(tmp_path, duration=20.0, timeout=300)
+    assert run.firmware_status == 0, run.firmware_stderr
+    assert run.firmware["mode"] == "STOPPED" and run.firmware["missing_tpdo"] == 0
+    truth = {round(r["t"] * 1e6): r for r in run.topic(run.plant_part, "/plant/truth")}
+    sim = digital_reference()
+    diffs = []
+    for i, t in enumerate(sim["t"]):
+        r = truth[round(t * 1e6)]
+        diffs.append(max(abs(r["x"] - sim["x"][i]), abs(r["y"] - sim["y"][i]), abs(r["theta"] - sim["theta"][i])))
+    # the same physics, controller, quantisation and pipeline: agreement to round-off (measured 4.6e-12)
+    assert max(diffs) < 1e-9
+    m = compute_metrics(sim)
+    assert m["rms_error_tail"] == pytest.approx(2.75e-4, rel=0.05)  # the floor both reach
+    state = run.topic(run.firmware_part, "/controller/state")
+    assert len(state) == 20001 and state[0]["t"] == 0.0 and state[-1]["t"] == pytest.approx(20.0)
+
+
+def _fault_cycle(run):
+    """Trajectory cycle at which the firmware entered FAULT, and the RPDOs it sent after it."""
+    log = run.topic(run.firmware_part, "/firmware/log")
+    fault_msgs = [r["message"] for r in log if "-> FAULT" in r["message"]]
+    assert len(fault_msgs) == 1, fault_msgs
+    cycles = run.topic(run.firmware_part, "/firmware/cycle")
+    frames = [f for f in run.topic(run.firmware_part, "/can/frames") if f["direction"] == "tx"]
+    return fault_msgs[0], cycles, frames
+
+
+def _rpdo_torques_after(run, t_fault_ns):
+    frames = run.topic(run.plant_part, "/can/frames")
+    out = []
+    for f in frames:
+        if f["direction"] == "rx" and f["id"] in (0x201, 0x202):
+            t = f["header"]["stamp"]["sec"] * 10**9 + f["header"]["stamp"]["nsec"]
+            if t > t_fault_ns:
+                data = bytes(f["data"])
+                out.append((int.from_bytes(data[:2], "little"), int.from_bytes(data[2:4], "little", signed=True)))
+    return out
+
+
+def _assert_faulted(run, cause_part):
+    assert run.firmware_status == 1, run.firmware_stderr
+    assert run.firmware["cause"] and cause_part in run.firmware["cause"], run.firmware
+    assert f"FAULT: {run.firmware['cause']}" in run.firmware_stderr
+    log = run.topic(run.firmware_part, "/firmware/log")
+    t_fault = next(r["timestamp"]["sec"] * 10**9 + r["timestamp"]["nsec"] for r in log if "-> FAULT" in r["message"])
+    after = _rpdo_torques_after(run, t_fault + 1)
+    # every RPDO the drives received after the fault: zero torque, quick stop (then disable voltage)
+    assert after and all(torque == 0 for _, torque in after)
+    assert after[0][0] in (0x0002, 0x0000)
+    return t_fault
+
+
+def _cycles_at_fault(run):
+    cycles = run.topic(run.firmware_part, "/firmware/cycle")
+    state = run.topic(run.firmware_part, "/controller/state")
+    return cycles, state
+
+
+def test_missing_tpdo_faults_after_three_cycles(tmp_path):
+    run = run_bench(tmp_path, "injection.stop_tpdo_node=1", "injection.stop_tpdo_time_s=0.5")
+    _assert_faulted(run, "drive 1: no TPDO for 3 consecutive cycles")
+    cycles = run.topic(run.firmware_part, "/firmware/cycle")
+    first_missing = next(c["cycle"] for c in cycles if 1 in c["missing_tpdo"])
+    state = run.topic(run.firmware_part, "/controller/state")
+    # control stopped: the last controller state is before the stop; FAULT at the third miss
+    assert state[-1]["t"] == pytest.approx(0.499, abs=0.002)
+    assert run.firmware["missing_tpdo"] >= 3
+    assert first_missing > 0
+
+
+def test_drive_fault_statusword_and_emcy(tmp_path):
+    run = run_bench(tmp_path, "injection.drive_fault_node=2", "injection.drive_fault_time_s=0.3")
+    # EMCY 0x5000 and the TPDO with the fault bit arrive in the same cycle; the statusword is checked first
+    _assert_faulted(run, "drive 2 statusword 0x0208: fault bit set")
+    assert run.firmware["emcy"] == 1
+    state = run.topic(run.firmware_part, "/controller/state")
+    assert state[-1]["t"] == pytest.approx(0.299, abs=0.002)  # FAULT in the cycle the drive faulted
+    assert run.plant["faulted"] == [2]
+
+
+def test_emcy_alone_faults(tmp_path):
+    # a node floods 0x081 (drive 1's EMCY id) with error code 0x0101: FAULT on the first one
+    run = run_bench(tmp_path, "injection.babble_id=0x081", "injection.babble_rate_hz=50",
+                    "injection.babble_start_s=0.2")
+    _assert_faulted(run, "EMCY 0x0101 from drive 1")
+
+
+def test_lost_drive_heartbeat(tmp_path):
+    run = run_bench(tmp_path, "injection.stop_heartbeat_node=2", "injection.stop_heartbeat_time_s=0.1",
+                    duration=5.0)
+    _assert_faulted(run, "drive 2 heartbeat lost")
+
+
+def test_stale_repeated_tpdo(tmp_path):
+    run = run_bench(tmp_path, "injection.repeat_tpdo_node=2", "injection.repeat_tpdo_time_s=0.4")
+    _assert_faulted(run, "drive 2: stale TPDO (sample time stamp repeated) for 3 consecutive cycles")
+    assert run.firmware["stale_tpdo"] >= 3
+
+
+def test_nan_in_the_control_path(tmp_path):
+    run = run_bench(tmp_path, "firmware.nan_test_time_s=0.25")
+    _assert_faulted(run, "non-finite value in the control path at t = 0.2500 s")
+    state = run.topic(run.firmware_part, "/controller/state")
+    assert state[-1]["t"] == pytest.approx(0.249, abs=1e-9)   # the NaN cycle sent no torque
+
+
+def test_sigterm_leaves_both_drives_disabled(tmp_path):
+    run = run_bench(tmp_path, duration=60.0, mode="realtime", stop_after=2.0)
+    assert run.firmware_status == 0, run.firmware_stderr
+    assert "stopped by signal" in run.firmware_stderr
+    assert run.firmware["drives"] == {"1": "SWITCH ON DISABLED", "2": "SWITCH ON DISABLED"}
+    assert {n: d["state"] for n, d in run.plant["drives"].items()} == {"1": "SWITCH ON DISABLED",
+                                                                      "2": "SWITCH ON DISABLED"}
+    assert all(d["nmt"] == 4 for d in run.plant["drives"].values())   # NMT stopped
+    assert 0.5 < run.firmware["t"] < 2.5
+    assert np.isfinite(run.firmware["t"])
