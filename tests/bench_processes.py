@@ -59,5 +59,5 @@ def run_bench(tmp: Path, *overrides: str, duration: float = 2.0, mode: str = "lo
         out, err = fw.communicate(timeout=timeout)
     finally:
         plant.terminate()
-        p_out, p_err = plant.communicate(timeout=30)
+        p_out, _ = plant.communicate(timeout=30)
     return BenchRun(fw.returncode, _summary(out), err, _summary(p_out), plant_part, fw_part)
