@@ -44,6 +44,9 @@ class FirmwareConfig:
                                  3, 100000)
     fault_hold_cycles: int = setting(20, "cycles of zero torque + quick stop sent after a FAULT before "
                                      "shutting down", 1, 100000)
+    spin_us: float = setting(150.0, "realtime: sleep until this long before each deadline, then spin on "
+                             "the clock (0: sleep only); trades that much CPU per cycle for wake-up jitter",
+                             0.0, 1e5)
     rt_priority: int = setting(80, "SCHED_FIFO priority asked for in realtime mode (0: do not ask)", 0, 99)
     cpu: int = setting(-1, "CPU to pin the firmware to in realtime mode (-1: do not pin)", -1, 1023)
     lock_memory: bool = setting(True, "mlockall(MCL_CURRENT | MCL_FUTURE) in realtime mode")

@@ -440,9 +440,7 @@ class Firmware:
         stop_cycles = 0
         while True:
             if self.realtime:
-                now = self.clock()
-                if deadline > now:
-                    time.sleep((deadline - now) * 1e-9)
+                self._wait_until(deadline)
                 wake = self.clock()
             else:
                 wake = deadline = self.clock()
@@ -465,6 +463,16 @@ class Firmware:
                     deadline += skipped * period
                 while self.runlog.pending and self.clock() < deadline - 150_000:
                     self.runlog.drain(4)
+
+    def _wait_until(self, deadline_ns: int) -> None:
+        """Sleep to ``spin_us`` before the deadline, then spin on the monotonic clock."""
+        spin = int(self.cfg.spin_us * 1000)
+        clock = self.clock
+        rest = deadline_ns - spin - clock()
+        if rest > 0:
+            time.sleep(rest * 1e-9)
+        while clock() < deadline_ns:
+            pass
 
     def summary(self) -> dict:
         return {"mode": self.safety.mode.value, "cause": self.safety.cause, "t": self.t_traj, **self.counters,
