@@ -25,6 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
+import itertools
+
 from bench_processes import run_bench
 
 from bus.transport import channel_for_run
@@ -47,7 +49,7 @@ def bench_lockstep(tmp: Path) -> dict:
     wall = time.perf_counter() - t0
     cycles = [c for c in run.topic(run.firmware_part, "/firmware/cycle")]
     running = cycles[5:-25]  # the RUNNING part
-    durations = [(b["sync_sent_ns"] - a["sync_sent_ns"]) / 1000.0 for a, b in zip(running, running[1:])]
+    durations = [(b["sync_sent_ns"] - a["sync_sent_ns"]) / 1000.0 for a, b in itertools.pairwise(running)]
     cyc = _pct(durations)
     ping = _pct(rtt)
     traj = run.firmware["t"]
