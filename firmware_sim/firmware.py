@@ -91,7 +91,10 @@ class Firmware:
     """The CANopen master and controller on ``bus``."""
 
     def __init__(self, parts: FirmwareParts, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
-                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+                 clock: Callable[[], int] = time.monotonic_ns,
+                 progress: Callable[[float, str], None] | None = None) -> None:
+        self.progress = progress
+        self._next_progress_ns = 0
         self.parts = parts
         self.cfg = cfg = parts.firmware
         self.bus = bus
@@ -444,8 +447,11 @@ class Firmware:
                 wake = self.clock()
             else:
                 wake = deadline = self.clock()
-            self.cycle(k, deadline, wake)
+            rpdo_ns = self.cycle(k, deadline, wake)
             k += 1
+            if self.progress is not None and rpdo_ns >= self._next_progress_ns:
+                self._next_progress_ns = rpdo_ns + 250_000_000
+                self.progress(self.t_traj, self.safety.mode.value)
             if should_stop() and self.safety.mode in (Mode.INIT, Mode.READY, Mode.RUNNING):
                 self.safety.go(Mode.STOPPING, "stop requested")
                 self.exit_reason = self.exit_reason or "stopped by signal"

@@ -97,6 +97,23 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     return run_firmware(_scenario(args.scenario, args.set or []), args)
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from tools.bench import print_summary, run
+
+    overrides = list(args.set or [])
+    sc = _scenario(args.scenario, overrides)
+    scenario_args = (["--scenario", args.scenario] if args.scenario else []) + [
+        a for o in overrides for a in ("--set", o)]
+    mode = args.mode or sc.firmware.mode
+    duration = args.duration if args.duration is not None else sc.firmware.duration_s
+    summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
+                  Path(args.out), args.bitrate, show_progress=not args.quiet)
+    print_summary(summary)
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -140,8 +157,44 @@ def build_parser() -> argparse.ArgumentParser:
     fw.add_argument("--rate", type=float, help="control rate [Hz]")
     fw.add_argument("--duration", type=float, help="trajectory time [s]")
     fw.add_argument("--out", help="MCAP part to write")
+    fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
     add_transport_args(fw)
     fw.set_defaults(func=cmd_firmware)
+
+    b = sub.add_parser("bench", help="run plant and firmware as two processes; merged MCAP and a summary")
+    b.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    b.add_argument("--mode", choices=("realtime", "lockstep"))
+    b.add_argument("--transport", default="auto", choices=("auto", "socketcan", "udp_multicast"))
+    b.add_argument("--channel", help="socketcan interface (default: vcan0 for auto)")
+    b.add_argument("--can-interface", default="vcan0")
+    b.add_argument("--rate", type=float, help="control rate [Hz]")
+    b.add_argument("--duration", type=float, help="trajectory time [s] (default: the scenario's, 20 s)")
+    b.add_argument("--out", default="out/bench", help="directory for run.mcap, the parts and summary.json")
+    b.add_argument("--json", help="also write the summary here")
+    b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_bench)
+
+    from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
+
+    a = sub.add_parser("analyze", help="timing/jitter/latency/quantisation/bus-load report of a run or a CAN log")
+    a.add_argument("run", help="RUN.mcap, or a candump .log / .asc / .blf of any CiA 402 bus")
+    a.add_argument("--json", help="write the report as JSON")
+    a.add_argument("--plots", help="directory for PNG plots")
+    a.add_argument("--baseline", choices=("cyclictest",), help="run cyclictest with the run's period beside it")
+    a.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus load [bit/s]")
+    a.set_defaults(func=cmd_analyze)
+    pt = sub.add_parser("plot", help="the paper's Figs. 3-6 from a run")
+    pt.add_argument("run")
+    pt.add_argument("--out", default="out/plots")
+    pt.set_defaults(func=cmd_plot)
+    ex = sub.add_parser("export", help="raw frames of a run as candump / ASC / BLF")
+    ex.add_argument("run")
+    ex.add_argument("--format", choices=("candump", "asc", "blf"), default="candump")
+    ex.add_argument("-o", "--output")
+    ex.add_argument("--source", default="plant", choices=("plant", "firmware"), help="whose view of the bus")
+    ex.set_defaults(func=cmd_export)
     return p
 
 

@@ -42,7 +42,11 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     sc = with_firmware_args(sc, args)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "firmware") if args.out else NullLog()
-    fw = Firmware(firmware_parts(sc), bus, runlog)
+    progress = None
+    if args.progress:
+        def progress(t: float, mode: str) -> None:
+            print(f"progress {t:.3f} {mode}", flush=True)
+    fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
     stop = StopFlag()
