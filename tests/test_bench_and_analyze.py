@@ -36,7 +36,7 @@ def lockstep_run(tmp_path_factory):
 
 
 def test_bench_summary_matches_the_digital_simulation(lockstep_run):
-    out, summary, stdout = lockstep_run
+    _out, summary, stdout = lockstep_run
     assert "udp_multicast on 239." in stdout and "hop limit 0" in stdout
     data = {}
     apply_override(data, "simulation.actuation_delay=0.001")

@@ -54,7 +54,8 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None) 
         doc = {"source": str(p), "kind": "run", "complete": part.complete, "read_error": part.error,
                "topics": {t: len(v) for t, v in topics.items()},
                "timing": run_timing(topics, bitrate, period)}
-        missing = [t for t in ("/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state") if t not in topics]
+        expected = ("/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state")
+        missing = [t for t in expected if t not in topics]
         if missing:
             doc["missing_topics"] = missing
         try:
@@ -130,7 +131,8 @@ def cmd_analyze(args) -> int:
               f"{t['deadline_miss_clusters']} clusters")
     bl = t["bus_load"]
     if bl["mean"] is not None:
-        print(f"  bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %, max {100 * bl['max']:.1f} %")
+        print(f"  bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %, "
+              f"max {100 * bl['max']:.1f} %")
     if t["unknown_ids"] or t["error_frames"]:
         print(f"  unknown ids: {t['unknown_ids']}  error frames: {t['error_frames']}")
     if doc.get("missing_topics"):

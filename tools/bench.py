@@ -54,8 +54,8 @@ def _progress_reader(stream, state: dict, show: bool, duration: float, t_start: 
             if show:
                 frac = min(1.0, float(t) / duration) if duration else 1.0
                 bar = "#" * int(frac * 30)
-                sys.stderr.write(f"\r[{bar:<30}] sim {float(t):6.2f}/{duration:g} s  wall {time.monotonic() - t_start:6.1f} s"
-                                 f"  {mode:<8}")
+                wall = time.monotonic() - t_start
+                sys.stderr.write(f"\r[{bar:<30}] sim {float(t):6.2f}/{duration:g} s  wall {wall:6.1f} s  {mode:<8}")
                 sys.stderr.flush()
         elif line.startswith("summary "):
             state["summary"] = json.loads(line[len("summary "):])
@@ -131,7 +131,8 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
                      "firmware": {"exit_status": fw.returncode, "reason": fw_err.splitlines()[-1] if fw_err else "",
                                   **fw_state.get("summary", {})},
-                     "plant": {"exit_status": plant.returncode, "reason": plant_err.splitlines()[-1] if plant_err else "",
+                     "plant": {"exit_status": plant.returncode,
+                               "reason": plant_err.splitlines()[-1] if plant_err else "",
                                **plant_out.get("summary", {})},
                      "interrupted": interrupted}
     try:
