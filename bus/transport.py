@@ -76,8 +76,8 @@ def socketcan_problem(channel: str) -> str | None:
     """Why socketcan on ``channel`` cannot be used (one line with the fix), or None if it can."""
     if not kernel_has_can():
         return (f"socketcan: this kernel has no CAN support (socket(AF_CAN) fails); load it with "
-                f"'modprobe can-raw vcan' and run 'wmr-hil vcan up {channel}', or run inside the VM "
-                f"runner, or use --transport udp_multicast")
+                f"'modprobe can-raw vcan' and run 'wmr-hil vcan up {channel}', or use --transport "
+                f"udp_multicast")
     if not interface_exists(channel):
         return f"socketcan: no interface {channel}; create it with 'wmr-hil vcan up {channel}'"
     return None

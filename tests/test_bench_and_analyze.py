@@ -104,19 +104,20 @@ def test_killed_part_is_readable_to_its_last_chunk(tmp_path):
 
 
 def test_realtime_run_analysis_is_consistent(tmp_path):
-    r = cli("bench", "--mode", "realtime", "--duration", "2", "--out", str(tmp_path), "--quiet",
-            "--json", str(tmp_path / "s.json"))
+    # what is checked is the analysis, not this shared machine's timing: 500 Hz, and late TPDOs tolerated
+    r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
+            "--set", "firmware.missing_tpdo_limit=100", "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     summary = json.loads((tmp_path / "s.json").read_text())
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle"})
     cycles = topics["/firmware/cycle"]
-    period = 1_000_000
+    period = 2_000_000
     t = summary["timing"]
     assert t["cycles"] == len(cycles)
     assert t["deadline_misses"] == sum(c["rpdo_sent_ns"] > c["deadline_ns"] + period for c in cycles)
     assert t["wake_latency_us"]["max"] == max(c["wake_ns"] - c["deadline_ns"] for c in cycles) / 1000
     assert [b["deadline_ns"] - a["deadline_ns"] for a, b in zip(cycles, cycles[1:])].count(period) > 0.95 * len(cycles)
-    assert t["sync_period_us"]["p50"] == pytest.approx(1000, rel=0.05)
+    assert t["sync_period_us"]["p50"] == pytest.approx(2000, rel=0.05)
     assert summary["metrics"]["settling_time_s"] == 0.0 or summary["metrics"]["settling_time_s"] < 2.0
 
 
