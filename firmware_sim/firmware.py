@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,6 +117,9 @@ class Firmware:
         self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "missing_tpdo": 0, "stale_tpdo": 0,
                          "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0}
         self.granted: dict[str, str] = {}
+        # per RUNNING cycle, kept without logging (for logging on/off comparisons) [ns]
+        self._wake_lat = array("q")
+        self._compute = array("q")
         self._sync_counter = 0
         self._missing_run = {n: 0 for n in self.nodes}
         self._stale_seen = {n: False for n in self.nodes}
@@ -398,6 +402,9 @@ class Firmware:
             age = ((rpdo_ns // 1000) - latch_us) & 0xFFFF
         self.counters["cycles"] += 1
         self.counters["misses"] += miss
+        if mode == Mode.RUNNING:
+            self._wake_lat.append(wake_ns - deadline_ns)
+            self._compute.append(compute_ns)
         self.runlog.write(self._ch["cycle"], rpdo_ns, wake_ns, {
             "cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
             "tpdo_rx_ns": [samples[n].arrival_ns if n in samples else None for n in self.nodes],
@@ -480,8 +487,18 @@ class Firmware:
         while clock() < deadline_ns:
             pass
 
+    @staticmethod
+    def _pct_us(values: array) -> dict | None:
+        if not values:
+            return None
+        v = sorted(values)
+        n = len(v)
+        return {"p50": v[n // 2] / 1e3, "p99": v[min(n - 1, int(n * 0.99))] / 1e3,
+                "p999": v[min(n - 1, int(n * 0.999))] / 1e3, "max": v[-1] / 1e3}
+
     def summary(self) -> dict:
         return {"mode": self.safety.mode.value, "cause": self.safety.cause, "t": self.t_traj, **self.counters,
+                "wake_latency_us": self._pct_us(self._wake_lat), "compute_us": self._pct_us(self._compute),
                 "realtime": self.granted,
                 "drives": {n: (decode_state(sw).value if decode_state(sw) else hex(sw))
                            for n, sw in self._statusword.items()}}

@@ -175,4 +175,42 @@ def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_per
     if state:
         q = [abs(a - b) for s in state for a, b in zip(s["tau"], s["tau_q"])]
         out["torque_quantisation_nm"] = {"rms": math.sqrt(sum(x * x for x in q) / len(q)), "max": max(q)}
+        out.update(_estimation_and_latency(state, truth, cycles))
+    return out
+
+
+def _rms(values: list[float]) -> float | None:
+    return math.sqrt(sum(v * v for v in values) / len(values)) if values else None
+
+
+def _pearson(a: list[float], b: list[float]) -> float | None:
+    n = len(a)
+    if n < 3:
+        return None
+    ma, mb = sum(a) / n, sum(b) / n
+    cov = sum((x - ma) * (y - mb) for x, y in zip(a, b))
+    va, vb = sum((x - ma) ** 2 for x in a), sum((y - mb) ** 2 for y in b)
+    return cov / math.sqrt(va * vb) if va > 0 and vb > 0 else None
+
+
+def _estimation_and_latency(state: list[dict], truth: list[dict], cycles: list[dict]) -> dict:
+    """Velocity-estimate error against the truth (what the encoder resolution costs) and how the
+    tracking error correlates with the cycle's latency."""
+    by_t = {round(r["t"] * 1e6): r for r in truth}
+    dv, dw, err, lat = [], [], [], []
+    ages = [c.get("sample_age_us") for c in cycles if c.get("miss") is not None]
+    running_ages = ages[-len(state):] if len(ages) >= len(state) else [None] * len(state)
+    for s, age in zip(state, running_ages):
+        tr = by_t.get(round(s["t"] * 1e6))
+        if tr is None:
+            continue
+        dv.append(s["velocity"][0] - tr["v"])
+        dw.append(s["velocity"][1] - tr["omega"])
+        e = math.sqrt(sum(x * x for x in s["e"]))
+        if age is not None:
+            err.append(e)
+            lat.append(age)
+    out = {"velocity_estimate_error": {"v_rms_m_s": _rms(dv), "omega_rms_rad_s": _rms(dw), "samples": len(dv)}}
+    if err:
+        out["tracking_error_vs_latency"] = {"pearson_r": _pearson(err, lat), "samples": len(err)}
     return out
