@@ -10,8 +10,12 @@
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+
 import argparse
-import json
 import time
 import uuid
 
@@ -93,17 +97,16 @@ def bench_ping_pong(rounds: int) -> dict:
             "min_us": rtt[0], "max_us": rtt[-1], "mean_us": sum(rtt) / len(rtt), "group": group, "port": port}
 
 
+from report import emit  # noqa: E402
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5000)
     ap.add_argument("--json")
     args = ap.parse_args()
     report = {"cycle_codecs": bench_codecs(), "udp_multicast_ping_pong": bench_ping_pong(args.rounds)}
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            fh.write(text)
+    emit(report, args.json)
 
 
 if __name__ == "__main__":

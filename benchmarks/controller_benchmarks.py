@@ -13,9 +13,13 @@
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+
 import argparse
 import gc
-import json
 import math
 import statistics
 import time
@@ -143,6 +147,9 @@ def bench_floor() -> dict:
     return out
 
 
+from report import emit  # noqa: E402
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="also write the report here")
@@ -150,11 +157,7 @@ def main() -> None:
     report = {"controller_step": bench_step(), "digital_simulation": bench_simulation(),
               "tracking_floor": bench_floor(),
               "targets": {"step_p99_us": 25.0, "real_time_factor": 40.0, "floor_ratio": 3.0}}
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            fh.write(text)
+    emit(report, args.json)
 
 
 if __name__ == "__main__":

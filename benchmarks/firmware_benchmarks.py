@@ -14,7 +14,6 @@ with its reference measured in the same run (this machine is shared and noisy).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import subprocess
 import sys
@@ -94,6 +93,9 @@ def bench_realtime(tmp: Path, rate: float, seconds: float) -> dict:
     return out
 
 
+from report import emit  # noqa: E402
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length per rate")
@@ -105,10 +107,7 @@ def main() -> None:
     for rate in (500.0, 1000.0):
         (tmp / f"rt{rate:g}").mkdir(parents=True)
         report[f"realtime_{rate:g}hz"] = bench_realtime(tmp / f"rt{rate:g}", rate, args.seconds)
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        Path(args.json).write_text(text, encoding="utf-8")
+    emit(report, args.json)
 
 
 if __name__ == "__main__":

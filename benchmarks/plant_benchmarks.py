@@ -12,6 +12,11 @@
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+
 import argparse
 import json
 import subprocess
@@ -118,6 +123,9 @@ def bench_realtime(seconds: float, rate_hz: float = 1000.0) -> dict:
     return {"syncs_sent": k, "latch_minus_arrival_us": _pct(spread)}
 
 
+from report import emit  # noqa: E402
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
@@ -125,10 +133,7 @@ def main() -> None:
     args = ap.parse_args()
     report = {"lockstep_no_logging": bench_lockstep(), "lockstep_logging": bench_lockstep(logging=True),
               "realtime_1khz": bench_realtime(args.seconds)}
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        Path(args.json).write_text(text, encoding="utf-8")
+    emit(report, args.json)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,11 @@
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+
 import argparse
 import json
 import subprocess
@@ -85,16 +90,16 @@ def bench_analyze() -> dict:
             "run_mcap_bytes": (out / "run.mcap").stat().st_size}
 
 
+from report import emit  # noqa: E402
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--json")
     args = ap.parse_args()
     report = {"writer": bench_writer(), "logging_cost_1khz": bench_logging(args.seconds), "analyze": bench_analyze()}
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        Path(args.json).write_text(text, encoding="utf-8")
+    emit(report, args.json)
 
 
 if __name__ == "__main__":

@@ -114,6 +114,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
 
 
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    """--scenario, --set and --mode, as every process command takes them."""
+    p.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
+    p.add_argument("--mode", choices=("realtime", "lockstep"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -142,18 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
     from tools.plant_cli import add_transport_args
 
     pl = sub.add_parser("plant", help="run the plant emulator process (two CiA 402 drives + robot)")
-    pl.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
-    pl.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    pl.add_argument("--mode", choices=("realtime", "lockstep"))
+    _scenario_args(pl)
     pl.add_argument("--out", help="MCAP part to write")
     pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
     add_transport_args(pl)
     pl.set_defaults(func=cmd_plant)
 
     fw = sub.add_parser("firmware", help="run the controller firmware process (CANopen master)")
-    fw.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
-    fw.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    fw.add_argument("--mode", choices=("realtime", "lockstep"))
+    _scenario_args(fw)
     fw.add_argument("--rate", type=float, help="control rate [Hz]")
     fw.add_argument("--duration", type=float, help="trajectory time [s]")
     fw.add_argument("--out", help="MCAP part to write")
@@ -162,9 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     fw.set_defaults(func=cmd_firmware)
 
     b = sub.add_parser("bench", help="run plant and firmware as two processes; merged MCAP and a summary")
-    b.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
-    b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    b.add_argument("--mode", choices=("realtime", "lockstep"))
+    _scenario_args(b)
     b.add_argument("--transport", default="auto", choices=("auto", "socketcan", "udp_multicast"))
     b.add_argument("--channel", help="socketcan interface (default: vcan0 for auto)")
     b.add_argument("--can-interface", default="vcan0")
