@@ -114,7 +114,8 @@ class Firmware:
         self.safety = SafetyMachine(self._on_mode)
         self.scaling: dict[int, DriveScaling] = {}
         self.exit_reason = ""
-        self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "missing_tpdo": 0, "stale_tpdo": 0,
+        self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "missing_tpdo": 0, "stale_tpdo": 0, "predicted": 0,
+                         "late_tpdo": 0,
                          "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0}
         self.granted: dict[str, str] = {}
         # per RUNNING cycle, kept without logging (for logging on/off comparisons) [ns]
@@ -124,6 +125,9 @@ class Firmware:
         self._missing_run = {n: 0 for n in self.nodes}
         self._stale_seen = {n: False for n in self.nodes}
         self._last_stamp: dict[int, int | None] = {n: None for n in self.nodes}
+        self._since_sample = {n: 1 for n in self.nodes}  # cycles since the last sample used, per drive
+        self._late_seen: set[int] = set()
+        self._period_us = round(1e6 / cfg.rate_hz)
         self._last_pos: dict[int, int] = {}
         self._unwrapped: dict[int, int] = {}
         self._last_hb = {n: 0 for n in self.nodes}
@@ -193,10 +197,20 @@ class Firmware:
             node = frame.node
             if node in fresh:
                 return  # a duplicate of the one already taken
-            if running and frame.sample_time_us is not None and frame.sample_time_us == self._last_stamp[node]:
-                self.counters["stale_tpdo"] += 1
-                self._stale_seen[node] = True
-                return
+            stamp, last = frame.sample_time_us, self._last_stamp[node]
+            if running and stamp is not None and last is not None:
+                if stamp == last:
+                    self.counters["stale_tpdo"] += 1
+                    self._stale_seen[node] = True
+                    return
+                # the drive latches once per SYNC: this cycle's sample lies n periods after the last
+                # one used; one more than half a period older than that is a late answer to an earlier
+                # SYNC (it missed its cycle's budget) and is not this cycle's sample
+                expected = last + self._since_sample[node] * self._period_us
+                if ((stamp - expected + 0x8000) & 0xFFFF) - 0x8000 < -self._period_us // 2:
+                    self.counters["late_tpdo"] += 1
+                    self._late_seen.add(node)  # not a sample of this cycle, but the drive is alive
+                    return
             fresh[node] = Sample(frame.statusword, frame.position, frame.sample_time_us, now)
         elif isinstance(frame, Emergency):
             self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "Emergency")
@@ -242,32 +256,60 @@ class Firmware:
         self.ctrl.start(0.0, 0.0)
         self.t_traj = 0.0
         self._t_us = 0
+        self._t_ctrl = 0.0
         self._pose = (*self.parts.initial_pose, 0.0, 0.0)
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
 
-    def _control(self, samples: dict[int, Sample], cycle: int) -> None:
+    def _measure(self, samples: dict[int, Sample]) -> tuple[float, tuple[float, float, float, float, float]]:
+        """Time since the last control step and the state (x, y, θ, v, ω) from a fresh sample."""
+        right, left = self.nodes
+        stamps = [samples[n].stamp_us for n in self.nodes]
+        last = self._last_stamp[right]
+        dt_us = ((stamps[0] - last) & 0xFFFF) if stamps[0] is not None and last is not None else 0
+        dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
+        for n in self.nodes:
+            self._last_stamp[n] = samples[n].stamp_us
+            self._since_sample[n] = 1
+        counts_r = self._unwrap(right, samples[right].position)
+        counts_l = self._unwrap(left, samples[left].position)
+        self._t_us += dt_us or round(dt * 1e6)
+        self.t_traj = self._t_us * 1e-6
+        state = self.est.update(counts_r, counts_l, dt, self.ctrl.predicted_acceleration())
+        return self.t_traj - self._t_ctrl, state
+
+    def _predict(self) -> tuple[float, tuple[float, float, float, float, float]]:
+        """A sample is missing: the state one period on from the last one, by the model
+        (pose by the velocity, velocity by the predicted acceleration), so that the controller,
+        its actuation pipeline and the observer stay in step with the drives, which apply
+        a command at every SYNC regardless."""
+        dt = 1.0 / self.cfg.rate_hz
+        for n in self.nodes:
+            self._since_sample[n] += 1
+        x, y, th, v, w = self._state
+        a, b = self.ctrl.predicted_acceleration()
+        mid = th + 0.5 * w * dt
+        self.counters["predicted"] += 1
+        return dt, (x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), th + w * dt, v + a * dt, w + b * dt)
+
+    def _control(self, samples: dict[int, Sample] | None, cycle: int) -> None:
+        """One control step: on a fresh sample of both drives, or predicted when ``samples`` is None."""
         right, left = self.nodes
         first = self.est is None
         if first:
             self._start_running(samples)
             dt = 1.0 / self.cfg.rate_hz
-            x, y, th, v, w = self._pose
+            state = self._pose
+        elif samples is None:
+            dt, state = self._predict()
         else:
-            stamps = [samples[n].stamp_us for n in self.nodes]
-            last = self._last_stamp[right]
-            dt_us = ((stamps[0] - last) & 0xFFFF) if stamps[0] is not None and last is not None else 0
-            dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
-            for n in self.nodes:
-                self._last_stamp[n] = samples[n].stamp_us
-            counts_r = self._unwrap(right, samples[right].position)
-            counts_l = self._unwrap(left, samples[left].position)
-            self._t_us += dt_us or round(dt * 1e6)
-            self.t_traj = self._t_us * 1e-6
-            x, y, th, v, w = self.est.update(counts_r, counts_l, dt, self.ctrl.predicted_acceleration())
+            dt, state = self._measure(samples)
+        self._t_ctrl += 0.0 if first else dt
+        self._state = state
+        x, y, th, v, w = state
         if 0.0 <= self.cfg.nan_test_time_s <= self.t_traj:
             v = math.nan
-        ref = self.traj.sample(self.t_traj)
+        ref = self.traj.sample(self._t_ctrl)
         out = self.ctrl.compute(ref, x, y, th, v, w, None if first else dt)
         if not all(math.isfinite(q) for q in (out.tau_r, out.tau_l, out.e1, out.e2, out.e3, v, w)):
             self._zero_torque()
@@ -281,6 +323,8 @@ class Firmware:
         self._cw[right] = self._cw[left] = cia402.CMD_ENABLE_OPERATION
         self._torque[right], self._torque[left] = pr, pl
         now = self.clock()
+        if samples is None:
+            return  # a predicted step is not a sample: the logs hold measured samples only
         self.runlog.write(self._ch["state"], now, now, {
             "t": self.t_traj, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3],
             "v_c": [out.v_c, out.omega_c], "eta": [out.eta1, out.eta2], "f_hat": [out.f1, out.f2],
@@ -333,12 +377,15 @@ class Firmware:
                 self._statusword[n] = samples[n].statusword
                 if self.safety.mode == Mode.RUNNING and samples[n].statusword & cia402.SW_FAULT:
                     self.safety.fault(f"drive {n} statusword 0x{samples[n].statusword:04X}: fault bit set", cycle)
+            elif n in self._late_seen:
+                self._missing_run[n] = 0  # it answered, late: predicted through, not a lost drive
             else:
                 self.counters["missing_tpdo"] += 1
                 self._missing_run[n] += 1
                 if self._missing_run[n] >= self.cfg.missing_tpdo_limit and self.safety.mode == Mode.RUNNING:
                     what = "stale TPDO (sample time stamp repeated)" if self._stale_seen[n] else "no TPDO"
                     self.safety.fault(f"drive {n}: {what} for {self._missing_run[n]} consecutive cycles", cycle)
+        self._late_seen.clear()
         if self._pending_fault:
             self.safety.fault(self._pending_fault, cycle)
             self._pending_fault = None
@@ -375,9 +422,7 @@ class Firmware:
                 states = {n: decode_state(s) for n, s in self._statusword.items()}
                 self.safety.fault(f"drives not enabled after {self.cfg.enable_cycles} cycles: {states}", k)
         elif mode == Mode.RUNNING:
-            if len(samples) == len(self.nodes):
-                self._control(samples, k)
-            # else: hold the last command for this cycle (the next dt spans the gap)
+            self._control(samples if len(samples) == len(self.nodes) else None, k)
             if self.t_traj >= self.cfg.duration_s and self.safety.mode == Mode.RUNNING:
                 self.safety.go(Mode.STOPPING, f"trajectory done at t = {self.t_traj:.3f} s")
                 self.exit_reason = self.exit_reason or f"run complete ({self.t_traj:.3f} s)"

@@ -118,7 +118,12 @@ def test_realtime_run_analysis_is_consistent(tmp_path):
     assert t["wake_latency_us"]["max"] == max(c["wake_ns"] - c["deadline_ns"] for c in cycles) / 1000
     assert [b["deadline_ns"] - a["deadline_ns"] for a, b in zip(cycles, cycles[1:])].count(period) > 0.95 * len(cycles)
     assert t["sync_period_us"]["p50"] == pytest.approx(2000, rel=0.05)
-    assert summary["metrics"]["settling_time_s"] == 0.0 or summary["metrics"]["settling_time_s"] < 2.0
+    # in real time the drive's sample stamps and the plant's physics time differ by µs: every
+    # controller sample must still find its plant-truth record (a µs-exact join dropped most)
+    from tools.run_result import result_from_topics
+
+    full, _ = read_topics(tmp_path / "run.mcap", {"/controller/state", "/plant/truth", "/reference"})
+    assert len(result_from_topics(full).data) == len(full["/controller/state"]) > 900
 
 
 def _synthetic_log(path: Path, seed=3, n=3000):

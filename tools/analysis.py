@@ -116,10 +116,12 @@ def wire_timing(frames: list[WireFrame], bitrate: float = 1e6, window_s: float =
         per_window = [buckets.get(i, 0) / window_s / bitrate for i in range(n_windows)]
         load = {"mean": total_bits / (span * 1e-9) / bitrate, "max": max(per_window), "bitrate": bitrate,
                 "windows": n_windows, "window_s": window_s}
+    period_stats = stats(periods)
+    jitter = stats([abs(p - period_stats["p50"]) for p in periods]) if period_stats else None
     return {
         "frames": len(frames),
-        "sync_period_us": stats(periods),
-        "sync_jitter_us": (stats([abs(p - stats(periods)["p50"]) for p in periods]) if periods else None),
+        "sync_period_us": period_stats,
+        "sync_jitter_us": jitter,
         "tpdo_response_us": {str(n): stats(v) for n, v in sorted(response.items())},
         "rpdo_to_next_sync_us": {str(n): stats(v) for n, v in sorted(rpdo_before_next_sync.items())},
         "bus_load": load,

@@ -126,7 +126,9 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
         if not part.complete:
             recovered[p.name] = f"cut off ({part.error}); {len(part.messages)} messages recovered"
     merge = merge_parts(parts, out_dir / "run.mcap") if parts else {}
-    topics, _ = read_topics(out_dir / "run.mcap") if parts else ({}, None)
+    wanted = {"/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference", "/plant/log",
+              "/firmware/log", "/plant/injection"}
+    topics, _ = read_topics(out_dir / "run.mcap", wanted) if parts else ({}, None)
     summary: dict = {"run_id": run_id, "transport": tr_desc, "mode": mode, "wall_time_s": wall,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
                      "firmware": {"exit_status": fw.returncode, "reason": fw_err.splitlines()[-1] if fw_err else "",

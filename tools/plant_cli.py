@@ -60,9 +60,18 @@ class StopFlag:
 def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     if args.mode:
         sc = replace(sc, plant=replace(sc.plant, mode=args.mode))
+    granted = {}
+    if sc.plant.mode == "realtime":
+        # the emulated drives stand for drive firmware, which is real-time: same requests as the firmware
+        # (one priority step below it), reported, never fatal
+        from firmware_sim.realtime import request_realtime
+
+        granted = request_realtime(max(0, sc.firmware.rt_priority - 1), -1, sc.firmware.lock_memory)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "plant") if args.out else NullLog()
     proc = PlantProcess(plant_parts(sc), bus, runlog)
+    if granted:
+        runlog.metadata("plant_realtime", granted)
     runlog.metadata("plant", {"scenario": sc.name, "mode": sc.plant.mode, "transport": desc})
     stop = StopFlag()
     stop.install()
