@@ -158,15 +158,12 @@ class Firmware:
                   f"{old.value} -> {new.value}" + (f": {why}" if why else ""))
 
     def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
-        self.runlog.write(self._ch["frames"], t_ns, t_ns, {
-            "header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
-            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
-            "direction": direction, "source": "firmware", "kind": kind})
+        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, _frame_msg, can_id, data, direction, t_ns, kind)
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
         self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
         t = self.clock()
-        self._frame(can_id, data, "tx", t, kind)
+        self.runlog.write_later(self._ch["frames"], t, t, _frame_msg, can_id, data, "tx", t, kind)
         return t
 
     # ----------------------------------------------------------------- receiving
@@ -325,28 +322,13 @@ class Firmware:
         now = self.clock()
         if samples is None:
             return  # a predicted step is not a sample: the logs hold measured samples only
-        self.runlog.write(self._ch["state"], now, now, {
-            "t": self.t_traj, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3],
-            "v_c": [out.v_c, out.omega_c], "eta": [out.eta1, out.eta2], "f_hat": [out.f1, out.f2],
-            "velocity": [v, w], "pose": [x, y, th], "tau": [out.tau_r, out.tau_l], "tau_q": list(tq),
-            "torque_permille": [pr, pl]})
-        self.runlog.write(self._ch["ref"], now, now, {"t": self.t_traj, "x": ref.x, "y": ref.y,
-                                                      "theta": ref.theta, "v": ref.v, "omega": ref.omega})
+        log = self.runlog
+        log.write_later(self._ch["state"], now, now, _state_msg, self.t_traj, out, v, w, x, y, th, tq, pr, pl)
+        log.write_later(self._ch["ref"], now, now, _ref_msg, self.t_traj, ref)
         if cycle % POSE_EVERY == 0:
-            self._log_poses(now, (x, y, th), ref)
-
-    def _log_poses(self, now: int, pose: tuple[float, float, float], ref) -> None:
-        def pose_msg(px, py, yaw, frame="world"):
-            return {"timestamp": stamp(now), "frame_id": frame, "pose": {
-                "position": {"x": px, "y": py, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}}}
-
-        self.runlog.write(self._ch["pose"], now, now, pose_msg(*pose))
-        self.runlog.write(self._ch["ref_pose"], now, now, pose_msg(ref.x, ref.y, ref.theta))
-        self.runlog.write(self._ch["tf"], now, now, {
-            "timestamp": stamp(now), "parent_frame_id": "world", "child_frame_id": "robot_estimate",
-            "translation": {"x": pose[0], "y": pose[1], "z": 0.0},
-            "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(pose[2] / 2), "w": math.cos(pose[2] / 2)}})
+            log.write_later(self._ch["pose"], now, now, _pose_msg, now, x, y, th)
+            log.write_later(self._ch["ref_pose"], now, now, _pose_msg, now, ref.x, ref.y, ref.theta)
+            log.write_later(self._ch["tf"], now, now, _tf_msg, now, x, y, th)
 
     def _zero_torque(self, cw: int | None = None) -> None:
         for n in self.nodes:
@@ -437,6 +419,7 @@ class Firmware:
         for n in self.nodes:
             rpdo_ns = self._send(self.codec.rpdo_ids[n], self.codec.encode_rpdo(self._cw[n], self._torque[n]),
                                  "RxPdo1")
+        tpdo_rx = tuple(samples[n].arrival_ns if n in samples else None for n in self.nodes)
         self._heartbeat(rpdo_ns)
         miss = self.realtime and rpdo_ns > deadline_ns + period
         missing = [n for n in self.nodes if n not in samples]
@@ -450,11 +433,8 @@ class Firmware:
         if mode == Mode.RUNNING:
             self._wake_lat.append(wake_ns - deadline_ns)
             self._compute.append(compute_ns)
-        self.runlog.write(self._ch["cycle"], rpdo_ns, wake_ns, {
-            "cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
-            "tpdo_rx_ns": [samples[n].arrival_ns if n in samples else None for n in self.nodes],
-            "rpdo_sent_ns": rpdo_ns, "compute_ns": compute_ns, "wake_latency_ns": wake_ns - deadline_ns,
-            "miss": miss, "missing_tpdo": missing, "sample_age_us": age})
+        self.runlog.write_later(self._ch["cycle"], rpdo_ns, wake_ns, _cycle_msg, k, deadline_ns, wake_ns, sync_ns,
+                                tpdo_rx, rpdo_ns, compute_ns, miss, tuple(missing), age)
         return rpdo_ns
 
     # ----------------------------------------------------------------- the run
@@ -519,8 +499,11 @@ class Firmware:
                     skipped = (now - deadline) // period + 1
                     self.counters["skipped"] += skipped
                     deadline += skipped * period
-                while self.runlog.pending and self.clock() < deadline - 150_000:
-                    self.runlog.drain(4)
+                # log in the idle part of the cycle; a batch may finish a chunk (zstd, a few hundred µs),
+                # so none is started closer than 400 µs plus the spin window to the next deadline
+                margin = 400_000 + int(self.cfg.spin_us * 1000)
+                while self.runlog.pending and self.clock() < deadline - margin:
+                    self.runlog.drain(2)
 
     def _wait_until(self, deadline_ns: int) -> None:
         """Sleep to ``spin_us`` before the deadline, then spin on the monotonic clock."""
@@ -547,3 +530,41 @@ class Firmware:
                 "realtime": self.granted,
                 "drives": {n: (decode_state(sw).value if decode_state(sw) else hex(sw))
                            for n, sw in self._statusword.items()}}
+
+
+# ----------------------------------------------------------------- message formatters (drain time)
+def _frame_msg(can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> dict:
+    return {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
+            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
+            "direction": direction, "source": "firmware", "kind": kind}
+
+
+def _state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
+    return {"t": t, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3], "v_c": [out.v_c, out.omega_c],
+            "eta": [out.eta1, out.eta2], "f_hat": [out.f1, out.f2], "velocity": [v, w], "pose": [x, y, th],
+            "tau": [out.tau_r, out.tau_l], "tau_q": list(tq), "torque_permille": [pr, pl]}
+
+
+def _ref_msg(t, ref) -> dict:
+    return {"t": t, "x": ref.x, "y": ref.y, "theta": ref.theta, "v": ref.v, "omega": ref.omega}
+
+
+def _quat(yaw: float) -> dict:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _pose_msg(now: int, px: float, py: float, yaw: float) -> dict:
+    return {"timestamp": stamp(now), "frame_id": "world",
+            "pose": {"position": {"x": px, "y": py, "z": 0.0}, "orientation": _quat(yaw)}}
+
+
+def _tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
+    return {"timestamp": stamp(now), "parent_frame_id": "world", "child_frame_id": "robot_estimate",
+            "translation": {"x": px, "y": py, "z": 0.0}, "rotation": _quat(yaw)}
+
+
+def _cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, rpdo_ns, compute_ns, miss, missing, age) -> dict:
+    return {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
+            "tpdo_rx_ns": list(tpdo_rx), "rpdo_sent_ns": rpdo_ns, "compute_ns": compute_ns,
+            "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing),
+            "sample_age_us": age}

@@ -101,6 +101,7 @@ class PlantProcess:
         if parts.injection.babble_id:
             self._own_ids.add(parts.injection.babble_id)
         self.running = True
+        self._last_sync_ns: int | None = None
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
         # them); everything here runs on the monotonic clock
         self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
@@ -182,6 +183,7 @@ class PlantProcess:
 
     # ----------------------------------------------------------------- SYNC: the world moves
     def on_sync(self, counter: int | None, now_ns: int, arrival_ns: int | None = None) -> None:
+        self._last_sync_ns = now_ns
         operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
         if not operational:
             return
@@ -276,9 +278,18 @@ class PlantProcess:
         for msg in self.link.pump(now_ns):
             self.handle(msg, self.clock())
 
+    def _idle(self, now_ns: int) -> bool:
+        """Whether there is time to log: in real time, until 400 µs before the next SYNC is due
+        (a drain batch may finish a chunk); in lockstep, while the firmware computes."""
+        if self.lockstep or self._last_sync_ns is None:
+            return True
+        period_ns = self.drives[self.cfg.nodes[0]].cycle_period_us * 1000
+        return now_ns < self._last_sync_ns + period_ns - 400_000
+
     def step(self, timeout_s: float) -> None:
         """Log in idle time, wait at most ``timeout_s`` for a frame, handle it, run the timers."""
-        if self.runlog.drain(4):
+        if self.runlog.pending and self._idle(self.clock()):
+            self.runlog.drain(2)
             timeout_s = 0.0  # more to log: only look at the bus, do not block
         due = self.link.next_due_ns()
         if due is not None:

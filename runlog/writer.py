@@ -70,7 +70,7 @@ def _clean(obj: Any) -> Any:
 class RunLog:
     """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
 
-    def __init__(self, path: str | Path, producer: str, chunk_size: int = 64 * 1024,
+    def __init__(self, path: str | Path, producer: str, chunk_size: int = 32 * 1024,
                  max_pending: int = 20000) -> None:
         self.path = Path(path)
         self.producer = producer
@@ -82,7 +82,7 @@ class RunLog:
         self._seq: dict[int, int] = {}
         self._dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
         self.closed = False
-        self._pending: list[tuple[int, int, int, dict]] = []
+        self._pending: list[tuple] = []
         self._max_pending = max_pending
 
     def channel(self, topic: str, schema: dict) -> int:
@@ -102,7 +102,14 @@ class RunLog:
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
         """Queue one message (encoded later by ``drain``); ``message`` must not be mutated after."""
-        self._pending.append((channel_id, log_ns, publish_ns, message))
+        self._pending.append((channel_id, log_ns, publish_ns, message, None))
+        if len(self._pending) > self._max_pending:
+            self.drain(len(self._pending))
+
+    def write_later(self, channel_id: int, log_ns: int, publish_ns: int, fmt, *args) -> None:
+        """Queue ``fmt(*args)`` — the message dict is built at drain time, off the hot path.
+        ``args`` must be immutable values (floats, tuples, NamedTuples)."""
+        self._pending.append((channel_id, log_ns, publish_ns, fmt, args))
         if len(self._pending) > self._max_pending:
             self.drain(len(self._pending))
 
@@ -113,8 +120,8 @@ class RunLog:
             return 0
         batch = pending[:max_messages]
         del pending[:max_messages]
-        for channel_id, log_ns, publish_ns, message in batch:
-            self._add(channel_id, log_ns, publish_ns, message)
+        for channel_id, log_ns, publish_ns, message, args in batch:
+            self._add(channel_id, log_ns, publish_ns, message if args is None else message(*args))
         return len(pending)
 
     @property
@@ -161,6 +168,9 @@ class NullLog:
         return 0
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
+        pass
+
+    def write_later(self, channel_id: int, log_ns: int, publish_ns: int, fmt, *args) -> None:
         pass
 
     def drain(self, max_messages: int = 8) -> int:
