@@ -1,0 +1,42 @@
+"""The layout is the architecture: who may import whom (README, Layout)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = {"controller", "bus", "plant_emulator", "firmware_sim", "runlog", "tools"}
+ALLOWED = {
+    "controller": set(),
+    "bus": set(),
+    "runlog": set(),
+    "plant_emulator": {"bus", "runlog"},
+    "firmware_sim": {"controller", "bus", "runlog"},
+    "tools": PACKAGES,
+}
+
+
+def imported_packages(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return names & PACKAGES
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_imports_respect_the_layout(package):
+    bad = {}
+    for path in (ROOT / package).rglob("*.py"):
+        extra = imported_packages(path) - ALLOWED[package] - {package}
+        if extra:
+            bad[str(path.relative_to(ROOT))] = sorted(extra)
+    assert bad == {}
+
+
+def test_the_plant_never_imports_the_controller():
+    assert all("controller" not in imported_packages(p) for p in (ROOT / "plant_emulator").rglob("*.py"))
