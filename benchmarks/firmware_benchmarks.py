@@ -77,7 +77,7 @@ def cyclictest(period_us: int, seconds: float) -> dict:
 def bench_realtime(tmp: Path, rate: float, seconds: float) -> dict:
     period_us = round(1e6 / rate)
     ref = cyclictest(period_us, seconds)
-    run = run_bench(tmp, f"firmware.rate_hz={rate}", duration=seconds, mode="realtime", timeout=seconds * 3 + 120)
+    run = run_bench(tmp, duration=seconds, mode="realtime", timeout=seconds * 3 + 120, rate=rate)
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
     running = cycles[5:-25]
     wake = [c["wake_latency_ns"] / 1000.0 for c in running]

@@ -15,7 +15,7 @@ class FirmwareConfig:
 
     mode: str = setting("lockstep", "realtime: absolute deadlines on the monotonic clock; lockstep: the "
                         "next SYNC as soon as a cycle is done", choices=MODES)
-    rate_hz: float = setting(1000.0, "control rate = SYNC rate [Hz] (500 and 1000 are the tested ones)",
+    rate_hz: float = setting(500.0, "control rate = SYNC rate [Hz] (500 and 1000 are the tested ones)",
                              1.0, 5000.0)
     duration_s: float = setting(20.0, "trajectory time to run [s]", 0.0, 1e6)
     nodes: tuple[int, int] = setting((1, 2), "node ids of the (right, left) wheel drives", 1, 127, length=2)

@@ -204,7 +204,9 @@ class PlantProcess:
             self.t0_ns = now_ns
             self._event("plant", "physics time 0: brake released")
         counts = self.world.counts()
-        sample_ns = self.clock() if not self.lockstep else now_ns
+        # the latched state is the world at now_ns (real time: physics was integrated up to it), so that
+        # is the sample instant the time stamp carries, however long the integration took
+        sample_ns = now_ns
         stamp_us = (round(self.world.t * 1e6) if self.lockstep else sample_ns // 1000) & 0xFFFF
         right, left = (self.drives[n] for n in self.cfg.nodes)
         self.world.command(right.torque_nm() * self.gear, left.torque_nm() * self.gear)

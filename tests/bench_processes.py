@@ -37,7 +37,7 @@ class BenchRun:
 
 
 def run_bench(tmp: Path, *overrides: str, duration: float = 2.0, mode: str = "lockstep",
-              stop_after: float | None = None, timeout: float = 120.0) -> BenchRun:
+              stop_after: float | None = None, timeout: float = 120.0, rate: float = 1000.0) -> BenchRun:
     run_id = f"bench-test-{uuid.uuid4()}"
     sets = [a for o in overrides for a in ("--set", o)]
     common = ["--run-id", run_id, "--transport", "udp_multicast", "--mode", mode, *sets]
@@ -48,7 +48,8 @@ def run_bench(tmp: Path, *overrides: str, duration: float = 2.0, mode: str = "lo
         while (line := plant.stdout.readline().strip()) != "ready":
             if not line and plant.poll() is not None:
                 raise RuntimeError(plant.stderr.read())
-        fw = subprocess.Popen([sys.executable, "-m", "tools.cli", "firmware", *common, "--duration", str(duration),
+        fw = subprocess.Popen([sys.executable, "-m", "tools.cli", "firmware", *common, "--rate", str(rate),
+                               "--duration", str(duration),
                                "--out", str(fw_part)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True)
         if stop_after is not None:

@@ -29,8 +29,8 @@ def cli(*args, timeout=300):
 @pytest.fixture(scope="module")
 def lockstep_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    r = cli("bench", "--mode", "lockstep", "--duration", "4", "--out", str(out), "--json", str(out / "s.json"),
-            "--quiet")
+    r = cli("bench", "--mode", "lockstep", "--rate", "1000", "--duration", "4", "--out", str(out), "--json",
+            str(out / "s.json"), "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     return out, json.loads((out / "s.json").read_text()), r.stdout
 
