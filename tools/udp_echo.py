@@ -34,8 +34,10 @@ def echo(bus: can.BusABC, count: int, idle_timeout: float = 10.0) -> int:
 def stream(bus: can.BusABC, count: int) -> int:
     for seq in range(count):
         bus.send(can.Message(arbitration_id=STREAM, data=struct.pack("<I", seq), is_extended_id=False))
-        if seq % 64 == 63:
-            time.sleep(0.0005)  # a real 1 Mbit/s bus carries ≤ 9000 8-byte frames/s; stay near that
+        if seq % 4 == 3:
+            # the pace of a real 1 Mbit/s bus (≤ 9000 8-byte frames/s): UDP has no flow control, and
+            # at this pace the default socket buffer covers ~20 ms of a descheduled receiver
+            time.sleep(0.0004)
     return count
 
 
