@@ -259,7 +259,10 @@ class PlantProcess:
         dt = self.world.drivetrain
         phi = p.wheel_angles()
         applied = self.world.applied_torques()
+        i_r, i_l = dt.currents()
+        resistance = self.parts.motor.winding_resistance
         self.runlog.write(self._ch_truth, self.clock(), sample_ns, {
+            "motor_current_a": [i_r, i_l], "copper_loss_w": (i_r * i_r + i_l * i_l) * resistance,
             "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
             "omega": p.omega, "delta": list(self.parts.disturbance.value(p.t)),
             "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),

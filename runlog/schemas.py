@@ -46,6 +46,8 @@ PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "tau_cmd": _arr("wheel torque set-points (R, L) from the drives [N·m]", 2),
     "tau_applied": _arr("wheel torques delivered after lag and friction (R, L) [N·m]", 2),
     "counts": _arr("latched encoder counts (R, L)", 2),
+    "motor_current_a": _arr("motor currents (R, L) [A] = motor torque / K_t", 2),
+    "copper_loss_w": _num("i² R of both windings [W]"),
     "wheel_angle": _arr("true wheel angles (R, L) [rad]", 2),
     "sample_time_ns": _int("monotonic time of the encoder latch [ns]"),
     "sync_arrival_ns": _int("monotonic time the SYNC arrived (kernel receive time stamp where the "

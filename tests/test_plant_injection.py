@@ -268,3 +268,6 @@ def test_realtime_latches_at_sync_arrival(tmp_path, mode):
     assert min(gaps) >= 4000 and len(set(gaps)) > 1
     truth = read_topic(plant.part, "/plant/truth")
     assert truth[-1]["t"] >= 0.08 and truth[-1]["v"] > 0
+    # 300 ‰ of 1 N·m per wheel, K_t = 0.1 N·m/A, gear 1: 3 A each; 1 Ω windings: 2 · 3² · 1 = 18 W
+    assert truth[-1]["motor_current_a"] == pytest.approx([3.0, 3.0])
+    assert truth[-1]["copper_loss_w"] == pytest.approx(18.0)
