@@ -27,7 +27,7 @@ def _signals(mapping: tuple[MappedObject, ...], node: int) -> list[Signal]:
     return out
 
 
-def build_database(codec: FrameCodec, bus_name: str = "wmr_hil") -> Database:
+def build_database(codec: FrameCodec) -> Database:
     """A cantools database of SYNC, NMT, and per drive RPDO1, TPDO1, heartbeat and EMCY."""
     msgs = [
         Message(frame_id=cob_id.SYNC, name="SYNC", length=1, senders=["Master"],

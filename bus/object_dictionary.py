@@ -75,8 +75,3 @@ def mapped_objects(od: canopen.ObjectDictionary, mapping_index: int) -> tuple[Ma
     if sum(m.bits for m in out) > 64:
         raise ValueError(f"PDO mapping 0x{mapping_index:04X} exceeds 8 bytes")
     return tuple(out)
-
-
-def cob_id_of(od: canopen.ObjectDictionary, comm_index: int) -> int:
-    """COB-ID (11-bit) configured in a PDO communication record."""
-    return _od_value(od[comm_index][1]) & 0x7FF

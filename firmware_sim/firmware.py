@@ -525,7 +525,8 @@ class Firmware:
                 "p999": v[min(n - 1, int(n * 0.999))] / 1e3, "max": v[-1] / 1e3}
 
     def summary(self) -> dict:
-        return {"mode": self.safety.mode.value, "cause": self.safety.cause, "t": self.t_traj, **self.counters,
+        return {"mode": self.safety.mode.value, "cause": self.safety.cause, "fault_cycle": self.safety.fault_cycle,
+                "t": self.t_traj, **self.counters,
                 "wake_latency_us": self._pct_us(self._wake_lat), "compute_us": self._pct_us(self._compute),
                 "realtime": self.granted,
                 "drives": {n: (decode_state(sw).value if decode_state(sw) else hex(sw))

@@ -71,7 +71,3 @@ class SafetyMachine:
         self.cause = self.fault_cycle = None
         self._set(Mode.INIT, "reset")
         return True
-
-    @property
-    def torque_allowed(self) -> bool:
-        return self.mode == Mode.RUNNING

@@ -112,7 +112,6 @@ class EmulatedDrive:
         self.last_sync_ns: int | None = None
         self.last_master_hb_ns: int | None = None
         self.next_heartbeat_ns: int | None = None
-        self._hb_warned = False
 
     def _set_consumer(self, entry: int) -> None:
         self.consumer_node = (entry >> 16) & 0x7F

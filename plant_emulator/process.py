@@ -85,7 +85,6 @@ class PlantProcess:
         self.t0_ns: int | None = None  # monotonic time of physics t = 0 (first SYNC in operational)
         self.syncs = 0
         self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0}
-        self.last_counts = self.world.counts()
         self._latch_ns: dict[int, int] = {}     # drive → time of the last latch sent in a TPDO
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
         self._fault_injected = False
@@ -226,7 +225,6 @@ class PlantProcess:
         if self.syncs % self.cfg.truth_every == 0:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
                             arrival_ns if arrival_ns is not None else now_ns)
-        self.last_counts = counts
         if self.lockstep and self.t0_ns is not None:
             self.world.advance(right.cycle_period_us * 1e-6)
 

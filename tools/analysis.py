@@ -15,9 +15,6 @@ from typing import NamedTuple
 
 from bus.bus_time import frame_bits
 
-KNOWN_BASES = {0x000: "NMT", 0x080: "SYNC/EMCY", 0x180: "TPDO1", 0x200: "RPDO1", 0x580: "SDO tx",
-               0x600: "SDO rx", 0x700: "heartbeat"}
-
 
 class WireFrame(NamedTuple):
     t_ns: int

@@ -30,12 +30,6 @@ class Part:
     complete: bool = False
     error: str | None = None
 
-    def topic_counts(self) -> dict[str, int]:
-        counts: dict[str, int] = defaultdict(int)
-        for m in self.messages:
-            counts[self.channels[m.channel_id].topic] += 1
-        return dict(counts)
-
 
 def read_part(path: str | Path) -> Part:
     """Every record of an MCAP file that can be read; ``complete`` False for a cut-off file."""

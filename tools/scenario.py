@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -202,11 +202,3 @@ def apply_override(data: dict[str, Any], item: str) -> None:
     if not isinstance(target, dict):
         raise ScenarioError(f"override {item!r}: [{section}] is not a single table")
     target[name] = value
-
-
-def with_simulation(scenario: Scenario, **changes: Any) -> Scenario:
-    """A copy of ``scenario`` with simulation settings replaced (validated)."""
-    sim = replace(scenario.simulation, **changes)
-    table = {f.name: getattr(sim, f.name) for f in fields(sim)
-             if f.default is not MISSING or f.default_factory is not MISSING}
-    return replace(scenario, simulation=build(SimulationConfig, table, "simulation"))
