@@ -51,6 +51,15 @@ class FirmwareConfig:
     cpu: int = setting(-1, "CPU to pin the firmware to in realtime mode (-1: do not pin)", -1, 1023)
     lock_memory: bool = setting(True, "mlockall(MCL_CURRENT | MCL_FUTURE) in realtime mode")
     eds: str = setting("", "EDS of the drives ('': the emulated drive's bus/wmr_drive.eds)")
+    require_arm: bool = setting(False, "operator mode: wait in READY for MAVLink arm + mission start, and stay "
+                                "in FAULT until a reset command (false: start at once, shut down after a fault)")
+    mavlink: bool = setting(False, "run the MAVLink 2 link (telemetry, parameters, commands)")
+    mavlink_address: str = setting("127.0.0.1", "where telemetry goes first (a ground station listening)")
+    mavlink_port: int = setting(14550, "that UDP port", 1, 65535)
+    mavlink_allow_remote: bool = setting(False, "allow a non-loopback MAVLink address")
+    mavlink_system_id: int = setting(1, "MAVLink system id", 1, 255)
+    mavlink_component_id: int = setting(1, "MAVLink component id", 1, 255)
+    mavlink_telemetry_hz: float = setting(10.0, "rate of position, attitude and named values [Hz]", 0.1, 100.0)
     nan_test_time_s: float = setting(-1.0, "test hook: make the measured velocity NaN from this trajectory "
                                      "time on (-1: never)", -1.0, 1e6)
 

@@ -52,6 +52,7 @@ from controller.state_estimation import EncoderStateEstimator
 from controller.tracking_controller import TrackingController
 from firmware_sim.config import FirmwareConfig
 from firmware_sim.drives import BringUpError, DriveScaling, bring_up
+from firmware_sim.mavlink_link import MavlinkLink, Param, VehicleState
 from firmware_sim.realtime import gc_off_hot_path, gc_restore, request_realtime
 from firmware_sim.safety import Mode, SafetyMachine
 from runlog.schemas import (
@@ -142,6 +143,17 @@ class Firmware:
         self.ctrl: TrackingController | None = None
         self.est: EncoderStateEstimator | None = None
         self.traj = build_reference(parts.reference)
+        self.armed = not cfg.require_arm
+        self._start_requested = not cfg.require_arm
+        self._restart_pose: tuple[float, float, float] | None = None
+        self._state: tuple[float, float, float, float, float] | None = None
+        self._last_out = None
+        self.mav: MavlinkLink | None = None
+        self._next_mav_ns = 0
+        if cfg.mavlink:
+            self.mav = MavlinkLink(cfg.mavlink_address, cfg.mavlink_port, cfg.mavlink_allow_remote,
+                                   cfg.mavlink_system_id, cfg.mavlink_component_id, cfg.mavlink_telemetry_hz,
+                                   self._params(), self._vehicle_state, self._command, self._log)
         self._ch = {name: self.runlog.channel(topic, schema) for name, topic, schema in (
             ("cycle", "/firmware/cycle", FIRMWARE_CYCLE), ("state", "/controller/state", CONTROLLER_STATE),
             ("ref", "/reference", REFERENCE), ("frames", "/can/frames", CAN_FRAME),
@@ -154,8 +166,106 @@ class Firmware:
 
     def _on_mode(self, old: Mode, new: Mode, why: str) -> None:
         self._mode_cycles = 0
-        self._log("error" if new == Mode.FAULT else "info",
-                  f"{old.value} -> {new.value}" + (f": {why}" if why else ""))
+        text = f"{old.value} -> {new.value}" + (f": {why}" if why else "")
+        self._log("error" if new == Mode.FAULT else "info", text)
+        if self.mav is not None:
+            from pymavlink.dialects.v20 import common as mav2
+
+            self.mav.statustext(mav2.MAV_SEVERITY_CRITICAL if new == Mode.FAULT else mav2.MAV_SEVERITY_INFO, text)
+
+    # ----------------------------------------------------------------- MAVLink: state, commands, parameters
+    def _vehicle_state(self) -> VehicleState:
+        x, y, th, v, w = self._state or (*self.parts.initial_pose, 0.0, 0.0)
+        out = self._last_out
+        return VehicleState(self.safety.mode.value, self.armed, (x, y, th), (v, w),
+                            (out.e1, out.e2, out.e3) if out else (0.0, 0.0, 0.0),
+                            (out.k1, out.k2, out.k3) if out else tuple(self.parts.controller.k_initial),
+                            (out.f1, out.f2) if out else (0.0, 0.0), self.safety.cause)
+
+    def _command(self, command: int, param1: float) -> int:
+        from pymavlink.dialects.v20 import common as mav2
+
+        mode = self.safety.mode
+        if command == mav2.MAV_CMD_COMPONENT_ARM_DISARM:
+            if param1 >= 0.5:
+                if mode not in (Mode.READY, Mode.RUNNING):
+                    return mav2.MAV_RESULT_DENIED
+                self.armed = True
+                return mav2.MAV_RESULT_ACCEPTED
+            self.armed = False
+            if mode in (Mode.RUNNING, Mode.READY):
+                self.safety.go(Mode.STOPPING, "disarmed")
+                self.exit_reason = self.exit_reason or "disarmed"
+            return mav2.MAV_RESULT_ACCEPTED
+        if command == mav2.MAV_CMD_MISSION_START:
+            if not (self.armed and mode == Mode.READY):
+                return mav2.MAV_RESULT_DENIED
+            self._start_requested = True
+            return mav2.MAV_RESULT_ACCEPTED
+        if command == mav2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and param1 == 1:
+            if mode != Mode.FAULT:
+                return mav2.MAV_RESULT_DENIED
+            self._reset()
+            return mav2.MAV_RESULT_ACCEPTED
+        return mav2.MAV_RESULT_UNSUPPORTED
+
+    def _reset(self) -> None:
+        """FAULT → INIT → READY: the drives are walked to OPERATION ENABLED again (fault reset
+        first); the estimator restarts from the pose odometry last had."""
+        if not self.safety.reset():
+            return
+        if self._state is not None:
+            self._restart_pose = self._state[:3]
+        self.est = self.ctrl = None
+        self._last_pos, self._unwrapped = {}, {}
+        self._last_stamp = {n: None for n in self.nodes}
+        self._missing_run = {n: 0 for n in self.nodes}
+        self._pending_fault = None
+        self.armed = not self.cfg.require_arm
+        self._start_requested = not self.cfg.require_arm
+        self.safety.go(Mode.READY, "reset: walking the drives to OPERATION ENABLED")
+
+    def _params(self) -> list[Param]:
+        """The tunables, applied between cycles to the configuration and the live controller."""
+        from dataclasses import replace
+
+        def ctl(name, field, lo, hi, index=None, locked=False):
+            def get():
+                value = getattr(self.parts.controller, field)
+                return value if index is None else value[index]
+
+            def set_(v):
+                cur = getattr(self.parts.controller, field)
+                new = v if index is None else tuple(v if i == index else c for i, c in enumerate(cur))
+                cfg = replace(self.parts.controller, **{field: new})
+                cfg.check()  # cross-field rules (k_min <= k_max); a ValueError refuses the set
+                self.parts.controller = cfg
+                if self.ctrl is not None:
+                    c = self.ctrl
+                    c.config = cfg
+                    c._eps = cfg.epsilon
+                    c.gains.lambdas, c.gains.a = cfg.learning_rates, cfg.activation_a
+                    c.gains.bounds = tuple(zip(cfg.k_min, cfg.k_max))
+            return Param(name, get, set_, lo, hi, locked_while_running=locked)
+
+        def fw(name, field, lo, hi, integer=False):
+            def set_(v):
+                self.cfg = replace(self.cfg, **{field: v})
+            return Param(name, lambda: getattr(self.cfg, field), set_, lo, hi, integer=integer)
+
+        params = [ctl("CTL_K4", "k4", 0, 1e4), ctl("CTL_K5", "k5", 0, 1e4), ctl("CTL_A", "activation_a", 1e-6, 1e3),
+                  ctl("CTL_EPS", "boundary_layer", 1e-9, 1e3)]
+        params += [ctl(f"CTL_LAMBDA{i + 1}", "learning_rates", 0, 1e4, i) for i in range(3)]
+        params += [ctl(f"CTL_KMIN{i + 1}", "k_min", 1e-6, 1e4, i) for i in range(3)]
+        params += [ctl(f"CTL_KMAX{i + 1}", "k_max", 1e-6, 1e6, i) for i in range(3)]
+        params += [ctl(f"CTL_KINIT{i + 1}", "k_initial", 0, 1e4, i, locked=True) for i in range(3)]
+        params += [ctl(f"CTL_L{i + 1}", "observer_gain", 1e-6, 1e6, i, locked=True) for i in range(2)]
+        params += [ctl("CTL_EST_BW", "estimator_bandwidth_hz", 0.1, 1e4, locked=True)]
+        params += [fw("FW_MISS_LIMIT", "missing_tpdo_limit", 1, 1000, True),
+                   fw("FW_HB_TMO_MS", "drive_heartbeat_timeout_ms", 1, 65535, True),
+                   fw("FW_FAULT_HOLD", "fault_hold_cycles", 1, 100000, True),
+                   fw("FW_TPDO_BUDGET", "tpdo_budget", 0.05, 0.95)]
+        return params
 
     def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
         self.runlog.write_later(self._ch["frames"], t_ns, t_ns, _frame_msg, can_id, data, direction, t_ns, kind)
@@ -247,14 +357,15 @@ class Firmware:
         cpr = self.scaling[right].counts_per_wheel_rev
         c = self.parts.controller
         self.est = EncoderStateEstimator(self.parts.model, cpr, c.velocity_estimator, c.estimator_bandwidth_hz,
-                                         self.parts.initial_pose, counts, (0.0, 0.0), c.estimator_feedforward)
+                                         self._restart_pose or self.parts.initial_pose, counts, (0.0, 0.0),
+                                         c.estimator_feedforward)
         # synchronous RPDOs: a torque sent in cycle k is applied at SYNC k+1
         self.ctrl = TrackingController(c, self.parts.model, actuation_delay_samples=1)
         self.ctrl.start(0.0, 0.0)
         self.t_traj = 0.0
+        self._pose = (*(self._restart_pose or self.parts.initial_pose), 0.0, 0.0)
         self._t_us = 0
         self._t_ctrl = 0.0
-        self._pose = (*self.parts.initial_pose, 0.0, 0.0)
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
 
@@ -313,6 +424,7 @@ class Firmware:
             self.safety.fault(f"non-finite value in the control path at t = {self.t_traj:.4f} s "
                               f"(τ = {out.tau_r}, {out.tau_l}; V = {v}, {w})", cycle)
             return
+        self._last_out = out
         sr, sl = self.scaling[right], self.scaling[left]
         pr, pl = sr.permille(out.tau_r), sl.permille(out.tau_l)
         tq = (sr.wheel_torque(pr), sl.wheel_torque(pl))
@@ -397,10 +509,11 @@ class Firmware:
         mode = self.safety.mode
         self._mode_cycles += 1
         if mode == Mode.READY:
-            if self._walk_to_enabled(samples) and len(samples) == len(self.nodes):
+            enabled = self._walk_to_enabled(samples) and len(samples) == len(self.nodes)
+            if enabled and self.armed and self._start_requested:
                 self.safety.go(Mode.RUNNING, "both drives in OPERATION ENABLED")
                 self._control(samples, k)
-            elif self._mode_cycles > self.cfg.enable_cycles:
+            elif not enabled and self._mode_cycles > self.cfg.enable_cycles:
                 states = {n: decode_state(s) for n, s in self._statusword.items()}
                 self.safety.fault(f"drives not enabled after {self.cfg.enable_cycles} cycles: {states}", k)
         elif mode == Mode.RUNNING:
@@ -410,7 +523,7 @@ class Firmware:
                 self.exit_reason = self.exit_reason or f"run complete ({self.t_traj:.3f} s)"
         if self.safety.mode == Mode.FAULT:
             self._zero_torque(cia402.CMD_QUICK_STOP)
-            if self._mode_cycles >= self.cfg.fault_hold_cycles:
+            if self._mode_cycles >= self.cfg.fault_hold_cycles and not self.cfg.require_arm:
                 self.safety.go(Mode.STOPPING, "fault hold time over")
         elif self.safety.mode == Mode.STOPPING:
             self._zero_torque(cia402.CMD_DISABLE_VOLTAGE)
@@ -463,6 +576,9 @@ class Firmware:
         finally:
             gc_restore()
             self.network.nmt.send_command(NMT_STOP)
+            if self.mav is not None:
+                self.mav.service(self.clock())  # the last STATUSTEXT
+                self.mav.close()
         if self.safety.cause:
             self.exit_reason = f"FAULT: {self.safety.cause}"
             return 1
@@ -481,6 +597,11 @@ class Firmware:
                 wake = deadline = self.clock()
             rpdo_ns = self.cycle(k, deadline, wake)
             k += 1
+            if self.mav is not None and (self.realtime or rpdo_ns >= self._next_mav_ns):
+                # idle time: in lockstep every 2 ms of wall time, in real time after every cycle
+                self._next_mav_ns = rpdo_ns + 2_000_000
+                if not self.realtime or self.clock() < deadline + self.cfg.period_ns - 400_000:
+                    self.mav.service(self.clock())
             if self.progress is not None and rpdo_ns >= self._next_progress_ns:
                 self._next_progress_ns = rpdo_ns + 250_000_000
                 self.progress(self.t_traj, self.safety.mode.value)
@@ -526,7 +647,7 @@ class Firmware:
 
     def summary(self) -> dict:
         return {"mode": self.safety.mode.value, "cause": self.safety.cause, "fault_cycle": self.safety.fault_cycle,
-                "t": self.t_traj, **self.counters,
+                "t": self.t_traj, **self.counters, "mavlink": self.mav.counters if self.mav else None,
                 "wake_latency_us": self._pct_us(self._wake_lat), "compute_us": self._pct_us(self._compute),
                 "realtime": self.granted,
                 "drives": {n: (decode_state(sw).value if decode_state(sw) else hex(sw))
