@@ -238,7 +238,10 @@ class Firmware:
                 cur = getattr(self.parts.controller, field)
                 new = v if index is None else tuple(v if i == index else c for i, c in enumerate(cur))
                 cfg = replace(self.parts.controller, **{field: new})
-                cfg.check()  # cross-field rules (k_min <= k_max); a ValueError refuses the set
+                try:
+                    cfg.check()  # cross-field rules (k_min <= k_max): a ValueError refuses the set
+                except ValueError:
+                    raise ValueError("k_min would exceed k_max") from None
                 self.parts.controller = cfg
                 if self.ctrl is not None:
                     c = self.ctrl
@@ -605,7 +608,7 @@ class Firmware:
             if self.progress is not None and rpdo_ns >= self._next_progress_ns:
                 self._next_progress_ns = rpdo_ns + 250_000_000
                 self.progress(self.t_traj, self.safety.mode.value)
-            if should_stop() and self.safety.mode in (Mode.INIT, Mode.READY, Mode.RUNNING):
+            if should_stop() and self.safety.mode in (Mode.INIT, Mode.READY, Mode.RUNNING, Mode.FAULT):
                 self.safety.go(Mode.STOPPING, "stop requested")
                 self.exit_reason = self.exit_reason or "stopped by signal"
             if self.safety.mode == Mode.STOPPING:

@@ -64,6 +64,11 @@ SYSTEM_STATUS = {"INIT": mav2.MAV_STATE_BOOT, "READY": mav2.MAV_STATE_STANDBY, "
 CUSTOM_MODE = {name: i for i, name in enumerate(("INIT", "READY", "RUNNING", "STOPPING", "STOPPED", "FAULT"))}
 
 
+def _valid(msg) -> bool:
+    kind = msg.get_type()
+    return kind != "BAD_DATA" and not kind.startswith("UNKNOWN")
+
+
 class MavlinkLink:
     """The UDP endpoint and the protocol handlers."""
 
@@ -77,8 +82,6 @@ class MavlinkLink:
         self.sock.setblocking(False)
         self.target = (address, port)
         self.mav = mav2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self.parser = mav2.MAVLink(None)
-        self.parser.robust_parsing = True
         self.params = params
         self.by_name = {p.name: i for i, p in enumerate(params)}
         self.state, self.command, self.log = state, command, log
@@ -86,6 +89,7 @@ class MavlinkLink:
         self._next_hb = self._next_telemetry = 0
         self._listing: int | None = None  # next index of a PARAM_REQUEST_LIST in progress
         self._statustext: list[tuple[int, str]] = []
+        self._text_id = 0
         self._t0_ns: int | None = None
         self.counters = {"rx": 0, "tx": 0, "bad_data": 0, "list_requests_ignored": 0, "refused_sets": 0,
                          "accepted_sets": 0, "commands": 0, "unsupported": 0}
@@ -99,7 +103,8 @@ class MavlinkLink:
             pass  # nobody listening (ECONNREFUSED on loopback): telemetry is best effort
 
     def statustext(self, severity: int, text: str) -> None:
-        self._statustext.append((severity, text[:50]))
+        """Queue a STATUSTEXT; texts over 50 characters go out in MAVLink 2 chunks (id, chunk_seq)."""
+        self._statustext.append((severity, text))
 
     def _param_value(self, index: int) -> None:
         p = self.params[index]
@@ -108,7 +113,7 @@ class MavlinkLink:
     # ----------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
+        if not _valid(msg):
             self.counters["bad_data"] += 1
         elif kind == "PARAM_REQUEST_LIST":
             if self._listing is None:
@@ -174,12 +179,19 @@ class MavlinkLink:
             except OSError:
                 break
             self.counters["rx"] += 1
-            self.target = addr  # answer whoever talks to us
+            # a datagram holds whole packets: a fresh parser each, so that a truncated datagram cannot
+            # swallow the next one
+            parser = mav2.MAVLink(None)
+            parser.robust_parsing = True
             try:
-                messages = self.parser.parse_buffer(data) or []
+                messages = parser.parse_buffer(data) or []
             except Exception:  # pymavlink raises on some malformed frames even when robust
                 self.counters["bad_data"] += 1
                 continue
+            if any(_valid(m) for m in messages):
+                # answer whoever talks MAVLink to us; garbage, and packets of unknown ids (whose CRC
+                # cannot be checked), do not redirect the link
+                self.target = addr
             for msg in messages:
                 try:
                     self._handle(msg)
@@ -192,7 +204,13 @@ class MavlinkLink:
             self._listing = None if end >= len(self.params) else end
         while self._statustext:
             sev, text = self._statustext.pop(0)
-            self._send(self.mav.statustext_encode(sev, text.encode()))
+            raw = text.encode()[:50 * 8]
+            if len(raw) <= 50:
+                self._send(self.mav.statustext_encode(sev, raw))
+                continue
+            self._text_id = self._text_id % 65535 + 1
+            for seq, start in enumerate(range(0, len(raw), 50)):
+                self._send(self.mav.statustext_encode(sev, raw[start:start + 50], self._text_id, seq))
         if now_ns >= self._next_hb:
             self._next_hb = now_ns + 1_000_000_000
             self._heartbeat()

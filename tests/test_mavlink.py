@@ -1,0 +1,191 @@
+"""The firmware's MAVLink link, seen from a pymavlink ground station (mavutil, udpin)."""
+
+import json
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mav2
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Vehicle:
+    """Plant + firmware processes with MAVLink on, and a ground station listening for them."""
+
+    def __init__(self, tmp: Path, *overrides: str) -> None:
+        run_id = f"mav-{uuid.uuid4()}"
+        self.port = free_udp_port()
+        self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=255)
+        sets = ["--set", "firmware.mavlink=true", "--set", "firmware.require_arm=true", "--set",
+                f"firmware.mavlink_port={self.port}", *[a for o in overrides for a in ("--set", o)]]
+        common = ["--run-id", run_id, "--transport", "udp_multicast", "--mode", "lockstep", *sets]
+        self.plant = subprocess.Popen([sys.executable, "-m", "tools.cli", "plant", *common], cwd=ROOT,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while self.plant.stdout.readline().strip() != "ready":
+            assert self.plant.poll() is None, self.plant.stderr.read()
+        self.fw = subprocess.Popen([sys.executable, "-m", "tools.cli", "firmware", *common, "--duration", "30",
+                                    "--rate", "1000"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        self.first = self.recv("HEARTBEAT", 15)
+
+    def recv(self, kind, timeout=5.0, cond=lambda m: True):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.gcs.recv_match(type=kind, blocking=True, timeout=max(0.01, end - time.monotonic()))
+            if m is not None and cond(m):
+                return m
+        raise AssertionError(f"no {kind} within {timeout} s")
+
+    def command(self, cmd, p1=0.0):
+        self.gcs.mav.command_long_send(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0)
+        return self.recv("COMMAND_ACK", 5, lambda m: m.command == cmd).result
+
+    def param_set(self, name, value, ptype=mav2.MAV_PARAM_TYPE_REAL32):
+        self.gcs.mav.param_set_send(1, 1, name.encode(), value, ptype)
+        return self.recv("PARAM_VALUE", 5, lambda m: m.param_id == name).param_value
+
+    def close(self) -> dict:
+        if self.fw.poll() is None:
+            self.fw.send_signal(signal.SIGTERM)
+        out, _ = self.fw.communicate(timeout=30)
+        self.plant.terminate()
+        self.plant.communicate(timeout=30)
+        self.gcs.close()
+        return next(json.loads(line[8:]) for line in out.splitlines() if line.startswith("summary "))
+
+
+@pytest.fixture(scope="module")
+def vehicle(tmp_path_factory):
+    v = Vehicle(tmp_path_factory.mktemp("mav"))
+    yield v
+    v.close()
+
+
+def test_heartbeat_contents_and_rate(vehicle):
+    hb = vehicle.first
+    assert hb.type == mav2.MAV_TYPE_GROUND_ROVER and hb.autopilot == mav2.MAV_AUTOPILOT_GENERIC
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.system_status == mav2.MAV_STATE_STANDBY)
+    assert hb.custom_mode == 1 and hb.base_mode & mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED   # READY, waiting to arm
+    assert not hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
+    t0, n = time.monotonic(), 0
+    while time.monotonic() - t0 < 3.0:
+        if vehicle.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5):
+            n += 1
+    assert 2 <= n <= 4   # 1 Hz
+    assert vehicle.recv("SYS_STATUS", 2) is not None
+
+
+def test_full_parameter_download(vehicle):
+    vehicle.gcs.mav.param_request_list_send(1, 1)
+    seen, count = {}, None
+    end = time.monotonic() + 10
+    while (count is None or len(seen) < count) and time.monotonic() < end:
+        m = vehicle.gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+        if m is not None:
+            count = m.param_count
+            seen[m.param_index] = (m.param_id, m.param_value)
+    assert count == 23 and sorted(seen) == list(range(count))     # no gaps
+    names = {name for name, _ in seen.values()}
+    assert {"CTL_K4", "CTL_K5", "CTL_LAMBDA1", "CTL_L1", "FW_MISS_LIMIT"} <= names
+    assert dict(seen.values())["CTL_LAMBDA1"] == 20.0
+
+
+def test_param_set_accepted_and_read_back(vehicle):
+    assert vehicle.param_set("CTL_K4", 7.0) == 7.0
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"CTL_K4", -1)
+    assert vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CTL_K4").param_value == 7.0
+    assert vehicle.param_set("FW_MISS_LIMIT", 5, mav2.MAV_PARAM_TYPE_INT32) == 5
+
+
+@pytest.mark.parametrize("name, value, ptype, why", [
+    ("CTL_K4", -1.0, mav2.MAV_PARAM_TYPE_REAL32, "outside"),
+    ("CTL_K4", 3.0, mav2.MAV_PARAM_TYPE_INT32, "type"),
+    ("CTL_KMIN1", 100.0, mav2.MAV_PARAM_TYPE_REAL32, "exceed k_max"),  # cross-field rule
+    ("FW_MISS_LIMIT", 2.5, mav2.MAV_PARAM_TYPE_INT32, "not an integer"),
+])
+def test_param_set_refused_keeps_the_value(vehicle, name, value, ptype, why):
+    vehicle.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
+    before = vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_id == name).param_value
+    assert vehicle.param_set(name, value, ptype) == before
+    text = vehicle.recv("STATUSTEXT", 5, lambda m: name in m.text)
+    assert "refused" in text.text and why in text.text
+
+
+def test_unknown_command_is_unsupported(vehicle):
+    assert vehicle.command(mav2.MAV_CMD_DO_SET_SERVO, 1) == mav2.MAV_RESULT_UNSUPPORTED
+    assert vehicle.command(mav2.MAV_CMD_MISSION_START) == mav2.MAV_RESULT_DENIED   # not armed yet
+
+
+def test_fuzzed_datagrams_are_survived(vehicle):
+    target = next(iter(vehicle.gcs.clients))   # the firmware's address, as the udpin server saw it
+    rng = random.Random(5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(300):
+            s.sendto(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80))), target)
+        s.sendto(b"\xfd\x09\x00\x00", target)                              # a truncated MAVLink 2 header
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"CTL_K5", -1)
+    assert vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CTL_K5").param_value == 5.0
+
+
+def test_arm_start_run_then_locked_param_and_disarm(vehicle):
+    assert vehicle.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+    assert vehicle.command(mav2.MAV_CMD_MISSION_START) == mav2.MAV_RESULT_ACCEPTED
+    hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.system_status == mav2.MAV_STATE_ACTIVE)
+    assert hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == 2
+    e1 = vehicle.recv("NAMED_VALUE_FLOAT", 5, lambda m: m.name == "e1")
+    assert abs(e1.value) < 2.0
+    pos = vehicle.recv("LOCAL_POSITION_NED", 5)
+    assert abs(pos.x) < 5 and abs(pos.y) < 5
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"CTL_L1", -1)
+    before = vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CTL_L1").param_value
+    assert vehicle.param_set("CTL_L1", 80.0) == before == 50.0
+    assert "cannot change while RUNNING" in vehicle.recv("STATUSTEXT", 5, lambda m: "CTL_L1" in m.text).text
+    assert vehicle.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav2.MAV_RESULT_ACCEPTED
+    vehicle.fw.wait(30)
+    summary = vehicle.close()
+    assert summary["mode"] == "STOPPED" and summary["cause"] is None
+    m = summary["mavlink"]
+    assert m["bad_data"] >= 1 and m["accepted_sets"] == 2 and m["refused_sets"] >= 5 and m["unsupported"] == 1
+
+
+def test_reset_from_fault(tmp_path):
+    v = Vehicle(tmp_path, "injection.drive_fault_node=1", "injection.drive_fault_time_s=0.2")
+    try:
+        assert v.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+        assert v.command(mav2.MAV_CMD_MISSION_START) == mav2.MAV_RESULT_ACCEPTED
+        text = v.recv("STATUSTEXT", 10, lambda m: "-> FAULT" in m.text).text       # sent before the heartbeat
+        assert "RUNNING -> FAULT: drive 1 statusword" in text
+        hb = v.recv("HEARTBEAT", 5, lambda m: m.system_status == mav2.MAV_STATE_CRITICAL)
+        assert hb.custom_mode == 5                                              # FAULT, held
+        time.sleep(0.5)
+        assert v.fw.poll() is None                                              # no silent exit either
+        assert v.command(mav2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1) == mav2.MAV_RESULT_ACCEPTED
+        hb = v.recv("HEARTBEAT", 10, lambda m: m.system_status == mav2.MAV_STATE_STANDBY)
+        assert hb.custom_mode == 1                                              # READY again
+        assert v.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+        assert v.command(mav2.MAV_CMD_MISSION_START) == mav2.MAV_RESULT_ACCEPTED
+        v.recv("HEARTBEAT", 10, lambda m: m.system_status == mav2.MAV_STATE_ACTIVE)
+    finally:
+        v.close()
+
+
+def test_remote_address_needs_the_flag():
+    from firmware_sim.mavlink_link import MavlinkLink
+
+    with pytest.raises(ValueError, match="not loopback"):
+        MavlinkLink("192.0.2.10", 14550, False, 1, 1, 10, [], lambda: None, lambda c, p: 0, lambda *a: None)
