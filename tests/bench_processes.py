@@ -60,5 +60,12 @@ def run_bench(tmp: Path, *overrides: str, duration: float = 2.0, mode: str = "lo
         out, err = fw.communicate(timeout=timeout)
     finally:
         plant.terminate()
-        p_out, _ = plant.communicate(timeout=30)
+        try:
+            p_out, _ = plant.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            p_out, _ = plant.communicate(timeout=10)
+        if "fw" in locals() and fw.poll() is None:
+            fw.kill()
+            fw.wait(10)
     return BenchRun(fw.returncode, _summary(out), err, _summary(p_out), plant_part, fw_part)

@@ -40,7 +40,11 @@ class PlantUnderTest:
 
     def stop(self) -> dict:
         self.proc.terminate()
-        out, err = self.proc.communicate(timeout=20)
+        try:
+            out, err = self.proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate(timeout=10)
         self.listener.shutdown()
         assert self.proc.returncode == 0, err
         for line in out.splitlines():

@@ -61,10 +61,14 @@ class Vehicle:
     def close(self) -> dict:
         if self.fw.poll() is None:
             self.fw.send_signal(signal.SIGTERM)
-        out, _ = self.fw.communicate(timeout=30)
-        self.plant.terminate()
-        self.plant.communicate(timeout=30)
-        self.gcs.close()
+        try:
+            out, _ = self.fw.communicate(timeout=30)
+        finally:  # never leave a process behind, whatever failed
+            for p in (self.fw, self.plant):
+                if p.poll() is None:
+                    p.kill()
+                    p.wait(10)
+            self.gcs.close()
         return next(json.loads(line[8:]) for line in out.splitlines() if line.startswith("summary "))
 
 
@@ -138,8 +142,17 @@ def test_fuzzed_datagrams_are_survived(vehicle):
         for _ in range(300):
             s.sendto(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80))), target)
         s.sendto(b"\xfd\x09\x00\x00", target)                              # a truncated MAVLink 2 header
-    vehicle.gcs.mav.param_request_read_send(1, 1, b"CTL_K5", -1)
-    assert vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CTL_K5").param_value == 5.0
+    # a burst beyond the socket buffer drops datagrams, as on a real vehicle: like a ground station,
+    # retry the request; the link must answer once the burst is through
+    for _ in range(5):
+        vehicle.gcs.mav.param_request_read_send(1, 1, b"CTL_K5", -1)
+        try:
+            assert vehicle.recv("PARAM_VALUE", 1, lambda m: m.param_id == "CTL_K5").param_value == 5.0
+            break
+        except AssertionError:
+            continue
+    else:
+        raise AssertionError("the link did not answer after the fuzz burst")
 
 
 def test_arm_start_run_then_locked_param_and_disarm(vehicle):
