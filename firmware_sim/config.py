@@ -59,6 +59,9 @@ class FirmwareConfig:
     mavlink_allow_remote: bool = setting(False, "allow a non-loopback MAVLink address")
     mavlink_system_id: int = setting(1, "MAVLink system id", 1, 255)
     mavlink_component_id: int = setting(1, "MAVLink component id", 1, 255)
+    mavlink_signing_key: str = setting("", "MAVLink 2 signing key file (32 raw bytes or 64 hex digits; '': no "
+                                       "signing); with a key, unsigned or wrongly signed PARAM_SET and "
+                                       "COMMAND_LONG are dropped and counted")
     mavlink_telemetry_hz: float = setting(10.0, "rate of position, attitude and named values [Hz]", 0.1, 100.0)
     nan_test_time_s: float = setting(-1.0, "test hook: make the measured velocity NaN from this trajectory "
                                      "time on (-1: never)", -1.0, 1e6)

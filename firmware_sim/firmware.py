@@ -52,7 +52,7 @@ from controller.state_estimation import EncoderStateEstimator
 from controller.tracking_controller import TrackingController
 from firmware_sim.config import FirmwareConfig
 from firmware_sim.drives import BringUpError, DriveScaling, bring_up
-from firmware_sim.mavlink_link import MavlinkLink, Param, VehicleState
+from firmware_sim.mavlink_link import MavlinkLink, Param, VehicleState, load_signing_key
 from firmware_sim.realtime import gc_off_hot_path, gc_restore, request_realtime
 from firmware_sim.safety import Mode, SafetyMachine
 from runlog.schemas import (
@@ -153,7 +153,8 @@ class Firmware:
         if cfg.mavlink:
             self.mav = MavlinkLink(cfg.mavlink_address, cfg.mavlink_port, cfg.mavlink_allow_remote,
                                    cfg.mavlink_system_id, cfg.mavlink_component_id, cfg.mavlink_telemetry_hz,
-                                   self._params(), self._vehicle_state, self._command, self._log)
+                                   self._params(), self._vehicle_state, self._command, self._log,
+                                   load_signing_key(cfg.mavlink_signing_key) if cfg.mavlink_signing_key else None)
         self._ch = {name: self.runlog.channel(topic, schema) for name, topic, schema in (
             ("cycle", "/firmware/cycle", FIRMWARE_CYCLE), ("state", "/controller/state", CONTROLLER_STATE),
             ("ref", "/reference", REFERENCE), ("frames", "/can/frames", CAN_FRAME),

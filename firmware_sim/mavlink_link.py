@@ -13,7 +13,10 @@ so a flood cannot take the control cycle's time. Garbage is parsed robustly and 
   unchanged value and a STATUSTEXT that says why. Sets are applied between cycles.
 * COMMAND_LONG → COMMAND_ACK: COMPONENT_ARM_DISARM, MISSION_START (start the trajectory),
   PREFLIGHT_REBOOT_SHUTDOWN with param1 = 1 (reset from FAULT); anything else: UNSUPPORTED.
-* Not implemented: MAVLink 2 message signing.
+* Optional MAVLink 2 signing (``load_signing_key``): outgoing packets are signed; PARAM_SET and
+  COMMAND_LONG are obeyed only when signed with the key (others are dropped and counted), every
+  other message is accepted signed or not, so that ground stations without the key still see the
+  vehicle. One signing state serves all datagrams, so pymavlink's replay check spans them.
 """
 
 from __future__ import annotations
@@ -26,6 +29,26 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mav2
 
 MAX_DATAGRAMS_PER_SERVICE = 16
+SIGNED_ONLY = {mav2.MAVLINK_MSG_ID_PARAM_SET, mav2.MAVLINK_MSG_ID_COMMAND_LONG}
+# signing time stamps count 10 µs since 2015-01-01 00:00:00 UTC
+SIGNING_EPOCH_S = 1420070400
+
+
+def load_signing_key(path: str) -> bytes:
+    """A 32-byte signing key from a file of 32 raw bytes or 64 hex digits; ValueError otherwise."""
+    try:
+        raw = open(path, "rb").read()
+    except OSError as exc:
+        raise ValueError(f"MAVLink signing key {path}: {exc.strerror or exc}") from None
+    text = raw.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(raw) == 32:
+        return raw
+    raise ValueError(f"MAVLink signing key {path}: need 32 raw bytes or 64 hex digits, got {len(raw)} bytes")
 PARAMS_PER_SERVICE = 10
 
 
@@ -74,7 +97,8 @@ class MavlinkLink:
 
     def __init__(self, address: str, port: int, allow_remote: bool, system_id: int, component_id: int,
                  telemetry_hz: float, params: list[Param], state: Callable[[], VehicleState],
-                 command: Callable[[int, float], int], log: Callable[[str, str], None]) -> None:
+                 command: Callable[[int, float], int], log: Callable[[str, str], None],
+                 signing_key: bytes | None = None) -> None:
         if not allow_remote and not address.startswith("127."):
             raise ValueError(f"MAVLink address {address} is not loopback: set firmware.mavlink_allow_remote")
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -82,6 +106,18 @@ class MavlinkLink:
         self.sock.setblocking(False)
         self.target = (address, port)
         self.mav = mav2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._rx_signing: mav2.MAVLinkSigning | None = None
+        if signing_key is not None:
+            import time
+
+            now = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = now
+            self._rx_signing = mav2.MAVLinkSigning()
+            self._rx_signing.secret_key = signing_key
+            self._rx_signing.timestamp = now
+            self._rx_signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id not in SIGNED_ONLY
         self.params = params
         self.by_name = {p.name: i for i, p in enumerate(params)}
         self.state, self.command, self.log = state, command, log
@@ -91,8 +127,8 @@ class MavlinkLink:
         self._statustext: list[tuple[int, str]] = []
         self._text_id = 0
         self._t0_ns: int | None = None
-        self.counters = {"rx": 0, "tx": 0, "bad_data": 0, "list_requests_ignored": 0, "refused_sets": 0,
-                         "accepted_sets": 0, "commands": 0, "unsupported": 0}
+        self.counters = {"rx": 0, "tx": 0, "bad_data": 0, "signature_rejected": 0, "list_requests_ignored": 0,
+                         "refused_sets": 0, "accepted_sets": 0, "commands": 0, "unsupported": 0}
 
     # ----------------------------------------------------------------- sending
     def _send(self, msg) -> None:
@@ -183,6 +219,8 @@ class MavlinkLink:
             # swallow the next one
             parser = mav2.MAVLink(None)
             parser.robust_parsing = True
+            if self._rx_signing is not None:
+                parser.signing = self._rx_signing
             try:
                 messages = parser.parse_buffer(data) or []
             except Exception:  # pymavlink raises on some malformed frames even when robust
@@ -197,6 +235,8 @@ class MavlinkLink:
                     self._handle(msg)
                 except Exception:
                     self.counters["bad_data"] += 1
+        if self._rx_signing is not None:
+            self.counters["signature_rejected"] = self._rx_signing.reject_count
         if self._listing is not None:
             end = min(len(self.params), self._listing + PARAMS_PER_SERVICE)
             for i in range(self._listing, end):

@@ -107,6 +107,9 @@ def test_full_parameter_download(vehicle):
     names = {name for name, _ in seen.values()}
     assert {"CTL_K4", "CTL_K5", "CTL_LAMBDA1", "CTL_L1", "FW_MISS_LIMIT"} <= names
     assert dict(seen.values())["CTL_LAMBDA1"] == 20.0
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"", 3)                # by index
+    m = vehicle.recv("PARAM_VALUE", 5, lambda m: m.param_index == 3)
+    assert (m.param_id, m.param_value) == seen[3]
 
 
 def test_param_set_accepted_and_read_back(vehicle):
@@ -202,3 +205,53 @@ def test_remote_address_needs_the_flag():
 
     with pytest.raises(ValueError, match="not loopback"):
         MavlinkLink("192.0.2.10", 14550, False, 1, 1, 10, [], lambda: None, lambda c, p: 0, lambda *a: None)
+
+
+def _raw_sender(target, key=None):
+    """A MAVLink 2 sender on its own socket, signing with ``key`` (None: unsigned)."""
+    mav = mav2.MAVLink(None, srcSystem=254, srcComponent=1)
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    return lambda msg: sock.sendto(msg.pack(mav), target), sock
+
+
+def test_signing(tmp_path):
+    key = bytes(range(32))
+    (tmp_path / "key").write_text(key.hex())
+    v = Vehicle(tmp_path, f"firmware.mavlink_signing_key='{tmp_path / 'key'}'")
+    try:
+        v.gcs.setup_signing(key, sign_outgoing=True)
+        hb = v.recv("HEARTBEAT", 5)
+        assert hb._signed                                                   # the vehicle signs what it sends
+        assert v.param_set("CTL_K5", 6.0) == 6.0                             # signed set: obeyed
+        target = next(iter(v.gcs.clients))
+        unsigned, s1 = _raw_sender(target)
+        wrong, s2 = _raw_sender(target, bytes(32))
+        unsigned(v.gcs.mav.param_set_encode(1, 1, b"CTL_K5", 9.0, mav2.MAV_PARAM_TYPE_REAL32))
+        wrong(v.gcs.mav.param_set_encode(1, 1, b"CTL_K5", 8.0, mav2.MAV_PARAM_TYPE_REAL32))
+        wrong(v.gcs.mav.command_long_encode(1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        unsigned(v.gcs.mav.param_request_read_encode(1, 1, b"CTL_K4", -1))  # unsigned requests are fine
+        time.sleep(0.3)
+        s1.close()
+        s2.close()
+        v.gcs.mav.param_request_read_send(1, 1, b"CTL_K5", -1)
+        assert v.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CTL_K5").param_value == 6.0   # unchanged
+        hb = v.recv("HEARTBEAT", 5)
+        assert not hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED           # the wrongly signed arm was dropped
+    finally:
+        summary = v.close()
+    assert summary["mavlink"]["signature_rejected"] == 3
+    assert summary["mavlink"]["accepted_sets"] == 1
+
+
+def test_bad_signing_key_file(tmp_path):
+    from firmware_sim.mavlink_link import load_signing_key
+
+    (tmp_path / "k").write_bytes(b"short")
+    with pytest.raises(ValueError, match="need 32 raw bytes or 64 hex digits, got 5 bytes"):
+        load_signing_key(str(tmp_path / "k"))
+    with pytest.raises(ValueError, match="No such file"):
+        load_signing_key(str(tmp_path / "missing"))
