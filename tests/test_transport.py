@@ -124,6 +124,24 @@ def test_missing_vcan_says_how_to_create_it():
         open_bus(TransportConfig(kind="socketcan", channel="vcan7"))
 
 
+@pytest.mark.skipif(kernel_has_can(), reason="this host has CAN: 'vcan up' would succeed (vcan tests cover it)")
+def test_vcan_up_without_the_module_says_what_is_missing_in_one_line():
+    import os
+    import shutil
+
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "vcan", "up", "vcan9"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 1 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("wmr-hil vcan: ")
+    if os.geteuid() != 0:
+        assert lines[0] == "wmr-hil vcan: creating a vcan interface needs root: run 'sudo wmr-hil vcan up'"
+    elif shutil.which("ip") is None:
+        assert lines[0] == "wmr-hil vcan: the 'ip' command is missing: apt-get install iproute2"
+    else:  # root on a kernel without CAN: the module is what is missing, and the way round it is named
+        assert "no vcan module" in lines[0] and "--transport udp_multicast" in lines[0]
+
+
 def test_unknown_transport():
     with pytest.raises(TransportError, match="transport must be one of"):
         open_bus(TransportConfig(kind="serial"))
