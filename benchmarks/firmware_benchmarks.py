@@ -14,21 +14,16 @@ with its reference measured in the same run (this machine is shared and noisy).
 from __future__ import annotations
 
 import argparse
+import itertools
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 import uuid
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-import itertools
-
-from bench_processes import run_bench
-
 from bus.transport import channel_for_run
+from tools.launch import run_pair
 from tools.udp_echo import measure_ping_pong
 
 
@@ -44,7 +39,7 @@ def bench_lockstep(tmp: Path) -> dict:
     group, port = channel_for_run(f"fw-bench-{uuid.uuid4()}")
     rtt = [t / 1000.0 for t in measure_ping_pong(5000, group, port)]
     t0 = time.perf_counter()
-    run = run_bench(tmp, duration=20.0, timeout=600)
+    run = run_pair(tmp, duration=20.0, timeout=600)
     wall = time.perf_counter() - t0
     cycles = [c for c in run.topic(run.firmware_part, "/firmware/cycle")]
     running = cycles[5:-25]  # the RUNNING part
@@ -77,7 +72,7 @@ def cyclictest(period_us: int, seconds: float) -> dict:
 def bench_realtime(tmp: Path, rate: float, seconds: float) -> dict:
     period_us = round(1e6 / rate)
     ref = cyclictest(period_us, seconds)
-    run = run_bench(tmp, duration=seconds, mode="realtime", timeout=seconds * 3 + 120, rate=rate)
+    run = run_pair(tmp, duration=seconds, mode="realtime", timeout=seconds * 3 + 120, rate=rate)
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
     running = cycles[5:-25]
     wake = [c["wake_latency_ns"] / 1000.0 for c in running]

@@ -19,8 +19,6 @@ _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 
 import argparse
 import json
-import subprocess
-import sys
 import tempfile
 import time
 import uuid
@@ -32,10 +30,9 @@ from mcap.reader import make_reader
 from bus.transport import channel_for_run, open_udp_multicast
 from plant_emulator.process import PlantProcess
 from runlog.writer import NullLog, RunLog
+from tools.launch import start_plant
 from tools.plant_cli import plant_parts
 from tools.scenario import Scenario
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _pct(values: list[float]) -> dict:
@@ -90,11 +87,8 @@ def bench_realtime(seconds: float, rate_hz: float = 1000.0) -> dict:
     run_id = f"bench-rt-{uuid.uuid4()}"
     group, port = channel_for_run(run_id)
     part = Path(tempfile.mkdtemp()) / "plant.mcap"
-    plant = subprocess.Popen([sys.executable, "-m", "tools.cli", "plant", "--run-id", run_id, "--transport",
-                              "udp_multicast", "--mode", "realtime", "--out", str(part), "--set",
-                              "disturbance.kind='none'"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    while plant.stdout.readline().strip() != "ready":
-        pass
+    plant = start_plant(["--run-id", run_id, "--transport", "udp_multicast", "--mode", "realtime", "--out", str(part),
+                         "--set", "disturbance.kind='none'"], stderr=None)
     bus = open_udp_multicast(group, port)
     bus.send(can.Message(arbitration_id=0, data=b"\x01\x00", is_extended_id=False))
     time.sleep(0.05)

@@ -1,12 +1,13 @@
 """MCAP logging and analysis benchmarks (issue: bench and analyze). Prints a JSON report.
 
 1. Cost of logging on the real-time loop: plant + firmware at 1 kHz in real time, with both MCAP
-   parts written and with none (the same run length, one after the other in this run); the
-   firmware's own wake-latency and compute-time percentiles. Target: p99 ratios ≤ 1.1.
+   parts written and with none, in alternating rounds (ABBA) of the same run length; the
+   firmware's own wake-latency and compute-time percentiles, the on/off ratios of each round and,
+   as this machine's noise floor, the ratios between identical runs. Target: p99 ratios ≤ 1.1.
 2. Writer throughput: typical cycle messages queued and encoded, messages per second.
 3. ``analyze`` time for a 60 s run at 1 kHz (made in lockstep).
 
-    python benchmarks/runlog_benchmarks.py [--seconds 30] [--json FILE]
+    python benchmarks/runlog_benchmarks.py [--seconds 30] [--rounds 3] [--json FILE]
 """
 
 from __future__ import annotations
@@ -17,45 +18,30 @@ from pathlib import Path as _Path
 _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
-from bus.transport import channel_for_run
 from runlog.schemas import CONTROLLER_STATE, FIRMWARE_CYCLE
 from runlog.writer import RunLog
+from tools.launch import run_pair
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _pair(seconds: float, logging: bool, tmp: Path) -> dict:
-    run_id = f"rl-bench-{uuid.uuid4()}"
-    group, port = channel_for_run(run_id)
-    common = ["--transport", "udp_multicast", "--channel", group, "--port", str(port), "--mode", "realtime"]
-    outs = (["--out", str(tmp / "plant.mcap")], ["--out", str(tmp / "firmware.mcap")]) if logging else ([], [])
-    cmd = [sys.executable, "-m", "tools.cli"]
-    plant = subprocess.Popen([*cmd, "plant", *common, *outs[0]], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    while plant.stdout.readline().strip() != "ready":
-        pass
-    fw = subprocess.run([*cmd, "firmware", *common, "--duration", str(seconds), *outs[1]], cwd=ROOT,
-                        capture_output=True, text=True, timeout=seconds * 3 + 60)
-    plant.terminate()
-    plant.wait(30)
-    summary = next(json.loads(line[8:]) for line in fw.stdout.splitlines() if line.startswith("summary "))
-    return {k: summary[k] for k in ("wake_latency_us", "compute_us", "misses", "cycles", "missing_tpdo")}
+    run = run_pair(tmp if logging else None, duration=seconds, mode="realtime", timeout=seconds * 3 + 60)
+    return {k: run.firmware[k] for k in ("wake_latency_us", "compute_us", "misses", "cycles", "missing_tpdo",
+                                         "mode", "cause")}
 
 
-def bench_logging(seconds: float) -> dict:
+def bench_logging(seconds: float, rounds: int) -> dict:
+    """A = no MCAP part written, B = both parts written."""
     tmp = Path(tempfile.mkdtemp())
-    off = _pair(seconds, False, tmp)
-    on = _pair(seconds, True, tmp)
-    ratio = {f"{what}_{p}": on[what][p] / off[what][p] for what in ("wake_latency_us", "compute_us")
-             for p in ("p50", "p99")}
-    return {"logging_off": off, "logging_on": on, "ratios_on_over_off": ratio}
+    return {"seconds_per_run": seconds, "a_is": "logging off", "b_is": "logging on",
+            **ab_rounds(lambda logging: _pair(seconds, logging, tmp), rounds)}
 
 
 def bench_writer(n: int = 100_000) -> dict:
@@ -80,8 +66,8 @@ def bench_writer(n: int = 100_000) -> dict:
 def bench_analyze() -> dict:
     out = Path(tempfile.mkdtemp())
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--duration", "60", "--out", str(out), "--quiet"],
-                   cwd=ROOT, capture_output=True, timeout=900)
+    subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--rate", "1000", "--duration", "60", "--out", str(out),
+                    "--quiet"], cwd=ROOT, capture_output=True, timeout=900)
     t1 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "tools.cli", "analyze", str(out / "run.mcap"), "--json",
                         str(out / "a.json")], cwd=ROOT, capture_output=True, text=True, timeout=900)
@@ -90,15 +76,17 @@ def bench_analyze() -> dict:
             "run_mcap_bytes": (out / "run.mcap").stat().st_size}
 
 
-from report import emit  # noqa: E402
+from report import ab_rounds, emit  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--seconds", type=float, default=30.0, help="length of each real-time run")
+    ap.add_argument("--rounds", type=int, default=3, help="pairs of runs, logging off and on")
     ap.add_argument("--json")
     args = ap.parse_args()
-    report = {"writer": bench_writer(), "logging_cost_1khz": bench_logging(args.seconds), "analyze": bench_analyze()}
+    report = {"writer": bench_writer(), "logging_cost_1khz": bench_logging(args.seconds, args.rounds),
+              "analyze": bench_analyze()}
     emit(report, args.json)
 
 

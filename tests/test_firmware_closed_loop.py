@@ -6,8 +6,8 @@ import functools
 
 import numpy as np
 import pytest
-from bench_processes import run_bench
 
+from tools.launch import run_pair as run_bench
 from tools.metrics import compute_metrics
 from tools.scenario import apply_override, scenario_from_dict
 from tools.simulation import run_simulation

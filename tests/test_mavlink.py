@@ -4,8 +4,6 @@ import json
 import random
 import signal
 import socket
-import subprocess
-import sys
 import time
 import uuid
 from pathlib import Path
@@ -14,7 +12,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-ROOT = Path(__file__).resolve().parent.parent
+from tools.launch import start_firmware, start_plant
 
 
 def free_udp_port() -> int:
@@ -33,13 +31,8 @@ class Vehicle:
         sets = ["--set", "firmware.mavlink=true", "--set", "firmware.require_arm=true", "--set",
                 f"firmware.mavlink_port={self.port}", *[a for o in overrides for a in ("--set", o)]]
         common = ["--run-id", run_id, "--transport", "udp_multicast", "--mode", "lockstep", *sets]
-        self.plant = subprocess.Popen([sys.executable, "-m", "tools.cli", "plant", *common], cwd=ROOT,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        while self.plant.stdout.readline().strip() != "ready":
-            assert self.plant.poll() is None, self.plant.stderr.read()
-        self.fw = subprocess.Popen([sys.executable, "-m", "tools.cli", "firmware", *common, "--duration", "30",
-                                    "--rate", "1000"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                   text=True)
+        self.plant = start_plant(common)
+        self.fw = start_firmware([*common, "--duration", "30", "--rate", "1000"])
         self.first = self.recv("HEARTBEAT", 15)
 
     def recv(self, kind, timeout=5.0, cond=lambda m: True):

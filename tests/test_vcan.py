@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from bus.transport import socketcan_problem
+from tools.launch import start_plant, stop, summary_of
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.vcan,
@@ -75,19 +76,15 @@ def test_candump_records_the_bench_and_analyze_reads_it(tmp_path):
 
 @pytest.mark.skipif(shutil.which("cansend") is None, reason="can-utils not installed")
 def test_cansend_malformed_frames_are_counted_and_survived(tmp_path):
-    plant = subprocess.Popen([sys.executable, "-m", "tools.cli", "plant", *SOCKETCAN, "--mode", "lockstep"],
-                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    plant = start_plant([*SOCKETCAN, "--mode", "lockstep"])
     try:
-        while plant.stdout.readline().strip() != "ready":
-            assert plant.poll() is None, plant.stderr.read()
         for frame in ("201#0F0010", "123#00", "080#010203", "000#01"):    # short RPDO, unknown id, long SYNC, short NMT
             subprocess.run(["cansend", "vcan0", frame], check=True, timeout=30)
         subprocess.run(["cansend", "vcan0", "000#0100"], check=True, timeout=30)   # NMT start: still obeyed
         time.sleep(1.0)
     finally:
-        plant.send_signal(signal.SIGTERM)
-        out, err = plant.communicate(timeout=60)
+        out, err = stop(plant, 60)
     assert plant.returncode == 0, err
-    summary = json.loads(next(line[8:] for line in out.splitlines() if line.startswith("summary ")))
+    summary = summary_of(out)
     assert summary["unknown_id"] == 1 and summary["malformed"] >= 3
     assert summary["drives"]["1"]["malformed"] == 1 and summary["drives"]["1"]["nmt"] == 5

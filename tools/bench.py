@@ -20,12 +20,11 @@ from pathlib import Path
 from bus.bus_time import bus_load, cyclic_schedule
 from bus.transport import channel_for_run, socketcan_problem
 from tools.analysis import run_timing
+from tools.launch import LaunchError, start_firmware, start_plant
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
 from tools.runfile import RunFileError, merge_parts, read_part, read_topics
 from tools.scenario import Scenario
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 class BenchError(RuntimeError):
@@ -73,20 +72,15 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
     print(f"bench: {tr_desc}; mode {mode}; run {run_id}", flush=True)
     plant_part, fw_part = out_dir / "plant.mcap", out_dir / "firmware.mcap"
     common = [*scenario_args, "--mode", mode, *tr_args]
-    cmd = [sys.executable, "-m", "tools.cli"]
-    plant = subprocess.Popen([*cmd, "plant", *common, "--out", str(plant_part)], cwd=ROOT, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    try:
+        plant = start_plant([*common, "--out", str(plant_part)])
+    except LaunchError as exc:
+        raise BenchError(str(exc)) from None
     plant_out: dict = {}
-    line = plant.stdout.readline().strip()
-    while line != "ready":
-        if not line and plant.poll() is not None:
-            raise BenchError(f"plant did not start: {plant.stderr.read().strip()}")
-        line = plant.stdout.readline().strip()
     threading.Thread(target=_progress_reader, args=(plant.stdout, plant_out, False, duration, 0), daemon=True).start()
     rate_args = ["--rate", str(rate)] if rate else []
     t_start = time.monotonic()
-    fw = subprocess.Popen([*cmd, "firmware", *common, *rate_args, "--duration", str(duration), "--progress",
-                           "--out", str(fw_part)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    fw = start_firmware([*common, *rate_args, "--duration", str(duration), "--progress", "--out", str(fw_part)])
     fw_state: dict = {}
     reader = threading.Thread(target=_progress_reader, args=(fw.stdout, fw_state, show_progress, duration, t_start),
                               daemon=True)
