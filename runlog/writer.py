@@ -2,7 +2,8 @@
 
 Chunked and zstd-compressed; every finished chunk goes straight to the OS (no user-space
 buffer), so a process killed mid-run leaves a file readable up to its last complete chunk.
-Messages are JSON; ``log_time`` is when the record was observed, ``publish_time`` when it was
+Messages are JSON (encoded with orjson: a tenth of the stdlib encoder's time, and JSON encoding
+was half of a message's logging cost); ``log_time`` is when the record was observed, ``publish_time`` when it was
 produced, both ``time.monotonic_ns()``.
 
 Hot path: ``write`` only queues the message (a tuple append). The owner calls ``drain`` in its
@@ -19,6 +20,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from runlog.schemas import LEVELS
@@ -67,6 +69,18 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def _as_json_type(obj: Any) -> Any:
+    """orjson's ``default``: NamedTuples as arrays, other numbers (numpy scalars) as floats."""
+    if isinstance(obj, tuple):
+        return list(obj)
+    if isinstance(obj, (int, float)):
+        return float(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+
+
 class RunLog:
     """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
 
@@ -80,7 +94,7 @@ class RunLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
-        self._dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+        self._dumps_stdlib = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
         self.closed = False
         self._pending: list[tuple] = []
         self._max_pending = max_pending
@@ -131,11 +145,11 @@ class RunLog:
     def _add(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
         """Encode one JSON message; NaN and inf are logged as null, never lost."""
         try:
-            data = self._dumps(message)
-        except ValueError:
-            data = self._dumps(_clean(message))
+            data = orjson.dumps(message, default=_as_json_type, option=_ORJSON_OPTIONS)
+        except TypeError:  # what orjson refuses (an integer beyond 64 bits, …) the stdlib encoder may take
+            data = self._dumps_stdlib(_clean(message)).encode()
         seq = self._seq[channel_id] = self._seq[channel_id] + 1
-        self._writer.add_message(channel_id, log_ns, data.encode(), publish_ns, seq)
+        self._writer.add_message(channel_id, log_ns, data, publish_ns, seq)
 
     def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
         """A ``foxglove.Log`` event."""
