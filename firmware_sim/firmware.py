@@ -3,7 +3,9 @@
 Each cycle k (realtime: woken at the absolute deadline k·T on the monotonic clock; lockstep: as
 soon as cycle k−1 is done):
 
-1. send SYNC (counter 1…240); the drives latch their encoders;
+1. (realtime, or after a cycle that lacked a TPDO) take every frame already received: a TPDO
+   among them answers an earlier SYNC, so it is late and never this cycle's sample; then send
+   SYNC (counter 1…240); the drives latch their encoders;
 2. wait a bounded budget for a *fresh* TPDO1 of each drive (a TPDO whose sample time stamp
    0x2001 repeats the last one is stale and not used); the time spent waiting is used to encode
    the MCAP queue;
@@ -126,8 +128,11 @@ class Firmware:
         self._missing_run = {n: 0 for n in self.nodes}
         self._stale_seen = {n: False for n in self.nodes}
         self._last_stamp: dict[int, int | None] = {n: None for n in self.nodes}
-        self._since_sample = {n: 1 for n in self.nodes}  # cycles since the last sample used, per drive
+        # when this cycle's SYNC went out [µs, master clock], and the SYNC whose sample of each drive was last used
+        self._sync_us = 0
+        self._last_sample_sync_us: dict[int, int] = {n: 0 for n in self.nodes}
         self._late_seen: set[int] = set()
+        self._lacked_tpdo = False
         self._period_us = round(1e6 / cfg.rate_hz)
         self._last_pos: dict[int, int] = {}
         self._unwrapped: dict[int, int] = {}
@@ -301,6 +306,20 @@ class Firmware:
                 self._on_frame(msg, self.clock(), fresh, running)
         return fresh
 
+    def _is_late(self, node: int, stamp: int, last: int) -> bool:
+        """Whether a TPDO (sample time stamp ``stamp`` µs, the last one used ``last``) answers an
+        earlier SYNC than this cycle's (real time only).
+
+        The drive latches once per SYNC, so this cycle's sample lies as far after the last one used
+        as this SYNC went out after that one's (master clock, skipped deadlines included); more than
+        half a period older than that is a late answer that missed its cycle's budget. In lockstep the
+        stamps count the SYNCs the plant saw (a lost SYNC is a period of physics that did not
+        happen) and nothing is late short of the timeout, after which the frames already in are
+        taken as late before the next SYNC goes out.
+        """
+        expected = last + self._sync_us - self._last_sample_sync_us[node]
+        return ((stamp - expected + 0x8000) & 0xFFFF) - 0x8000 < -self._period_us // 2
+
     def _on_frame(self, msg: can.Message, now: int, fresh: dict[int, Sample], running: bool) -> None:
         frame = self.codec.decode(msg.arbitration_id, msg.data)
         if isinstance(frame, TxPdo1):
@@ -314,11 +333,7 @@ class Firmware:
                     self.counters["stale_tpdo"] += 1
                     self._stale_seen[node] = True
                     return
-                # the drive latches once per SYNC: this cycle's sample lies n periods after the last
-                # one used; one more than half a period older than that is a late answer to an earlier
-                # SYNC (it missed its cycle's budget) and is not this cycle's sample
-                expected = last + self._since_sample[node] * self._period_us
-                if ((stamp - expected + 0x8000) & 0xFFFF) - 0x8000 < -self._period_us // 2:
+                if self.realtime and self._is_late(node, stamp, last):
                     self.counters["late_tpdo"] += 1
                     self._late_seen.add(node)  # not a sample of this cycle, but the drive is alive
                     return
@@ -372,6 +387,7 @@ class Firmware:
         self._t_ctrl = 0.0
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
+            self._last_sample_sync_us[n] = self._sync_us
 
     def _measure(self, samples: dict[int, Sample]) -> tuple[float, tuple[float, float, float, float, float]]:
         """Time since the last control step and the state (x, y, θ, v, ω) from a fresh sample."""
@@ -382,7 +398,7 @@ class Firmware:
         dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
-            self._since_sample[n] = 1
+            self._last_sample_sync_us[n] = self._sync_us
         counts_r = self._unwrap(right, samples[right].position)
         counts_l = self._unwrap(left, samples[left].position)
         self._t_us += dt_us or round(dt * 1e6)
@@ -396,8 +412,6 @@ class Firmware:
         its actuation pipeline and the observer stay in step with the drives, which apply
         a command at every SYNC regardless."""
         dt = 1.0 / self.cfg.rate_hz
-        for n in self.nodes:
-            self._since_sample[n] += 1
         x, y, th, v, w = self._state
         a, b = self.ctrl.predicted_acceleration()
         mid = th + 0.5 * w * dt
@@ -498,11 +512,33 @@ class Firmware:
             self._send(cob_id.heartbeat(cob_id.MASTER_NODE_ID), encode_heartbeat(HB_OPERATIONAL), "Heartbeat")
             self._next_hb_ns = now + self.cfg.heartbeat_ms * 1_000_000
 
+    def _take_late_frames(self, running: bool, limit: int = 32) -> None:
+        """Handle the frames received before this cycle's SYNC goes out (at most ``limit``, so that
+        a babbling node cannot hold the cycle). A TPDO among them answers an earlier SYNC: were it
+        taken as this cycle's sample, the answer to this SYNC would wait in the socket for the next
+        cycle, and that drive would stay one sample behind the other for good."""
+        early: dict[int, Sample] = {}
+        for _ in range(limit):
+            try:
+                msg = self.bus.recv(0.0)
+            except can.CanError:
+                self.counters["malformed"] += 1
+                continue
+            if msg is None:
+                break
+            self._on_frame(msg, self.clock(), early, running)
+        for node in early:
+            self.counters["late_tpdo"] += 1
+            self._late_seen.add(node)
+
     def cycle(self, k: int, deadline_ns: int, wake_ns: int) -> int:
         """One control cycle; returns the time the RPDOs went out."""
         period = self.cfg.period_ns
+        if self.realtime or self._lacked_tpdo:
+            self._take_late_frames(self.safety.mode == Mode.RUNNING)
         self._sync_counter = self._sync_counter % 240 + 1
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
+        self._sync_us = sync_ns // 1000
         budget = int(period * self.cfg.tpdo_budget) if self.realtime else int(self.cfg.lockstep_tpdo_timeout_s * 1e9)
         mode = self.safety.mode
         if mode in (Mode.FAULT, Mode.STOPPING):
@@ -537,9 +573,11 @@ class Firmware:
             rpdo_ns = self._send(self.codec.rpdo_ids[n], self.codec.encode_rpdo(self._cw[n], self._torque[n]),
                                  "RxPdo1")
         tpdo_rx = tuple(samples[n].arrival_ns if n in samples else None for n in self.nodes)
+        tpdo_stamps = tuple(samples[n].stamp_us if n in samples else None for n in self.nodes)
         self._heartbeat(rpdo_ns)
         miss = self.realtime and rpdo_ns > deadline_ns + period
         missing = [n for n in self.nodes if n not in samples]
+        self._lacked_tpdo = bool(missing)
         stamps = [samples[n].stamp_us for n in self.nodes if n in samples]
         age = None
         if stamps and self.realtime:
@@ -551,7 +589,7 @@ class Firmware:
             self._wake_lat.append(wake_ns - deadline_ns)
             self._compute.append(compute_ns)
         self.runlog.write_later(self._ch["cycle"], rpdo_ns, wake_ns, _cycle_msg, k, deadline_ns, wake_ns, sync_ns,
-                                tpdo_rx, rpdo_ns, compute_ns, miss, tuple(missing), age)
+                                tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, tuple(missing), age)
         return rpdo_ns
 
     # ----------------------------------------------------------------- the run
@@ -689,8 +727,10 @@ def _tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
             "translation": {"x": px, "y": py, "z": 0.0}, "rotation": _quat(yaw)}
 
 
-def _cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, rpdo_ns, compute_ns, miss, missing, age) -> dict:
+def _cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, missing,
+               age) -> dict:
     return {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
-            "tpdo_rx_ns": list(tpdo_rx), "rpdo_sent_ns": rpdo_ns, "compute_ns": compute_ns,
+            "tpdo_rx_ns": list(tpdo_rx), "tpdo_stamp_us": list(tpdo_stamps), "rpdo_sent_ns": rpdo_ns,
+            "compute_ns": compute_ns,
             "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing),
             "sample_age_us": age}

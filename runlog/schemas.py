@@ -66,6 +66,8 @@ INJECTION = _obj("wmr_hil/Injection", "A fault or effect the plant injected", {
 FIRMWARE_CYCLE = _obj("wmr_hil/FirmwareCycle", "Timing of one control cycle (monotonic ns)", {
     "cycle": _int("cycle index"), "deadline_ns": _int("scheduled wake"), "wake_ns": _int("actual wake"),
     "sync_sent_ns": _int(""), "tpdo_rx_ns": {"type": "array", "items": {"type": ["integer", "null"]}},
+    "tpdo_stamp_us": {"type": "array", "items": {"type": ["integer", "null"]},
+                      "description": "sample time stamp 0x2001 of each drive's TPDO used (µs, mod 2^16)"},
     "rpdo_sent_ns": _int(""), "compute_ns": _int("estimate + control + quantise"),
     "wake_latency_ns": _int("wake − deadline"), "miss": {"type": "boolean"},
     "missing_tpdo": {"type": "array", "items": {"type": "integer"}},
