@@ -5,13 +5,23 @@ from __future__ import annotations
 import itertools
 import json
 import statistics
+import timeit
 from collections.abc import Callable
 from pathlib import Path
 
 
+def python_speed_us(repeat: int = 5, number: int = 20000) -> float:
+    """Best time of a fixed plain-float Python loop body [µs]: this machine's speed at the moment of
+    the run (the shared host's speed changes from day to day), so that figures of different days
+    can be compared with each other."""
+    timer = timeit.Timer("x = 0.5\nfor _ in range(10):\n    x = x * 1.0000001 + 0.25 / (x + 1.0)")
+    return min(timer.repeat(repeat, number)) / number * 1e6
+
+
 def emit(report: dict, json_path: str | None) -> None:
-    """Print ``report`` as JSON and, with ``json_path``, write it there too."""
-    text = json.dumps(report, indent=2)
+    """Print ``report`` as JSON (with this machine's ``python_speed_us`` beside it) and, with
+    ``json_path``, write it there too."""
+    text = json.dumps({"python_speed_us": python_speed_us(), **report}, indent=2)
     print(text)
     if json_path:
         Path(json_path).write_text(text, encoding="utf-8")
