@@ -3,9 +3,10 @@
 Each cycle k (realtime: woken at the absolute deadline k·T on the monotonic clock; lockstep: as
 soon as cycle k−1 is done):
 
-1. (realtime, or after a cycle that lacked a TPDO) take every frame already received: a TPDO
-   among them answers an earlier SYNC, so it is late and never this cycle's sample; then send
-   SYNC (counter 1…240); the drives latch their encoders;
+1. (realtime, or after a cycle that lacked a TPDO) take every frame already received — in real
+   time most of them in the idle time of the cycle before: a TPDO among them answers an earlier
+   SYNC, so it is late and never this cycle's sample; then send SYNC (counter 1…240); the drives
+   latch their encoders;
 2. wait a bounded budget for a *fresh* TPDO1 of each drive (a TPDO whose sample time stamp
    0x2001 repeats the last one is stale and not used); the time spent waiting is used to encode
    the MCAP queue;
@@ -25,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +70,9 @@ from runlog.schemas import (
 from runlog.writer import NullLog, RunLog, stamp
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
+LATCH_WINDOW = 64      # samples per drive whose latch offsets judge whether a TPDO is late (real time)
+LATCH_MARGIN_US = 50   # a fresh sample is latched after its SYNC: at most this below the lowest recent offset
+LATE_RELEARN_CYCLES = 3  # cycles in a row with a drive's only TPDO judged late → relearn its latch offsets
 HB_OPERATIONAL = 0x05
 HB_BOOTUP = 0x00
 
@@ -118,7 +123,7 @@ class Firmware:
         self.scaling: dict[int, DriveScaling] = {}
         self.exit_reason = ""
         self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "missing_tpdo": 0, "stale_tpdo": 0, "predicted": 0,
-                         "late_tpdo": 0,
+                         "late_tpdo": 0, "latch_relearn": 0,
                          "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0}
         self.granted: dict[str, str] = {}
         # per RUNNING cycle, kept without logging (for logging on/off comparisons) [ns]
@@ -128,10 +133,14 @@ class Firmware:
         self._missing_run = {n: 0 for n in self.nodes}
         self._stale_seen = {n: False for n in self.nodes}
         self._last_stamp: dict[int, int | None] = {n: None for n in self.nodes}
-        # when this cycle's SYNC went out [µs, master clock], and the SYNC whose sample of each drive was last used
+        # when this cycle's SYNC went out [µs, master clock]; per drive, the latch offsets (sample stamp − SYNC
+        # sent) of the last samples used, relative to the first one's (see _is_late)
         self._sync_us = 0
-        self._last_sample_sync_us: dict[int, int] = {n: 0 for n in self.nodes}
+        self._latch_offsets: dict[int, deque[int]] = {n: deque(maxlen=LATCH_WINDOW) for n in self.nodes}
+        self._offset_ref: dict[int, int] = {}
         self._late_seen: set[int] = set()
+        self._judged_late: set[int] = set()  # this cycle, by the latch-offset gate
+        self._judged_late_run = {n: 0 for n in self.nodes}
         self._lacked_tpdo = False
         self._period_us = round(1e6 / cfg.rate_hz)
         self._last_pos: dict[int, int] = {}
@@ -225,6 +234,8 @@ class Firmware:
         self.est = self.ctrl = None
         self._last_pos, self._unwrapped = {}, {}
         self._last_stamp = {n: None for n in self.nodes}
+        self._latch_offsets = {n: deque(maxlen=LATCH_WINDOW) for n in self.nodes}
+        self._offset_ref = {}
         self._missing_run = {n: 0 for n in self.nodes}
         self._pending_fault = None
         self.armed = not self.cfg.require_arm
@@ -306,21 +317,37 @@ class Firmware:
                 self._on_frame(msg, self.clock(), fresh, running)
         return fresh
 
-    def _is_late(self, node: int, stamp: int, last: int) -> bool:
-        """Whether a TPDO (sample time stamp ``stamp`` µs, the last one used ``last``) answers an
+    def _latch_offset(self, node: int, stamp: int) -> int:
+        """Sample stamp − this SYNC's send time [µs], relative to the drive's first such offset
+        (signed; the drive's clock need not agree with the master's, only run at its rate)."""
+        raw = (stamp - self._sync_us) & 0xFFFF
+        ref = self._offset_ref.setdefault(node, raw)
+        return ((raw - ref + 0x8000) & 0xFFFF) - 0x8000
+
+    def _is_late(self, node: int, offset: int) -> bool:
+        """Whether a TPDO whose latch offset is ``offset`` [µs] (``_latch_offset``) answers an
         earlier SYNC than this cycle's (real time only).
 
-        The drive latches once per SYNC, so this cycle's sample lies as far after the last one used
-        as this SYNC went out after that one's (master clock, skipped deadlines included); more than
-        half a period older than that is a late answer that missed its cycle's budget. In lockstep the
-        stamps count the SYNCs the plant saw (a lost SYNC is a period of physics that did not
-        happen) and nothing is late short of the timeout, after which the frames already in are
-        taken as late before the next SYNC goes out.
+        An answer to this SYNC is latched a latency after the SYNC went out; an answer to the SYNC
+        before lies about a period lower. Judged against the recent samples used: late if more than
+        a quarter period below their median (which the few late answers taken by mistake cannot
+        move), or more than ``LATCH_MARGIN_US`` below their lowest — a drive cannot latch before it
+        received the SYNC, which also catches an answer whose own latch came ¾ period late. Until 4
+        samples are in nothing is judged late; a drive judged late ``LATE_RELEARN_CYCLES`` cycles
+        in a row has its offsets learnt again (its latency changed, e.g. a load burst ended). In
+        lockstep the stamps count the SYNCs the plant saw and nothing is late short of the timeout,
+        after which the frames already in are taken as late before the next SYNC goes out.
         """
-        expected = last + self._sync_us - self._last_sample_sync_us[node]
-        return ((stamp - expected + 0x8000) & 0xFFFF) - 0x8000 < -self._period_us // 2
+        recent = self._latch_offsets[node]
+        if len(recent) < 4:
+            return False
+        ordered = sorted(recent)
+        return offset < ordered[len(ordered) // 2] - self._period_us // 4 or offset < ordered[0] - LATCH_MARGIN_US
 
-    def _on_frame(self, msg: can.Message, now: int, fresh: dict[int, Sample], running: bool) -> None:
+    def _on_frame(self, msg: can.Message, now: int, fresh: dict[int, Sample], running: bool,
+                  early: bool = False) -> None:
+        """One received frame. ``fresh`` collects this cycle's TPDO samples (``early``: frames
+        taken before this cycle's SYNC went out, none of which can be a sample of it)."""
         frame = self.codec.decode(msg.arbitration_id, msg.data)
         if isinstance(frame, TxPdo1):
             self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "TxPdo1")
@@ -328,15 +355,18 @@ class Firmware:
             if node in fresh:
                 return  # a duplicate of the one already taken
             stamp, last = frame.sample_time_us, self._last_stamp[node]
-            if running and stamp is not None and last is not None:
-                if stamp == last:
-                    self.counters["stale_tpdo"] += 1
-                    self._stale_seen[node] = True
-                    return
-                if self.realtime and self._is_late(node, stamp, last):
+            if running and not early and stamp is not None and stamp == last:
+                self.counters["stale_tpdo"] += 1
+                self._stale_seen[node] = True
+                return
+            if self.realtime and not early and stamp is not None:
+                offset = self._latch_offset(node, stamp)
+                if running and self._is_late(node, offset):
                     self.counters["late_tpdo"] += 1
                     self._late_seen.add(node)  # not a sample of this cycle, but the drive is alive
+                    self._judged_late.add(node)
                     return
+                self._latch_offsets[node].append(offset)  # also while walking to enabled: judged from the start
             fresh[node] = Sample(frame.statusword, frame.position, frame.sample_time_us, now)
         elif isinstance(frame, Emergency):
             self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "Emergency")
@@ -387,7 +417,6 @@ class Firmware:
         self._t_ctrl = 0.0
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
-            self._last_sample_sync_us[n] = self._sync_us
 
     def _measure(self, samples: dict[int, Sample]) -> tuple[float, tuple[float, float, float, float, float]]:
         """Time since the last control step and the state (x, y, θ, v, ω) from a fresh sample."""
@@ -398,7 +427,6 @@ class Firmware:
         dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
         for n in self.nodes:
             self._last_stamp[n] = samples[n].stamp_us
-            self._last_sample_sync_us[n] = self._sync_us
         counts_r = self._unwrap(right, samples[right].position)
         counts_l = self._unwrap(left, samples[left].position)
         self._t_us += dt_us or round(dt * 1e6)
@@ -483,6 +511,14 @@ class Firmware:
 
     def _check_samples(self, samples: dict[int, Sample], cycle: int) -> None:
         for n in self.nodes:
+            judged_late = n in self._judged_late and n not in samples
+            self._judged_late_run[n] = self._judged_late_run[n] + 1 if judged_late else 0
+            if self._judged_late_run[n] >= LATE_RELEARN_CYCLES:
+                # the drive's latency itself changed (a load burst ended, say): learn it again rather
+                # than judge every fresh sample late for good
+                self._latch_offsets[n].clear()
+                self._judged_late_run[n] = 0
+                self.counters["latch_relearn"] += 1
             if n in samples:
                 self._missing_run[n] = 0
                 self._stale_seen[n] = False
@@ -498,6 +534,7 @@ class Firmware:
                     what = "stale TPDO (sample time stamp repeated)" if self._stale_seen[n] else "no TPDO"
                     self.safety.fault(f"drive {n}: {what} for {self._missing_run[n]} consecutive cycles", cycle)
         self._late_seen.clear()
+        self._judged_late.clear()
         if self._pending_fault:
             self.safety.fault(self._pending_fault, cycle)
             self._pending_fault = None
@@ -512,7 +549,7 @@ class Firmware:
             self._send(cob_id.heartbeat(cob_id.MASTER_NODE_ID), encode_heartbeat(HB_OPERATIONAL), "Heartbeat")
             self._next_hb_ns = now + self.cfg.heartbeat_ms * 1_000_000
 
-    def _take_late_frames(self, running: bool, limit: int = 32) -> None:
+    def _take_late_frames(self, limit: int = 32) -> None:
         """Handle the frames received before this cycle's SYNC goes out (at most ``limit``, so that
         a babbling node cannot hold the cycle). A TPDO among them answers an earlier SYNC: were it
         taken as this cycle's sample, the answer to this SYNC would wait in the socket for the next
@@ -526,7 +563,7 @@ class Firmware:
                 continue
             if msg is None:
                 break
-            self._on_frame(msg, self.clock(), early, running)
+            self._on_frame(msg, self.clock(), early, False, early=True)
         for node in early:
             self.counters["late_tpdo"] += 1
             self._late_seen.add(node)
@@ -535,7 +572,7 @@ class Firmware:
         """One control cycle; returns the time the RPDOs went out."""
         period = self.cfg.period_ns
         if self.realtime or self._lacked_tpdo:
-            self._take_late_frames(self.safety.mode == Mode.RUNNING)
+            self._take_late_frames()
         self._sync_counter = self._sync_counter % 240 + 1
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
         self._sync_us = sync_ns // 1000
@@ -662,6 +699,8 @@ class Firmware:
                     skipped = (now - deadline) // period + 1
                     self.counters["skipped"] += skipped
                     deadline += skipped * period
+                # the RPDOs' echoes and anything late are taken now, not between the next wake and its SYNC
+                self._take_late_frames()
                 # log in the idle part of the cycle; a batch may finish a chunk (zstd, a few hundred µs),
                 # so none is started closer than 400 µs plus the spin window to the next deadline
                 margin = 400_000 + int(self.cfg.spin_us * 1000)

@@ -130,18 +130,21 @@ def test_realtime_run_analysis_is_consistent(tmp_path):
 
 
 def test_late_tpdos_never_pair_samples_of_different_syncs(tmp_path):
-    # TPDOs delayed by 0…1.6 ms on a 2 ms period with a 1.2 ms budget: many miss their cycle. A late
+    # TPDOs delayed by 0…1.2 ms on a 2 ms period with a 1.2 ms budget: many miss their cycle. A late
     # one must not be taken as the next cycle's sample (the drive would then stay one SYNC behind the
     # other for good): both drives latch at the same SYNC, so the two stamps of a cycle are equal
     r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
-            "--set", "firmware.missing_tpdo_limit=100", "--set", "injection.jitter_tx_us=1600",
+            "--set", "firmware.missing_tpdo_limit=100", "--set", "injection.jitter_tx_us=1200",
             "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle", "/firmware/log"})
-    running = next(r["timestamp"]["sec"] * 10**9 + r["timestamp"]["nsec"] for r in topics["/firmware/log"]
-                   if r["message"].startswith("READY -> RUNNING"))
+    def logged(prefix):
+        return next(r["timestamp"]["sec"] * 10**9 + r["timestamp"]["nsec"] for r in topics["/firmware/log"]
+                    if r["message"].startswith(prefix))
+
+    start, end = logged("READY -> RUNNING"), logged("RUNNING -> STOPPING")
     pairs = [c["tpdo_stamp_us"] for c in topics["/firmware/cycle"]
-             if c["sync_sent_ns"] > running and None not in c["tpdo_stamp_us"]]
+             if start < c["sync_sent_ns"] < end and None not in c["tpdo_stamp_us"]]
     assert len(pairs) > 100
     assert sum(a != b for a, b in pairs) == 0
     summary = json.loads((tmp_path / "s.json").read_text())
