@@ -3,7 +3,11 @@
 # busybox and can-utils; the stock Debian kernel (which has vcan, can-raw and 9p as modules),
 # downloaded with apt-get and unpacked, its modules installed under /lib/modules/<version>;
 # virtme-ng in the project's venv. Idempotent. Needs root (as CI and this workplace run).
+#   bash tools/vm_setup.sh [--system-only]   (--system-only: all but virtme-ng, so that it can run
+#                                            before the venv exists, e.g. beside the host tests)
 set -euo pipefail
+system_only=0
+[ "${1:-}" = "--system-only" ] && system_only=1
 cd "$(dirname "$0")/.."
 CACHE="${WMR_VM_CACHE:-$PWD/.cache/vm}"
 mkdir -p "$CACHE"
@@ -26,6 +30,7 @@ if [ ! -d "/lib/modules/$ver/kernel/drivers/net/can" ]; then
   cp -r "$CACHE/root/lib/modules/$ver" /lib/modules/
   depmod "$ver"
 fi
-[ -x .venv/bin/vng ] || .venv/bin/pip install -q "virtme-ng>=1.30"
 echo "$CACHE/root/boot/vmlinuz-$ver" > "$CACHE/kernel"
+if [ "$system_only" = 1 ]; then echo "vm: kernel $ver unpacked (virtme-ng not installed yet)"; exit 0; fi
+[ -x .venv/bin/vng ] || .venv/bin/pip install -q "virtme-ng>=1.30"
 echo "vm: kernel $ver ready"
