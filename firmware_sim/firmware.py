@@ -554,7 +554,7 @@ class Firmware:
         a babbling node cannot hold the cycle). A TPDO among them answers an earlier SYNC: were it
         taken as this cycle's sample, the answer to this SYNC would wait in the socket for the next
         cycle, and that drive would stay one sample behind the other for good."""
-        early: dict[int, Sample] = {}
+        taken: dict[int, Sample] = {}
         for _ in range(limit):
             try:
                 msg = self.bus.recv(0.0)
@@ -563,8 +563,8 @@ class Firmware:
                 continue
             if msg is None:
                 break
-            self._on_frame(msg, self.clock(), early, False, early=True)
-        for node in early:
+            self._on_frame(msg, self.clock(), taken, running=False, early=True)
+        for node in taken:
             self.counters["late_tpdo"] += 1
             self._late_seen.add(node)
 

@@ -2,9 +2,9 @@
 
 Chunked and zstd-compressed; every finished chunk goes straight to the OS (no user-space
 buffer), so a process killed mid-run leaves a file readable up to its last complete chunk.
-Messages are JSON (encoded with orjson: a tenth of the stdlib encoder's time, and JSON encoding
-was half of a message's logging cost); ``log_time`` is when the record was observed, ``publish_time`` when it was
-produced, both ``time.monotonic_ns()``.
+Messages are JSON, encoded with orjson (a twentieth of the stdlib encoder's time; JSON encoding
+was half of a message's logging cost); ``log_time`` is when the record was observed,
+``publish_time`` when it was produced, both ``time.monotonic_ns()``.
 
 Hot path: ``write`` only queues the message (a tuple append). The owner calls ``drain`` in its
 idle time — after the cycle's frames are out — which encodes a bounded number of queued
@@ -70,11 +70,9 @@ def _clean(obj: Any) -> Any:
 
 
 def _as_json_type(obj: Any) -> Any:
-    """orjson's ``default``: NamedTuples as arrays, other numbers (numpy scalars) as floats."""
+    """orjson's ``default``: NamedTuples as arrays (numpy scalars are taken by OPT_SERIALIZE_NUMPY)."""
     if isinstance(obj, tuple):
         return list(obj)
-    if isinstance(obj, (int, float)):
-        return float(obj)
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 

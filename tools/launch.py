@@ -15,9 +15,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.reader import make_reader
-
 from bus.transport import channel_for_run
+from tools.runfile import read_topics
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = (sys.executable, "-m", "tools.cli")
@@ -82,20 +81,17 @@ class PairRun:
 
     def topic(self, part: Path, topic: str) -> list[dict]:
         """Every message of ``topic`` in ``part``, decoded from JSON."""
-        with open(part, "rb") as fh:
-            return [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
+        return read_topics(part, {topic})[0].get(topic, [])
 
 
 def run_pair(tmp: Path | None, *overrides: str, duration: float = 2.0, mode: str = "lockstep",
-             stop_after: float | None = None, timeout: float = 120.0, rate: float = 1000.0,
-             extra: tuple[str, ...] = ()) -> PairRun:
+             stop_after: float | None = None, timeout: float = 120.0, rate: float = 1000.0) -> PairRun:
     """Plant and firmware on a private channel for ``duration`` s of trajectory; ``--set`` ``overrides``.
 
     ``tmp``: where the two MCAP parts go (None: no logging). ``stop_after``: SIGTERM the firmware
     after that many wall-clock seconds. Both processes are gone when this returns, whatever failed.
     """
-    common = [*private_channel(f"pair-{uuid.uuid4()}"), "--mode", mode, *extra,
-              *[a for o in overrides for a in ("--set", o)]]
+    common = [*private_channel(f"pair-{uuid.uuid4()}"), "--mode", mode, *[a for o in overrides for a in ("--set", o)]]
     plant_part = fw_part = None
     if tmp is not None:
         plant_part, fw_part = tmp / "plant.mcap", tmp / "firmware.mcap"
