@@ -1,8 +1,6 @@
 """The firmware's MAVLink link, seen from a pymavlink ground station (mavutil, udpin)."""
 
-import json
 import random
-import signal
 import socket
 import time
 import uuid
@@ -12,7 +10,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-from tools.launch import start_firmware, start_plant
+from tools.launch import start_firmware, start_plant, stop, summary_of
 
 
 def free_udp_port() -> int:
@@ -52,17 +50,12 @@ class Vehicle:
         return self.recv("PARAM_VALUE", 5, lambda m: m.param_id == name).param_value
 
     def close(self) -> dict:
-        if self.fw.poll() is None:
-            self.fw.send_signal(signal.SIGTERM)
         try:
-            out, _ = self.fw.communicate(timeout=30)
+            out, _ = stop(self.fw)
         finally:  # never leave a process behind, whatever failed
-            for p in (self.fw, self.plant):
-                if p.poll() is None:
-                    p.kill()
-                    p.wait(10)
+            stop(self.plant)
             self.gcs.close()
-        return next(json.loads(line[8:]) for line in out.splitlines() if line.startswith("summary "))
+        return summary_of(out)
 
 
 @pytest.fixture(scope="module")
