@@ -24,15 +24,13 @@ def result_from_topics(topics: dict[str, list[dict]], scenario: Scenario | None 
     by_t = {r["t"]: r for r in topics["/plant/truth"]}
     truth_t = sorted(by_t)
     refs = {round(r["t"] * 1e6): r for r in topics["/reference"]}
+    states = topics["/controller/state"]
+    offset = _trajectory_to_physics_offset(truth_t, [s["t"] for s in states])
     rows = []
-    for s in topics["/controller/state"]:
+    for s in states:
         rf = refs.get(round(s["t"] * 1e6))
-        # the plant's time of a latch and the firmware's time of that sample (from the drive's stamp)
-        # agree to a few µs in real time and exactly in lockstep: nearest within 200 µs
-        i = bisect.bisect_left(truth_t, s["t"])
-        near = [truth_t[j] for j in (i - 1, i) if 0 <= j < len(truth_t)]
-        t_best = min(near, key=lambda t: abs(t - s["t"])) if near else None
-        if rf is None or t_best is None or abs(t_best - s["t"]) > 2e-4:
+        t_best = _nearest(truth_t, s["t"] + offset)
+        if rf is None or t_best is None:
             continue
         tr = by_t[t_best]
         e1, e2, e3 = posture_error(rf["x"], rf["y"], rf["theta"], tr["x"], tr["y"], tr["theta"])
@@ -45,3 +43,28 @@ def result_from_topics(topics: dict[str, list[dict]], scenario: Scenario | None 
     data = np.array(rows, dtype=float)
     assert data.shape[1] == len(COLUMNS)
     return SimulationResult(scenario or Scenario(), data)
+
+
+MATCH_S = 2e-4  # a controller sample and its latch: a few µs apart in real time, equal in lockstep
+
+
+def _nearest(times: list[float], t: float) -> float | None:
+    """The element of sorted ``times`` nearest to ``t``, if within ``MATCH_S``."""
+    i = bisect.bisect_left(times, t)
+    near = [times[j] for j in (i - 1, i) if 0 <= j < len(times)]
+    best = min(near, key=lambda x: abs(x - t)) if near else None
+    return best if best is not None and abs(best - t) <= MATCH_S else None
+
+
+def _trajectory_to_physics_offset(truth_t: list[float], state_t: list[float], probe: int = 50) -> float:
+    """Physics time − trajectory time [s]: constant over a run, zero unless the firmware's first
+    sample with both drives enabled came after the plant's brake release (in real time a TPDO of
+    that SYNC can miss its cycle, and trajectory time then starts a SYNC or more later). Chosen
+    among the first physics times as the one that matches most of the first ``probe`` samples."""
+    if not state_t or not truth_t:
+        return 0.0
+    first = state_t[:probe]
+    start = bisect.bisect_left(truth_t, 0.0)
+    candidates = [t - state_t[0] for t in truth_t[start:start + 20]]
+    return max(candidates, key=lambda o: (sum(_nearest(truth_t, t + o) is not None for t in first), -o),
+               default=0.0)
