@@ -71,7 +71,7 @@ from runlog.writer import NullLog, RunLog, stamp
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 LATCH_WINDOW = 64      # samples per drive whose latch offsets judge whether a TPDO is late (real time)
-LATCH_MARGIN_US = 50   # a fresh sample is latched after its SYNC: at most this below the lowest recent offset
+LATCH_MARGIN_US = 50   # a fresh sample is latched after its SYNC: at most this below the low recent offsets
 LATE_RELEARN_CYCLES = 3  # cycles in a row with a drive's only TPDO judged late → relearn its latch offsets
 HB_OPERATIONAL = 0x05
 HB_BOOTUP = 0x00
@@ -331,8 +331,9 @@ class Firmware:
         An answer to this SYNC is latched a latency after the SYNC went out; an answer to the SYNC
         before lies about a period lower. Judged against the recent samples used: late if more than
         a quarter period below their median (which the few late answers taken by mistake cannot
-        move), or more than ``LATCH_MARGIN_US`` below their lowest — a drive cannot latch before it
-        received the SYNC, which also catches an answer whose own latch came ¾ period late. Until 4
+        move), or more than ``LATCH_MARGIN_US`` below their lowest tenth (a few such mistakes cannot
+        move that either) — a drive cannot latch before it received the SYNC, which also catches an
+        answer whose own latch came ¾ period late. Until 4
         samples are in nothing is judged late; a drive judged late ``LATE_RELEARN_CYCLES`` cycles
         in a row has its offsets learnt again (its latency changed, e.g. a load burst ended). In
         lockstep the stamps count the SYNCs the plant saw and nothing is late short of the timeout,
@@ -342,7 +343,8 @@ class Firmware:
         if len(recent) < 4:
             return False
         ordered = sorted(recent)
-        return offset < ordered[len(ordered) // 2] - self._period_us // 4 or offset < ordered[0] - LATCH_MARGIN_US
+        median, low = ordered[len(ordered) // 2], ordered[len(ordered) // 10]
+        return offset < median - self._period_us // 4 or offset < low - LATCH_MARGIN_US
 
     def _on_frame(self, msg: can.Message, now: int, fresh: dict[int, Sample], running: bool,
                   early: bool = False) -> None:
