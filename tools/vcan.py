@@ -36,8 +36,11 @@ def vcan_up(name: str = "vcan0") -> str:
     else:
         add = _run(["ip", "link", "add", "dev", name, "type", "vcan"])
         if add.returncode != 0:
-            raise VcanError(f"'ip link add dev {name} type vcan' failed: {add.stderr.strip()}: this "
-                            "kernel lacks vcan; use --transport udp_multicast")
+            err = add.stderr.strip()
+            if "Unknown device type" in err:  # no modprobe here, or it could not load the module
+                raise VcanError(f"this kernel has no vcan module ('ip link add dev {name} type vcan': {err}); "
+                                "install the kernel's modules package, or use --transport udp_multicast")
+            raise VcanError(f"'ip link add dev {name} type vcan' failed: {err}; use --transport udp_multicast")
         done = f"created {name}"
     up = _run(["ip", "link", "set", "up", name])
     if up.returncode != 0:
