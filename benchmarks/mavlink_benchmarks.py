@@ -20,8 +20,7 @@ import uuid
 from pymavlink import mavutil
 from report import ab_rounds, emit
 
-from tools.launch import private_channel, start_firmware, start_plant, summary_of
-from tools.launch import stop as stop_process
+from tools.launch import Pair
 
 
 def _run(seconds: float, flood: bool) -> dict:
@@ -29,10 +28,8 @@ def _run(seconds: float, flood: bool) -> dict:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
-    common = [*private_channel(f"mav-bench-{uuid.uuid4()}"), "--mode", "realtime",
-              "--set", "firmware.mavlink=true", "--set", f"firmware.mavlink_port={port}"]
-    plant = start_plant(common)
-    fw = start_firmware([*common, "--rate", "1000", "--duration", str(seconds)])
+    pair = Pair(None, mode="realtime", duration=seconds, rate=1000, run_id=f"mav-bench-{uuid.uuid4()}",
+                overrides=["firmware.mavlink=true", f"firmware.mavlink_port={port}"])
     stop = threading.Event()
     received = {"n": 0}
 
@@ -49,15 +46,13 @@ def _run(seconds: float, flood: bool) -> dict:
     t = threading.Thread(target=ground_station, daemon=True)
     t.start()
     try:
-        out, _ = fw.communicate(timeout=seconds * 3 + 60)
+        with pair:
+            pair.wait(seconds * 3 + 60)
     finally:
         stop.set()
         t.join(2)
-        stop_process(plant)
-        if fw.poll() is None:
-            stop_process(fw, 5)
         gcs.close()
-    s = summary_of(out)
+    s = pair.result.firmware
     return {"mode": s["mode"], "cause": s["cause"], "t": s["t"],
             "wake_latency_us": s["wake_latency_us"], "compute_us": s["compute_us"], "misses": s["misses"],
             "cycles": s["cycles"], "mavlink": s["mavlink"], "gcs_messages_received": received["n"]}

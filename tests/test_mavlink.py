@@ -10,7 +10,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-from tools.launch import start_firmware, start_plant, stop, summary_of
+from tools.launch import Pair
 
 
 def free_udp_port() -> int:
@@ -26,11 +26,10 @@ class Vehicle:
         run_id = f"mav-{uuid.uuid4()}"
         self.port = free_udp_port()
         self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=255)
-        sets = ["--set", "firmware.mavlink=true", "--set", "firmware.require_arm=true", "--set",
-                f"firmware.mavlink_port={self.port}", *[a for o in overrides for a in ("--set", o)]]
-        common = ["--run-id", run_id, "--transport", "udp_multicast", "--mode", "lockstep", *sets]
-        self.plant = start_plant(common)
-        self.fw = start_firmware([*common, "--duration", "30", "--rate", "1000"])
+        sets = ["firmware.mavlink=true", "firmware.require_arm=true", f"firmware.mavlink_port={self.port}", *overrides]
+        self.pair = Pair(None, mode="lockstep", duration=30, rate=1000, overrides=sets, run_id=run_id)
+        self.pair.start()
+        self.fw = self.pair.firmware
         self.first = self.recv("HEARTBEAT", 15)
 
     def recv(self, kind, timeout=5.0, cond=lambda m: True):
@@ -51,11 +50,9 @@ class Vehicle:
 
     def close(self) -> dict:
         try:
-            out, _ = stop(self.fw)
-        finally:  # never leave a process behind, whatever failed
-            stop(self.plant)
+            return self.pair.stop().firmware  # never leaves a process behind, whatever failed
+        finally:
             self.gcs.close()
-        return summary_of(out)
 
 
 @pytest.fixture(scope="module")

@@ -1,16 +1,18 @@
 """``wmr-hil bench``: plant and firmware as two OS processes on one bus, one merged MCAP, a summary.
 
-The transport is chosen once here (``auto``: vcan0 if the kernel has it, else host-local UDP
-multicast on a group derived from the run id) and passed to both processes explicitly, so they
-cannot disagree; the choice is printed. Ctrl-C stops the firmware cleanly (drives disabled), then
-the plant. Parts of a process that died are kept next to ``run.mcap`` and the summary says so.
+The pair is started through the one launcher (``tools.launch.Pair``), which resolves the
+transport once (``auto``: vcan0 if the kernel has it, else host-local UDP multicast on a group
+derived from the run id) and passes it to both processes; the choice is printed. Parts of a
+process that died are kept next to ``run.mcap`` and the summary says so.
+
+Ctrl-C stops the firmware cleanly (drives disabled), then the plant.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -18,48 +20,58 @@ import uuid
 from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
-from bus.transport import channel_for_run, socketcan_problem
 from tools.analysis import run_timing
-from tools.launch import LaunchError, start_firmware, start_plant
+from tools.launch import LaunchError, Pair, PairResult
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
 from tools.runfile import RunFileError, merge_parts, read_part, read_topics
 from tools.scenario import Scenario
+
+STOP_SIGNALS = (signal.SIGINT,)
+WANTED_TOPICS = {"/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference", "/plant/log",
+                 "/firmware/log", "/plant/injection"}
 
 
 class BenchError(RuntimeError):
     pass
 
 
-def choose_transport(kind: str, channel: str | None, can_interface: str, run_id: str) -> tuple[list[str], str]:
-    """CLI arguments for both processes and a description of the choice."""
-    if kind == "socketcan" or (kind == "auto" and socketcan_problem(channel or can_interface) is None):
-        ch = channel or can_interface
-        return ["--transport", "socketcan", "--channel", ch], f"socketcan on {ch}"
-    if kind in ("auto", "udp_multicast"):
-        why = "" if kind != "auto" else f" (auto: {socketcan_problem(channel or can_interface)})"
-        group, port = channel_for_run(run_id)
-        return (["--transport", "udp_multicast", "--channel", group, "--port", str(port)],
-                f"udp_multicast on {group}:{port}, hop limit 0{why}")
-    raise BenchError(f"transport {kind!r} cannot connect two processes (use auto, socketcan or udp_multicast)")
+class _ProgressBar:
+    """The stderr progress bar, fed by the firmware's ``progress`` lines."""
+
+    def __init__(self, duration: float, show: bool) -> None:
+        self.duration, self.show = duration, show
+        self.t_start = time.monotonic()
+
+    def __call__(self, t: float, mode: str) -> None:
+        if not self.show:
+            return
+        frac = min(1.0, t / self.duration) if self.duration else 1.0
+        bar = "#" * int(frac * 30)
+        wall = time.monotonic() - self.t_start
+        sys.stderr.write(f"\r[{bar:<30}] sim {t:6.2f}/{self.duration:g} s  wall {wall:6.1f} s  {mode:<8}")
+        sys.stderr.flush()
 
 
-def _progress_reader(stream, state: dict, show: bool, duration: float, t_start: float) -> None:
-    for line in stream:
-        line = line.strip()
-        if line.startswith("progress "):
-            _, t, mode = line.split(" ", 2)
-            state["t"], state["mode"] = float(t), mode
-            if show:
-                frac = min(1.0, float(t) / duration) if duration else 1.0
-                bar = "#" * int(frac * 30)
-                wall = time.monotonic() - t_start
-                sys.stderr.write(f"\r[{bar:<30}] sim {float(t):6.2f}/{duration:g} s  wall {wall:6.1f} s  {mode:<8}")
-                sys.stderr.flush()
-        elif line.startswith("summary "):
-            state["summary"] = json.loads(line[len("summary "):])
-        else:
-            state.setdefault("lines", []).append(line)
+@contextlib.contextmanager
+def stop_signals_to(pair: Pair):
+    """While inside: SIGTERM, SIGINT and SIGHUP ask ``pair`` for a clean stop (a second one
+    escalates). Only in the main thread (elsewhere signals cannot be caught: nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+
+    def handler(signum, _frame):
+        pair.request_stop(signal.Signals(signum).name)
+
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,
@@ -68,77 +80,66 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
     """Run the bench; returns the summary document (also written to ``out_dir/summary.json``)."""
     run_id = f"bench-{uuid.uuid4()}"
     out_dir.mkdir(parents=True, exist_ok=True)
-    tr_args, tr_desc = choose_transport(transport, channel, can_interface, run_id)
-    print(f"bench: {tr_desc}; mode {mode}; run {run_id}", flush=True)
-    plant_part, fw_part = out_dir / "plant.mcap", out_dir / "firmware.mcap"
-    common = [*scenario_args, "--mode", mode, *tr_args]
+    bar = _ProgressBar(duration, show_progress)
     try:
-        plant = start_plant([*common, "--out", str(plant_part)])
+        pair = Pair(out_dir, mode=mode, duration=duration, rate=rate, transport=transport, channel=channel,
+                    can_interface=can_interface, scenario_args=scenario_args, run_id=run_id, progress=bar)
     except LaunchError as exc:
         raise BenchError(str(exc)) from None
-    plant_out: dict = {}
-    threading.Thread(target=_progress_reader, args=(plant.stdout, plant_out, False, duration, 0), daemon=True).start()
-    rate_args = ["--rate", str(rate)] if rate else []
-    t_start = time.monotonic()
-    fw = start_firmware([*common, *rate_args, "--duration", str(duration), "--progress", "--out", str(fw_part)])
-    fw_state: dict = {}
-    reader = threading.Thread(target=_progress_reader, args=(fw.stdout, fw_state, show_progress, duration, t_start),
-                              daemon=True)
-    reader.start()
-    interrupted = False
-    try:
-        while fw.poll() is None:
-            try:
-                fw.wait(0.2)
-            except subprocess.TimeoutExpired:
-                if plant.poll() is not None:  # the plant died: stop the firmware
-                    fw.send_signal(signal.SIGTERM)
-    except KeyboardInterrupt:
-        interrupted = True
-        fw.send_signal(signal.SIGTERM)
-        fw.wait(30)
-    wall = time.monotonic() - t_start
-    reader.join(5)
-    fw_err = fw.stderr.read().strip()
-    plant.send_signal(signal.SIGTERM)
-    try:
-        plant.wait(30)
-    except subprocess.TimeoutExpired:
-        plant.kill()
-        plant.wait()
-    plant_err = plant.stderr.read().strip()
-    if show_progress:
-        sys.stderr.write("\n")
-    parts, recovered = [], {}
-    for p in (plant_part, fw_part):
+    print(f"bench: {pair.transport.description}; mode {mode}; run {run_id}", flush=True)
+    with stop_signals_to(pair):
+        try:
+            with pair:
+                pair.wait()
+        except LaunchError as exc:
+            raise BenchError(str(exc)) from None
+        if show_progress:
+            sys.stderr.write("\n")
+        summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def _last_line(text: str) -> str:
+    return text.splitlines()[-1] if text else ""
+
+
+def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict]:
+    """Merge the readable ``parts`` into ``out_dir/run.mcap``; returns (merge report, what was recovered)."""
+    read, recovered = [], {}
+    for p in parts:
         try:
             part = read_part(p)
         except RunFileError as exc:
             recovered[p.name] = str(exc)
             continue
-        parts.append(part)
+        read.append(part)
         if not part.complete:
             recovered[p.name] = f"cut off ({part.error}); {len(part.messages)} messages recovered"
-    merge = merge_parts(parts, out_dir / "run.mcap") if parts else {}
-    wanted = {"/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference", "/plant/log",
-              "/firmware/log", "/plant/injection"}
-    topics, _ = read_topics(out_dir / "run.mcap", wanted) if parts else ({}, None)
-    summary: dict = {"run_id": run_id, "transport": tr_desc, "mode": mode, "wall_time_s": wall,
+    return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered
+
+
+def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
+                  out_dir: Path) -> dict:
+    """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
+    merge, recovered = merge_run(out_dir, [res.plant_part, res.firmware_part])
+    topics, _ = read_topics(out_dir / "run.mcap", WANTED_TOPICS) if merge else ({}, None)
+    stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
+    summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
-                     "firmware": {"exit_status": fw.returncode, "reason": fw_err.splitlines()[-1] if fw_err else "",
-                                  **fw_state.get("summary", {})},
-                     "plant": {"exit_status": plant.returncode,
-                               "reason": plant_err.splitlines()[-1] if plant_err else "",
-                               **plant_out.get("summary", {})},
-                     "interrupted": interrupted}
+                     "firmware": {"exit_status": res.firmware_status, "reason": _last_line(res.firmware_stderr),
+                                  **res.firmware},
+                     "plant": {"exit_status": res.plant_status, "reason": _last_line(res.plant_stderr),
+                               **res.plant},
+                     "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
+                     "escalated": res.escalated, "plant_died": res.plant_died}
     try:
-        res = result_from_topics(topics, scenario)
-        summary["metrics"] = compute_metrics(res)
+        summary["metrics"] = compute_metrics(result_from_topics(topics, scenario))
     except ValueError as exc:
         summary["metrics"] = {"error": str(exc)}
     fw_rate = rate or scenario.firmware.rate_hz
     timing = run_timing(topics, bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
-    traj = fw_state.get("summary", {}).get("t", 0.0)
+    traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
         timing["real_time_factor"] = traj / (timing["cycles"] * cyc["mean"] * 1e-6)
@@ -151,9 +152,17 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
     for r in topics.get("/plant/injection", []):
         kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
     summary["injected"] = kinds
-    summary["ok"] = fw.returncode == 0 and plant.returncode == 0 and not recovered
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    summary["ok"] = res.firmware_status == 0 and res.plant_status == 0 and not recovered and stopped_by is None
     return summary
+
+
+def exit_status(summary: dict) -> int:
+    """``wmr-hil bench``'s exit status: 128 + the signal's number if a signal stopped it, 0 if the
+    run was fine, 1 otherwise (a fault, a process that failed, a part cut off)."""
+    sig = summary.get("stopped_by_signal")
+    if sig:
+        return 128 + signal.Signals[sig].value
+    return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
 
 
 def _fmt(st: dict | None, key: str = "p50") -> str:
@@ -165,6 +174,8 @@ def print_summary(s: dict) -> None:
     fw = s["firmware"]
     print(f"run: {s['out']}  ({s['wall_time_s']:.1f} s wall)")
     print(f"firmware: exit {fw['exit_status']}  {fw.get('reason', '')}")
+    if s.get("stopped_by_signal"):
+        print(f"stopped by {s['stopped_by_signal']}" + (" (second signal: stopped at once)" if s["escalated"] else ""))
     if s["recovered"]:
         print(f"parts recovered: {s['recovered']}")
     if "error" in m:

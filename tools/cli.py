@@ -98,7 +98,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from tools.bench import print_summary, run
+    from tools.bench import exit_status, print_summary, run
 
     overrides = list(args.set or [])
     sc = _scenario(args.scenario, overrides)
@@ -111,7 +111,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print_summary(summary)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
+    return exit_status(summary)
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 
 from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareParts
 from runlog.writer import NullLog, RunLog
+from tools.pair_protocol import say_progress, say_summary
 from tools.plant_cli import StopFlag, transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
 
@@ -42,10 +42,7 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     sc = with_firmware_args(sc, args)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "firmware") if args.out else NullLog()
-    progress = None
-    if args.progress:
-        def progress(t: float, mode: str) -> None:
-            print(f"progress {t:.3f} {mode}", flush=True)
+    progress = say_progress if args.progress else None
     fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
@@ -58,7 +55,7 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     finally:
         runlog.close()
         bus.shutdown()
-    print("summary " + json.dumps(fw.summary()), flush=True)
+    say_summary(fw.summary())
     reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
     print(f"firmware: {reason}", file=sys.stderr)
     return status

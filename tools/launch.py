@@ -1,51 +1,147 @@
-"""Starting the plant and the firmware as two OS processes that meet on a bus.
+"""The one launcher: the plant and the firmware as two OS processes that meet on a bus.
 
-One launcher for ``wmr-hil bench``, the integration tests and the benchmarks, so that each waits
-for the plant the same way (its ``ready`` line, or its death with its stderr) and never leaves a
-process behind.
+``wmr-hil bench``, the integration tests and the benchmarks all start a pair through ``Pair``::
+
+    with Pair(out_dir, mode="lockstep", duration=2.0) as pair:
+        pair.wait()                 # until the firmware ends (or the plant dies: the firmware is stopped)
+    result = pair.result            # PairResult: exit statuses, both summaries, stderr, the parts
+
+``resolve_transport`` turns a transport choice (auto / socketcan / udp_multicast) into the
+arguments both processes get, so they cannot disagree. The stdout protocol (``ready``,
+``progress``, ``summary``) is in ``tools.pair_protocol``.
+
+Stopping: ``request_stop`` (safe to call from a signal handler) sends SIGTERM to the firmware,
+which zeroes the torque and disables the drives; the plant gets SIGTERM once the firmware has
+ended. A second ``request_stop`` escalates: SIGTERM to both at once (each closes its MCAP part
+and ends), SIGKILL after ``ESCALATE_GRACE_S``. Each stop waits at most ``stop_timeout`` s before
+SIGKILL. Both processes are gone when ``stop`` (or the ``with`` block) returns, whatever failed.
 """
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
+import threading
+import time
 import uuid
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from bus.transport import channel_for_run
+from bus.transport import channel_for_run, socketcan_problem
+from tools.pair_protocol import PROGRESS, READY, SUMMARY, parse_line, summary_of
 from tools.runfile import read_topics
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = (sys.executable, "-m", "tools.cli")
+ESCALATE_GRACE_S = 5.0  # after a second stop request, SIGKILL whatever has not ended by then
+
+__all__ = ["CLI", "ESCALATE_GRACE_S", "LaunchError", "Pair", "PairResult", "PairRun", "Transport", "private_channel",
+           "resolve_transport", "run_pair", "start_firmware", "start_plant", "stop", "summary_of"]
 
 
 class LaunchError(RuntimeError):
     """A process did not start or did not say what it was expected to say."""
 
 
+# ----------------------------------------------------------------- the transport both processes get
+@dataclass(frozen=True)
+class Transport:
+    """CLI arguments for both processes and a one-line description of the choice."""
+
+    args: tuple[str, ...]
+    description: str
+
+
+def resolve_transport(kind: str = "auto", channel: str | None = None, can_interface: str = "vcan0",
+                      run_id: str = "") -> Transport:
+    """``auto``: socketcan on ``channel or can_interface`` if the kernel has it and the interface
+    exists, else host-local udp_multicast (hop limit 0) on a group and port derived from ``run_id``.
+    Raises LaunchError for a kind that cannot connect two processes."""
+    problem = socketcan_problem(channel or can_interface) if kind in ("auto", "socketcan") else None
+    if kind == "socketcan" or (kind == "auto" and problem is None):
+        ch = channel or can_interface
+        return Transport(("--transport", "socketcan", "--channel", ch), f"socketcan on {ch}")
+    if kind in ("auto", "udp_multicast"):
+        why = f" (auto: {problem})" if kind == "auto" else ""
+        group, port = channel_for_run(run_id)
+        return Transport(("--transport", "udp_multicast", "--channel", group, "--port", str(port)),
+                         f"udp_multicast on {group}:{port}, hop limit 0{why}")
+    raise LaunchError(f"transport {kind!r} cannot connect two processes (use auto, socketcan or udp_multicast)")
+
+
 def private_channel(run_id: str) -> list[str]:
     """Transport arguments for a udp_multicast group and port of this run alone (hop limit 0)."""
-    group, port = channel_for_run(run_id)
-    return ["--transport", "udp_multicast", "--channel", group, "--port", str(port)]
+    return list(resolve_transport("udp_multicast", run_id=run_id).args)
 
 
-def start_plant(args: list[str], stderr=subprocess.PIPE) -> subprocess.Popen:
-    """``wmr-hil plant ARGS``, returned once it printed ``ready`` (its bus is open, its drives booted)."""
-    plant = subprocess.Popen([*CLI, "plant", *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True)
-    while (line := plant.stdout.readline()).strip() != "ready":
-        if not line and plant.poll() is not None:
+# ----------------------------------------------------------------- one process
+class _Lines:
+    """Reads a child's stdout and stderr in threads: protocol lines go to the callbacks, the rest is kept."""
+
+    def __init__(self, proc: subprocess.Popen, on_progress: Callable[[float, str], None] | None = None) -> None:
+        self.proc = proc
+        self.on_progress = on_progress
+        self.ready = threading.Event()  # set at the ready line or at EOF
+        self.got_ready = False
+        self.summary: dict | None = None
+        self.text: list[str] = []
+        self.err: list[str] = []
+        self._threads = [threading.Thread(target=self._out, daemon=True),
+                         threading.Thread(target=self._err, daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _out(self) -> None:
+        for line in self.proc.stdout:
+            kind, value = parse_line(line)
+            if kind == READY:
+                self.got_ready = True
+                self.ready.set()
+            elif kind == PROGRESS:
+                if self.on_progress is not None:
+                    self.on_progress(*value)
+            elif kind == SUMMARY:
+                self.summary = value
+            else:
+                self.text.append(value)
+        self.ready.set()  # EOF: whoever waits for ready looks at the exit status
+
+    def _err(self) -> None:
+        for line in self.proc.stderr:
+            self.err.append(line.rstrip("\n"))
+
+    def join(self, timeout: float = 5.0) -> None:
+        for t in self._threads:
+            t.join(timeout)
+
+    @property
+    def stderr(self) -> str:
+        return "\n".join(self.err).strip()
+
+
+def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
+    """``wmr-hil COMMAND ARGS``."""
+    return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True)
+
+
+def start_plant(args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
+    """``wmr-hil plant ARGS`` alone, returned once it printed ``ready`` (its bus is open, its drives booted)."""
+    plant = _popen("plant", args, stderr)
+    while True:
+        line = plant.stdout.readline()
+        if parse_line(line)[0] == READY:
+            return plant
+        if not line:  # EOF: the plant ended
+            plant.wait()
             err = plant.stderr.read().strip() if plant.stderr else ""
             raise LaunchError(f"plant did not start (exit {plant.returncode}): {err}")
-    return plant
 
 
-def start_firmware(args: list[str], **popen_kw) -> subprocess.Popen:
-    """``wmr-hil firmware ARGS`` with stdout and stderr piped (text)."""
-    return subprocess.Popen([*CLI, "firmware", *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, **popen_kw)
+def start_firmware(args: Sequence[str]) -> subprocess.Popen:
+    """``wmr-hil firmware ARGS`` alone, stdout and stderr piped (text)."""
+    return _popen("firmware", args)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
@@ -60,54 +156,223 @@ def stop(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
     return out or "", err or ""
 
 
-def summary_of(stdout: str) -> dict:
-    """The JSON of the ``summary …`` line a plant or firmware process prints at its end."""
-    for line in stdout.splitlines():
-        if line.startswith("summary "):
-            return json.loads(line[len("summary "):])
-    raise LaunchError(f"no summary line in {stdout[-500:]!r}")
-
-
+# ----------------------------------------------------------------- the pair
 @dataclass
-class PairRun:
-    """What a plant + firmware run left: exit status, both summaries, the firmware's stderr, the parts."""
+class PairResult:
+    """What a plant + firmware run left. Statuses are None for a process that never started."""
 
-    firmware_status: int
+    run_id: str
+    transport: str
+    firmware_status: int | None
     firmware: dict
     firmware_stderr: str
+    plant_status: int | None
     plant: dict
+    plant_stderr: str
     plant_part: Path | None
     firmware_part: Path | None
+    wall_time_s: float = 0.0            # firmware start to firmware end
+    stopped_by: str | None = None       # what asked for the stop (a signal's name), None if it ran out
+    escalated: bool = False             # a second stop request: stopped at once
+    plant_died: bool = False            # the plant ended before the firmware (the firmware was stopped)
+    plant_text: list[str] = field(default_factory=list)
 
     def topic(self, part: Path, topic: str) -> list[dict]:
         """Every message of ``topic`` in ``part``, decoded from JSON."""
         return read_topics(part, {topic})[0].get(topic, [])
 
 
+PairRun = PairResult  # the name the tests used first
+
+
+class Pair:
+    """Plant and firmware on one bus, as a context manager (``__enter__`` starts, ``__exit__`` stops).
+
+    ``out_dir``: where ``plant.mcap`` and ``firmware.mcap`` go (None: no logging). ``duration``:
+    trajectory time [s]; ``rate``: control rate [Hz] (None: the scenario's). ``scenario_args``
+    go to both processes (``--scenario``, ``--set``), as do ``overrides`` (``SECTION.KEY=VALUE``).
+    ``progress(t, mode)`` is called from a reader thread for each ``progress`` line.
+    """
+
+    def __init__(self, out_dir: Path | None, *, mode: str = "lockstep", duration: float = 2.0,
+                 rate: float | None = None, transport: str = "udp_multicast", channel: str | None = None,
+                 can_interface: str = "vcan0", scenario_args: Sequence[str] = (), overrides: Sequence[str] = (),
+                 plant_args: Sequence[str] = (), firmware_args: Sequence[str] = (), run_id: str | None = None,
+                 progress: Callable[[float, str], None] | None = None, stop_timeout: float = 30.0) -> None:
+        self.run_id = run_id or f"pair-{uuid.uuid4()}"
+        self.transport = resolve_transport(transport, channel, can_interface, self.run_id)
+        self.out_dir = out_dir
+        self.plant_part = out_dir / "plant.mcap" if out_dir is not None else None
+        self.firmware_part = out_dir / "firmware.mcap" if out_dir is not None else None
+        common = [*scenario_args, *[a for o in overrides for a in ("--set", o)], "--mode", mode,
+                  *self.transport.args, "--run-id", self.run_id]
+        self._plant_args = [*common, *plant_args,
+                            *(["--out", str(self.plant_part)] if self.plant_part else [])]
+        self._fw_args = [*common, *(["--rate", str(rate)] if rate else []), "--duration", str(duration),
+                         "--progress", *firmware_args,
+                         *(["--out", str(self.firmware_part)] if self.firmware_part else [])]
+        self.progress = progress
+        self.stop_timeout = stop_timeout
+        self.plant: subprocess.Popen | None = None
+        self.firmware: subprocess.Popen | None = None
+        self._plant_lines: _Lines | None = None
+        self._fw_lines: _Lines | None = None
+        self.stopped_by: str | None = None
+        self.escalated = False
+        self._kill_at: float | None = None  # monotonic time after which SIGKILL (escalation)
+        self._fw_term_sent = False
+        self._plant_died = False
+        self._fw_phase = False
+        self._t_fw_start = self._t_fw_end = None
+        self.result: PairResult | None = None
+
+    def __enter__(self) -> Pair:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.stop()
+        return False
+
+    # ------------------------------------------------------------ start
+    def start(self) -> None:
+        """Start the plant, wait for its ``ready``, then start the firmware (unless a stop was
+        requested meanwhile). Raises LaunchError if the plant ends before it is ready."""
+        if self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.plant = _popen("plant", self._plant_args)
+        self._plant_lines = _Lines(self.plant)
+        while not self._plant_lines.ready.wait(0.1):
+            pass
+        if not self._plant_lines.got_ready and self.stopped_by is None:
+            self.plant.wait()
+            self._plant_lines.join()
+            raise LaunchError(f"plant did not start (exit {self.plant.returncode}): {self._plant_lines.stderr}")
+        self._fw_phase = True  # from here a stop request is for the firmware (the plant waits for it)
+        if self.stopped_by is not None:
+            return
+        self._t_fw_start = time.monotonic()
+        self.firmware = _popen("firmware", self._fw_args)
+        self._fw_lines = _Lines(self.firmware, self.progress)
+        if self.stopped_by is not None:  # requested while the firmware was being started
+            self._term_firmware()
+
+    # ------------------------------------------------------------ while it runs
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait until the firmware has ended (True) or ``timeout`` s passed (False). If the plant
+        ends first, the firmware is stopped (SIGTERM) and waited for."""
+        end = None if timeout is None else time.monotonic() + timeout
+        fw = self.firmware
+        while fw is not None and fw.poll() is None:
+            if self.plant is not None and self.plant.poll() is not None and not self._fw_term_sent:
+                self._plant_died = True
+                self._term_firmware()
+            if self._kill_at is not None and time.monotonic() >= self._kill_at:
+                self._kill_all()
+            if end is not None and time.monotonic() >= end:
+                return False
+            try:
+                fw.wait(0.05)
+            except subprocess.TimeoutExpired:
+                pass
+        if self._t_fw_end is None and self._t_fw_start is not None:
+            self._t_fw_end = time.monotonic()
+        return True
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """A clean stop (firmware first, then the plant); a second request stops both at once.
+        Only sends signals and sets flags: safe in a signal handler."""
+        if self.stopped_by is None:
+            self.stopped_by = reason
+            if self.firmware is not None:
+                self._term_firmware()
+            elif not self._fw_phase and self.plant is not None and self.plant.poll() is None:
+                self.plant.send_signal(signal.SIGTERM)  # still starting: no drive was enabled
+            return
+        if not self.escalated:
+            self.escalated = True
+            self._kill_at = time.monotonic() + ESCALATE_GRACE_S
+            for p in (self.firmware, self.plant):
+                if p is not None and p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+
+    def _term_firmware(self) -> None:
+        self._fw_term_sent = True
+        if self.firmware.poll() is None:
+            self.firmware.send_signal(signal.SIGTERM)
+
+    def _kill_all(self) -> None:
+        for p in (self.firmware, self.plant):
+            if p is not None and p.poll() is None:
+                p.kill()
+
+    def _wait_for(self, proc: subprocess.Popen, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while proc.poll() is None:
+            now = time.monotonic()
+            if now >= end or (self._kill_at is not None and now >= self._kill_at):
+                proc.kill()
+                proc.wait()
+                return
+            try:
+                proc.wait(0.05)
+            except subprocess.TimeoutExpired:
+                pass
+
+    # ------------------------------------------------------------ stop
+    def stop(self) -> PairResult:
+        """Stop what still runs (firmware, then plant) and return the run's result (also ``self.result``)."""
+        if self.result is not None:
+            return self.result
+        if self.firmware is not None:
+            if self.firmware.poll() is None:
+                self._term_firmware()
+                self._wait_for(self.firmware, self.stop_timeout)
+            self.wait()
+        if self.plant is not None:
+            if self.plant.poll() is None:
+                self.plant.send_signal(signal.SIGTERM)
+            self._wait_for(self.plant, self.stop_timeout)
+        for lines in (self._fw_lines, self._plant_lines):
+            if lines is not None:
+                lines.join()
+        fw, pl = self._fw_lines, self._plant_lines
+        wall = (self._t_fw_end - self._t_fw_start) if self._t_fw_end and self._t_fw_start else 0.0
+        self.result = PairResult(
+            run_id=self.run_id, transport=self.transport.description,
+            firmware_status=self.firmware.returncode if self.firmware else None,
+            firmware=(fw.summary or {}) if fw else {}, firmware_stderr=fw.stderr if fw else "",
+            plant_status=self.plant.returncode if self.plant else None,
+            plant=(pl.summary or {}) if pl else {}, plant_stderr=pl.stderr if pl else "",
+            plant_part=self.plant_part, firmware_part=self.firmware_part, wall_time_s=wall,
+            stopped_by=self.stopped_by, escalated=self.escalated, plant_died=self._plant_died,
+            plant_text=pl.text if pl else [])
+        for p in (self.firmware, self.plant):
+            if p is not None:
+                for s in (p.stdout, p.stderr):
+                    if s is not None:
+                        s.close()
+        return self.result
+
+
 def run_pair(tmp: Path | None, *overrides: str, duration: float = 2.0, mode: str = "lockstep",
-             stop_after: float | None = None, timeout: float = 120.0, rate: float = 1000.0) -> PairRun:
+             stop_after: float | None = None, timeout: float = 120.0, rate: float = 1000.0) -> PairResult:
     """Plant and firmware on a private channel for ``duration`` s of trajectory; ``--set`` ``overrides``.
 
-    ``tmp``: where the two MCAP parts go (None: no logging). ``stop_after``: SIGTERM the firmware
-    after that many wall-clock seconds. Both processes are gone when this returns, whatever failed.
+    ``tmp``: where the two MCAP parts go (None: no logging). ``stop_after``: a clean stop after
+    that many wall-clock seconds. Raises LaunchError if the firmware is still running after
+    ``timeout`` s (both processes are stopped first) or printed no summary.
     """
-    common = [*private_channel(f"pair-{uuid.uuid4()}"), "--mode", mode, *[a for o in overrides for a in ("--set", o)]]
-    plant_part = fw_part = None
-    if tmp is not None:
-        plant_part, fw_part = tmp / "plant.mcap", tmp / "firmware.mcap"
-    plant = start_plant([*common, *(["--out", str(plant_part)] if plant_part else [])])
-    fw = None
-    try:
-        fw = start_firmware([*common, "--rate", str(rate), "--duration", str(duration),
-                             *(["--out", str(fw_part)] if fw_part else [])])
-        if stop_after is not None:
-            try:
-                fw.wait(stop_after)
-            except subprocess.TimeoutExpired:
-                fw.send_signal(signal.SIGTERM)
-        out, err = fw.communicate(timeout=timeout)
-    finally:
-        p_out, _ = stop(plant)
-        if fw is not None and fw.poll() is None:
-            stop(fw, 5)
-    return PairRun(fw.returncode, summary_of(out), err, summary_of(p_out), plant_part, fw_part)
+    with Pair(tmp, mode=mode, duration=duration, rate=rate, overrides=overrides) as pair:
+        if stop_after is not None and not pair.wait(stop_after):
+            pair.request_stop("stop_after")
+        done = pair.wait(timeout)
+    if not done:
+        raise LaunchError(f"firmware still running after {timeout:g} s: stopped")
+    if not pair.result.firmware:
+        raise LaunchError(f"no summary line from the firmware: {pair.result.firmware_stderr[-500:]}")
+    return pair.result

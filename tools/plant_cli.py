@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 from dataclasses import replace
@@ -12,6 +11,7 @@ from bus.transport import TransportConfig, channel_for_run, open_bus
 from plant_emulator.disturbances import build_disturbance
 from plant_emulator.process import PlantParts, PlantProcess
 from runlog.writer import NullLog, RunLog
+from tools.pair_protocol import say_ready, say_summary
 from tools.scenario import Scenario
 
 
@@ -76,13 +76,13 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     print(f"plant: {desc}, mode {sc.plant.mode}, drives {sc.plant.nodes}", flush=True)
-    print("ready", flush=True)
+    say_ready()
     try:
         proc.run(stop, args.max_wall)
     finally:
         runlog.close()
         bus.shutdown()
-    print("summary " + json.dumps(proc.summary()), flush=True)
+    say_summary(proc.summary())
     reason = f"stopped by {stop.signal}" if stop.signal else "wall-time limit reached"
     print(f"plant: {reason}", file=sys.stderr)
     return 0
