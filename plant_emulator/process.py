@@ -101,6 +101,7 @@ class PlantProcess:
             self._own_ids.add(parts.injection.babble_id)
         self.running = True
         self._last_sync_ns: int | None = None
+        self.last_master_ns: int | None = None  # a master's last frame (SYNC, NMT, SDO request, RPDO, heartbeat)
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
         # them); everything here runs on the monotonic clock
         self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
@@ -146,6 +147,9 @@ class PlantProcess:
         frame = self.codec.decode(can_id, msg.data)
         data = bytes(msg.data)
         kind = type(frame).__name__
+        if isinstance(frame, (Sync, RxPdo1, NmtCommand, Heartbeat)) or (isinstance(frame, SdoFrame)
+                                                                         and frame.to_server):
+            self.last_master_ns = now_ns
         self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, DecodeError) else frame.reason)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
@@ -317,13 +321,22 @@ class PlantProcess:
             now = self.clock()
         self.timers(now)
 
-    def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None) -> None:
+    def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None,
+            no_master_s: float | None = None) -> str:
+        """Serve the bus until ``should_stop()``, ``max_wall_s`` of wall time, or ``no_master_s`` [s]
+        without a master's frame (counted from the start and from each such frame); returns which."""
         self.boot()
-        end = None if max_wall_s is None else self.clock() + int(max_wall_s * 1e9)
+        self.last_master_ns = start = self.clock()
+        end = None if max_wall_s is None else start + int(max_wall_s * 1e9)
+        quiet_ns = None if not no_master_s else int(no_master_s * 1e9)
         while self.running and not should_stop():
             self.step(TIMER_PERIOD_S)
-            if end is not None and self.clock() >= end:
-                break
+            now = self.clock()
+            if end is not None and now >= end:
+                return "wall-time limit reached"
+            if quiet_ns is not None and now - self.last_master_ns >= quiet_ns:
+                return f"no master on the bus for {no_master_s:g} s"
+        return "stopped"
 
     def summary(self) -> dict:
         return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters,

@@ -5,13 +5,21 @@ transport once (``auto``: vcan0 if the kernel has it, else host-local UDP multic
 derived from the run id) and passes it to both processes; the choice is printed. Parts of a
 process that died are kept next to ``run.mcap`` and the summary says so.
 
-Ctrl-C stops the firmware cleanly (drives disabled), then the plant.
+Stopping: SIGTERM, SIGINT (Ctrl-C) and SIGHUP do the same clean stop at any moment from the
+start of ``cmd_bench`` (the CLI holds them until ``run`` has its handlers in), bring-up
+included — the firmware zeroes the torque and disables the drives, then the plant is stopped,
+both MCAP parts are closed and merged, ``summary.json`` says ``"stopped_by_signal": "SIGTERM"``
+(etc.) and ``wmr-hil bench`` exits with 128 + the signal's number (143, 130, 129). A second
+signal stops both processes at once (SIGKILL after 5 s); whatever parts exist are still
+merged. If the bench itself is killed, its processes follow it (``tools.lifetime``: at once on
+Linux, within 5 s in all).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -22,12 +30,12 @@ from pathlib import Path
 from bus.bus_time import bus_load, cyclic_schedule
 from tools.analysis import run_timing
 from tools.launch import LaunchError, Pair, PairResult
+from tools.lifetime import STOP_SIGNALS
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
 from tools.runfile import RunFileError, merge_parts, read_part, read_topics
 from tools.scenario import Scenario
 
-STOP_SIGNALS = (signal.SIGINT,)
 WANTED_TOPICS = {"/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference", "/plant/log",
                  "/firmware/log", "/plant/injection"}
 
@@ -56,22 +64,30 @@ class _ProgressBar:
 @contextlib.contextmanager
 def stop_signals_to(pair: Pair):
     """While inside: SIGTERM, SIGINT and SIGHUP ask ``pair`` for a clean stop (a second one
-    escalates). Only in the main thread (elsewhere signals cannot be caught: nothing changes)."""
+    escalates); they are unblocked on entry. Only in the main thread (elsewhere signals cannot be
+    caught: nothing changes)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
 
     def handler(signum, _frame):
-        pair.request_stop(signal.Signals(signum).name)
+        name = signal.Signals(signum).name
+        first = pair.stopped_by is None
+        pair.request_stop(name)
+        # os.write, not print: the handler may have interrupted a print to the same stream
+        os.write(2, (f"\nbench: {name}: stopping cleanly (a second signal stops at once)\n" if first
+                     else f"\nbench: {name}: stopping at once\n").encode())
 
     for s in STOP_SIGNALS:
         signal.signal(s, handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # held by cmd_bench since its start
     try:
         yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
 
 
 def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,

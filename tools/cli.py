@@ -98,6 +98,9 @@ def cmd_firmware(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    import signal
+
+    signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGTERM, signal.SIGINT, signal.SIGHUP))  # see bench.run
     from tools.bench import exit_status, print_summary, run
 
     overrides = list(args.set or [])
@@ -152,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(pl)
     pl.add_argument("--out", help="MCAP part to write")
     pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
+    from tools.plant_cli import NO_MASTER_TIMEOUT_S, no_master_timeout
+
+    pl.add_argument("--no-master-timeout", type=no_master_timeout, default=NO_MASTER_TIMEOUT_S, metavar="S",
+                    help=f"end after S seconds without a master's frame on the bus (default {NO_MASTER_TIMEOUT_S:g}, "
+                         "0 = never)")
     add_transport_args(pl)
     pl.set_defaults(func=cmd_plant)
 

@@ -1,4 +1,11 @@
-"""``wmr-hil firmware``: run the controller firmware as its own OS process."""
+"""``wmr-hil firmware``: run the controller firmware as its own OS process.
+
+It stops cleanly (zero torque, drives disabled, NMT stop, MCAP part closed) on SIGTERM, SIGINT
+or SIGHUP and when its parent dies (at once on Linux, else within 0.5 s: ``tools.lifetime``);
+a second stop signal stops it at once, still closing the part. A stop asked for during the
+bring-up is honoured right after it (the drives are configured, never enabled) — or at once if
+the parent died (no one waits for the drives then; they were never enabled).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +16,9 @@ from dataclasses import replace
 from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareParts
 from runlog.writer import NullLog, RunLog
+from tools.lifetime import StopFlag, StopNow
 from tools.pair_protocol import say_progress, say_summary
-from tools.plant_cli import StopFlag, transport_from_args
+from tools.plant_cli import transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
 
 
@@ -39,6 +47,8 @@ def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
 
 
 def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
+    stop = StopFlag()
+    stop.install()  # first: a stop asked for during start-up is kept, not lost
     sc = with_firmware_args(sc, args)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "firmware") if args.out else NullLog()
@@ -46,12 +56,19 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
-    stop = StopFlag()
-    stop.install()
     print(f"firmware: {desc}, mode {sc.firmware.mode}, {sc.firmware.rate_hz:g} Hz, drives {sc.firmware.nodes}",
           flush=True)
+    stop.abort_when_orphaned = lambda: not fw.scaling  # bring-up: drives configured at most, never enabled
     try:
-        status = fw.run(stop)
+        if stop():  # asked to stop before the bring-up: no drive touched
+            status, fw.exit_reason = 0, f"stopped by {stop.signal} before the bring-up"
+        else:
+            with stop.escalation():
+                status = fw.run(stop)
+    except StopNow as exc:
+        status = 0
+        fw.exit_reason = (f"stopped during the bring-up: {exc}" if not fw.scaling
+                          else f"stopped at once by a second {exc} (NMT stop sent)")
     finally:
         runlog.close()
         bus.shutdown()

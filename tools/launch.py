@@ -15,10 +15,18 @@ which zeroes the torque and disables the drives; the plant gets SIGTERM once the
 ended. A second ``request_stop`` escalates: SIGTERM to both at once (each closes its MCAP part
 and ends), SIGKILL after ``ESCALATE_GRACE_S``. Each stop waits at most ``stop_timeout`` s before
 SIGKILL. Both processes are gone when ``stop`` (or the ``with`` block) returns, whatever failed.
+
+The children are started with the stop signals blocked (they unblock them once their handlers
+are in, so a stop requested during their start-up is never lost), in their own process group
+(a terminal's Ctrl-C reaches the launcher alone, which stops them in order), and with
+``WMR_HIL_PARENT_PID`` set: they follow the launcher if it dies (``tools.lifetime``).
+Start and stop a pair from one thread that outlives it: on Linux the children get SIGTERM when
+the thread that started them ends (PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -30,12 +38,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bus.transport import channel_for_run, socketcan_problem
+from tools.lifetime import PARENT_ENV, STOP_SIGNALS
 from tools.pair_protocol import PROGRESS, READY, SUMMARY, parse_line, summary_of
 from tools.runfile import read_topics
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = (sys.executable, "-m", "tools.cli")
 ESCALATE_GRACE_S = 5.0  # after a second stop request, SIGKILL whatever has not ended by then
+PLANT_NO_MASTER_S = 60.0  # a launched plant's own no-master limit (the launcher stops it long before)
 
 __all__ = ["CLI", "ESCALATE_GRACE_S", "LaunchError", "Pair", "PairResult", "PairRun", "Transport", "private_channel",
            "resolve_transport", "run_pair", "start_firmware", "start_plant", "stop", "summary_of"]
@@ -122,8 +132,14 @@ class _Lines:
 
 
 def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
-    """``wmr-hil COMMAND ARGS``."""
-    return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True)
+    """``wmr-hil COMMAND ARGS``: stop signals blocked until the child's handlers are in, own process group."""
+    env = {**os.environ, PARENT_ENV: str(os.getpid())}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True,
+                                env=env, process_group=0)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def start_plant(args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
@@ -206,7 +222,7 @@ class Pair:
         self.firmware_part = out_dir / "firmware.mcap" if out_dir is not None else None
         common = [*scenario_args, *[a for o in overrides for a in ("--set", o)], "--mode", mode,
                   *self.transport.args, "--run-id", self.run_id]
-        self._plant_args = [*common, *plant_args,
+        self._plant_args = [*common, "--no-master-timeout", str(PLANT_NO_MASTER_S), *plant_args,
                             *(["--out", str(self.plant_part)] if self.plant_part else [])]
         self._fw_args = [*common, *(["--rate", str(rate)] if rate else []), "--duration", str(duration),
                          "--progress", *firmware_args,
@@ -221,6 +237,7 @@ class Pair:
         self.escalated = False
         self._kill_at: float | None = None  # monotonic time after which SIGKILL (escalation)
         self._fw_term_sent = False
+        self._plant_term_sent = False
         self._plant_died = False
         self._fw_phase = False
         self._t_fw_start = self._t_fw_end = None
@@ -244,6 +261,8 @@ class Pair:
         requested meanwhile). Raises LaunchError if the plant ends before it is ready."""
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.stopped_by is not None:  # asked to stop before anything started
+            return
         self.plant = _popen("plant", self._plant_args)
         self._plant_lines = _Lines(self.plant)
         while not self._plant_lines.ready.wait(0.1):
@@ -290,8 +309,8 @@ class Pair:
             self.stopped_by = reason
             if self.firmware is not None:
                 self._term_firmware()
-            elif not self._fw_phase and self.plant is not None and self.plant.poll() is None:
-                self.plant.send_signal(signal.SIGTERM)  # still starting: no drive was enabled
+            elif not self._fw_phase and self.plant is not None:
+                self._term_plant()  # still starting: no drive was enabled
             return
         if not self.escalated:
             self.escalated = True
@@ -299,11 +318,19 @@ class Pair:
             for p in (self.firmware, self.plant):
                 if p is not None and p.poll() is None:
                     p.send_signal(signal.SIGTERM)
+            self._fw_term_sent = self._plant_term_sent = True
 
     def _term_firmware(self) -> None:
-        self._fw_term_sent = True
-        if self.firmware.poll() is None:
+        """SIGTERM to the firmware, once (a second one would be an escalation)."""
+        if not self._fw_term_sent and self.firmware.poll() is None:
             self.firmware.send_signal(signal.SIGTERM)
+        self._fw_term_sent = True
+
+    def _term_plant(self) -> None:
+        """SIGTERM to the plant, once (a second one would be an escalation)."""
+        if not self._plant_term_sent and self.plant.poll() is None:
+            self._plant_term_sent = True
+            self.plant.send_signal(signal.SIGTERM)
 
     def _kill_all(self) -> None:
         for p in (self.firmware, self.plant):
@@ -334,8 +361,7 @@ class Pair:
                 self._wait_for(self.firmware, self.stop_timeout)
             self.wait()
         if self.plant is not None:
-            if self.plant.poll() is None:
-                self.plant.send_signal(signal.SIGTERM)
+            self._term_plant()
             self._wait_for(self.plant, self.stop_timeout)
         for lines in (self._fw_lines, self._plant_lines):
             if lines is not None:

@@ -1,9 +1,16 @@
-"""``wmr-hil plant``: run the plant emulator as its own OS process."""
+"""``wmr-hil plant``: run the plant emulator as its own OS process.
+
+It ends (closing its MCAP part) on SIGTERM, SIGINT or SIGHUP; when its parent dies (at once on
+Linux, else within 0.5 s: ``tools.lifetime``); after ``--max-wall`` s; and after
+``--no-master-timeout`` s (default ``NO_MASTER_TIMEOUT_S`` = 10 s, 0 = never) without a frame
+of a master on the bus (SYNC, NMT, SDO request, RPDO or heartbeat), counted from its start and
+from each such frame — a plant started alone and forgotten does not run for ever.
+"""
 
 from __future__ import annotations
 
 import argparse
-import signal
+import math
 import sys
 from dataclasses import replace
 
@@ -11,8 +18,13 @@ from bus.transport import TransportConfig, channel_for_run, open_bus
 from plant_emulator.disturbances import build_disturbance
 from plant_emulator.process import PlantParts, PlantProcess
 from runlog.writer import NullLog, RunLog
+from tools.lifetime import StopFlag, StopNow
 from tools.pair_protocol import say_ready, say_summary
 from tools.scenario import Scenario
+
+__all__ = ["NO_MASTER_TIMEOUT_S", "StopFlag", "add_transport_args", "no_master_timeout", "plant_parts", "run_plant",
+           "transport_from_args"]
+NO_MASTER_TIMEOUT_S = 10.0
 
 
 def plant_parts(sc: Scenario) -> PlantParts:
@@ -38,26 +50,20 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-interface", default="vcan0", help="socketcan interface tried by auto")
 
 
-class StopFlag:
-    """Set by SIGTERM/SIGINT; the process loop checks it at least every few milliseconds."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self.signal: str | None = None
-
-    def __call__(self) -> bool:
-        return self.stop
-
-    def install(self) -> None:
-        def handler(signum, _frame):
-            self.stop = True
-            self.signal = signal.Signals(signum).name
-
-        signal.signal(signal.SIGTERM, handler)
-        signal.signal(signal.SIGINT, handler)
+def no_master_timeout(text: str) -> float:
+    """``--no-master-timeout``: seconds, 0 (never) or in (0, 86400]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value == 0 or 0 < value <= 86400):
+        raise argparse.ArgumentTypeError(f"--no-master-timeout must be 0 (never) or in (0, 86400] s, not {text!r}")
+    return value
 
 
 def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
+    stop = StopFlag()
+    stop.install()  # first: a stop asked for during start-up is kept, not lost
     if args.mode:
         sc = replace(sc, plant=replace(sc.plant, mode=args.mode))
     granted = {}
@@ -73,16 +79,18 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     if granted:
         runlog.metadata("plant_realtime", granted)
     runlog.metadata("plant", {"scenario": sc.name, "mode": sc.plant.mode, "transport": desc})
-    stop = StopFlag()
-    stop.install()
+    no_master = getattr(args, "no_master_timeout", NO_MASTER_TIMEOUT_S)
     print(f"plant: {desc}, mode {sc.plant.mode}, drives {sc.plant.nodes}", flush=True)
     say_ready()
     try:
-        proc.run(stop, args.max_wall)
+        with stop.escalation():
+            ended = proc.run(stop, args.max_wall, no_master or None)
+    except StopNow as exc:
+        ended = f"stopped at once by a second {exc}"
     finally:
         runlog.close()
         bus.shutdown()
     say_summary(proc.summary())
-    reason = f"stopped by {stop.signal}" if stop.signal else "wall-time limit reached"
+    reason = f"stopped by {stop.signal}" if stop.signal and ended == "stopped" else ended
     print(f"plant: {reason}", file=sys.stderr)
     return 0
