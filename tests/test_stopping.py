@@ -160,6 +160,30 @@ def test_sigkill_of_the_launcher_leaves_nothing_behind(tmp_path):
         assert part.messages
 
 
+def test_processes_started_alone_follow_their_shell(tmp_path):
+    """``wmr-hil plant`` and ``wmr-hil firmware`` started by a shell (no launcher, no
+    WMR_HIL_PARENT_PID) that is killed: without their parent watch they would run 30 s
+    (``--no-master-timeout 0``, ``--duration 30``)."""
+    run_id = f"shell-{uuid.uuid4()}"
+    common = f"--transport udp_multicast --run-id {run_id} --mode lockstep"
+    cli = f"{sys.executable} -m tools.cli"
+    script = (f"{cli} plant {common} --no-master-timeout 0 --out {tmp_path / 'plant.mcap'} >/dev/null 2>&1 & "
+              f"sleep 1; {cli} firmware {common} --duration 30 --out {tmp_path / 'firmware.mcap'} >/dev/null 2>&1 & "
+              "wait")
+    env = {k: v for k, v in os.environ.items() if k != "WMR_HIL_PARENT_PID"}
+    shell = subprocess.Popen(["sh", "-c", script], cwd=ROOT, env=env)
+    assert wait_until(lambda: len(processes_of(run_id)) >= 3 and (tmp_path / "firmware.mcap").exists(), 60)
+    time.sleep(1.0)
+    shell.kill()
+    shell.wait(10)
+    took = wait_until(lambda: not processes_of(run_id), PARENT_STOP_S * LOAD_ALLOWANCE)
+    print(f"\nprocesses started alone gone {took} s after SIGKILL of their shell (stated: {PARENT_STOP_S:g} s)")
+    assert took is not None, f"still running: {processes_of(run_id)}"
+    for name in ("plant.mcap", "firmware.mcap"):
+        part = read_part(tmp_path / name)
+        assert part.complete, f"{name}: {part.error}"
+
+
 def test_plant_alone_without_a_master_ends_by_itself(tmp_path):
     run_id = f"alone-{uuid.uuid4()}"
     part = tmp_path / "plant.mcap"
