@@ -3,9 +3,6 @@ them: it shares nothing with firmware_sim). It starts the plant as a real OS pro
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -15,6 +12,7 @@ import canopen
 
 from bus.object_dictionary import load_od
 from bus.transport import channel_for_run, open_udp_multicast
+from tools.launch import start_plant, stop, summary_of
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,29 +26,16 @@ class PlantUnderTest:
         self.part = tmp / f"{self.run_id}.mcap"
         sets = [a for o in overrides for a in ("--set", o)]
         self.listener = open_udp_multicast(self.group, self.port)  # joins before the plant boots
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tools.cli", "plant", "--run-id", self.run_id, "--transport", "udp_multicast",
-             "--mode", mode, "--out", str(self.part), "--max-wall", "120", *sets],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = ""
-        while line != "ready":
-            line = self.proc.stdout.readline().strip()
-            if not line and self.proc.poll() is not None:
-                raise RuntimeError(f"plant did not start: {self.proc.stderr.read()}")
+        self.proc = start_plant(["--run-id", self.run_id, "--transport", "udp_multicast", "--mode", mode,
+                                 "--out", str(self.part), "--max-wall", "120", *sets])
 
     def stop(self) -> dict:
-        self.proc.terminate()
-        try:
-            out, err = self.proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, err = self.proc.communicate(timeout=10)
+        out, err = stop(self.proc, 20)
         self.listener.shutdown()
         assert self.proc.returncode == 0, err
-        for line in out.splitlines():
-            if line.startswith("summary "):
-                return json.loads(line[len("summary "):])
-        raise AssertionError(f"no summary in {out!r}")
+        summary = summary_of(out)
+        assert summary is not None, f"no summary in {out!r}"
+        return summary
 
 
 class Master:
