@@ -64,8 +64,8 @@ class _ProgressBar:
 @contextlib.contextmanager
 def stop_signals_to(pair: Pair):
     """While inside: SIGTERM, SIGINT and SIGHUP ask ``pair`` for a clean stop (a second one
-    escalates); they are unblocked on entry. Only in the main thread (elsewhere signals cannot be
-    caught: nothing changes)."""
+    escalates); they are unblocked on entry and the mask restored on exit. Only in the main
+    thread (elsewhere signals cannot be caught: nothing changes)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -81,10 +81,12 @@ def stop_signals_to(pair: Pair):
 
     for s in STOP_SIGNALS:
         signal.signal(s, handler)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # held by cmd_bench since its start
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # held by cmd_bench since its start
     try:
         yield
     finally:
+        # held again (cmd_bench: a late signal waits, unhandled, while the summary is printed)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for s, h in old.items():
             signal.signal(s, h)
 
@@ -112,7 +114,8 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
         if show_progress:
             sys.stderr.write("\n")
         summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+        summary["escalated"] = summary["escalated"] or pair.escalated  # a second signal after the stop counts too
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary
 
 
