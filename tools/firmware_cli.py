@@ -2,9 +2,10 @@
 
 It stops cleanly (zero torque, drives disabled, NMT stop, MCAP part closed) on SIGTERM, SIGINT
 or SIGHUP and when its parent dies (at once on Linux, else within 0.5 s: ``tools.lifetime``);
-a second stop signal stops it at once, still closing the part. A stop asked for during the
-bring-up is honoured right after it (the drives are configured, never enabled) — or at once if
-the parent died (no one waits for the drives then; they were never enabled).
+a second stop signal stops it at once, still closing the part. A stop asked for before or
+during the bring-up is honoured right after it (the drives are configured, never enabled, then
+NMT-stopped) — or at once if the parent died (no one waits for the drives then; they were never
+enabled).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import replace
 from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareParts
 from runlog.writer import NullLog, RunLog
-from tools.lifetime import StopFlag, StopNow
+from tools.lifetime import PARENT_GONE, StopFlag, StopNow
 from tools.pair_protocol import say_progress, say_summary
 from tools.plant_cli import transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
@@ -60,9 +61,11 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
           flush=True)
     stop.abort_when_orphaned = lambda: not fw.scaling  # bring-up: drives configured at most, never enabled
     try:
-        if stop():  # asked to stop before the bring-up: no drive touched
-            status, fw.exit_reason = 0, f"stopped by {stop.signal} before the bring-up"
+        if stop.signal == PARENT_GONE:  # orphaned before the bring-up: no one to run for, no drive touched
+            status, fw.exit_reason = 0, "parent exited before the bring-up"
         else:
+            # a stop asked for before or during the bring-up is honoured right after it: the drives
+            # end configured and NMT-stopped, in a known state
             with stop.escalation():
                 status = fw.run(stop)
     except StopNow as exc:
