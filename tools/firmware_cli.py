@@ -1,16 +1,25 @@
-"""``wmr-hil firmware``: run the controller firmware as its own OS process."""
+"""``wmr-hil firmware``: run the controller firmware as its own OS process.
+
+It stops cleanly (zero torque, drives disabled, NMT stop, MCAP part closed) on SIGTERM, SIGINT
+or SIGHUP and when its parent dies (at once on Linux, else within 0.5 s: ``tools.lifetime``);
+a second stop signal stops it at once, still closing the part. A stop asked for before or
+during the bring-up is honoured right after it (the drives are configured, never enabled, then
+NMT-stopped) — or at once if the parent died (no one waits for the drives then; they were never
+enabled).
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 
 from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareParts
 from runlog.writer import NullLog, RunLog
-from tools.plant_cli import StopFlag, transport_from_args
+from tools.lifetime import PARENT_GONE, StopFlag, StopNow
+from tools.pair_protocol import say_progress, say_summary
+from tools.plant_cli import transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
 
 
@@ -39,26 +48,34 @@ def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
 
 
 def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
+    stop = StopFlag()
+    stop.install()  # first: a stop asked for during start-up is kept, not lost
     sc = with_firmware_args(sc, args)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "firmware") if args.out else NullLog()
-    progress = None
-    if args.progress:
-        def progress(t: float, mode: str) -> None:
-            print(f"progress {t:.3f} {mode}", flush=True)
+    progress = say_progress if args.progress else None
     fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
-    stop = StopFlag()
-    stop.install()
     print(f"firmware: {desc}, mode {sc.firmware.mode}, {sc.firmware.rate_hz:g} Hz, drives {sc.firmware.nodes}",
           flush=True)
+    stop.abort_when_orphaned = lambda: not fw.scaling  # bring-up: drives configured at most, never enabled
     try:
-        status = fw.run(stop)
+        if stop.signal == PARENT_GONE:  # orphaned before the bring-up: no one to run for, no drive touched
+            status, fw.exit_reason = 0, "parent exited before the bring-up"
+        else:
+            # a stop asked for before or during the bring-up is honoured right after it: the drives
+            # end configured and NMT-stopped, in a known state
+            with stop.escalation():
+                status = fw.run(stop)
+    except StopNow as exc:
+        status = 0
+        fw.exit_reason = (f"stopped during the bring-up: {exc}" if not fw.scaling
+                          else f"stopped at once by a second {exc} (NMT stop sent)")
     finally:
         runlog.close()
         bus.shutdown()
-    print("summary " + json.dumps(fw.summary()), flush=True)
+    say_summary(fw.summary())
     reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
     print(f"firmware: {reason}", file=sys.stderr)
     return status
