@@ -73,6 +73,16 @@ class TrackingController:
         self._vc_rate = (0.0, 0.0)
         self._last_estimate = (0.0, 0.0)
 
+    def retune(self, config: ControllerConfig) -> None:
+        """Take the tunables of ``config`` between two steps (gains k4, k5, ε, the learning rates,
+        the activation, the gain bounds); what shapes the state (k_initial, observer gain, the
+        estimator) stays as started."""
+        config.check()
+        self.config = config
+        self._eps = config.epsilon
+        self.gains.lambdas, self.gains.a = config.learning_rates, config.activation_a
+        self.gains.bounds = tuple(zip(config.k_min, config.k_max))
+
     def start(self, v: float, omega: float) -> None:
         """Initialise the observer so that F̂ = 0 at the first sample for the state (v, ω)."""
         if self.observer.use_eta:

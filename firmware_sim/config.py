@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from controller.settings import setting
 
 MODES = ("realtime", "lockstep")
+TPDO_LOSS_MS = 20.0  # derived in docs/supervision.md
 
 
 @dataclass(frozen=True)
@@ -27,18 +29,24 @@ class FirmwareConfig:
                                    1e-6, 1e4)
     tpdo_budget: float = setting(0.6, "realtime: part of the period to wait for both TPDOs", 0.05, 0.95)
     lockstep_tpdo_timeout_s: float = setting(0.1, "lockstep: how long to wait for both TPDOs (keep "
-                                             "missing_tpdo_limit × this below the drives' watchdogs)", 0.001, 60.0)
-    missing_tpdo_limit: int = setting(3, "consecutive cycles without a fresh TPDO of a drive → FAULT", 1, 1000)
+                                             "tpdo_loss_ms below the drives' watchdogs)", 0.001, 60.0)
+    tpdo_loss_ms: float = setting(TPDO_LOSS_MS, "a drive's samples lost for longer than this → FAULT [ms]; "
+                                  "shorter gaps are predicted through and logged (docs/supervision.md: "
+                                  "the default bounds the tracking error the prediction adds under the "
+                                  "paper's disturbance; in lockstep measured in bench time)", 0.1, 60000.0)
+    missing_tpdo_limit: int = setting(0, "also FAULT after this many consecutive cycles without a fresh TPDO "
+                                      "(0: off, supervision in time only)", 0, 1000)
     heartbeat_ms: int = setting(100, "master heartbeat period (0x77F) [ms]", 1, 65535)
     drive_heartbeat_ms: int = setting(100, "heartbeat period written to the drives (0x1017) [ms]", 1, 65535)
     drive_heartbeat_timeout_ms: int = setting(400, "a drive's heartbeat older than this → FAULT [ms]", 1, 65535)
     master_heartbeat_timeout_ms: int = setting(500, "drives fault when the master's heartbeat is older "
                                                "(0x1016) [ms]; 0 disables", 0, 65535)
-    sync_watchdog_periods: float = setting(20.0, "realtime: drive SYNC watchdog window (0x2003, if the drive "
-                                           "has it) in periods", 1.0, 1e6)
+    sync_watchdog_ms: float = setting(TPDO_LOSS_MS, "realtime: drive SYNC watchdog window (0x2003, if the drive "
+                                      "has it) [ms]: the drive faults when SYNC stops for longer", 0.1, 6e4)
     lockstep_sync_watchdog_ms: float = setting(1000.0, "lockstep: drive SYNC watchdog window [ms]", 1.0, 6e4)
-    rpdo_watchdog_cycles: int = setting(3, "drive RPDO watchdog (0x2002, if the drive has it) [SYNC periods]",
-                                        0, 255)
+    rpdo_watchdog_ms: float = setting(TPDO_LOSS_MS, "drive RPDO watchdog (0x2002, if the drive has it): SYNCs "
+                                      "without an RPDO for longer than this [ms], written as whole periods "
+                                      "(at most 255; 0: off)", 0.0, 6e4)
     bringup_timeout_s: float = setting(5.0, "boot-up, SDO and enable must finish within this [s]", 0.1, 600.0)
     enable_cycles: int = setting(100, "cycles allowed to walk the CiA 402 state machine to OPERATION ENABLED",
                                  3, 100000)
@@ -71,6 +79,14 @@ class FirmwareConfig:
             raise ValueError("firmware.polarity entries must be +1 or -1")
         if self.nodes[0] == self.nodes[1]:
             raise ValueError("firmware.nodes must be two different node ids")
+        if self.rpdo_watchdog_periods > 255:
+            raise ValueError(f"firmware.rpdo_watchdog_ms = {self.rpdo_watchdog_ms:g} is {self.rpdo_watchdog_periods} "
+                             f"periods at {self.rate_hz:g} Hz: the drive's 0x2002 holds at most 255")
+
+    @property
+    def rpdo_watchdog_periods(self) -> int:
+        """The RPDO watchdog in whole SYNC periods, rounded up (0: off)."""
+        return math.ceil(self.rpdo_watchdog_ms * 1e6 / self.period_ns - 1e-9) if self.rpdo_watchdog_ms else 0
 
     @property
     def period_ns(self) -> int:

@@ -134,10 +134,10 @@ def bring_up(network: canopen.Network, bus, remotes: dict[int, canopen.RemoteNod
                 _write(node, CONSUMER_HEARTBEAT, 1, entry, "consumer heartbeat time")
             if _has(node, SYNC_WATCHDOG_US):
                 window = (cfg.lockstep_sync_watchdog_ms * 1000 if cfg.mode == "lockstep"
-                          else cfg.sync_watchdog_periods * period_us)
+                          else cfg.sync_watchdog_ms * 1000)
                 _write(node, SYNC_WATCHDOG_US, None, round(window), "SYNC watchdog window")
             if _has(node, RPDO_WATCHDOG_CYCLES):
-                _write(node, RPDO_WATCHDOG_CYCLES, None, cfg.rpdo_watchdog_cycles, "RPDO watchdog")
+                _write(node, RPDO_WATCHDOG_CYCLES, None, cfg.rpdo_watchdog_periods, "RPDO watchdog")
             try:
                 for pdo in (node.rpdo[1], node.tpdo[1]):
                     pdo.read(from_od=True)

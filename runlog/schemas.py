@@ -74,6 +74,13 @@ FIRMWARE_CYCLE = _obj("wmr_hil/FirmwareCycle", "Timing of one control cycle (mon
     "sample_age_us": {"type": ["number", "null"], "description": "RPDO sent − drive's latch time [µs]"},
 })
 
+FIRMWARE_GAP = _obj("wmr_hil/FirmwareGap", "Cycles one drive's samples were predicted through", {
+    "t_ns": _int("SYNC time of the gap's first cycle (monotonic ns)"), "node": _int("drive node id"),
+    "length_us": _int("last sample's SYNC to the gap's last SYNC [µs]"),
+    "cycles_predicted": _int("cycles predicted through"),
+    "cause": {"type": "string", "enum": ["missing", "stale", "late"]},
+})
+
 CONTROLLER_STATE = _obj("wmr_hil/ControllerState", "Controller quantities of one cycle (SI units)", {
     "t": _num("trajectory time [s]"),
     "e": _arr("posture error (e1 [m], e2 [m], e3 [rad]) seen by the controller", 3),

@@ -23,7 +23,10 @@ def digital_reference():
 
 
 def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
-    run = run_bench(tmp_path, duration=20.0, timeout=300)
+    # a loaded host may hold the plant's answer past the 0.1 s lockstep wait (then predicted through,
+    # which is not the simulation's step) or its heartbeat past 0.4 s: wait longer here
+    run = run_bench(tmp_path, "firmware.lockstep_tpdo_timeout_s=2", "firmware.drive_heartbeat_timeout_ms=5000",
+                    duration=20.0, timeout=300)
     assert run.firmware_status == 0, run.firmware_stderr
     assert run.firmware["mode"] == "STOPPED" and run.firmware["missing_tpdo"] == 0
     truth = {round(r["t"] * 1e6): r for r in run.topic(run.plant_part, "/plant/truth")}
@@ -81,16 +84,26 @@ def _cycles_at_fault(run):
     return cycles, state
 
 
-def test_missing_tpdo_faults_after_three_cycles(tmp_path):
+def test_missing_tpdo_is_predicted_through_then_faults_after_the_loss_window(tmp_path):
+    from firmware_sim.config import TPDO_LOSS_MS
+
     run = run_bench(tmp_path, "injection.stop_tpdo_node=1", "injection.stop_tpdo_time_s=0.5")
-    _assert_faulted(run, "drive 1: no TPDO for 3 consecutive cycles")
+    # lockstep measures the loss in bench time: the first cycle past the window (1 ms periods) faults
+    cycles_past = int(TPDO_LOSS_MS) + 1
+    _assert_faulted(run, f"drive 1: no TPDO for {cycles_past:.1f} ms ({cycles_past} cycles predicted; "
+                         f"limit {TPDO_LOSS_MS:g} ms)")
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
     first_missing = next(c["cycle"] for c in cycles if 1 in c["missing_tpdo"])
-    state = run.topic(run.firmware_part, "/controller/state")
-    # control stopped: the last controller state is before the stop; FAULT at the third miss
-    assert state[-1]["t"] == pytest.approx(0.499, abs=0.002)
-    assert run.firmware["missing_tpdo"] >= 3
     assert first_missing > 0
+    state = run.topic(run.firmware_part, "/controller/state")
+    # the last measured controller state is before the stop; the cycles after it were predicted
+    assert state[-1]["t"] == pytest.approx(0.499, abs=0.002)
+    assert run.firmware["fault_cycle"] == first_missing + cycles_past - 1
+    assert run.firmware["predicted"] == cycles_past - 1   # the faulting cycle sends zero torque instead
+    gaps = run.topic(run.firmware_part, "/firmware/gap")
+    assert [(g["node"], g["cycles_predicted"], g["length_us"], g["cause"]) for g in gaps] == [
+        (1, cycles_past, cycles_past * 1000, "missing")]
+    assert run.firmware["gaps"]["count"] == 1 and run.firmware["gaps"]["first"] == gaps
 
 
 def test_drive_fault_statusword_and_emcy(tmp_path):
@@ -118,8 +131,10 @@ def test_lost_drive_heartbeat(tmp_path):
 
 def test_stale_repeated_tpdo(tmp_path):
     run = run_bench(tmp_path, "injection.repeat_tpdo_node=2", "injection.repeat_tpdo_time_s=0.4")
-    _assert_faulted(run, "drive 2: stale TPDO (sample time stamp repeated) for 3 consecutive cycles")
-    assert run.firmware["stale_tpdo"] >= 3
+    _assert_faulted(run, "drive 2: stale TPDO (sample time stamp repeated) for 21.0 ms")
+    assert run.firmware["stale_tpdo"] >= 21
+    gaps = run.topic(run.firmware_part, "/firmware/gap")
+    assert [(g["node"], g["cause"]) for g in gaps] == [(2, "stale")]
 
 
 def test_nan_in_the_control_path(tmp_path):

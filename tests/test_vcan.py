@@ -48,7 +48,7 @@ def test_watchdog_fault_path_on_vcan(tmp_path):
     r, s = bench(tmp_path, "--duration", "2", "--set", "injection.stop_tpdo_node=1",
                  "--set", "injection.stop_tpdo_time_s=0.3")
     assert r.returncode == 1
-    assert s["firmware"]["cause"] == "drive 1: no TPDO for 3 consecutive cycles"
+    assert s["firmware"]["cause"].startswith("drive 1: no TPDO for 22.0 ms")  # 500 Hz: past 20 ms of bench time
     assert {n: d["state"] for n, d in s["plant"]["drives"].items()} == {"1": "SWITCH ON DISABLED",
                                                                         "2": "SWITCH ON DISABLED"}
 

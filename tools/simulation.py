@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.digital_step import DigitalControlStep
 from controller.posture import posture_error
 from controller.quantisation import quantise
 from controller.reference_config import build_reference
-from controller.state_estimation import EncoderStateEstimator
 from controller.tracking_controller import TrackingController
 from plant_emulator.disturbances import build_disturbance
 from plant_emulator.encoder import IncrementalEncoder
@@ -95,21 +95,18 @@ def _run_continuous(scenario: Scenario) -> list[tuple]:
 
 
 def _run_digital(scenario: Scenario) -> list[tuple]:
+    """The firmware's own control step (``controller.digital_step``) on the plant's encoders."""
     period = 1.0 / scenario.simulation.sample_rate
     # the controller knows the actuation pipeline in whole samples (as the firmware knows that
     # its RPDOs are synchronous); a fractional remainder stays unmodelled
-    sim, ref, dist, plant, ctrl = _parts(scenario, int(scenario.simulation.actuation_delay / period + 1e-9))
-    cfg = scenario.controller
+    delay_samples = int(scenario.simulation.actuation_delay / period + 1e-9)
+    sim, ref, dist, plant, _ = _parts(scenario)
     n = round(sim.duration * sim.sample_rate)
     enc = IncrementalEncoder(sim.counts_per_rev)
     phi_r, phi_l = plant.wheel_angles()
-    counts0 = (enc.count(phi_r), enc.count(phi_l))
-    est = EncoderStateEstimator(scenario.model, sim.counts_per_rev, cfg.velocity_estimator,
-                                cfg.estimator_bandwidth_hz, scenario.initial.pose, counts0,
-                                (0.0, 0.0), cfg.estimator_feedforward)
-    x, y, theta = scenario.initial.pose
-    v = omega = 0.0  # the firmware knows where the robot starts, not how fast it moves
-    ctrl.start(v, omega)
+    step = DigitalControlStep(scenario.controller, scenario.model, ref, sim.counts_per_rev, period,
+                              scenario.initial.pose, (enc.count(phi_r), enc.count(phi_l)),
+                              delay_samples=delay_samples)
     quantum, limit, delay = sim.torque_quantum, sim.torque_limit, sim.actuation_delay
     pending: collections.deque[tuple[float, float, float]] = collections.deque()
     applied = (0.0, 0.0)
@@ -119,16 +116,14 @@ def _run_digital(scenario: Scenario) -> list[tuple]:
         t = k * period
         if k > 0:
             phi_r, phi_l = plant.wheel_angles()
-            x, y, theta, v, omega = est.update(enc.count(phi_r), enc.count(phi_l), period,
-                                               ctrl.predicted_acceleration())
-        r = ref.sample(t)
-        out = ctrl.compute(r, x, y, theta, v, omega)
+            step.measure(*step.counts(enc.count(phi_r), enc.count(phi_l)), t, period)
+        out = step.control(step.state)
         if not (math.isfinite(out.tau_r) and math.isfinite(out.tau_l)):
             raise FloatingPointError(f"controller produced a non-finite torque at t = {t:.6f} s")
         tq = (quantise(out.tau_r, quantum, limit), quantise(out.tau_l, quantum, limit))
-        ctrl.advance(out, tq[0], tq[1], period)
+        step.advance(out, tq[0], tq[1])
         if k % every == 0:
-            rows.append(_row(t, plant, r, out, dist.value(t), (out.tau_r, out.tau_l), tq))
+            rows.append(_row(t, plant, step.reference(), out, dist.value(t), (out.tau_r, out.tau_l), tq))
         if k == n:
             break
         pending.append((t + delay, tq[0], tq[1]))

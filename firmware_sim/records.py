@@ -1,0 +1,52 @@
+"""The firmware's log records, built at drain time (``RunLog.write_later``) from the values the
+cycle captured: CAN frames, controller state, reference, Foxglove poses, cycle timing, gaps."""
+
+from __future__ import annotations
+
+import math
+
+from runlog.writer import stamp
+
+
+def frame_msg(can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> dict:
+    return {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
+            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
+            "direction": direction, "source": "firmware", "kind": kind}
+
+
+def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
+    return {"t": t, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3], "v_c": [out.v_c, out.omega_c],
+            "eta": [out.eta1, out.eta2], "f_hat": [out.f1, out.f2], "velocity": [v, w], "pose": [x, y, th],
+            "tau": [out.tau_r, out.tau_l], "tau_q": list(tq), "torque_permille": [pr, pl]}
+
+
+def ref_msg(t, ref) -> dict:
+    return {"t": t, "x": ref.x, "y": ref.y, "theta": ref.theta, "v": ref.v, "omega": ref.omega}
+
+
+def _quat(yaw: float) -> dict:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def pose_msg(now: int, px: float, py: float, yaw: float) -> dict:
+    return {"timestamp": stamp(now), "frame_id": "world",
+            "pose": {"position": {"x": px, "y": py, "z": 0.0}, "orientation": _quat(yaw)}}
+
+
+def tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
+    return {"timestamp": stamp(now), "parent_frame_id": "world", "child_frame_id": "robot_estimate",
+            "translation": {"x": px, "y": py, "z": 0.0}, "rotation": _quat(yaw)}
+
+
+def cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, missing,
+               age) -> dict:
+    return {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
+            "tpdo_rx_ns": list(tpdo_rx), "tpdo_stamp_us": list(tpdo_stamps), "rpdo_sent_ns": rpdo_ns,
+            "compute_ns": compute_ns,
+            "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing),
+            "sample_age_us": age}
+
+
+def gap_msg(record: dict) -> dict:
+    """``/firmware/gap``: {t_ns, node, length_us, cycles_predicted, cause} (``supervisor.Gap``)."""
+    return record
