@@ -56,7 +56,9 @@ class FirmwareConfig:
                              "the clock (0: sleep only); trades that much CPU per cycle for wake-up jitter",
                              0.0, 1e5)
     rt_priority: int = setting(80, "SCHED_FIFO priority asked for in realtime mode (0: do not ask)", 0, 99)
-    cpu: int = setting(-1, "CPU to pin the firmware to in realtime mode (-1: do not pin)", -1, 1023)
+    cpu: int = setting(-2, "CPU to pin the firmware to in realtime mode (-2: the last CPU it may run on where "
+                       "there are two or more and SCHED_FIFO was granted, the plant takes another; -1: do not "
+                       "pin)", -2, 1023)
     lock_memory: bool = setting(True, "mlockall(MCL_CURRENT | MCL_FUTURE) in realtime mode")
     eds: str = setting("", "EDS of the drives ('': the emulated drive's bus/wmr_drive.eds)")
     require_arm: bool = setting(False, "operator mode: wait in READY for MAVLink arm + mission start, and stay "

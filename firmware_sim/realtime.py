@@ -11,8 +11,23 @@ import os
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
-def request_realtime(priority: int, cpu: int, lock_memory: bool) -> dict[str, str]:
-    """Ask for each; returns {what: "granted …" | "refused: …" | "not asked"}."""
+AUTO_CPU = -2
+ROLES = ("firmware", "plant")
+
+
+def auto_cpu(role: str) -> int | None:
+    """The CPU of ``role`` when pinning is automatic: the firmware the last CPU this process may run
+    on, the plant the one before it; None with fewer than two (pinning both to one CPU helps nothing)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    return cpus[-1] if role == "firmware" else cpus[-2]
+
+
+def request_realtime(priority: int, cpu: int, lock_memory: bool, role: str = "firmware") -> dict[str, str]:
+    """Ask for each; returns {what: "granted …" | "refused: …" | "not asked"}. ``cpu`` AUTO_CPU:
+    ``auto_cpu(role)``, and only once SCHED_FIFO is granted (without it, a pinned process cannot
+    move away from a CPU the rest of the host keeps busy)."""
     out: dict[str, str] = {}
     if priority > 0:
         try:
@@ -22,13 +37,23 @@ def request_realtime(priority: int, cpu: int, lock_memory: bool) -> dict[str, st
             out["sched_fifo"] = f"refused: {exc.strerror or exc}"
     else:
         out["sched_fifo"] = "not asked"
+    if cpu == AUTO_CPU:
+        pick = auto_cpu(role)
+        if pick is None:
+            out["cpu"] = "not pinned (fewer than 2 CPUs)"
+            cpu = -1
+        elif not out["sched_fifo"].startswith("granted"):
+            out["cpu"] = "not pinned (no SCHED_FIFO)"
+            cpu = -1
+        else:
+            cpu = pick
     if cpu >= 0:
         try:
             os.sched_setaffinity(0, {cpu})
             out["cpu"] = f"granted (CPU {cpu})"
         except (OSError, ValueError) as exc:
             out["cpu"] = f"refused: {exc}"
-    else:
+    elif "cpu" not in out:
         out["cpu"] = "not asked"
     if lock_memory:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)

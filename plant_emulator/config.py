@@ -24,6 +24,14 @@ class PlantConfig:
                                           0.0, 1e4)
     seed: int = setting(1, "seed of encoder noise and of every random injection", 0, 2**32 - 1)
     truth_every: int = setting(1, "log ground truth every n-th SYNC", 1, 10**6)
+    rt_priority: int = setting(-1, "realtime: SCHED_FIFO priority of the plant (-1: one step below the "
+                               "firmware's, so that on a shared CPU the master's deadline comes first and "
+                               "the drives answer while the master waits for them; 0: do not ask)", -1, 99)
+    cpu: int = setting(-2, "realtime: CPU to pin the plant to (-2: a CPU apart from the firmware's where there "
+                       "are two or more and SCHED_FIFO was granted; -1: do not pin)", -2, 1023)
+    lock_memory: bool = setting(True, "realtime: mlockall(MCL_CURRENT | MCL_FUTURE)")
+    spin_us: float = setting(150.0, "realtime: poll the bus without sleeping from this long before the next "
+                             "SYNC is due until it arrived (0: block in recv only)", 0.0, 1e5)
     hold_until_enabled: bool = setting(True, "holding brake engaged until both drives are in OPERATION "
                                        "ENABLED (physics time 0 = that SYNC); false: from the first "
                                        "SYNC in NMT operational")

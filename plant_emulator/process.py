@@ -14,6 +14,7 @@ One thread, one loop: read the bus with a bounded timeout, handle each frame, ru
 
 from __future__ import annotations
 
+import gc
 import logging
 import time
 from collections.abc import Callable
@@ -47,6 +48,19 @@ from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
 from runlog.writer import NullLog, RunLog, stamp
 
 log = logging.getLogger("wmr_hil.plant")
+
+
+def gc_off_hot_path() -> None:
+    """Collect once, freeze what survives (start-up objects) and stop automatic collection for the
+    real-time loop (as the firmware does)."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
+
+def gc_restore() -> None:
+    gc.enable()
+    gc.unfreeze()
 TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
 
 
@@ -84,7 +98,8 @@ class PlantProcess:
         self.gear = parts.motor.gear_ratio
         self.t0_ns: int | None = None  # monotonic time of physics t = 0 (first SYNC in operational)
         self.syncs = 0
-        self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0}
+        self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0, "spin_rx": 0}
+        self.granted: dict[str, str] = {}  # real-time requests (set by the launcher), for the summary
         self._latch_ns: dict[int, int] = {}     # drive → time of the last latch sent in a TPDO
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
         self._fault_injected = False
@@ -317,16 +332,69 @@ class PlantProcess:
             now = self.clock()
         self.timers(now)
 
+    def _sync_due_in(self, now_ns: int) -> int | None:
+        """Realtime: ns until the next SYNC is due (negative: overdue), None before the first."""
+        if self.lockstep or self._last_sync_ns is None:
+            return None
+        return self._last_sync_ns + self.drives[self.cfg.nodes[0]].cycle_period_us * 1000 - now_ns
+
+    def _spin_for_sync(self) -> None:
+        """Realtime: from ``spin_us`` before the next SYNC is due, poll the bus without sleeping
+        until a frame comes (at most half a period past the due time), so that the SYNC is
+        answered without a wake-up from a blocking receive."""
+        spin_ns = int(self.cfg.spin_us * 1000)
+        if not spin_ns:
+            return
+        due = self._sync_due_in(self.clock())
+        if due is None or due > spin_ns:
+            return
+        period_ns = self.drives[self.cfg.nodes[0]].cycle_period_us * 1000
+        give_up = self.clock() + due + period_ns // 2
+        bus, clock = self.bus, self.clock
+        while clock() < give_up:
+            try:
+                msg = bus.recv(0.0)
+            except can.CanError as exc:
+                self.counters["malformed"] += 1
+                self._event("bad_input", f"unreadable frame: {exc}")
+                continue
+            if msg is not None:
+                now = clock()
+                admitted = self.link.admit(msg, now)
+                if admitted is not None:
+                    self.handle(admitted, now)
+                self.counters["spin_rx"] += 1
+                return
+
+    def _timeout(self) -> float:
+        """How long ``step`` may block: the timer period, in real time no longer than until the
+        spin window before the next SYNC."""
+        due = self._sync_due_in(self.clock())
+        if due is None or not self.cfg.spin_us:
+            return TIMER_PERIOD_S
+        return max(0.0, min(TIMER_PERIOD_S, (due - self.cfg.spin_us * 1000) * 1e-9))
+
     def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None) -> None:
         self.boot()
         end = None if max_wall_s is None else self.clock() + int(max_wall_s * 1e9)
-        while self.running and not should_stop():
-            self.step(TIMER_PERIOD_S)
-            if end is not None and self.clock() >= end:
-                break
+        realtime = not self.lockstep
+        if realtime:
+            gc_off_hot_path()
+        try:
+            while self.running and not should_stop():
+                if realtime:
+                    self._spin_for_sync()
+                    self.step(self._timeout())
+                else:
+                    self.step(TIMER_PERIOD_S)
+                if end is not None and self.clock() >= end:
+                    break
+        finally:
+            if realtime:
+                gc_restore()
 
     def summary(self) -> dict:
-        return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters,
+        return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters, "realtime": self.granted,
                 "drives": {n: {"state": d.state.value, "nmt": d.nmt_state, **d.diagnostics}
                            for n, d in self.drives.items()},
                 "faulted": [n for n, d in self.drives.items() if d.state == State.FAULT]}

@@ -89,7 +89,7 @@ def test_full_parameter_download(vehicle):
         if m is not None:
             count = m.param_count
             seen[m.param_index] = (m.param_id, m.param_value)
-    assert count == 23 and sorted(seen) == list(range(count))     # no gaps
+    assert count == 24 and sorted(seen) == list(range(count))     # no gaps
     names = {name for name, _ in seen.values()}
     assert {"CTL_K4", "CTL_K5", "CTL_LAMBDA1", "CTL_L1", "FW_MISS_LIMIT"} <= names
     assert dict(seen.values())["CTL_LAMBDA1"] == 20.0

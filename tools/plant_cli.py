@@ -63,13 +63,16 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     granted = {}
     if sc.plant.mode == "realtime":
         # the emulated drives stand for drive firmware, which is real-time: same requests as the firmware
-        # (one priority step below it), reported, never fatal
+        # (by default one priority step below it, another CPU), reported, never fatal
         from firmware_sim.realtime import request_realtime
 
-        granted = request_realtime(max(0, sc.firmware.rt_priority - 1), -1, sc.firmware.lock_memory)
+        p = sc.plant
+        prio = max(0, sc.firmware.rt_priority - 1) if p.rt_priority < 0 else p.rt_priority
+        granted = request_realtime(prio, p.cpu, p.lock_memory, role="plant")
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "plant") if args.out else NullLog()
     proc = PlantProcess(plant_parts(sc), bus, runlog)
+    proc.granted = granted
     if granted:
         runlog.metadata("plant_realtime", granted)
     runlog.metadata("plant", {"scenario": sc.name, "mode": sc.plant.mode, "transport": desc})

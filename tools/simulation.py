@@ -44,15 +44,16 @@ class SimulationResult:
         return self.data[:, COLUMNS.index(name)]
 
 
-def run_simulation(scenario: Scenario) -> SimulationResult:
-    """Run ``scenario`` in the mode its ``simulation.mode`` names."""
+def run_simulation(scenario: Scenario, gaps: tuple[tuple[float, float], ...] = ()) -> SimulationResult:
+    """Run ``scenario`` in the mode its ``simulation.mode`` names. ``gaps`` (digital only): (start,
+    length) [s] intervals without samples, predicted through as the firmware does (docs/supervision.md)."""
     import time
 
     start = time.perf_counter()
     if scenario.simulation.mode == "continuous":
         rows = _run_continuous(scenario)
     else:
-        rows = _run_digital(scenario)
+        rows = _run_digital(scenario, gaps)
     data = np.array(rows, dtype=float)
     return SimulationResult(scenario, data, time.perf_counter() - start)
 
@@ -94,7 +95,7 @@ def _run_continuous(scenario: Scenario) -> list[tuple]:
     return rows
 
 
-def _run_digital(scenario: Scenario) -> list[tuple]:
+def _run_digital(scenario: Scenario, gaps: tuple[tuple[float, float], ...] = ()) -> list[tuple]:
     """The firmware's own control step (``controller.digital_step``) on the plant's encoders."""
     period = 1.0 / scenario.simulation.sample_rate
     # the controller knows the actuation pipeline in whole samples (as the firmware knows that
@@ -112,11 +113,15 @@ def _run_digital(scenario: Scenario) -> list[tuple]:
     applied = (0.0, 0.0)
     rows = []
     every = sim.record_every
+    k_sample = 0  # the last sample taken (not predicted)
     for k in range(n + 1):
         t = k * period
-        if k > 0:
+        if k > 0 and any(t0 <= t < t0 + length for t0, length in gaps):
+            step.predict()
+        elif k > 0:
             phi_r, phi_l = plant.wheel_angles()
-            step.measure(*step.counts(enc.count(phi_r), enc.count(phi_l)), t, period)
+            step.measure(*step.counts(enc.count(phi_r), enc.count(phi_l)), t, (k - k_sample) * period)
+            k_sample = k
         out = step.control(step.state)
         if not (math.isfinite(out.tau_r) and math.isfinite(out.tau_l)):
             raise FloatingPointError(f"controller produced a non-finite torque at t = {t:.6f} s")
