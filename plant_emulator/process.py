@@ -372,6 +372,9 @@ class PlantProcess:
         due = self._sync_due_in(self.clock())
         if due is None or not self.cfg.spin_us:
             return TIMER_PERIOD_S
+        period_ns = self.drives[self.cfg.nodes[0]].cycle_period_us * 1000
+        if due < -period_ns // 2:
+            return TIMER_PERIOD_S  # SYNC overdue (the master stalled or is gone): block, never spin
         return max(0.0, min(TIMER_PERIOD_S, (due - self.cfg.spin_us * 1000) * 1e-9))
 
     def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None) -> None:
