@@ -106,12 +106,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
         a for o in overrides for a in ("--set", o)]
     mode = args.mode or sc.firmware.mode
     duration = args.duration if args.duration is not None else sc.firmware.duration_s
+    from tools.preflight import check_bench
+
+    check_bench(sc, mode, args.rate, duration, args.bitrate)  # every setting, before anything starts
+    if mode == "realtime":
+        from tools.doctor import one_line
+
+        print(one_line(), flush=True)
     summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
                   Path(args.out), args.bitrate, show_progress=not args.quiet)
     print_summary(summary)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from tools.doctor import doctor, print_doctor
+
+    window = _scenario(args.scenario, args.set or []).firmware.tpdo_loss_ms
+    doc = doctor(args.rate, args.seconds, window, args.quick)
+    print_doctor(doc, window)
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    return 0
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -176,6 +194,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)
+
+    doc = sub.add_parser("doctor", help="what this host offers the bench (CAN, PREEMPT_RT, SCHED_FIFO, CPUs, "
+                                        "cyclictest) and the rates it can hold")
+    doc.add_argument("--scenario", help="scenario TOML file (its firmware.tpdo_loss_ms is the window judged)")
+    doc.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
+    doc.add_argument("--rate", type=float, default=1000.0, help="rate cyclictest runs at [Hz]")
+    doc.add_argument("--seconds", type=float, default=5.0, help="how long cyclictest runs [s]")
+    doc.add_argument("--quick", action="store_true", help="the checks only, no cyclictest")
+    doc.add_argument("--json", help="also write the findings here")
+    doc.set_defaults(func=cmd_doctor)
 
     from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
 
