@@ -110,7 +110,7 @@ class Supervisor:
         self.missing_tpdo_limit = missing_tpdo_limit
         self.on_gap = on_gap
         self.pending_fault: str | None = None
-        self.counters = {"missing_tpdo": 0, "gaps": 0}
+        self.counters = {"missing_tpdo": 0}
 
     def report(self, cause: str) -> None:
         """A fault found while receiving (EMCY, a drive's boot-up): raised at the next check."""
@@ -131,10 +131,8 @@ class Supervisor:
             d.gap_cycles = d.gap_length_ns = 0
 
     def _gap_closed(self, gap: Gap | None) -> None:
-        if gap is not None:
-            self.counters["gaps"] += 1
-            if self.on_gap is not None:
-                self.on_gap(gap)
+        if gap is not None and self.on_gap is not None:
+            self.on_gap(gap)
 
     def check(self, fresh: dict[int, Sample], late: set[int], stale: set[int], t: int, wall_ns: int, cycle: int,
               now_ns: int) -> None:
