@@ -42,7 +42,7 @@ def test_doctor_quick_json(tmp_path):
     r = cli("doctor", "--quick", "--json", str(tmp_path / "d.json"))
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "d.json").read_text())
-    assert set(doc["checks"]) == {"can", "preempt_rt", "sched_fifo", "mlockall", "cpus"}
+    assert set(doc["checks"]) == {"can", "preempt_rt", "sched_fifo", "mlockall", "cpus", "softirq"}
     assert "cyclictest" not in doc
     assert "SCHED_FIFO" in r.stdout and "PREEMPT_RT" in r.stdout
 

@@ -101,10 +101,31 @@ def cpus() -> dict:
                       + ("" if len(allowed) >= 2 else ": plant and firmware share one CPU")}
 
 
+def softirq_threads() -> dict:
+    """The scheduling class of ksoftirqd/N: where the kernel defers network receive work under load. At
+    SCHED_OTHER it competes with every busy process, so a loopback frame (udp_multicast) can wait for
+    it for milliseconds while both bench processes run at SCHED_FIFO."""
+    policies = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        if (_read(str(proc / "comm")) or "").startswith("ksoftirqd/"):
+            try:
+                policies.add(os.sched_getscheduler(int(proc.name)))
+            except OSError:
+                continue
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    fifo = bool(policies) and policies <= {os.SCHED_FIFO, os.SCHED_RR}
+    shown = ", ".join(sorted(names.get(p, str(p)) for p in policies)) or "not found"
+    return {"ok": fifo, "detail": f"ksoftirqd {shown}" + ("" if fifo else ": on a loaded host, frames over "
+                                                          "udp_multicast may wait for it (a PREEMPT_RT kernel "
+                                                          "or chrt -f on ksoftirqd helps)")}
+
+
 def host_checks() -> dict:
     """Every check that takes no measurable time (< 0.1 s together)."""
     return {"can": kernel_can(), "preempt_rt": preempt_rt(), "sched_fifo": sched_fifo_permission(),
-            "mlockall": mlockall_permission(), "cpus": cpus()}
+            "mlockall": mlockall_permission(), "cpus": cpus(), "softirq": softirq_threads()}
 
 
 def one_line(checks: dict | None = None) -> str:
@@ -114,7 +135,8 @@ def one_line(checks: dict | None = None) -> str:
                     if c["can"]["ok"] else "none (udp_multicast)")
     return (f"host: kernel {c['preempt_rt']['detail']}, {c['cpus']['count']} CPUs (isolated: "
             f"{c['cpus']['isolated']}), SCHED_FIFO {'ok' if c['sched_fifo']['ok'] else 'refused'}, mlockall "
-            f"{'ok' if c['mlockall']['ok'] else 'refused'}, RT throttling {c['cpus']['rt_throttling']}, {can}; "
+            f"{'ok' if c['mlockall']['ok'] else 'refused'}, RT throttling {c['cpus']['rt_throttling']}, "
+            f"{c['softirq']['detail'].split(':')[0]}, {can}; "
             "'wmr-hil doctor' measures what rates it holds")
 
 
@@ -184,7 +206,7 @@ def doctor(rate_hz: float, seconds: float, window_ms: float, quick: bool = False
 def print_doctor(doc: dict, window_ms: float) -> None:
     c = doc["checks"]
     for key, label in (("can", "kernel CAN"), ("preempt_rt", "PREEMPT_RT"), ("sched_fifo", "SCHED_FIFO"),
-                       ("mlockall", "mlockall"), ("cpus", "CPUs")):
+                       ("mlockall", "mlockall"), ("cpus", "CPUs"), ("softirq", "softirq")):
         mark = "ok " if c[key]["ok"] else "-- "
         print(f"{mark}{label:11s} {c[key]['detail']}")
     lat = doc.get("cyclictest")
