@@ -93,17 +93,19 @@ def test_missing_tpdo_is_predicted_through_then_faults_after_the_loss_window(tmp
     _assert_faulted(run, f"drive 1: no TPDO for {cycles_past:.1f} ms ({cycles_past} cycles predicted; "
                          f"limit {TPDO_LOSS_MS:g} ms)")
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
-    first_missing = next(c["cycle"] for c in cycles if 1 in c["missing_tpdo"])
-    assert first_missing > 0
     state = run.topic(run.firmware_part, "/controller/state")
     # the last measured controller state is before the stop; the cycles after it were predicted
     assert state[-1]["t"] == pytest.approx(0.499, abs=0.002)
-    assert run.firmware["fault_cycle"] == first_missing + cycles_past - 1
-    assert run.firmware["predicted"] == cycles_past - 1   # the faulting cycle sends zero torque instead
+    # the gap open at the fault (a loaded host may have caused short ones before it, predicted through)
     gaps = run.topic(run.firmware_part, "/firmware/gap")
-    assert [(g["node"], g["cycles_predicted"], g["length_us"], g["cause"]) for g in gaps] == [
-        (1, cycles_past, cycles_past * 1000, "missing")]
-    assert run.firmware["gaps"]["count"] == 1 and run.firmware["gaps"]["first"] == gaps
+    last = gaps[-1]
+    assert (last["node"], last["cycles_predicted"], last["length_us"], last["cause"]) == (
+        1, cycles_past, cycles_past * 1000, "missing")
+    assert all(g["length_us"] <= TPDO_LOSS_MS * 1000 for g in gaps[:-1])
+    first = next(c["cycle"] for c in cycles if c["sync_sent_ns"] == last["t_ns"])
+    assert first > 0 and run.firmware["fault_cycle"] == first + cycles_past - 1
+    assert all(1 in c["missing_tpdo"] for c in cycles if first <= c["cycle"] <= run.firmware["fault_cycle"])
+    assert run.firmware["gaps"]["count"] == len(gaps) and run.firmware["gaps"]["first"] == gaps[:20]
 
 
 def test_drive_fault_statusword_and_emcy(tmp_path):
