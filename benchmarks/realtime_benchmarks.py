@@ -22,14 +22,14 @@ from tools.doctor import cyclictest
 from tools.launch import run_pair
 
 
-def one_run(tmp: Path, rate: float, seconds: float) -> dict:
+def one_run(tmp: Path, rate: float, seconds: float, overrides: tuple[str, ...] = ()) -> dict:
     period_us = round(1e6 / rate)
     ref: dict = {}
     # cyclictest over the firmware's whole run, bring-up included (a little longer than the trajectory)
     t = threading.Thread(target=lambda: ref.update(cyclictest(period_us, seconds + 2.0)), daemon=True)
     load_before = os.getloadavg()[0]
     t.start()
-    run = run_pair(tmp, duration=seconds, mode="realtime", timeout=seconds * 3 + 120, rate=rate)
+    run = run_pair(tmp, *overrides, duration=seconds, mode="realtime", timeout=seconds * 3 + 120, rate=rate)
     t.join(seconds * 3 + 60)
     fw = run.firmware
     gaps = fw.get("gaps") or {}
@@ -53,12 +53,14 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a setting for every run (default: none, the default settings)")
     ap.add_argument("--json")
     a = ap.parse_args()
     runs = []
     for i in range(a.runs):
         with tempfile.TemporaryDirectory() as tmp:
-            r = one_run(Path(tmp), a.rate, a.seconds)
+            r = one_run(Path(tmp), a.rate, a.seconds, tuple(a.set))
         runs.append(r)
         ct = r["cyclictest"]
         print(f"run {i + 1}/{a.runs}: {'complete' if r['complete'] else 'FAULT: ' + str(r['cause'])}  "
@@ -67,7 +69,7 @@ def main() -> None:
               f"cyclictest p99 {ct.get('p99')} max {ct.get('max')} µs, {ct.get('overruns_of_one_period')} "
               f"> 1 period | load {r['load_before']:.1f} → {r['load_after']:.1f}", flush=True)
     ratios = sorted(r["wake_p99_ratio_vs_cyclictest"] for r in runs if "wake_p99_ratio_vs_cyclictest" in r)
-    summary = {"rate_hz": a.rate, "seconds": a.seconds, "runs": len(runs),
+    summary = {"rate_hz": a.rate, "seconds": a.seconds, "settings": a.set, "runs": len(runs),
                "complete": sum(r["complete"] for r in runs),
                "wake_p99_ratio_median": ratios[len(ratios) // 2] if ratios else None,
                "gap_max_us": max((r["gap_max_us"] or 0 for r in runs), default=0),
