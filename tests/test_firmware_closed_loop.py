@@ -24,8 +24,9 @@ def digital_reference():
 
 def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
     # a loaded host may hold the plant's answer past the 0.1 s lockstep wait (then predicted through,
-    # which is not the simulation's step) or its heartbeat past 0.4 s: wait longer here
+    # which is not the simulation's step) or a heartbeat (wall clock) past its timeout: wait longer here
     run = run_bench(tmp_path, "firmware.lockstep_tpdo_timeout_s=2", "firmware.drive_heartbeat_timeout_ms=5000",
+                    "firmware.master_heartbeat_timeout_ms=5000", "firmware.lockstep_sync_watchdog_ms=5000",
                     duration=20.0, timeout=300)
     assert run.firmware_status == 0, run.firmware_stderr
     assert run.firmware["mode"] == "STOPPED" and run.firmware["missing_tpdo"] == 0
