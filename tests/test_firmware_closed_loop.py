@@ -23,7 +23,11 @@ def digital_reference():
 
 
 def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
-    run = run_bench(tmp_path, duration=20.0, timeout=300)
+    # a loaded host may hold the plant's answer past the 0.1 s lockstep wait (then predicted through,
+    # which is not the simulation's step) or a heartbeat (wall clock) past its timeout: wait longer here
+    run = run_bench(tmp_path, "firmware.lockstep_tpdo_timeout_s=2", "firmware.drive_heartbeat_timeout_ms=5000",
+                    "firmware.master_heartbeat_timeout_ms=5000", "firmware.lockstep_sync_watchdog_ms=5000",
+                    duration=20.0, timeout=300)
     assert run.firmware_status == 0, run.firmware_stderr
     assert run.firmware["mode"] == "STOPPED" and run.firmware["missing_tpdo"] == 0
     truth = {round(r["t"] * 1e6): r for r in run.topic(run.plant_part, "/plant/truth")}
@@ -81,16 +85,28 @@ def _cycles_at_fault(run):
     return cycles, state
 
 
-def test_missing_tpdo_faults_after_three_cycles(tmp_path):
+def test_missing_tpdo_is_predicted_through_then_faults_after_the_loss_window(tmp_path):
+    from firmware_sim.config import TPDO_LOSS_MS
+
     run = run_bench(tmp_path, "injection.stop_tpdo_node=1", "injection.stop_tpdo_time_s=0.5")
-    _assert_faulted(run, "drive 1: no TPDO for 3 consecutive cycles")
+    # lockstep measures the loss in bench time: the first cycle past the window (1 ms periods) faults
+    cycles_past = int(TPDO_LOSS_MS) + 1
+    _assert_faulted(run, f"drive 1: no TPDO for {cycles_past:.1f} ms ({cycles_past} cycles predicted; "
+                         f"limit {TPDO_LOSS_MS:g} ms)")
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
-    first_missing = next(c["cycle"] for c in cycles if 1 in c["missing_tpdo"])
     state = run.topic(run.firmware_part, "/controller/state")
-    # control stopped: the last controller state is before the stop; FAULT at the third miss
+    # the last measured controller state is before the stop; the cycles after it were predicted
     assert state[-1]["t"] == pytest.approx(0.499, abs=0.002)
-    assert run.firmware["missing_tpdo"] >= 3
-    assert first_missing > 0
+    # the gap open at the fault (a loaded host may have caused short ones before it, predicted through)
+    gaps = run.topic(run.firmware_part, "/firmware/gap")
+    last = gaps[-1]
+    assert (last["node"], last["cycles_predicted"], last["length_us"], last["cause"]) == (
+        1, cycles_past, cycles_past * 1000, "missing")
+    assert all(g["length_us"] <= TPDO_LOSS_MS * 1000 for g in gaps[:-1])
+    first = next(c["cycle"] for c in cycles if c["sync_sent_ns"] == last["t_ns"])
+    assert first > 0 and run.firmware["fault_cycle"] == first + cycles_past - 1
+    assert all(1 in c["missing_tpdo"] for c in cycles if first <= c["cycle"] <= run.firmware["fault_cycle"])
+    assert run.firmware["gaps"]["count"] == len(gaps) and run.firmware["gaps"]["first"] == gaps[:20]
 
 
 def test_drive_fault_statusword_and_emcy(tmp_path):
@@ -118,8 +134,10 @@ def test_lost_drive_heartbeat(tmp_path):
 
 def test_stale_repeated_tpdo(tmp_path):
     run = run_bench(tmp_path, "injection.repeat_tpdo_node=2", "injection.repeat_tpdo_time_s=0.4")
-    _assert_faulted(run, "drive 2: stale TPDO (sample time stamp repeated) for 3 consecutive cycles")
-    assert run.firmware["stale_tpdo"] >= 3
+    _assert_faulted(run, "drive 2: stale TPDO (sample time stamp repeated) for 21.0 ms")
+    assert run.firmware["stale_tpdo"] >= 21
+    gaps = run.topic(run.firmware_part, "/firmware/gap")
+    assert [(g["node"], g["cause"]) for g in gaps] == [(2, "stale")]
 
 
 def test_nan_in_the_control_path(tmp_path):
