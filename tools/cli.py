@@ -177,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)
 
+    from tools.campaign_cli import add_campaign_parser
+
+    add_campaign_parser(sub)
+
     from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
 
     a = sub.add_parser("analyze", help="timing/jitter/latency/quantisation/bus-load report of a run or a CAN log")

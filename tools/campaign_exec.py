@@ -1,0 +1,210 @@
+"""Executors of campaign cases: a local pool, or Ray tasks on a cluster.
+
+``local``: a pool of ``jobs`` worker threads, each waiting on one ``wmr-hil bench`` subprocess (the
+work is in the subprocesses; a thread per running case is all the parent needs, and Ctrl-C reaches
+the main thread, which stops every running case's process group).
+``ray``: each case is one Ray task (one CPU, SPREAD over the nodes) that runs the bench in a
+temporary folder on the node it lands on (the bus is host-local, so a case never spans nodes) and
+returns the bytes of that folder, written into ``DIR/cases/<id>/`` by the driver — the same on one
+machine and on a real cluster.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from pathlib import Path
+
+from tools.campaign_file import Campaign, CaseSpec
+from tools.campaign_run import case_timeout, completed_run, finish_case, run_bench
+
+RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
+
+OnEvent = Callable[[str, CaseSpec, dict | None], None]  # ("start" | "done", case, record)
+
+
+class Interrupted(Exception):
+    """Ctrl-C during a campaign: the finished cases are kept, the records so far are attached."""
+
+    def __init__(self, records: list[dict]):
+        super().__init__("interrupted")
+        self.records = records
+
+
+def _resumable(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, force: bool,
+               on_event: OnEvent) -> tuple[list[dict], list[CaseSpec]]:
+    done, todo = [], []
+    for spec in specs:
+        run = None if force else completed_run(cases_dir / spec.case_id, spec.case_id)
+        if run is None:
+            todo.append(spec)
+        else:
+            rec = finish_case(spec, camp, run, cases_dir / spec.case_id, resumed=True)
+            done.append(rec)
+            on_event("done", spec, rec)
+    return done, todo
+
+
+class _Registry:
+    """The running benches' Popen objects, so that Ctrl-C can stop them."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.procs: set = set()
+
+
+def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
+              on_event: OnEvent) -> list[dict]:
+    records, todo = _resumable(specs, camp, cases_dir, force, on_event)
+    stop = threading.Event()
+
+    def one(spec: CaseSpec) -> dict | None:
+        if stop.is_set():
+            return None
+        on_event("start", spec, None)
+        run = run_bench(spec.bench_args(camp), cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
+        if stop.is_set():
+            return None  # interrupted: not judged, not complete; the next run does it again
+        return finish_case(spec, camp, run, cases_dir / spec.case_id)
+
+    pool = ThreadPoolExecutor(max_workers=max(1, jobs), thread_name_prefix="case")
+    futures = {pool.submit(one, s): s for s in todo}
+    try:
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for f in finished:
+                rec = f.result()
+                if rec is not None:
+                    records.append(rec)
+                    on_event("done", futures[f], rec)
+    except KeyboardInterrupt:
+        stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise Interrupted(records) from None
+    pool.shutdown()
+    return records
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _ray_case(args: list[str], timeout_s: float) -> tuple[dict, dict[str, bytes]]:
+    """Body of the Ray task: the bench in a temporary folder on this node; its record and files."""
+    import tempfile
+
+    import ray
+
+    with tempfile.TemporaryDirectory(prefix="wmr-hil-case-") as tmp:
+        case_dir = Path(tmp) / "case"
+        run = run_bench(args, case_dir, timeout_s)
+        files = {p.name: p.read_bytes() for p in case_dir.iterdir() if p.is_file()}
+    run["node_id"] = ray.get_runtime_context().get_node_id()
+    run["host"] = socket.gethostname()
+    return run, files
+
+
+def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str | None, force: bool,
+            on_event: OnEvent) -> list[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError(RAY_HINT) from None
+    records, todo = _resumable(specs, camp, cases_dir, force, on_event)
+    if not todo:
+        return records
+    started_here = not ray.is_initialized()
+    if started_here:
+        kw = {"address": address} if address else {}
+        ray.init(**kw, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD", max_retries=0)(_ray_case)
+    refs = {}
+    for spec in todo:
+        refs[task.remote(spec.bench_args(camp), case_timeout(spec, camp))] = spec
+        on_event("start", spec, None)
+    try:
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            for ref in ready:
+                spec = refs[ref]
+                case_dir = cases_dir / spec.case_id
+                try:
+                    run, files = ray.get(ref)
+                except Exception as exc:  # the task itself died (node lost, worker killed)
+                    run, files = {"exit_status": None, "wall_s": 0.0, "timed_out": False,
+                                  "task_error": f"{type(exc).__name__}: {exc}"}, {}
+                if case_dir.exists():
+                    shutil.rmtree(case_dir)
+                case_dir.mkdir(parents=True)
+                for name, data in files.items():
+                    (case_dir / name).write_bytes(data)
+                rec = finish_case(spec, camp, run, case_dir)
+                records.append(rec)
+                on_event("done", spec, rec)
+    except KeyboardInterrupt:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise Interrupted(records) from None
+    finally:
+        if started_here:
+            ray.shutdown()
+    return records
+
+
+def run_cases(specs: list[CaseSpec], camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
+              address: str | None = None, force: bool = False, on_event: OnEvent | None = None) -> list[dict]:
+    """Run (or resume) ``specs``; their records in the order they finished."""
+    import os
+
+    cases_dir = out / "cases"
+    cases_dir.mkdir(parents=True, exist_ok=True)
+    ev = on_event or (lambda *_: None)
+    if executor == "ray":
+        return run_ray(specs, camp, cases_dir, address, force, ev)
+    if executor != "local":
+        raise ValueError(f"--executor {executor!r} must be local or ray")
+    return run_local(specs, camp, cases_dir, jobs or os.cpu_count() or 1, force, ev)
+
+
+class Progress:
+    """A live line on stderr: cases done / running / failed and an ETA (one line per case without a tty)."""
+
+    def __init__(self, total: int, stream=None):
+        self.total, self.done, self.running, self.bad = total, 0, 0, 0
+        self.stream = stream or sys.stderr
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.t0 = time.monotonic()
+        self.lock = threading.Lock()
+
+    def __call__(self, what: str, spec: CaseSpec, rec: dict | None) -> None:
+        with self.lock:
+            if what == "start":
+                self.running += 1
+                return
+            if not rec or not rec.get("resumed"):
+                self.running = max(0, self.running - 1)
+            self.done += 1
+            self.bad += rec is not None and rec["verdict"] != "pass"
+            elapsed = time.monotonic() - self.t0
+            eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+            frac = self.done / self.total if self.total else 1.0
+            bar = "#" * int(frac * 24)
+            line = (f"[{bar:<24}] {self.done}/{self.total} done  {self.running} running  {self.bad} not passed  "
+                    f"ETA {eta:5.0f} s")
+            if self.tty:
+                self.stream.write("\r" + line + ("\n" if self.done == self.total else ""))
+            else:
+                verdict = rec["verdict"] if rec else "?"
+                self.stream.write(f"{line}  {verdict}: {spec.name}\n")
+            self.stream.flush()
