@@ -13,7 +13,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from tools.campaign_exec import RAY_HINT, Interrupted, Progress, ray_available, run_cases
+from tools.campaign_exec import RAY_HINT, CampaignInterruptedError, Progress, ray_available, run_cases
 from tools.campaign_file import Campaign, load_campaign, project_version
 from tools.campaign_outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
 
@@ -45,7 +45,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     try:
         records = run_cases(camp.cases, camp, out, executor, jobs, address, force, on_event)
         searches = run_searches(camp, out, executor, jobs, address, force) if camp.searches else []
-    except Interrupted as exc:
+    except CampaignInterruptedError as exc:
         records, searches, interrupted = exc.records, [], True
     wall = time.monotonic() - t0
     order = {c.case_id: i for i, c in enumerate(camp.cases)}

@@ -28,7 +28,7 @@ RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install
 OnEvent = Callable[[str, CaseSpec, dict | None], None]  # ("start" | "done", case, record)
 
 
-class Interrupted(Exception):
+class CampaignInterruptedError(Exception):
     """Ctrl-C during a campaign: the finished cases are kept, the records so far are attached."""
 
     def __init__(self, records: list[dict]):
@@ -86,7 +86,7 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
     except KeyboardInterrupt:
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
-        raise Interrupted(records) from None
+        raise CampaignInterruptedError(records) from None
     pool.shutdown()
     return records
 
@@ -155,7 +155,7 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
     except KeyboardInterrupt:
         for ref in refs:
             ray.cancel(ref, force=True)
-        raise Interrupted(records) from None
+        raise CampaignInterruptedError(records) from None
     finally:
         if started_here:
             ray.shutdown()

@@ -1,0 +1,260 @@
+"""``wmr-hil campaign`` end to end: verdicts, JUnit read back, tables, resume, errors, bad input.
+
+One small lockstep campaign (0.5 s of trajectory per case, two at a time) is run once for the
+module: a grid over the firmware's torque limit, an expected drive fault, a case that fails its
+criterion, a case whose bench this test kills (crash → error), and a case past its wall timeout.
+The expected verdicts follow from the physics, not from a run: a wheel torque limit (0x6072) of
+3 or 4 N·m bounds max|τ| below the criterion's 5 N·m, while the unlimited (10 N·m) controller asks
+for more than 5 N·m in the first half second of the paper scenario (its initial posture error
+saturates the torque; the test checks that from the run's own logged torques).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from tools.campaign_file import CampaignError, load_campaign, parse_campaign
+from tools.campaign_paths import check_metric_path, numeric_leaves
+from tools.runfile import read_topics
+
+ROOT = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-m", "tools.cli"]
+
+HEAD = """
+[campaign]
+name = "small"
+mode = "lockstep"
+duration = 0.5
+"""
+GRID = """
+[[axis]]
+key = "firmware.max_torque_nm"
+values = [3.0, 4.0]
+"""
+FAULT = """
+[[case]]
+name = "drive fault"
+set = { "injection.drive_fault_node" = 1, "injection.drive_fault_time_s" = 0.3 }
+expect = "fault"
+"""
+FAILS = """
+[[case]]
+name = "unlimited torque"
+set = { "firmware.max_torque_nm" = 10.0 }
+"""
+KILLED = """
+[[case]]
+name = "killed"
+seed = 7
+set = { "firmware.max_torque_nm" = 2.0 }
+"""
+TIMEOUT = """
+[[case]]
+name = "too slow"
+seed = 8
+set = { "firmware.max_torque_nm" = 2.0 }
+timeout_s = 0.3
+"""
+CRITERION = """
+[[criterion]]
+metric = "metrics.max_abs_torque_nm"
+max = 5.0
+"""
+
+
+def _write(path: Path, *parts: str) -> Path:
+    path.write_text("".join(parts), encoding="utf-8")
+    return path
+
+
+def _campaign(path: Path, out: Path, *extra: str, kill: str | None = None) -> subprocess.CompletedProcess:
+    """Run ``wmr-hil campaign``; with ``kill``, SIGKILL that case's bench as soon as it has started."""
+    killer = None
+    if kill is not None:
+        case = next(c for c in load_campaign(path).cases if c.name == kill)
+        pid_file = out / "cases" / case.case_id / "bench.pid"
+
+        def kill_it() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                try:
+                    os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                    return
+                except (OSError, ValueError):
+                    time.sleep(0.02)
+
+        killer = threading.Thread(target=kill_it, daemon=True)
+        killer.start()
+    res = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "2", "--no-report", *extra],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    if killer is not None:
+        killer.join(5)
+    return res
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    d = tmp_path_factory.mktemp("campaign")
+    path = _write(d / "small.toml", HEAD, GRID, FAULT, FAILS, KILLED, TIMEOUT, CRITERION)
+    out = d / "out"
+    res = _campaign(path, out, kill="killed")
+    return path, out, res
+
+
+def _by_name(out: Path) -> dict[str, dict]:
+    return {c["name"]: c for c in json.loads((out / "campaign.json").read_text())["cases"]}
+
+
+def test_verdicts_and_exit_status(small):
+    _, out, res = small
+    assert res.returncode == 2, res.stdout + res.stderr  # errors present
+    cases = _by_name(out)
+    assert {n: c["verdict"] for n, c in cases.items()} == {
+        "firmware.max_torque_nm=3.0 [seed 1]": "pass", "firmware.max_torque_nm=4.0 [seed 1]": "pass",
+        "drive fault": "pass", "unlimited torque": "fail", "killed": "error", "too slow": "error"}
+    # the failure names criterion, limit and value; the value is the one of its own summary
+    fail = cases["unlimited torque"]
+    summary = json.loads((out / "cases" / fail["case_id"] / "summary.json").read_text())
+    value = summary["metrics"]["max_abs_torque_nm"]
+    assert value > 5.0
+    assert "metrics.max_abs_torque_nm" in fail["message"] and "max 5" in fail["message"]
+    assert f"{value:.6g}" in fail["message"]
+    # independently of the summary: the torques the controller logged exceed 5 N·m, the limited ones do not
+    for name, limit in (("unlimited torque", None), ("firmware.max_torque_nm=3.0 [seed 1]", 3.0)):
+        topics, _ = read_topics(out / "cases" / cases[name]["case_id"] / "run.mcap", {"/controller/state"})
+        peak = max(abs(t) for s in topics["/controller/state"] for t in s["tau_q"])
+        assert (peak > 5.0) if limit is None else (peak <= limit + 1e-3)
+    # the expected fault really was the drive fault
+    assert "drive 1" in cases["drive fault"]["message"]
+    # errors carry what broke and the tail of the log; the others finished regardless
+    assert "without a summary" in cases["killed"]["message"]
+    assert "wall timeout" in cases["too slow"]["message"]
+    assert cases["too slow"]["log_tail"] is not None
+    last = res.stdout.strip().splitlines()[-1]
+    assert "6 cases: 3 pass, 1 fail, 2 error" in last and "speed-up" in last
+    # no process of a case outlived the campaign
+    for c in cases.values():
+        pid_file = out / "cases" / c["case_id"] / "bench.pid"
+        assert not pid_file.exists()
+
+
+def test_junit_read_back(small):
+    _, out, _ = small
+    root = ET.parse(out / "junit.xml").getroot()
+    suites = root.findall("testsuite") if root.tag == "testsuites" else [root]
+    assert len(suites) == 1
+    suite = suites[0]
+    assert suite.get("name") == "small"
+    cases = suite.findall("testcase")
+    assert int(suite.get("tests")) == len(cases) == 6
+    outcome = {}
+    for tc in cases:
+        kinds = [child.tag for child in tc if child.tag in ("failure", "error", "skipped")]
+        assert len(kinds) <= 1
+        outcome[tc.get("name")] = kinds[0] if kinds else "passed"
+        assert float(tc.get("time")) >= 0
+    assert int(suite.get("failures")) == sum(v == "failure" for v in outcome.values()) == 1
+    assert int(suite.get("errors")) == sum(v == "error" for v in outcome.values()) == 2
+    assert outcome["unlimited torque"] == "failure" and outcome["killed"] == "error"
+    grid = next(tc for tc in cases if tc.get("name") == "firmware.max_torque_nm=4.0 [seed 1]")
+    props = {p.get("name"): p.get("value") for p in grid.find("properties")}
+    assert props["firmware.max_torque_nm"] == "4.0" and props["seed"] == "1"
+    msg = next(tc for tc in cases if tc.get("name") == "unlimited torque").find("failure").get("message")
+    assert "metrics.max_abs_torque_nm" in msg and "5" in msg
+
+
+def test_results_tables(small):
+    _, out, _ = small
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert len(table) == 6
+    by = {r["name"]: r for r in table}
+    assert by["firmware.max_torque_nm=3.0 [seed 1]"]["param.firmware.max_torque_nm"] == 3.0
+    assert by["unlimited torque"]["verdict"] == "fail"
+    assert by["firmware.max_torque_nm=3.0 [seed 1]"]["metrics.max_abs_torque_nm"] <= 3.0 + 1e-3
+    assert "timing.cycles" in by["drive fault"]
+    csv_lines = (out / "results.csv").read_text().strip().splitlines()
+    assert len(csv_lines) == 7
+
+
+def test_known_paths_cover_a_real_summary(small):
+    """The static path list of tools/campaign_paths.py against a real bench summary."""
+    _, out, _ = small
+    case = _by_name(out)["firmware.max_torque_nm=4.0 [seed 1]"]
+    summary = json.loads((out / "cases" / case["case_id"] / "summary.json").read_text())
+    leaves = numeric_leaves({k: summary[k] for k in ("metrics", "timing", "firmware", "plant", "wall_time_s")})
+    missing = [p for p in leaves if check_metric_path(p) is not None]
+    assert not missing, missing
+
+
+def test_resume_reruns_only_what_is_not_complete(small, tmp_path):
+    path, out, _ = small
+    cases = _by_name(out)
+    mtimes = {n: (out / "cases" / c["case_id"] / "run.mcap").stat().st_mtime_ns
+              for n, c in cases.items() if c["verdict"] != "error"}
+    res = _campaign(path, out)
+    again = _by_name(out)
+    assert {n for n, c in again.items() if c["resumed"]} == set(mtimes)
+    for n in mtimes:
+        assert (out / "cases" / again[n]["case_id"] / "run.mcap").stat().st_mtime_ns == mtimes[n]
+        assert again[n]["verdict"] == cases[n]["verdict"]
+    assert again["killed"]["verdict"] == "pass"  # rerun, nobody kills it this time
+    assert again["too slow"]["verdict"] == "error"
+    assert res.returncode == 2
+    # the same cases without the error ones: all resumed; exit 1 for the failing one, 0 without it
+    only_fail = _write(tmp_path / "f.toml", HEAD, GRID, FAULT, FAILS, CRITERION)
+    res = _campaign(only_fail, out)
+    assert res.returncode == 1 and "(4 resumed)" in res.stdout, res.stdout + res.stderr
+    all_pass = _write(tmp_path / "p.toml", HEAD, GRID, FAULT, CRITERION)
+    res = _campaign(all_pass, out)
+    assert res.returncode == 0 and "(3 resumed)" in res.stdout, res.stdout + res.stderr
+
+
+@pytest.mark.parametrize(("text", "named"), [
+    (HEAD + "bogus = 1\n" + GRID, "campaign.bogus"),
+    (HEAD + GRID.replace("firmware.max_torque_nm", "firmware.max_torque"), "firmware.max_torque"),
+    (HEAD + GRID.replace("[3.0, 4.0]", "[]"), "axis[0].values"),
+    (HEAD + GRID.replace("[3.0, 4.0]", "[3.0, -1.0]"), "firmware.max_torque_nm"),
+    (HEAD + GRID + CRITERION.replace("max_abs_torque_nm", "max_torque"), "criterion[0].metric"),
+    (HEAD + GRID + CRITERION.replace("metrics.max_abs_torque_nm", "timing.cycle_time_us"), "criterion[0].metric"),
+    (HEAD + GRID + CRITERION + '[[search]]\nkey = "injection.latency_tx_us"\n', "search[0].range"),
+    (HEAD + FAULT.replace('"fault"', '"crash"'), "case[0].expect"),
+    (HEAD + GRID + "[[criterion]]\nmetric = \"metrics.final_error_norm\"\n", "criterion[0]"),
+])
+def test_bad_input_names_the_key(text, named):
+    import tomllib
+
+    with pytest.raises(CampaignError) as exc:
+        parse_campaign(tomllib.loads(text))
+    assert named in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_bad_file_one_line_exit_2_before_anything_runs(tmp_path):
+    path = _write(tmp_path / "bad.toml", HEAD, GRID, CRITERION.replace("max_abs_torque_nm", "nope"))
+    res = subprocess.run([*CLI, "campaign", str(path), "--out", str(tmp_path / "out")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "criterion[0].metric" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_case_id_is_the_resolved_scenario():
+    import tomllib
+
+    a = parse_campaign(tomllib.loads(HEAD + GRID))
+    # the same scenario reached another way (an explicit case setting what the grid point sets) has the same id
+    b = parse_campaign(tomllib.loads(HEAD + '[[case]]\nname = "x"\nset = { "firmware.max_torque_nm" = 4.0 }\n'))
+    assert b.cases[0].case_id == a.cases[1].case_id != a.cases[0].case_id
+    c = parse_campaign(tomllib.loads(HEAD.replace("0.5", "0.6") + GRID))
+    assert c.cases[1].case_id != a.cases[1].case_id
