@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -78,7 +79,8 @@ def _write(path: Path, *parts: str) -> Path:
     return path
 
 
-def _campaign(path: Path, out: Path, *extra: str, kill: str | None = None) -> subprocess.CompletedProcess:
+def _campaign(path: Path, out: Path, *extra: str, kill: str | None = None,
+              report: bool = False) -> subprocess.CompletedProcess:
     """Run ``wmr-hil campaign``; with ``kill``, SIGKILL that case's bench as soon as it has started."""
     killer = None
     if kill is not None:
@@ -96,7 +98,8 @@ def _campaign(path: Path, out: Path, *extra: str, kill: str | None = None) -> su
 
         killer = threading.Thread(target=kill_it, daemon=True)
         killer.start()
-    res = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "2", "--no-report", *extra],
+    res = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "2",
+                          *([] if report else ["--no-report"]), *extra],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     if killer is not None:
         killer.join(5)
@@ -216,8 +219,15 @@ def test_resume_reruns_only_what_is_not_complete(small, tmp_path):
     res = _campaign(only_fail, out)
     assert res.returncode == 1 and "(4 resumed)" in res.stdout, res.stdout + res.stderr
     all_pass = _write(tmp_path / "p.toml", HEAD, GRID, FAULT, CRITERION)
-    res = _campaign(all_pass, out)
+    res = _campaign(all_pass, out, report=True)
     assert res.returncode == 0 and "(3 resumed)" in res.stdout, res.stdout + res.stderr
+    # the report of the resumed cases: its images exist and are PNGs, every case is listed
+    page = (out / "report.html").read_text()
+    images = re.findall(r"<img src='([^']+)'>", page)
+    assert "plots/verdicts.png" in images and "plots/heat_metrics_max_abs_torque_nm.png" in images
+    for img in images:
+        assert (out / img).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert all(name in page for name in ("drive fault", "firmware.max_torque_nm=3.0 [seed 1]"))
 
 
 @pytest.mark.parametrize(("text", "named"), [

@@ -1,11 +1,160 @@
-"""report.html of a campaign (placeholder until the plots are written)."""
+"""``report.html`` of a campaign with PNG plots: the verdict matrix over the grid axes, heat maps of
+chosen metrics (mean over seeds), their distributions across seeds, the searches and every case.
+
+Grids of more than two axes are shown over the first two, the other axes folded in (a cell's
+verdict is its worst case; its metric the mean of its cases).
+"""
 
 from __future__ import annotations
 
+import html
+import math
 from pathlib import Path
 
+import matplotlib
 
-def write_report(out: Path, camp, records, rows, searches) -> Path:
-    p = out / "report.html"
-    p.write_text("<html><body>" + "".join(f"<p>{r['name']}: {r['verdict']}</p>" for r in records) + "</body></html>")
-    return p
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from matplotlib.colors import ListedColormap
+
+COLOURS = {"pass": "#4caf50", "fail": "#ff9800", "error": "#e53935"}
+RANK = {"pass": 0, "fail": 1, "error": 2}
+
+
+def _label(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _grid(camp, rows: list[dict]):
+    """(row key, row values, column key, column values, cells {(i, j): [rows]}) of the grid cases."""
+    keys = [k for k, _ in camp.axes]
+    values = [v for _, v in camp.axes]
+    rk, rv = keys[0], values[0]
+    ck, cv = (keys[1], values[1]) if len(keys) > 1 else ("", [""])
+    cells: dict[tuple[int, int], list[dict]] = {}
+    for r in rows:
+        if r["kind"] != "grid":
+            continue
+        i = rv.index(r.get(f"param.{rk}"))
+        j = cv.index(r.get(f"param.{ck}")) if ck else 0
+        cells.setdefault((i, j), []).append(r)
+    return rk, rv, ck, cv, cells
+
+
+def verdict_matrix(camp, rows: list[dict], path: Path) -> Path:
+    rk, rv, ck, cv, cells = _grid(camp, rows)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(cv), 1.2 + 0.6 * len(rv)))
+    data = [[RANK[max((r["verdict"] for r in cells.get((i, j), [])), key=RANK.get, default="pass")]
+             if (i, j) in cells else math.nan for j in range(len(cv))] for i in range(len(rv))]
+    ax.imshow(data, cmap=ListedColormap([COLOURS["pass"], COLOURS["fail"], COLOURS["error"]]), vmin=0, vmax=2,
+              aspect="auto")
+    for (i, j), rs in cells.items():
+        n = {v: sum(r["verdict"] == v for r in rs) for v in RANK}
+        ax.text(j, i, f"{n['pass']}/{n['fail']}/{n['error']}", ha="center", va="center", fontsize=9)
+    ax.set_yticks(range(len(rv)), [_label(v) for v in rv])
+    ax.set_xticks(range(len(cv)), [_label(v) for v in cv])
+    ax.set_ylabel(rk)
+    ax.set_xlabel(ck)
+    ax.set_title("verdicts (pass/fail/error per cell)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def heat_map(camp, rows: list[dict], metric: str, path: Path) -> Path | None:
+    rk, rv, ck, cv, cells = _grid(camp, rows)
+    data, any_value = [], False
+    for i in range(len(rv)):
+        line = []
+        for j in range(len(cv)):
+            vals = [r[metric] for r in cells.get((i, j), []) if r.get(metric) is not None]
+            any_value |= bool(vals)
+            line.append(sum(vals) / len(vals) if vals else math.nan)
+        data.append(line)
+    if not any_value:
+        return None
+    fig, ax = plt.subplots(figsize=(2.2 + 1.3 * len(cv), 1.2 + 0.6 * len(rv)))
+    im = ax.imshow(data, cmap="viridis", aspect="auto")
+    for i, line in enumerate(data):
+        for j, v in enumerate(line):
+            if not math.isnan(v):
+                ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="w", fontsize=9)
+    fig.colorbar(im, ax=ax)
+    ax.set_yticks(range(len(rv)), [_label(v) for v in rv])
+    ax.set_xticks(range(len(cv)), [_label(v) for v in cv])
+    ax.set_ylabel(rk)
+    ax.set_xlabel(ck)
+    ax.set_title(f"{metric} (mean over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def distribution(camp, rows: list[dict], metric: str, path: Path) -> Path | None:
+    rk, rv, ck, cv, cells = _grid(camp, rows)
+    groups, labels = [], []
+    for (i, j), rs in sorted(cells.items()):
+        vals = [r[metric] for r in rs if r.get(metric) is not None]
+        if vals:
+            groups.append(vals)
+            labels.append(_label(rv[i]) + (f" / {_label(cv[j])}" if ck else ""))
+    if not groups:
+        return None
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.9 * len(groups) + 1.5), 3.2))
+    ax.boxplot(groups)
+    for k, vals in enumerate(groups, start=1):
+        ax.plot([k] * len(vals), vals, "k.", alpha=0.6)
+    ax.set_xticks(range(1, len(groups) + 1), labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel(metric)
+    ax.set_xlabel(rk + (f" / {ck}" if ck else ""))
+    ax.set_title(f"{metric}, {camp.seeds} seed(s) per point", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in name)
+
+
+def write_report(out: Path, camp, records: list[dict], rows: list[dict], searches: list[dict]) -> Path:
+    """Write ``out/report.html`` and its PNGs (``out/plots/``); returns the HTML's path."""
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    case_rows = [r for r in rows if r["kind"] != "search"]
+    images: list[tuple[str, Path]] = []
+    if camp.axes and any(r["kind"] == "grid" for r in case_rows):
+        images.append(("Verdict matrix", verdict_matrix(camp, case_rows, plots / "verdicts.png")))
+        for m in camp.report_metrics:
+            if (p := heat_map(camp, case_rows, m, plots / f"heat_{_safe(m)}.png")) is not None:
+                images.append((f"Heat map: {m}", p))
+            if (p := distribution(camp, case_rows, m, plots / f"seeds_{_safe(m)}.png")) is not None:
+                images.append((f"Across seeds: {m}", p))
+    n = {v: sum(r["verdict"] == v for r in records) for v in RANK}
+    esc = html.escape
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>campaign {esc(camp.name)}</title>",
+             "<style>body{font-family:sans-serif;margin:2em}td,th{padding:2px 8px;border-bottom:1px solid #ddd;"
+             "text-align:left}.pass{color:#2e7d32}.fail{color:#e65100}.error{color:#c62828}</style></head><body>",
+             f"<h1>Campaign {esc(camp.name)}</h1>",
+             f"<p>{len(records)} cases: <span class=pass>{n['pass']} pass</span>, <span class=fail>{n['fail']} fail"
+             f"</span>, <span class=error>{n['error']} error</span>. Mode {esc(camp.mode)}, "
+             f"{camp.duration:g} s per case, {camp.seeds} seed(s) per grid point.</p>"]
+    if camp.criteria:
+        parts.append("<p>Criteria: " + "; ".join(esc(c.describe()) for c in camp.criteria) + "</p>")
+    for title, p in images:
+        parts.append(f"<h2>{esc(title)}</h2><img src='{esc(p.relative_to(out).as_posix())}'>")
+    if searches:
+        parts.append("<h2>Searches</h2><ul>" + "".join(f"<li>{esc(s['message'])}</li>" for s in searches) + "</ul>")
+    parts.append("<h2>Cases</h2><table><tr><th>case</th><th>verdict</th><th>message</th><th>wall s</th>"
+                 "<th>folder</th></tr>")
+    for r in records:
+        parts.append(f"<tr><td>{esc(r['name'])}</td><td class={r['verdict']}>{r['verdict']}</td>"
+                     f"<td>{esc(r['message'])}</td><td>{r['run'].get('wall_s', 0):.1f}</td>"
+                     f"<td><a href='cases/{r['case_id']}/'>{r['case_id']}</a></td></tr>")
+    parts.append("</table></body></html>")
+    path = out / "report.html"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
