@@ -268,3 +268,37 @@ def test_case_id_is_the_resolved_scenario():
     assert b.cases[0].case_id == a.cases[1].case_id != a.cases[0].case_id
     c = parse_campaign(tomllib.loads(HEAD.replace("0.5", "0.6") + GRID))
     assert c.cases[1].case_id != a.cases[1].case_id
+
+
+def test_ctrl_c_keeps_finished_cases_and_leaves_no_process(tmp_path):
+    path = _write(tmp_path / "c.toml", HEAD, GRID.replace("[3.0, 4.0]", "[1.0, 2.0, 3.0, 4.0]"), CRITERION)
+    out = tmp_path / "out"
+    camp = load_campaign(path)
+    proc = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "1", "--no-report"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = out / "cases" / camp.cases[0].case_id / "case.json"
+    second_pid = out / "cases" / camp.cases[1].case_id / "bench.pid"
+    deadline = time.monotonic() + 120
+    while not (first.exists() and second_pid.exists()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    bench_pid = int(second_pid.read_text())
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted" in stderr
+    doc = json.loads((out / "campaign.json").read_text())
+    assert doc["interrupted"] and [c["name"] for c in doc["cases"]] == [camp.cases[0].name]
+    assert json.loads(first.read_text())["verdict"] == "pass"
+    assert not (out / "cases" / camp.cases[1].case_id / "case.json").exists()  # not complete: rerun next time
+    with pytest.raises(ProcessLookupError):
+        os.kill(bench_pid, 0)
+
+
+def test_ray_executor_without_ray_says_how_to_install(tmp_path):
+    path = _write(tmp_path / "r.toml", HEAD, GRID)
+    code = ("import sys; sys.modules['ray'] = None; from tools.cli import main; "
+            f"sys.exit(main(['campaign', {str(path)!r}, '--executor', 'ray', '--out', {str(tmp_path / 'o')!r}]))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "pip install -e '.[ray]'" in res.stderr
+    assert not (tmp_path / "o").exists()
