@@ -302,3 +302,9 @@ def test_ray_executor_without_ray_says_how_to_install(tmp_path):
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "pip install -e '.[ray]'" in res.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("name", ["latency_jitter", "faults"])
+def test_shipped_campaigns_are_valid(name):
+    camp = load_campaign(ROOT / "scenarios" / "campaigns" / f"{name}.toml")
+    assert camp.cases and len({c.case_id for c in camp.cases}) == len(camp.cases)

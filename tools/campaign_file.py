@@ -83,6 +83,7 @@ class CaseSpec:
     case_id: str
     kind: str = "grid"  # grid | case | search
     timeout_s: float | None = None  # per-case wall timeout (None: the campaign's)
+    expect_cause: str = ""  # expect = "fault": a text the firmware's FAULT cause must contain
 
     def bench_args(self, campaign: Campaign) -> list[str]:
         """Arguments of ``wmr-hil bench`` for this case, without ``--out``/``--json``."""
@@ -239,14 +240,18 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     explicit = []
     for i, c in enumerate(_tables(doc, "case")):
         where = f"case[{i}]"
-        _only(c, {"name", "set", "expect", "seed", "timeout_s"}, where)
+        _only(c, {"name", "set", "expect", "expect_cause", "seed", "timeout_s"}, where)
         if not isinstance(c.get("name"), str) or not c["name"]:
             raise CampaignError(f"{where}.name must be a non-empty string")
         expect = c.get("expect", "complete")
         if expect not in EXPECTS:
             raise CampaignError(f"{where}.expect = {expect!r} must be one of {', '.join(EXPECTS)}")
+        cause = c.get("expect_cause", "")
+        if not isinstance(cause, str) or (cause and expect != "fault"):
+            raise CampaignError(f"{where}.expect_cause must be a string, with expect = \"fault\"")
         explicit.append({"name": c["name"], "set": _set_table(c.get("set"), f"{where}.set"), "expect": expect,
-                         "seed": c.get("seed", first), "timeout_s": _number(c, "timeout_s", where, lo=0.1)})
+                         "seed": c.get("seed", first), "timeout_s": _number(c, "timeout_s", where, lo=0.1),
+                         "expect_cause": cause})
 
     criteria = []
     for i, c in enumerate(_tables(doc, "criterion")):
@@ -319,11 +324,11 @@ def _tables(doc: dict, key: str) -> list[dict]:
 
 
 def make_case(camp: Campaign, name: str, params: dict, overrides: list[str], expect: str, seed: int,
-              kind: str, timeout_s: float | None = None) -> CaseSpec:
+              kind: str, timeout_s: float | None = None, expect_cause: str = "") -> CaseSpec:
     ovr = (*camp.base_set, *overrides, override("plant.seed", seed))
     sc = resolve(camp.scenario_path, ovr, name)
     return CaseSpec(name, params, tuple(ovr), expect, seed, sc, case_id(sc, camp.mode, camp.rate, camp.duration),
-                    kind, timeout_s)
+                    kind, timeout_s, expect_cause)
 
 
 def expand(camp: Campaign) -> list[CaseSpec]:
@@ -339,7 +344,7 @@ def expand(camp: Campaign) -> list[CaseSpec]:
                                        [override(k, v) for k, v in params.items()], "complete", seed, "grid"))
     for c in camp.explicit:
         cases.append(make_case(camp, c["name"], {}, list(c["set"]), c["expect"], int(c["seed"]), "case",
-                               c["timeout_s"]))
+                               c["timeout_s"], c["expect_cause"]))
     seen, unique = set(), []
     for c in cases:
         if c.case_id not in seen:

@@ -125,15 +125,19 @@ def broken(run: dict, summary: dict | None) -> str | None:
     return None
 
 
-def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | None, case_dir: Path) -> dict:
+def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | None, case_dir: Path,
+          expect_cause: str = "") -> dict:
     """pass / fail / error with the message naming what decided it (criterion, limit, value)."""
     why = broken(run, summary)
     if why:
         return {"verdict": "error", "message": why, "log_tail": log_tail(case_dir)}
     assert summary is not None
     if faulted(summary):
+        cause = str(summary["firmware"].get("cause") or summary["firmware"].get("reason", ""))
+        if expect == "fault" and expect_cause and expect_cause not in cause:
+            return {"verdict": "fail", "message": f"FAULT with cause {cause!r}; expected one with {expect_cause!r}"}
         if expect == "fault":
-            return {"verdict": "pass", "message": f"FAULT as expected: {summary['firmware'].get('cause')}"}
+            return {"verdict": "pass", "message": f"FAULT as expected: {cause}"}
         return {"verdict": "fail", "message": f"unexpected FAULT: {summary['firmware'].get('cause') or ''}".strip()}
     if expect == "fault":
         return {"verdict": "fail", "message": "expected a FAULT; the run completed"}
@@ -150,7 +154,7 @@ def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | Non
 
 
 def case_record(spec: CaseSpec, camp: Campaign, run: dict, summary: dict | None, case_dir: Path) -> dict:
-    verdict = judge(spec.expect, camp.criteria, run, summary, case_dir)
+    verdict = judge(spec.expect, camp.criteria, run, summary, case_dir, spec.expect_cause)
     return {"case_id": spec.case_id, "name": spec.name, "kind": spec.kind, "params": spec.params, "seed": spec.seed,
             "expect": spec.expect, "overrides": list(spec.overrides), "run": run, **verdict}
 
