@@ -1,0 +1,92 @@
+"""Campaign benchmark (issue 11). Prints a JSON report.
+
+The same 16 lockstep cases of 10 s (one grid point × 16 seeds, paper scenario, 500 Hz) run one
+after another (``--jobs 1``), two at a time (``--jobs 2``) and on a local Ray instance, in the same
+run, in that order and then again in reverse order when ``--rounds 2`` (ABBA-like against the
+shared host's drift). Per executor: wall time and the speed-up over one after another; per case:
+its wall time, the bench's control loop time (cycles × mean cycle time, from the summary) and the
+overhead between them (process starts, bring-up, merge, analysis). Targets on this 2-core machine:
+``--jobs 2`` ≥ 1.6x one after another; per-case overhead ≤ 1 s.
+
+    python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+from report import emit
+
+from tools.campaign_cli import run_campaign
+from tools.campaign_exec import ray_available
+from tools.campaign_file import parse_campaign
+
+
+def _campaign(cases: int, duration: float):
+    return parse_campaign(tomllib.loads(f"""
+[campaign]
+name = "bench"
+mode = "lockstep"
+rate = 500
+duration = {duration}
+
+[seeds]
+count = {cases}
+"""))
+
+
+def _figures(doc: dict, out: Path) -> dict:
+    walls, loops, overheads = [], [], []
+    for r in doc["cases"]:
+        s = json.loads((out / "cases" / r["case_id"] / "summary.json").read_text())
+        t = s["timing"]
+        loop = t["cycles"] * t["cycle_time_us"]["mean"] * 1e-6
+        walls.append(r["run"]["wall_s"])
+        loops.append(loop)
+        overheads.append(r["run"]["wall_s"] - loop)
+    return {"wall_s": doc["wall_s"], "counts": doc["counts"], "sum_case_wall_s": sum(walls),
+            "case_wall_s_median": statistics.median(walls), "case_loop_s_median": statistics.median(loops),
+            "case_overhead_s_median": statistics.median(overheads), "case_overhead_s_max": max(overheads)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cases", type=int, default=16)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    camp = _campaign(args.cases, args.duration)
+    executors = [("sequential", "local", 1), ("jobs2", "local", 2)]
+    if ray_available():
+        executors.append(("ray_local", "ray", None))
+    results: dict[str, list[dict]] = {name: [] for name, _, _ in executors}
+    loads = []
+    for rnd in range(args.rounds):
+        order = executors if rnd % 2 == 0 else executors[::-1]
+        for name, executor, jobs in order:
+            with tempfile.TemporaryDirectory(prefix="campaign-bench-") as tmp:
+                loads.append(os.getloadavg()[0])
+                t0 = time.monotonic()
+                doc = run_campaign(camp, Path(tmp), executor, jobs, force=True, progress=False, report=False)
+                fig = _figures(doc, Path(tmp))
+                fig["total_s_incl_start"] = time.monotonic() - t0
+                results[name].append(fig)
+    seq = [r["wall_s"] for r in results["sequential"]]
+    report = {"cases": args.cases, "duration_s": args.duration, "rounds": args.rounds, "cpus": os.cpu_count(),
+              "load_avg_1min_at_starts": loads, "executors": results,
+              "speedup_vs_sequential": {name: [s / r["wall_s"] for s, r in zip(seq, rs)] for name, rs in
+                                        results.items()},
+              "targets": {"jobs2_speedup_min": 1.6, "case_overhead_s_max": 1.0}}
+    emit(report, args.json)
+
+
+if __name__ == "__main__":
+    main()
