@@ -246,11 +246,14 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
         expect = c.get("expect", "complete")
         if expect not in EXPECTS:
             raise CampaignError(f"{where}.expect = {expect!r} must be one of {', '.join(EXPECTS)}")
+        seed = c.get("seed", first)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise CampaignError(f"{where}.seed = {seed!r} must be an integer ≥ 0")
         cause = c.get("expect_cause", "")
         if not isinstance(cause, str) or (cause and expect != "fault"):
             raise CampaignError(f"{where}.expect_cause must be a string, with expect = \"fault\"")
         explicit.append({"name": c["name"], "set": _set_table(c.get("set"), f"{where}.set"), "expect": expect,
-                         "seed": c.get("seed", first), "timeout_s": _number(c, "timeout_s", where, lo=0.1),
+                         "seed": seed, "timeout_s": _number(c, "timeout_s", where, lo=0.1),
                          "expect_cause": cause})
 
     criteria = []
