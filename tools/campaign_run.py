@@ -103,6 +103,8 @@ def faulted(summary: dict) -> bool:
 
 def broken(run: dict, summary: dict | None) -> str | None:
     """Why the case itself broke (verdict error), or None when the bench ran it to an outcome."""
+    if run.get("task_error"):
+        return f"the case's Ray task failed: {run['task_error']}"
     if run.get("timed_out"):
         return f"wall timeout after {run['timeout_s']:g} s"
     if summary is None:
