@@ -53,7 +53,8 @@ def _figures(doc: dict, out: Path) -> dict:
         overheads.append(r["run"]["wall_s"] - loop)
     return {"wall_s": doc["wall_s"], "counts": doc["counts"], "sum_case_wall_s": sum(walls),
             "case_wall_s_median": statistics.median(walls), "case_loop_s_median": statistics.median(loops),
-            "case_overhead_s_median": statistics.median(overheads), "case_overhead_s_max": max(overheads)}
+            "case_overhead_s_median": statistics.median(overheads), "case_overhead_s_max": max(overheads),
+            "not_passed": [f"{r['verdict']}: {r['message']}" for r in doc["cases"] if r["verdict"] != "pass"]}
 
 
 def main() -> None:
