@@ -116,6 +116,22 @@ def distribution(camp, rows: list[dict], metric: str, path: Path) -> Path | None
     return path
 
 
+def case_verdicts(records: list[dict], path: Path) -> Path:
+    """Campaigns of explicit cases: one coloured row per case with its verdict."""
+    fig, ax = plt.subplots(figsize=(7.0, 0.8 + 0.35 * len(records)))
+    for i, r in enumerate(records):
+        ax.barh(i, 1.0, color=COLOURS[r["verdict"]])
+        ax.text(0.02, i, f"{r['verdict']}: {r['name']}", va="center", fontsize=8)
+    ax.set_ylim(len(records) - 0.5, -0.5)
+    ax.set_xlim(0, 1)
+    ax.axis("off")
+    ax.set_title("verdicts")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in name)
 
@@ -133,6 +149,9 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
                 images.append((f"Heat map: {m}", p))
             if (p := distribution(camp, case_rows, m, plots / f"seeds_{_safe(m)}.png")) is not None:
                 images.append((f"Across seeds: {m}", p))
+    explicit = [r for r in records if r["kind"] == "case"]
+    if explicit:
+        images.append(("Explicit cases", case_verdicts(explicit, plots / "cases.png")))
     n = {v: sum(r["verdict"] == v for r in records) for v in RANK}
     esc = html.escape
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>campaign {esc(camp.name)}</title>",
