@@ -213,6 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
     doc.add_argument("--json", help="also write the findings here")
     doc.set_defaults(func=cmd_doctor)
 
+    from tools.campaign_cli import add_campaign_parser
+
+    add_campaign_parser(sub)
+
     from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
 
     a = sub.add_parser("analyze", help="timing/jitter/latency/quantisation/bus-load report of a run or a CAN log")
