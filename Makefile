@@ -10,7 +10,7 @@ OUT ?= out/paper
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -qq --upgrade pip
-	$(BIN)/pip install -qq -e ".[test]"
+	$(BIN)/pip install -qq -e ".[test,live]"
 	touch $(STAMP)
 
 setup: $(STAMP)

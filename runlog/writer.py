@@ -23,6 +23,7 @@ from typing import Any
 import orjson
 from mcap.writer import CompressionType, Writer
 
+from runlog.live_tap import LiveTap
 from runlog.schemas import LEVELS
 
 PROFILE = "wmr-hil"
@@ -83,7 +84,7 @@ class RunLog:
     """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
 
     def __init__(self, path: str | Path, producer: str, chunk_size: int = 32 * 1024,
-                 max_pending: int = 20000) -> None:
+                 max_pending: int = 20000, tap: LiveTap | None = None) -> None:
         self.path = Path(path)
         self.producer = producer
         self._file = _RawFile(self.path)
@@ -96,6 +97,8 @@ class RunLog:
         self.closed = False
         self._pending: list[tuple] = []
         self._max_pending = max_pending
+        # a live viewer's decimated copy of what is encoded (runlog/live_tap.py); WMR_HIL_LIVE asks for one
+        self.tap = tap if tap is not None else LiveTap.from_env()
 
     def channel(self, topic: str, schema: dict) -> int:
         """Channel id of ``topic`` (registered on first use) with the JSON Schema ``schema``."""
@@ -110,6 +113,8 @@ class RunLog:
         cid = self._writer.register_channel(topic, "json", sid, {"producer": self.producer})
         self._channels[topic] = cid
         self._seq[cid] = 0
+        if self.tap is not None:
+            self.tap.channel(cid, topic, schema)
         return cid
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
@@ -148,6 +153,8 @@ class RunLog:
             data = self._dumps_stdlib(_clean(message)).encode()
         seq = self._seq[channel_id] = self._seq[channel_id] + 1
         self._writer.add_message(channel_id, log_ns, data, publish_ns, seq)
+        if self.tap is not None:
+            self.tap.offer(channel_id, log_ns, data)
 
     def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
         """A ``foxglove.Log`` event."""
@@ -168,6 +175,8 @@ class RunLog:
         self.drain(len(self._pending))
         self._writer.finish()
         self._file.close()
+        if self.tap is not None:
+            self.tap.close()
 
 
 class NullLog:

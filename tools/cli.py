@@ -106,9 +106,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
         a for o in overrides for a in ("--set", o)]
     mode = args.mode or sc.firmware.mode
     duration = args.duration if args.duration is not None else sc.firmware.duration_s
-    summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
-                  Path(args.out), args.bitrate, show_progress=not args.quiet)
+    from tools.live import start_bench_live
+
+    live = start_bench_live(args)  # None without --live; else the server, the processes' taps pointed at it
+    try:
+        summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
+                      Path(args.out), args.bitrate, show_progress=not args.quiet)
+    finally:
+        if live is not None:
+            live_counts = live.stop()
+    if live is not None:
+        summary["live"] = live_counts
     print_summary(summary)
+    if live is not None:
+        print(f"live: {live_counts['published']} messages served on {live_counts['url']} "
+              f"({live_counts['received']} received from the taps)")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
@@ -162,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     fw.add_argument("--out", help="MCAP part to write")
     fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
     add_transport_args(fw)
+    from tools.live import add_live_args
+
+    add_live_args(fw)
     fw.set_defaults(func=cmd_firmware)
 
     b = sub.add_parser("bench", help="run plant and firmware as two processes; merged MCAP and a summary")
@@ -175,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", help="also write the summary here")
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_live_args(b)
     b.set_defaults(func=cmd_bench)
 
     from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot

@@ -40,8 +40,12 @@ def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
 
 def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     sc = with_firmware_args(sc, args)
+    from tools.live import start_firmware_live
+
+    live = start_firmware_live(args)  # None without --live; else the server in this process, fed by the tap
     bus, desc = open_bus(transport_from_args(args))
-    runlog = RunLog(args.out, "firmware") if args.out else NullLog()
+    runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
+        RunLog(args.out, "firmware") if args.out else NullLog())
     progress = None
     if args.progress:
         def progress(t: float, mode: str) -> None:
@@ -58,6 +62,8 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     finally:
         runlog.close()
         bus.shutdown()
+        if live:
+            live.stop(keep=bool(args.out))
     print("summary " + json.dumps(fw.summary()), flush=True)
     reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
     print(f"firmware: {reason}", file=sys.stderr)

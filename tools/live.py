@@ -1,0 +1,253 @@
+"""The live view: a Foxglove WebSocket server (``foxglove-sdk``) fed by the processes' live taps.
+
+``wmr-hil bench --live``: the bench process hosts the server and a receiver thread that reads
+the taps' datagrams (runlog/live_tap.py) from 127.0.0.1 and republishes each on a channel of the
+same topic and JSON Schema as the MCAP, so one Foxglove layout serves a live run and a recorded
+``run.mcap``. Both processes' topics meet on one server; a topic both log (``/can/frames``) is one
+channel, decimated again here to ``RATE_HZ``. ``wmr-hil firmware --live`` hosts the server in the
+firmware process and its tap publishes straight to it, in the firmware's idle time.
+
+The server runs on foxglove-sdk's own native threads; publishing is a copy into each client's
+queue (``message_backlog_size`` messages; the oldest is dropped when a client does not read),
+so a stalled viewer never blocks the loop. The server binds 127.0.0.1 unless another host is
+named explicitly (``--live-host``).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import socket
+import struct
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from runlog.live_tap import ANNOUNCE, ENV, HEADER, LOG_BURST, LOG_SCHEMAS, RATE_HZ
+
+INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
+DEFAULT_PORT = 8765
+BACKLOG = 256
+"""Messages queued per client before the oldest is dropped (foxglove-sdk's default is 1024)."""
+
+
+class LiveError(ValueError):
+    """The live view cannot start (missing package, refused address, port in use): a one-line error."""
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_bind(host: str, allow_remote: bool) -> None:
+    """Refuse a non-loopback bind unless the caller named the host explicitly (``allow_remote``)."""
+    if not is_loopback(host) and not allow_remote:
+        raise LiveError(f"live view: refusing to bind {host} (not loopback) without an explicit --live-host")
+
+
+def _foxglove():
+    try:
+        import foxglove
+    except ImportError:
+        raise LiveError(INSTALL_HINT) from None
+    return foxglove
+
+
+class LiveServer:
+    """A Foxglove WebSocket server with channels made on first use, one per topic."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
+                 name: str = "wmr-hil", backlog: int = BACKLOG) -> None:
+        check_bind(host, allow_remote)
+        fg = _foxglove()
+        self._fg = fg
+        self._ctx = fg.Context()
+        try:
+            self._server = fg.start_server(name=name, host=host, port=port, context=self._ctx,
+                                           message_backlog_size=backlog)
+        except Exception as exc:  # the SDK raises its own error type for a bind that fails
+            raise LiveError(f"live view: cannot serve on {host}:{port}: {exc}") from None
+        self.host = host
+        self.port = self._server.port
+        self._channels: dict[str, object] = {}
+        self.published = 0
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def channel(self, topic: str, schema_name: str, schema_json: bytes):
+        ch = self._channels.get(topic)
+        if ch is None:
+            schema = self._fg.Schema(name=schema_name, encoding="jsonschema", data=schema_json)
+            ch = self._channels[topic] = self._fg.Channel(topic, schema=schema, message_encoding="json",
+                                                          context=self._ctx)
+        return ch
+
+    def publish(self, topic: str, schema_name: str, schema_json: bytes, log_ns: int, data: bytes) -> None:
+        """One JSON message on ``topic`` (the channel is advertised on first use). A sink for LiveTap."""
+        self.channel(topic, schema_name, schema_json).log(data, log_time=log_ns)
+        self.published += 1
+
+    def stop(self) -> None:
+        self._server.stop()
+
+
+class TapReceiver:
+    """Reads the live taps' datagrams on 127.0.0.1 in a thread and republishes them, ≤ ``rate_hz`` per topic."""
+
+    def __init__(self, publish: Callable[[str, str, bytes, int, bytes], None], rate_hz: float = RATE_HZ) -> None:
+        self._publish = publish
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self._sock.bind(("127.0.0.1", 0))
+        self._sock.settimeout(0.2)
+        self.port = self._sock.getsockname()[1]
+        self._period_ns = 1e9 / rate_hz
+        self._announced: dict[tuple[int, int], tuple[str, str, bytes]] = {}
+        self._buckets: dict[str, list] = {}
+        self.received = self.unknown = self.malformed = self.decimated = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="live-tap-receiver", daemon=True)
+        self._thread.start()
+
+    @property
+    def env(self) -> dict[str, str]:
+        """The environment entry that points a process's tap here."""
+        return {ENV: f"udp:127.0.0.1:{self.port}"}
+
+    def _keep(self, topic: str, schema_name: str) -> bool:
+        b = self._buckets.get(topic)
+        now = time.monotonic_ns()
+        if b is None:
+            burst = LOG_BURST if schema_name in LOG_SCHEMAS else 1
+            b = self._buckets[topic] = [burst, float(burst), now]
+        b[1] = min(b[0], b[1] + (now - b[2]) / self._period_ns)
+        b[2] = now
+        if b[1] < 1.0:
+            return False
+        b[1] -= 1.0
+        return True
+
+    def handle(self, datagram: bytes) -> None:
+        """One datagram: an announcement records a channel, a data message is published if kept."""
+        self.received += 1
+        kind = datagram[:1]
+        try:
+            if kind == b"A":
+                _, pid, cid = ANNOUNCE.unpack_from(datagram)
+                info = json.loads(datagram[ANNOUNCE.size:])
+                self._announced[(pid, cid)] = (info["topic"], info["schema_name"], info["schema"].encode())
+                return
+            if kind != b"D":
+                self.malformed += 1
+                return
+            _, pid, cid, log_ns = HEADER.unpack_from(datagram)
+        except (struct.error, ValueError, KeyError, TypeError, AttributeError):
+            self.malformed += 1
+            return
+        ch = self._announced.get((pid, cid))
+        if ch is None:
+            self.unknown += 1
+            return
+        if not self._keep(ch[0], ch[1]):
+            self.decimated += 1
+            return
+        self._publish(ch[0], ch[1], ch[2], log_ns, datagram[HEADER.size:])
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self._sock.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.handle(data)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self._sock.close()
+
+
+class BenchLive:
+    """Server + receiver for ``wmr-hil bench --live``: start before the processes, stop after."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False) -> None:
+        self.server = LiveServer(host, port, allow_remote)
+        self.receiver = TapReceiver(self.server.publish)
+
+    def stop(self) -> dict:
+        """Stop both; returns counts for the summary."""
+        import os
+
+        if os.environ.get(ENV) == self.receiver.env[ENV]:
+            del os.environ[ENV]
+        self.receiver.stop()
+        self.server.stop()
+        r = self.receiver
+        return {"url": self.server.url, "received": r.received, "published": self.server.published,
+                "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed}
+
+
+def add_live_args(p) -> None:
+    """--live, --live-port, --live-host on an argparse parser."""
+    p.add_argument("--live", action="store_true", help="serve the run to Foxglove while it runs (ws://127.0.0.1:8765)")
+    p.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="port of the live view (default 8765)")
+    p.add_argument("--live-host", help="bind the live view to this address instead of 127.0.0.1 (explicit opt-in)")
+
+
+def live_bind(args) -> tuple[str, int, bool]:
+    """(host, port, allow_remote) from --live-host/--live-port: only a named host may be non-loopback."""
+    host = getattr(args, "live_host", None)
+    return (host or "127.0.0.1", args.live_port, host is not None)
+
+
+class FirmwareLive:
+    """``wmr-hil firmware --live``: the server in the firmware process, fed by its tap in idle time."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False) -> None:
+        from runlog.live_tap import LiveTap
+
+        self.server = LiveServer(host, port, allow_remote, name="wmr-hil firmware")
+        self.tap = LiveTap(self.server.publish)
+        # the tap sees what the MCAP writer encodes: without --out the writer logs to a scratch file
+        self.scratch = Path(tempfile.mkstemp(prefix="wmr-hil-live-", suffix=".mcap")[1])
+
+    def stop(self, keep: bool = False) -> dict:
+        self.server.stop()
+        if not keep:
+            self.scratch.unlink(missing_ok=True)
+        return {"url": self.server.url, "offered": self.tap.offered, "published": self.server.published}
+
+
+def start_bench_live(args):
+    """``BenchLive`` for ``bench --live`` with ``WMR_HIL_LIVE`` set for the child processes; None without --live.
+    A missing foxglove-sdk or a refused bind raises ``LiveError`` (one line: how to install, or why)."""
+    import os
+
+    if not getattr(args, "live", False):
+        return None
+    host, port, allow = live_bind(args)
+    live = BenchLive(host, port, allow)
+    os.environ.update(live.receiver.env)
+    print(f"live: Foxglove WebSocket on {live.server.url} (open connection → Foxglove WebSocket)", flush=True)
+    return live
+
+
+def start_firmware_live(args):
+    """``FirmwareLive`` for ``firmware --live``; None without --live (``LiveError`` as for the bench)."""
+    if not getattr(args, "live", False):
+        return None
+    host, port, allow = live_bind(args)
+    live = FirmwareLive(host, port, allow)
+    print(f"live: Foxglove WebSocket on {live.server.url} (the firmware's own topics)", flush=True)
+    return live
