@@ -1,0 +1,262 @@
+"""The live view: a Foxglove WebSocket client watching a lockstep bench, the loopback-only bind,
+a viewer that never reads, the tap's decimation and its refusals.
+
+The client speaks Foxglove's WebSocket protocol (subprotocol ``foxglove.sdk.v1``, the renamed
+``foxglove.websocket.v1``: JSON ``serverInfo``/``advertise``/``subscribe``, binary message data
+``0x01 | u32 subscription | u64 log time | payload``) with the ``websockets`` package.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from runlog import schemas
+from runlog.live_tap import LOG_BURST, LiveTap, LiveTapError, loopback_target
+from tools.runfile import read_topics
+
+fg = pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
+websockets = pytest.importorskip("websockets")
+
+ROOT = Path(__file__).resolve().parent.parent
+SUBPROTOCOL = "foxglove.sdk.v1"
+SCHEMAS = {s["title"]: s for s in vars(schemas).values() if isinstance(s, dict) and "title" in s}
+EXPECTED = {"/firmware/cycle": "wmr_hil/FirmwareCycle", "/controller/state": "wmr_hil/ControllerState",
+            "/reference": "wmr_hil/Reference", "/plant/truth": "wmr_hil/PlantTruth", "/can/frames": "can_msgs/Frame",
+            "/robot/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
+            "/tf": "foxglove.FrameTransform", "/firmware/log": "foxglove.Log", "/plant/log": "foxglove.Log"}
+RATE = 50.0
+
+
+async def _watch(url: str, stop: threading.Event, out: dict) -> None:
+    """Subscribe to every advertised channel; record channels and (topic, receive time, payload)."""
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        out["subprotocol"] = ws.subprotocol
+        chans, subs = out.setdefault("channels", {}), {}
+        msgs = out.setdefault("messages", [])
+        while not stop.is_set():
+            try:
+                m = await asyncio.wait_for(ws.recv(), 0.2)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
+                return
+            if isinstance(m, str):
+                d = json.loads(m)
+                if d["op"] == "advertise":
+                    new = []
+                    for c in d["channels"]:
+                        chans[c["id"]] = c
+                        subs[len(subs) + 1] = c["topic"]
+                        new.append({"id": len(subs), "channelId": c["id"]})
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            elif m[0] == 0x01:
+                sub, _log_ns = struct.unpack_from("<IQ", m, 1)
+                msgs.append((subs[sub], time.monotonic(), m[13:]))
+
+
+class StalledClient:
+    """A raw-socket client that handshakes, reads the advertisement, subscribes to all and never reads again."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        self.sock.connect((host, port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                           f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                           f"Sec-WebSocket-Protocol: {SUBPROTOCOL}\r\n\r\n").encode())
+        self._buf = b""
+        while b"\r\n\r\n" not in self._buf:
+            self._buf += self.sock.recv(4096)
+        head, self._buf = self._buf.split(b"\r\n\r\n", 1)
+        assert b" 101 " in head.split(b"\r\n")[0], head
+        self.subscribed = 0
+        chans: dict[int, str] = {}
+        wanted = set(EXPECTED) - {"/plant/log", "/firmware/log"}
+        deadline = time.monotonic() + 20
+        while not wanted <= set(chans.values()) and time.monotonic() < deadline:  # no data comes before subscribing
+            d = json.loads(self._text_frame())
+            if d["op"] == "advertise":
+                chans.update({c["id"]: c["topic"] for c in d["channels"]})
+        subs = [{"id": i + 1, "channelId": cid} for i, cid in enumerate(chans)]
+        self._send_text(json.dumps({"op": "subscribe", "subscriptions": subs}).encode())
+        self.subscribed = len(subs)
+
+    def _read(self, n: int) -> bytes:
+        while len(self._buf) < n:
+            self._buf += self.sock.recv(65536)
+        out, self._buf = self._buf[:n], self._buf[n:]
+        return out
+
+    def _text_frame(self) -> bytes:
+        b0, b1 = self._read(2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = struct.unpack("!H", self._read(2))[0]
+        elif n == 127:
+            n = struct.unpack("!Q", self._read(8))[0]
+        payload = self._read(n)
+        return payload if b0 & 0x0F == 1 else b'{"op": "other"}'
+
+    def _send_text(self, payload: bytes) -> None:
+        mask = os.urandom(4)
+        n = len(payload)
+        head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack("!H", n))
+        self.sock.sendall(head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    """A lockstep bench with --live on a free port, one reading client and one stalled client."""
+    out = tmp_path_factory.mktemp("live")
+    duration, rate = 8.0, 500
+    bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
+                              "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
+                              "--live", "--live-port", "0", "--out", str(out), "--json", str(out / "s.json")],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = bench.stdout.readline()
+    assert line.startswith("live: "), line + bench.stderr.read()
+    url = line.split()[4]
+    host, port = url[len("ws://"):].rsplit(":", 1)
+    seen: dict = {}
+    stop = threading.Event()
+    watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, stop, seen)), daemon=True)
+    watcher.start()
+    stalled = StalledClient(host, int(port))
+    try:
+        rest, err = bench.communicate(timeout=180)
+    finally:
+        stop.set()
+        watcher.join(5)
+        stalled.close()
+    assert bench.returncode == 0, err
+    return {"seen": seen, "summary": json.loads((out / "s.json").read_text()), "out": out, "stalled": stalled,
+            "duration": duration, "rate": rate, "stdout": line + rest}
+
+
+def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
+    seen = live_run["seen"]
+    assert seen["subprotocol"] == SUBPROTOCOL
+    chans = {c["topic"]: c for c in seen["channels"].values()}
+    assert set(EXPECTED) <= set(chans)
+    topics, _ = read_topics(live_run["out"] / "run.mcap", set(chans))
+    for topic, c in chans.items():
+        assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
+        assert json.loads(c["schema"]) == SCHEMAS[c["schemaName"]], topic
+        assert topics.get(topic), f"{topic} served live but absent from run.mcap"
+    for topic, name in EXPECTED.items():
+        assert chans[topic]["schemaName"] == name
+    got = {t for t, _, _ in seen["messages"]}
+    assert set(EXPECTED) - {"/plant/log", "/firmware/log"} <= got
+    for topic, _, payload in seen["messages"]:  # each payload carries its schema's required fields
+        msg = json.loads(payload)
+        assert set(SCHEMAS[EXPECTED.get(topic, chans[topic]["schemaName"])]["required"]) <= set(msg), topic
+
+
+def test_every_topic_is_decimated_to_50_hz(live_run):
+    by_topic: dict[str, list[float]] = {}
+    for topic, t, _ in live_run["seen"]["messages"]:
+        by_topic.setdefault(topic, []).append(t)
+    assert by_topic["/firmware/cycle"]
+    for topic, ts in by_topic.items():
+        burst = LOG_BURST if "log" in topic else 1
+        # a token bucket of RATE per second: at most RATE·T + burst in any window T (+ 0.1 s of delivery jitter)
+        assert len(ts) <= RATE * (ts[-1] - ts[0] + 0.1) + burst + 1, (topic, len(ts), ts[-1] - ts[0])
+    # and the source was faster: the MCAP holds every cycle, the view a fraction
+    cycles = live_run["summary"]["timing"]["cycles"]
+    assert len(by_topic["/firmware/cycle"]) < cycles / 4
+
+
+def test_a_viewer_that_never_reads_does_not_slow_the_run(live_run):
+    assert live_run["stalled"].subscribed >= len(EXPECTED) - 2
+    s = live_run["summary"]
+    # lockstep: every cycle of the trajectory ran, none skipped (duration × rate, SYNCs from the first)
+    assert s["ok"] and s["firmware"]["mode"] != "FAULT"
+    assert s["firmware"]["t"] == pytest.approx(live_run["duration"])
+    assert s["timing"]["cycles"] >= live_run["duration"] * live_run["rate"]
+    assert s["live"]["published"] > 0 and s["live"]["malformed"] == 0
+    # the reading viewer beside it was served throughout (a stalled peer does not hold the others up)
+    cycle_msgs = [t for topic, t, _ in live_run["seen"]["messages"] if topic == "/firmware/cycle"]
+    assert len(cycle_msgs) >= 20
+
+
+def test_non_loopback_bind_refused_without_explicit_host():
+    from tools.live import LiveError, LiveServer, live_bind
+
+    with pytest.raises(LiveError, match="not loopback"):
+        LiveServer("0.0.0.0", 0)
+    with pytest.raises(LiveError, match="not loopback"):
+        LiveServer("192.0.2.1", 0)
+    import argparse
+
+    assert live_bind(argparse.Namespace(live_host=None, live_port=8765)) == ("127.0.0.1", 8765, False)
+    assert live_bind(argparse.Namespace(live_host="0.0.0.0", live_port=1)) == ("0.0.0.0", 1, True)
+    srv = LiveServer("127.0.0.1", 0)
+    try:
+        assert srv.port > 0
+    finally:
+        srv.stop()
+
+
+def test_cli_refuses_a_foreign_tap_target_and_names_the_fix():
+    with pytest.raises(LiveTapError, match="loopback"):
+        loopback_target("udp:192.0.2.7:9000")
+    with pytest.raises(LiveTapError, match="expected"):
+        loopback_target("tcp:127.0.0.1:9000")
+    assert loopback_target("udp:127.0.0.1:9000") == ("127.0.0.1", 9000)
+
+
+def test_missing_foxglove_sdk_says_how_to_install(monkeypatch):
+    from tools.live import INSTALL_HINT, LiveError, LiveServer
+
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # as if the extra were not installed
+    with pytest.raises(LiveError) as exc:
+        LiveServer()
+    assert str(exc.value) == INSTALL_HINT and "pip install" in INSTALL_HINT
+
+
+def test_tap_keeps_50_per_second_of_a_1khz_topic_and_bursts_of_logs():
+    now = [0]
+    kept: list[tuple[str, int]] = []
+    tap = LiveTap(lambda topic, name, schema, log_ns, data: kept.append((topic, log_ns)), clock=lambda: now[0])
+    tap.channel(1, "/firmware/cycle", schemas.FIRMWARE_CYCLE)
+    tap.channel(2, "/firmware/log", schemas.FOXGLOVE_LOG)
+    for i in range(1, 2001):  # 2 s at 1 kHz
+        now[0] = i * 1_000_000
+        tap.offer(1, now[0], b"{}")
+    assert len([k for k in kept if k[0] == "/firmware/cycle"]) == 100
+    for _ in range(30):  # 30 log lines at once: a burst of LOG_BURST passes
+        tap.offer(2, now[0], b"{}")
+    assert len([k for k in kept if k[0] == "/firmware/log"]) == LOG_BURST
+    assert not tap.offer(99, now[0], b"{}")  # an unregistered channel is ignored
+
+
+def test_receiver_counts_malformed_and_unannounced_datagrams():
+    from tools.live import TapReceiver
+
+    got = []
+    rx = TapReceiver(lambda *a: got.append(a))
+    try:
+        for d in (b"", b"Z123", b"A\x00", b"Dshort"):
+            rx.handle(d)
+        from runlog.live_tap import HEADER
+
+        rx.handle(HEADER.pack(b"D", 1, 7, 5) + b"{}")
+        assert (rx.malformed, rx.unknown, got) == (4, 1, [])
+    finally:
+        rx.stop()
