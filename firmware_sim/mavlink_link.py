@@ -17,16 +17,25 @@ so a flood cannot take the control cycle's time. Garbage is parsed robustly and 
   COMMAND_LONG are obeyed only when signed with the key (others are dropped and counted), every
   other message is accepted signed or not, so that ground stations without the key still see the
   vehicle. One signing state serves all datagrams, so pymavlink's replay check spans them.
+* Standard modes: the safety states by name — AVAILABLE_MODES (one per state, on
+  MAV_CMD_REQUEST_MESSAGE), CURRENT_MODE with each HEARTBEAT and on a change,
+  AVAILABLE_MODES_MONITOR at 1 Hz — so a ground station that knows them shows INIT … FAULT rather
+  than guessing from a dialect's custom-mode table (MAVProxy's rover table calls 2 "LEARNING").
+  These messages are in MAVLink's development dialect, a superset of common: the link speaks it.
+* MAVLink FTP: the firmware has no file system; every FILE_TRANSFER_PROTOCOL request is answered at
+  once with a NAK (UnknownCommand), so a ground station that tries FTP first (MAVProxy's
+  ``param fetch``) falls back to PARAM_REQUEST_LIST without waiting for its FTP timeout.
 """
 
 from __future__ import annotations
 
 import math
 import socket
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mav2
+from pymavlink.dialects.v20 import development as mav2
 
 MAX_DATAGRAMS_PER_SERVICE = 16
 SIGNED_ONLY = {mav2.MAVLINK_MSG_ID_PARAM_SET, mav2.MAVLINK_MSG_ID_COMMAND_LONG}
@@ -85,6 +94,10 @@ SYSTEM_STATUS = {"INIT": mav2.MAV_STATE_BOOT, "READY": mav2.MAV_STATE_STANDBY, "
                  "STOPPING": mav2.MAV_STATE_ACTIVE, "STOPPED": mav2.MAV_STATE_POWEROFF,
                  "FAULT": mav2.MAV_STATE_CRITICAL}
 CUSTOM_MODE = {name: i for i, name in enumerate(("INIT", "READY", "RUNNING", "STOPPING", "STOPPED", "FAULT"))}
+# no state is entered by a mode-set command (arm, MISSION_START and reset drive the machine)
+MODE_PROPERTIES = mav2.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 7
+FTP_HEADER = "<HBBBBBBI"   # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 
 
 def _valid(msg) -> bool:
@@ -127,8 +140,10 @@ class MavlinkLink:
         self._statustext: list[tuple[int, str]] = []
         self._text_id = 0
         self._t0_ns: int | None = None
+        self._last_mode: str | None = None
+        self.system_id = system_id
         self.counters = {"rx": 0, "tx": 0, "bad_data": 0, "signature_rejected": 0, "list_requests_ignored": 0,
-                         "refused_sets": 0, "accepted_sets": 0, "commands": 0, "unsupported": 0}
+                         "refused_sets": 0, "accepted_sets": 0, "commands": 0, "unsupported": 0, "ftp_nak": 0}
 
     # ----------------------------------------------------------------- sending
     def _send(self, msg) -> None:
@@ -163,12 +178,49 @@ class MavlinkLink:
                 self._param_value(index)
         elif kind == "PARAM_SET":
             self._param_set(msg)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._ftp_nak(msg)
         elif kind == "COMMAND_LONG":
             self.counters["commands"] += 1
+            if msg.command == mav2.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) in (
+                    mav2.MAVLINK_MSG_ID_AVAILABLE_MODES, mav2.MAVLINK_MSG_ID_CURRENT_MODE):
+                self._send(self.mav.command_ack_encode(msg.command, mav2.MAV_RESULT_ACCEPTED))
+                if int(msg.param1) == mav2.MAVLINK_MSG_ID_AVAILABLE_MODES:
+                    self._available_modes(int(msg.param2))
+                else:
+                    self._current_mode(self.state().mode)
+                return
             result = self.command(msg.command, msg.param1)
             if result == mav2.MAV_RESULT_UNSUPPORTED:
                 self.counters["unsupported"] += 1
             self._send(self.mav.command_ack_encode(msg.command, result))
+
+    def _ftp_nak(self, msg) -> None:
+        """Answer an FTP request addressed to us with NAK UnknownCommand (seq + 1, same session)."""
+        if msg.target_system not in (0, self.system_id):
+            return
+        payload = bytes(msg.payload)
+        if len(payload) < struct.calcsize(FTP_HEADER):
+            self.counters["bad_data"] += 1
+            return
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        reply = struct.pack(FTP_HEADER, (seq + 1) & 0xFFFF, session, FTP_NAK, 1, opcode, 0, 0, 0)
+        reply += bytes([FTP_ERR_UNKNOWN_COMMAND])
+        self.counters["ftp_nak"] += 1
+        self._send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                          reply.ljust(251, b"\0")))
+
+    def _available_modes(self, index: int) -> None:
+        """AVAILABLE_MODES for the state ``index`` (1-based), or for every state when 0."""
+        names = list(CUSTOM_MODE)
+        for i, name in enumerate(names, start=1):
+            if index in (0, i):
+                self._send(self.mav.available_modes_encode(len(names), i, mav2.MAV_STANDARD_MODE_NON_STANDARD,
+                                                           CUSTOM_MODE[name], MODE_PROPERTIES, name.encode()))
+
+    def _current_mode(self, mode: str) -> None:
+        custom = CUSTOM_MODE.get(mode, 0)
+        self._send(self.mav.current_mode_encode(mav2.MAV_STANDARD_MODE_NON_STANDARD, custom, custom))
 
     def _param_set(self, msg) -> None:
         name = msg.param_id.rstrip("\x00")
@@ -254,6 +306,11 @@ class MavlinkLink:
         if now_ns >= self._next_hb:
             self._next_hb = now_ns + 1_000_000_000
             self._heartbeat()
+        else:
+            mode = self.state().mode
+            if mode != self._last_mode:  # a state change is told at once, not at the next heartbeat
+                self._last_mode = mode
+                self._current_mode(mode)
         if now_ns >= self._next_telemetry:
             self._next_telemetry = now_ns + self.telemetry_period_ns
             self._telemetry(now_ns)
@@ -263,6 +320,9 @@ class MavlinkLink:
         base = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav2.MAV_MODE_FLAG_SAFETY_ARMED if s.armed else 0)
         self._send(self.mav.heartbeat_encode(mav2.MAV_TYPE_GROUND_ROVER, mav2.MAV_AUTOPILOT_GENERIC, base,
                                              CUSTOM_MODE.get(s.mode, 0), SYSTEM_STATUS.get(s.mode, 0)))
+        self._last_mode = s.mode
+        self._current_mode(s.mode)
+        self._send(self.mav.available_modes_monitor_encode(0))  # the set of modes never changes
         healthy = 0 if s.mode == "FAULT" else 0xFFFFFFFF
         self._send(self.mav.sys_status_encode(0, 0, healthy & 0x3FFFFFFF, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0))
 
