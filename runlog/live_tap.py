@@ -84,13 +84,30 @@ class UdpSink:
         self._sock.close()
 
 
-class _Bucket:
-    __slots__ = ("burst", "t_ns", "tokens")
+class RateLimiter:
+    """Per-key token buckets: at most ``rate_hz`` per second on average, ``burst`` in a row."""
 
-    def __init__(self, burst: int) -> None:
-        self.burst = burst
-        self.tokens = float(burst)
-        self.t_ns = 0
+    def __init__(self, rate_hz: float = RATE_HZ, clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self._period_ns = 1e9 / rate_hz
+        self._clock = clock
+        self._buckets: dict = {}
+
+    def keep(self, key, burst: int = 1) -> bool:
+        now = self._clock()
+        b = self._buckets.get(key)
+        if b is None:
+            b = self._buckets[key] = [float(burst), now]
+        b[0] = min(burst, b[0] + (now - b[1]) / self._period_ns)
+        b[1] = now
+        if b[0] < 1.0:
+            return False
+        b[0] -= 1.0
+        return True
+
+
+def burst_of(schema_name: str) -> int:
+    """Event topics (logs, injections) pass bursts; periodic ones are thinned evenly."""
+    return LOG_BURST if schema_name in LOG_SCHEMAS else 1
 
 
 class LiveTap:
@@ -100,12 +117,12 @@ class LiveTap:
                  announce_s: float = 2.0, clock: Callable[[], int] = time.monotonic_ns) -> None:
         self._sink = sink
         self._udp = isinstance(sink, UdpSink)
-        self._period_ns = 1e9 / rate_hz
+        self._limit = RateLimiter(rate_hz, clock)
         self._announce_ns = int(announce_s * 1e9)
         self._clock = clock
         self._pid = os.getpid() & 0xFFFFFFFF
         self._channels: dict[int, tuple[str, str, bytes]] = {}
-        self._buckets: dict[int, _Bucket] = {}
+        self._bursts: dict[int, int] = {}
         self._announced: dict[int, int] = {}
         self.offered = 0
         self.kept = 0
@@ -122,25 +139,20 @@ class LiveTap:
         """Register a channel as the writer does (``schema`` is the JSON Schema dict)."""
         name = schema["title"]
         self._channels[channel_id] = (topic, name, json.dumps(schema).encode())
-        self._buckets[channel_id] = _Bucket(LOG_BURST if name in LOG_SCHEMAS else 1)
+        self._bursts[channel_id] = burst_of(name)
 
     def offer(self, channel_id: int, log_ns: int, data: bytes) -> bool:
         """Keep ``data`` (an encoded JSON message) if its topic's bucket allows; True if kept."""
         self.offered += 1
-        b = self._buckets.get(channel_id)
-        if b is None:
+        burst = self._bursts.get(channel_id)
+        if burst is None or not self._limit.keep(channel_id, burst):
             return False
-        now = self._clock()
-        b.tokens = min(b.burst, b.tokens + (now - b.t_ns) / self._period_ns)
-        b.t_ns = now
-        if b.tokens < 1.0:
-            return False
-        b.tokens -= 1.0
         self.kept += 1
         topic, name, schema = self._channels[channel_id]
         if not self._udp:
             self._sink(topic, name, schema, log_ns, data)
             return True
+        now = self._clock()
         if now - self._announced.get(channel_id, -self._announce_ns) >= self._announce_ns:
             self._announced[channel_id] = now
             self._sink.send(ANNOUNCE.pack(b"A", self._pid, channel_id)

@@ -260,3 +260,31 @@ def test_receiver_counts_malformed_and_unannounced_datagrams():
         assert (rx.malformed, rx.unknown, got) == (4, 1, [])
     finally:
         rx.stop()
+
+
+def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
+    """``wmr-hil replay`` of the run recorded above: same topics and schemas, thinned to 50 Hz of playback."""
+    run = live_run["out"] / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", str(run), "--speed", "4", "--live-port", "0",
+                             "--wait", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith("replay: "), line + proc.stderr.read()
+    url = line.split(" on ")[1].split(",")[0]
+    seen: dict = {}
+    stop = threading.Event()
+    watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, stop, seen)), daemon=True)
+    watcher.start()
+    try:
+        out, err = proc.communicate(timeout=60)
+    finally:
+        stop.set()
+        watcher.join(5)
+    assert proc.returncode == 0, err
+    chans = {c["topic"]: c for c in seen["channels"].values()}
+    assert set(EXPECTED) <= set(chans)
+    for topic, name in EXPECTED.items():
+        assert chans[topic]["schemaName"] == name and json.loads(chans[topic]["schema"]) == SCHEMAS[name]
+    got = {t for t, _, _ in seen["messages"]}
+    assert set(EXPECTED) - {"/plant/log", "/firmware/log"} <= got
+    served = int(out.split("served ")[1].split()[0])
+    assert 0 < served < 0.2 * int(out.split(" of ")[1].split()[0])

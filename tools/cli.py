@@ -202,6 +202,16 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--baseline", choices=("cyclictest",), help="run cyclictest with the run's period beside it")
     a.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus load [bit/s]")
     a.set_defaults(func=cmd_analyze)
+    from tools.replay import cmd_replay
+
+    rp = sub.add_parser("replay", help="serve a recorded run.mcap to Foxglove as if live")
+    rp.add_argument("run", help="RUN.mcap")
+    rp.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice as fast as recorded)")
+    rp.add_argument("--wait", type=float, default=30.0, help="seconds to wait for a viewer before playing")
+    rp.add_argument("--live-port", type=int, default=8765, help="port of the live view (default 8765)")
+    rp.add_argument("--live-host", help="bind to this address instead of 127.0.0.1 (explicit opt-in)")
+    rp.set_defaults(func=cmd_replay)
+
     pt = sub.add_parser("plot", help="the paper's Figs. 3-6 from a run")
     pt.add_argument("run")
     pt.add_argument("--out", default="out/plots")

@@ -21,11 +21,10 @@ import socket
 import struct
 import tempfile
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 
-from runlog.live_tap import ANNOUNCE, ENV, HEADER, LOG_BURST, LOG_SCHEMAS, RATE_HZ
+from runlog.live_tap import ANNOUNCE, ENV, HEADER, RATE_HZ, RateLimiter, burst_of
 
 INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
 DEFAULT_PORT = 8765
@@ -64,14 +63,14 @@ class LiveServer:
     """A Foxglove WebSocket server with channels made on first use, one per topic."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
-                 name: str = "wmr-hil", backlog: int = BACKLOG) -> None:
+                 name: str = "wmr-hil", backlog: int = BACKLOG, listener=None) -> None:
         check_bind(host, allow_remote)
         fg = _foxglove()
         self._fg = fg
         self._ctx = fg.Context()
         try:
             self._server = fg.start_server(name=name, host=host, port=port, context=self._ctx,
-                                           message_backlog_size=backlog)
+                                           message_backlog_size=backlog, server_listener=listener)
         except Exception as exc:  # the SDK raises its own error type for a bind that fails
             raise LiveError(f"live view: cannot serve on {host}:{port}: {exc}") from None
         self.host = host
@@ -110,9 +109,8 @@ class TapReceiver:
         self._sock.bind(("127.0.0.1", 0))
         self._sock.settimeout(0.2)
         self.port = self._sock.getsockname()[1]
-        self._period_ns = 1e9 / rate_hz
+        self._limit = RateLimiter(rate_hz)
         self._announced: dict[tuple[int, int], tuple[str, str, bytes]] = {}
-        self._buckets: dict[str, list] = {}
         self.received = self.unknown = self.malformed = self.decimated = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="live-tap-receiver", daemon=True)
@@ -122,19 +120,6 @@ class TapReceiver:
     def env(self) -> dict[str, str]:
         """The environment entry that points a process's tap here."""
         return {ENV: f"udp:127.0.0.1:{self.port}"}
-
-    def _keep(self, topic: str, schema_name: str) -> bool:
-        b = self._buckets.get(topic)
-        now = time.monotonic_ns()
-        if b is None:
-            burst = LOG_BURST if schema_name in LOG_SCHEMAS else 1
-            b = self._buckets[topic] = [burst, float(burst), now]
-        b[1] = min(b[0], b[1] + (now - b[2]) / self._period_ns)
-        b[2] = now
-        if b[1] < 1.0:
-            return False
-        b[1] -= 1.0
-        return True
 
     def handle(self, datagram: bytes) -> None:
         """One datagram: an announcement records a channel, a data message is published if kept."""
@@ -157,7 +142,7 @@ class TapReceiver:
         if ch is None:
             self.unknown += 1
             return
-        if not self._keep(ch[0], ch[1]):
+        if not self._limit.keep(ch[0], burst_of(ch[1])):
             self.decimated += 1
             return
         self._publish(ch[0], ch[1], ch[2], log_ns, datagram[HEADER.size:])
