@@ -1,0 +1,54 @@
+"""The Foxglove layout of docs/foxglove/ reads topics and fields that the run really has."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from runlog import schemas
+from tools.live_layout import OUT, PLOTS, message_paths, split_path
+
+# the topics each process registers (firmware_sim/firmware.py, plant_emulator/process.py) and their schemas
+TOPICS = {"/firmware/cycle": schemas.FIRMWARE_CYCLE, "/controller/state": schemas.CONTROLLER_STATE,
+          "/reference": schemas.REFERENCE, "/plant/truth": schemas.PLANT_TRUTH, "/can/frames": schemas.CAN_FRAME,
+          "/robot/pose": schemas.FOXGLOVE_POSE_IN_FRAME, "/reference/pose": schemas.FOXGLOVE_POSE_IN_FRAME,
+          "/tf": schemas.FOXGLOVE_FRAME_TRANSFORM, "/firmware/log": schemas.FOXGLOVE_LOG,
+          "/plant/log": schemas.FOXGLOVE_LOG}
+
+
+def _resolve(schema: dict, fields: list) -> dict:
+    node = schema
+    for f in fields:
+        if isinstance(f, int):
+            assert node.get("type") == "array", f"index [{f}] into a non-array"
+            assert f < node.get("minItems", 0), f"index [{f}] beyond the array's guaranteed length"
+            node = node["items"]
+        else:
+            assert f in node.get("properties", {}), f"no field {f!r}"
+            node = node["properties"][f]
+    return node
+
+
+@pytest.mark.parametrize("path", message_paths())
+def test_every_layout_path_names_a_logged_field(path):
+    topic, fields = split_path(path)
+    assert topic in TOPICS, f"{topic} is not a topic of the run"
+    leaf = _resolve(TOPICS[topic], fields)
+    if fields:  # plotted values are numbers
+        kinds = leaf.get("type")
+        assert "number" in (kinds if isinstance(kinds, list) else [kinds]) or kinds == "integer", (path, kinds)
+
+
+def test_the_papers_figures_are_there():
+    ys = {y for _, series in PLOTS.values() for _, y, _ in series}
+    assert {"/controller/state.e[0]", "/controller/state.k[2]", "/controller/state.f_hat[0]",
+            "/plant/truth.delta[0]", "/firmware/cycle.wake_latency_ns"} <= ys
+
+
+def test_the_layout_file_is_the_generators_output():
+    """docs/foxglove/wmr-hil.json is what ``python -m tools.live_layout`` writes (regenerate after edits)."""
+    pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
+    from tools.live_layout import build
+
+    assert json.loads(OUT.read_text(encoding="utf-8")) == json.loads(build())
