@@ -1,0 +1,115 @@
+"""Live view benchmark (issue 16). Prints a JSON report.
+
+The firmware in real time at 1 kHz, both processes logging their MCAP parts: without the live
+view (A), then with it (B) — both processes' taps on, the Foxglove server and the tap receiver in
+this process as ``wmr-hil bench --live`` hosts them, and one client subscribed to every channel
+and reading — in alternating rounds (ABBA). The firmware's own wake-latency and compute-time
+percentiles, the B/A ratio of each round and the spread between identical runs (this machine's
+noise floor). Target: the ratios inside that spread.
+
+    python benchmarks/live_benchmarks.py [--seconds 20] [--rounds 3] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from report import ab_rounds, emit
+
+from runlog.live_tap import ENV
+from tools.launch import private_channel, start_firmware, start_plant, summary_of
+from tools.launch import stop as stop_process
+
+
+async def _client(url: str, stop: threading.Event, counts: dict) -> None:
+    """A foxglove.sdk.v1 client that subscribes to every channel as it is advertised and reads all."""
+    import websockets
+
+    for _ in range(50):
+        try:
+            ws = await websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None)
+            break
+        except OSError:
+            await asyncio.sleep(0.1)
+    else:
+        return
+    async with ws:
+        n_subs = 0
+        while not stop.is_set():
+            try:
+                m = await asyncio.wait_for(ws.recv(), 0.2)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
+                return
+            if isinstance(m, str):
+                d = json.loads(m)
+                if d["op"] == "advertise":
+                    subs = [{"id": n_subs + i + 1, "channelId": c["id"]} for i, c in enumerate(d["channels"])]
+                    n_subs += len(subs)
+                    counts["channels"] = n_subs
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            else:
+                counts["messages"] = counts.get("messages", 0) + 1
+
+
+def _run(seconds: float, live: bool) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix="live-bench-"))
+    common = [*private_channel(f"live-bench-{uuid.uuid4()}"), "--mode", "realtime"]
+    server = None
+    counts: dict = {}
+    stop = threading.Event()
+    client = None
+    if live:
+        from tools.live import BenchLive
+
+        server = BenchLive("127.0.0.1", 0)
+        os.environ.update(server.receiver.env)
+        client = threading.Thread(target=lambda: asyncio.run(_client(server.server.url, stop, counts)), daemon=True)
+        client.start()
+    try:
+        plant = start_plant([*common, "--out", str(tmp / "plant.mcap")])
+        fw = start_firmware([*common, "--rate", "1000", "--duration", str(seconds), "--out", str(tmp / "fw.mcap")])
+        try:
+            out, _ = fw.communicate(timeout=seconds * 3 + 60)
+        finally:
+            stop_process(plant)
+            if fw.poll() is None:
+                stop_process(fw, 5)
+    finally:
+        os.environ.pop(ENV, None)
+        stop.set()
+        if client is not None:
+            client.join(2)
+        served = server.stop() if server is not None else {}
+        for p in tmp.iterdir():
+            p.unlink()
+        tmp.rmdir()
+    s = summary_of(out)
+    return {"mode": s["mode"], "cause": s["cause"], "t": s["t"], "wake_latency_us": s["wake_latency_us"],
+            "compute_us": s["compute_us"], "misses": s["misses"], "cycles": s["cycles"],
+            "live": {**served, **counts} if live else None, "load_average": os.getloadavg()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="length of each real-time run")
+    ap.add_argument("--rounds", type=int, default=3, help="pairs of runs, live view off and on")
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    t0 = time.monotonic()
+    report = ab_rounds(lambda live: _run(args.seconds, live), args.rounds)
+    emit({"seconds_per_run": args.seconds, "a_is": "live view off", "b_is": "live view on, one client subscribed",
+          "load_average_end": os.getloadavg(), "wall_s": time.monotonic() - t0, **report}, args.json)
+
+
+if __name__ == "__main__":
+    main()
