@@ -288,3 +288,39 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     assert set(EXPECTED) - {"/plant/log", "/firmware/log"} <= got
     served = int(out.split("served ")[1].split()[0])
     assert 0 < served < 0.2 * int(out.split(" of ")[1].split()[0])
+
+
+def test_firmware_live_serves_its_own_topics_alone(tmp_path):
+    """``wmr-hil firmware --live`` (no --out): the server in the firmware process, the firmware's topics only."""
+    import tempfile
+    import uuid
+
+    from tools.launch import private_channel, start_firmware, start_plant, stop
+
+    before = set(Path(tempfile.gettempdir()).glob("wmr-hil-live-*.mcap"))
+    common = [*private_channel(f"fwlive-{uuid.uuid4()}"), "--mode", "lockstep"]
+    plant = start_plant(common)
+    fw = None
+    seen: dict = {}
+    halt = threading.Event()
+    try:
+        fw = start_firmware([*common, "--rate", "500", "--duration", "6", "--live", "--live-port", "0"])
+        line = fw.stdout.readline()
+        assert line.startswith("live: "), line
+        url = line.split()[4]
+        watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, halt, seen)), daemon=True)
+        watcher.start()
+        _, err = fw.communicate(timeout=120)
+        halt.set()
+        watcher.join(5)
+    finally:
+        halt.set()
+        stop(plant)
+        if fw is not None and fw.poll() is None:
+            stop(fw, 5)
+    assert fw.returncode == 0, err
+    topics = {c["topic"] for c in seen["channels"].values()}
+    assert {"/firmware/cycle", "/controller/state", "/reference", "/robot/pose", "/tf"} <= topics
+    assert not topics & {"/plant/truth", "/plant/log", "/plant/injection"}
+    assert {t for t, _, _ in seen["messages"]} >= {"/firmware/cycle", "/controller/state"}
+    assert set(Path(tempfile.gettempdir()).glob("wmr-hil-live-*.mcap")) == before   # the scratch log is gone
