@@ -7,7 +7,7 @@ and reading — in alternating rounds (ABBA). The firmware's own wake-latency an
 percentiles, the B/A ratio of each round and the spread between identical runs (this machine's
 noise floor). Target: the ratios inside that spread.
 
-    python benchmarks/live_benchmarks.py [--seconds 20] [--rounds 3] [--json FILE]
+    python benchmarks/live_benchmarks.py [--seconds 20] [--rounds 3] [--rate 1000] [--json FILE]
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ async def _client(url: str, stop: threading.Event, counts: dict) -> None:
                 counts["messages"] = counts.get("messages", 0) + 1
 
 
-def _run(seconds: float, live: bool) -> dict:
+def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="live-bench-"))
     common = [*private_channel(f"live-bench-{uuid.uuid4()}"), "--mode", "realtime"]
     server = None
@@ -77,7 +77,7 @@ def _run(seconds: float, live: bool) -> dict:
         client.start()
     try:
         plant = start_plant([*common, "--out", str(tmp / "plant.mcap")])
-        fw = start_firmware([*common, "--rate", "1000", "--duration", str(seconds), "--out", str(tmp / "fw.mcap")])
+        fw = start_firmware([*common, "--rate", str(rate), "--duration", str(seconds), "--out", str(tmp / "fw.mcap")])
         try:
             out, _ = fw.communicate(timeout=seconds * 3 + 60)
         finally:
@@ -103,11 +103,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="length of each real-time run")
     ap.add_argument("--rounds", type=int, default=3, help="pairs of runs, live view off and on")
+    ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     ap.add_argument("--json")
     args = ap.parse_args()
     t0 = time.monotonic()
-    report = ab_rounds(lambda live: _run(args.seconds, live), args.rounds)
-    emit({"seconds_per_run": args.seconds, "a_is": "live view off", "b_is": "live view on, one client subscribed",
+    load_start = os.getloadavg()
+    report = ab_rounds(lambda live: _run(args.seconds, live, args.rate), args.rounds)
+    emit({"seconds_per_run": args.seconds, "rate_hz": args.rate, "load_average_start": load_start,
+          "a_is": "live view off", "b_is": "live view on, one client subscribed",
           "load_average_end": os.getloadavg(), "wall_s": time.monotonic() - t0, **report}, args.json)
 
 
