@@ -35,7 +35,7 @@ def test_every_layout_path_names_a_logged_field(path):
     topic, fields = split_path(path)
     assert topic in TOPICS, f"{topic} is not a topic of the run"
     leaf = _resolve(TOPICS[topic], fields)
-    if fields:  # plotted values are numbers
+    if fields and not path.endswith(".message"):  # plotted values are numbers (the state panel reads text)
         kinds = leaf.get("type")
         assert "number" in (kinds if isinstance(kinds, list) else [kinds]) or kinds == "integer", (path, kinds)
 

@@ -45,6 +45,8 @@ PLOTS: dict[str, tuple[str, list[tuple[str, str, str | None]]]] = {
         ("sample → actuation", "/plant/truth.actuation_latency_us", None)]),
 }
 LOG_TOPICS = ("/firmware/log", "/plant/log")
+STATE_PATH = "/firmware/log.message"
+"""The firmware logs every safety-state change as "OLD -> NEW[: why]"; a state-transitions panel shows them."""
 THREE_D_TOPICS = ("/robot/pose", "/reference/pose", "/tf")
 
 
@@ -54,7 +56,7 @@ def message_paths() -> list[str]:
     for _, series in PLOTS.values():
         for _, y, x in series:
             out += [y] + ([x] if x else [])
-    return out + list(LOG_TOPICS) + list(THREE_D_TOPICS) + ["/firmware/cycle"]
+    return out + list(LOG_TOPICS) + list(THREE_D_TOPICS) + ["/firmware/cycle", STATE_PATH]
 
 
 def split_path(path: str) -> tuple[str, list[str | int]]:
@@ -82,6 +84,8 @@ def build() -> str:
     three_d = fl.ThreeDeePanel(title="Robot and reference pose (3D)", config=fl.ThreeDeeConfig(fixed_frame="world",
         topics={t: fl.BaseRendererPoseTopicSettings(visible=True)
         for t in ("/robot/pose", "/reference/pose")}))
+    states = fl.StateTransitionsPanel(title="Safety state changes (firmware log)", config=fl.StateTransitionsConfig(
+        paths=[fl.StateTransitionsSeries(value=STATE_PATH, label="firmware", timestamp_method="receiveTime")]))
     logs = fl.LogPanel(title="Safety state changes and logs", config=fl.LogConfig(min_log_level=1))
     cycle = fl.RawMessagesPanel(title="Last cycle", config=fl.RawMessagesConfig(topic_path="/firmware/cycle"))
 
@@ -94,7 +98,7 @@ def build() -> str:
             fl.SplitItem(content=c, proportion=(props[i] if props else 1)) for i, c in enumerate(items)])
 
     paper = row(col(p["fig3"], three_d), col(p["fig4"], p["fig5"], p["fig6"]), props=[1, 1])
-    timing = row(col(p["wake"], p["age"], p["torque"]), col(logs, cycle), props=[2, 1])
+    timing = row(col(p["wake"], p["age"], p["torque"]), col(states, logs, cycle), props=[2, 1])
     layout = fl.Layout(content=fl.TabContainer(tabs=[fl.TabItem(title="Paper Figs. 3-6", content=paper),
                                                      fl.TabItem(title="Timing, torques, logs", content=timing)]))
     return json.dumps(json.loads(layout.to_json()), indent=1, ensure_ascii=False) + "\n"
