@@ -324,3 +324,33 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path):
     assert not topics & {"/plant/truth", "/plant/log", "/plant/injection"}
     assert {t for t, _, _ in seen["messages"]} >= {"/firmware/cycle", "/controller/state"}
     assert set(Path(tempfile.gettempdir()).glob("wmr-hil-live-*.mcap")) == before   # the scratch log is gone
+
+
+def test_publishing_to_a_stalled_subscriber_never_blocks():
+    """100 MB to a subscriber that never reads (≫ any socket buffer): every publish returns — the
+    server drops for that client rather than wait — and the client is still connected."""
+    from tools.live import LiveServer
+
+    srv = LiveServer("127.0.0.1", 0)
+    schema = json.dumps(schemas.FIRMWARE_CYCLE).encode()
+    for topic in EXPECTED:
+        srv.channel(topic, "wmr_hil/FirmwareCycle", schema)
+    client = StalledClient("127.0.0.1", srv.port)
+    data = b'{"pad":"' + b"x" * 1000 + b'"}'
+    done = threading.Event()
+
+    def flood():
+        for i in range(100_000):
+            srv.publish("/firmware/cycle", "wmr_hil/FirmwareCycle", schema, i, data)
+        done.set()
+
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    try:
+        assert done.wait(120), "publishing blocked on a client that does not read"
+        assert client.subscribed >= len(EXPECTED) - 2
+        client.sock.setblocking(False)
+        assert client.sock.recv(1 << 16)   # still connected, data waiting unread
+    finally:
+        client.close()
+        srv.stop()
