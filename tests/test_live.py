@@ -24,7 +24,7 @@ import pytest
 
 from runlog import schemas
 from runlog.live_tap import LOG_BURST, LiveTap, LiveTapError, loopback_target
-from tools.runfile import read_topics
+from tools.runfile import read_part
 
 fg = pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
 websockets = pytest.importorskip("websockets")
@@ -124,7 +124,7 @@ class StalledClient:
 def live_run(tmp_path_factory):
     """A lockstep bench with --live on a free port, one reading client and one stalled client."""
     out = tmp_path_factory.mktemp("live")
-    duration, rate = 8.0, 500
+    duration, rate = 6.0, 500
     bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                               "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
                               "--live", "--live-port", "0", "--out", str(out), "--json", str(out / "s.json")],
@@ -154,11 +154,12 @@ def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
     assert seen["subprotocol"] == SUBPROTOCOL
     chans = {c["topic"]: c for c in seen["channels"].values()}
     assert set(EXPECTED) <= set(chans)
-    topics, _ = read_topics(live_run["out"] / "run.mcap", set(chans))
+    part = read_part(live_run["out"] / "run.mcap")
+    recorded = {part.channels[m.channel_id].topic for m in part.messages}
     for topic, c in chans.items():
         assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
         assert json.loads(c["schema"]) == SCHEMAS[c["schemaName"]], topic
-        assert topics.get(topic), f"{topic} served live but absent from run.mcap"
+        assert topic in recorded, f"{topic} served live but absent from run.mcap"
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name
     got = {t for t, _, _ in seen["messages"]}
