@@ -7,14 +7,14 @@ import json
 import pytest
 
 from runlog import schemas
-from tools.live_layout import OUT, PLOTS, message_paths, split_path
+from tools.live_layout import OUT, PLOTS, SCRIPT, SCRIPT_FIELDS, SCRIPT_SCHEMA, SCRIPT_TOPIC, message_paths, split_path
 
 # the topics each process registers (firmware_sim/firmware.py, plant_emulator/process.py) and their schemas
 TOPICS = {"/firmware/cycle": schemas.FIRMWARE_CYCLE, "/controller/state": schemas.CONTROLLER_STATE,
           "/reference": schemas.REFERENCE, "/plant/truth": schemas.PLANT_TRUTH, "/can/frames": schemas.CAN_FRAME,
           "/robot/pose": schemas.FOXGLOVE_POSE_IN_FRAME, "/reference/pose": schemas.FOXGLOVE_POSE_IN_FRAME,
           "/tf": schemas.FOXGLOVE_FRAME_TRANSFORM, "/firmware/log": schemas.FOXGLOVE_LOG,
-          "/plant/log": schemas.FOXGLOVE_LOG}
+          "/plant/log": schemas.FOXGLOVE_LOG, SCRIPT_TOPIC: SCRIPT_SCHEMA}
 
 
 def _resolve(schema: dict, fields: list) -> dict:
@@ -52,3 +52,12 @@ def test_the_layout_file_is_the_generators_output():
     from tools.live_layout import build
 
     assert json.loads(OUT.read_text(encoding="utf-8")) == json.loads(build())
+
+
+def test_the_user_script_reads_fields_of_the_cycle_topic():
+    import re
+
+    used = set(re.findall(r"\bm\.([a-z_]+)", SCRIPT))
+    assert used == set(SCRIPT_FIELDS)
+    assert set(SCRIPT_FIELDS) <= set(schemas.FIRMWARE_CYCLE["properties"])
+    assert '"/firmware/cycle"' in SCRIPT and SCRIPT_TOPIC in SCRIPT

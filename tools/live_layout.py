@@ -18,6 +18,28 @@ from pathlib import Path
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "foxglove" / "wmr-hil.json"
 
+SCRIPT_TOPIC = "/foxglove_script/cycle_timing"
+SCRIPT_FIELDS = ("tpdo_rx_ns", "sync_sent_ns")
+"""The fields of /firmware/cycle the script reads (checked against the schema by the tests)."""
+SCRIPT_SCHEMA = {"title": "cycle_timing", "type": "object", "properties": {
+    "tpdo_response_us": {"type": "array", "items": {"type": "number"}, "minItems": 2}}}
+"""What the script publishes (a Foxglove user script runs in the viewer, on live and recorded data alike)."""
+SCRIPT = """// TPDO response of each drive in one cycle: its TPDO received − SYNC sent [µs] (null: no TPDO)
+type Output = { tpdo_response_us: number[] };
+
+export const inputs = ["/firmware/cycle"];
+export const output = "@OUTPUT@";
+
+export default function script(event: { message: any }): Output | undefined {
+  const m = event.message;
+  if (m.sync_sent_ns == null || !Array.isArray(m.tpdo_rx_ns)) {
+    return undefined;
+  }
+  return {
+    tpdo_response_us: m.tpdo_rx_ns.map((t: number | null) => (t == null ? NaN : (t - m.sync_sent_ns) / 1000)),
+  };
+}
+""".replace("@OUTPUT@", SCRIPT_TOPIC)
 # (title, [(label, y path, x path or None)]): x path None = against time
 PLOTS: dict[str, tuple[str, list[tuple[str, str, str | None]]]] = {
     "fig3": ("Fig. 3 trajectory: y [m] against x [m]", [
@@ -40,6 +62,9 @@ PLOTS: dict[str, tuple[str, list[tuple[str, str, str | None]]]] = {
     "wake": ("Cycle timing: wake latency and compute [ns]", [
         ("wake latency", "/firmware/cycle.wake_latency_ns", None),
         ("compute", "/firmware/cycle.compute_ns", None)]),
+    "tpdo": ("TPDO response after SYNC, per drive [µs] (user script)", [
+        ("drive 1", SCRIPT_TOPIC + ".tpdo_response_us[0]", None),
+        ("drive 2", SCRIPT_TOPIC + ".tpdo_response_us[1]", None)]),
     "age": ("Sample age at RPDO, sample → actuation [µs]", [
         ("sample age", "/firmware/cycle.sample_age_us", None),
         ("sample → actuation", "/plant/truth.actuation_latency_us", None)]),
@@ -98,8 +123,9 @@ def build() -> str:
             fl.SplitItem(content=c, proportion=(props[i] if props else 1)) for i, c in enumerate(items)])
 
     paper = row(col(p["fig3"], three_d), col(p["fig4"], p["fig5"], p["fig6"]), props=[1, 1])
-    timing = row(col(p["wake"], p["age"], p["torque"]), col(states, logs, cycle), props=[2, 1])
-    layout = fl.Layout(content=fl.TabContainer(tabs=[fl.TabItem(title="Paper Figs. 3-6", content=paper),
+    timing = row(col(p["wake"], p["tpdo"], p["age"], p["torque"]), col(states, logs, cycle), props=[2, 1])
+    layout = fl.Layout(user_scripts={"cycle_timing": fl.UserScript(name="cycle timing", source_code=SCRIPT)},
+                       content=fl.TabContainer(tabs=[fl.TabItem(title="Paper Figs. 3-6", content=paper),
                                                      fl.TabItem(title="Timing, torques, logs", content=timing)]))
     return json.dumps(json.loads(layout.to_json()), indent=1, ensure_ascii=False) + "\n"
 
