@@ -99,6 +99,40 @@ def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
             "live": {**served, **counts} if live else None, "load_average": os.getloadavg()}
 
 
+def tap_cost(n: int = 200_000) -> dict:
+    """The tap alone, where it runs (the writer's idle time): µs per offered message of a 1 kHz
+    /firmware/cycle record (a clock stepping 1 ms a message: 1 in 20 kept and sent as a datagram to
+    a loopback socket), beside orjson encoding of the same record, which the writer does anyway."""
+    import socket
+
+    import orjson
+
+    from runlog.live_tap import LiveTap, UdpSink
+    from runlog.schemas import FIRMWARE_CYCLE
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    msg = {"cycle": 1, "deadline_ns": 10**12, "wake_ns": 10**12 + 900, "sync_sent_ns": 10**12 + 2000,
+           "tpdo_rx_ns": [10**12 + 60000, 10**12 + 70000], "tpdo_stamp_us": [123, 456], "rpdo_sent_ns": 10**12 + 90000,
+           "compute_ns": 41000, "wake_latency_ns": 900, "miss": False, "missing_tpdo": [], "sample_age_us": 95.5}
+    data = orjson.dumps(msg)
+    now = [0]
+    tap = LiveTap(UdpSink("127.0.0.1", rx.getsockname()[1]), clock=lambda: now[0])
+    tap.channel(1, "/firmware/cycle", FIRMWARE_CYCLE)
+    t0 = time.perf_counter()
+    for i in range(n):
+        now[0] = i * 1_000_000
+        tap.offer(1, now[0], data)
+    offer_us = (time.perf_counter() - t0) / n * 1e6
+    t0 = time.perf_counter()
+    for _ in range(n):
+        orjson.dumps(msg)
+    encode_us = (time.perf_counter() - t0) / n * 1e6
+    rx.close()
+    return {"offer_us_per_message": offer_us, "orjson_encode_us_per_message": encode_us, "kept": tap.kept,
+            "sent": tap._sink.sent, "dropped": tap.dropped, "messages": n}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="length of each real-time run")
@@ -108,10 +142,12 @@ def main() -> None:
     args = ap.parse_args()
     t0 = time.monotonic()
     load_start = os.getloadavg()
+    cost = tap_cost()
     report = ab_rounds(lambda live: _run(args.seconds, live, args.rate), args.rounds)
     emit({"seconds_per_run": args.seconds, "rate_hz": args.rate, "load_average_start": load_start,
           "a_is": "live view off", "b_is": "live view on, one client subscribed",
-          "load_average_end": os.getloadavg(), "wall_s": time.monotonic() - t0, **report}, args.json)
+          "load_average_end": os.getloadavg(), "wall_s": time.monotonic() - t0, "tap_cost": cost, **report},
+         args.json)
 
 
 if __name__ == "__main__":

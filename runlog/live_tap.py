@@ -123,6 +123,8 @@ class LiveTap:
         self._pid = os.getpid() & 0xFFFFFFFF
         self._channels: dict[int, tuple[str, str, bytes]] = {}
         self._bursts: dict[int, int] = {}
+        self._next_ns: dict[int, int] = {}
+        self._period_ns = round(1e9 / rate_hz)
         self._announced: dict[int, int] = {}
         self.offered = 0
         self.kept = 0
@@ -140,19 +142,25 @@ class LiveTap:
         name = schema["title"]
         self._channels[channel_id] = (topic, name, json.dumps(schema).encode())
         self._bursts[channel_id] = burst_of(name)
+        self._next_ns[channel_id] = -(1 << 62)
 
     def offer(self, channel_id: int, log_ns: int, data: bytes) -> bool:
         """Keep ``data`` (an encoded JSON message) if its topic's bucket allows; True if kept."""
         self.offered += 1
-        burst = self._bursts.get(channel_id)
-        if burst is None or not self._limit.keep(channel_id, burst):
+        now = self._clock()
+        nxt = self._next_ns.get(channel_id)
+        if nxt is None or now < nxt:  # the common case at 1 kHz: one compare, nothing else
+            return False
+        burst = self._bursts[channel_id]
+        if burst == 1:  # a bucket of one token is a minimum interval
+            self._next_ns[channel_id] = now + self._period_ns
+        elif not self._limit.keep(channel_id, burst):
             return False
         self.kept += 1
         topic, name, schema = self._channels[channel_id]
         if not self._udp:
             self._sink(topic, name, schema, log_ns, data)
             return True
-        now = self._clock()
         if now - self._announced.get(channel_id, -self._announce_ns) >= self._announce_ns:
             self._announced[channel_id] = now
             self._sink.send(ANNOUNCE.pack(b"A", self._pid, channel_id)
