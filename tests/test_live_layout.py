@@ -61,3 +61,21 @@ def test_the_user_script_reads_fields_of_the_cycle_topic():
     assert used == set(SCRIPT_FIELDS)
     assert set(SCRIPT_FIELDS) <= set(schemas.FIRMWARE_CYCLE["properties"])
     assert '"/firmware/cycle"' in SCRIPT and SCRIPT_TOPIC in SCRIPT
+
+
+def test_live_without_the_extra_says_how_to_install(tmp_path):
+    """``wmr-hil bench --live`` where foxglove-sdk cannot be imported: one line naming the install, exit 2."""
+    import os
+    import subprocess
+    import sys
+
+    fake = tmp_path / "foxglove"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("raise ImportError('not installed')\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    root = OUT.parent.parent.parent
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--live", "--out", str(tmp_path / "o")], cwd=root,
+                       env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip() == "wmr-hil bench: the live view needs foxglove-sdk: pip install -e '.[live]'"
+    assert not (tmp_path / "o").exists()   # refused before anything ran
