@@ -111,7 +111,7 @@ class TapReceiver:
         self.port = self._sock.getsockname()[1]
         self._limit = RateLimiter(rate_hz)
         self._announced: dict[tuple[int, int], tuple[str, str, bytes]] = {}
-        self.received = self.unknown = self.malformed = self.decimated = 0
+        self.received = self.unknown = self.malformed = self.decimated = self.publish_errors = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="live-tap-receiver", daemon=True)
         self._thread.start()
@@ -145,7 +145,10 @@ class TapReceiver:
         if not self._limit.keep(ch[0], burst_of(ch[1])):
             self.decimated += 1
             return
-        self._publish(ch[0], ch[1], ch[2], log_ns, datagram[HEADER.size:])
+        try:
+            self._publish(ch[0], ch[1], ch[2], log_ns, datagram[HEADER.size:])
+        except Exception:  # the server refused it (a closed channel, …): counted, the receiver goes on
+            self.publish_errors += 1
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -180,7 +183,8 @@ class BenchLive:
         self.server.stop()
         r = self.receiver
         return {"url": self.server.url, "received": r.received, "published": self.server.published,
-                "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed}
+                "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed,
+                "publish_errors": r.publish_errors}
 
 
 def add_live_args(p) -> None:
