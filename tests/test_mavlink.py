@@ -144,6 +144,52 @@ def test_fuzzed_datagrams_are_survived(vehicle):
         raise AssertionError("the link did not answer after the fuzz burst")
 
 
+def _dev(msg):
+    """A message the ground station's dialect does not know, decoded with MAVLink's development dialect."""
+    from pymavlink.dialects.v20 import development
+
+    return development.MAVLink(None).decode(bytearray(msg.get_msgbuf()))
+
+
+def test_state_names_as_standard_modes(vehicle):
+    """AVAILABLE_MODES names the six safety states; CURRENT_MODE says which is in force (READY here)."""
+    vehicle.gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
+    modes = {}
+    end = time.monotonic() + 5
+    while len(modes) < 6 and time.monotonic() < end:
+        m = vehicle.gcs.recv_match(blocking=True, timeout=0.5)
+        if m is not None and m.get_msgId() == 435:
+            d = _dev(m)
+            modes[d.mode_index] = (d.mode_name.rstrip("\x00") if isinstance(d.mode_name, str) else d.mode_name,
+                                   d.custom_mode, d.number_modes)
+    assert [modes[i][0] for i in sorted(modes)] == ["INIT", "READY", "RUNNING", "STOPPING", "STOPPED", "FAULT"]
+    assert all(n == 6 for _, _, n in modes.values())
+    assert [c for _, c, _ in modes.values()] == list(range(6))        # = HEARTBEAT.custom_mode
+    current = None
+    end = time.monotonic() + 5
+    while time.monotonic() < end:  # CURRENT_MODE goes out just before each HEARTBEAT: the two agree
+        m = vehicle.gcs.recv_match(type=["CURRENT_MODE", "HEARTBEAT"], blocking=True, timeout=0.5)
+        if m is not None and m.get_type() == "CURRENT_MODE":
+            current = _dev(m).custom_mode
+        elif m is not None and current is not None:
+            assert m.custom_mode == current
+            break
+    else:
+        raise AssertionError("no CURRENT_MODE + HEARTBEAT within 5 s")
+
+
+def test_ftp_is_refused_at_once(vehicle):
+    """pymavlink's own FTP client (MAVProxy's, moved into pymavlink) gets a NAK, not a timeout."""
+    from pymavlink.mavftp import MAVFTP, FtpError
+
+    ftp = MAVFTP(vehicle.gcs, 1, 1)
+    t0 = time.monotonic()
+    ftp.cmd_get(["@PARAM/param.pck"], callback=lambda fh: None)
+    ret = ftp.process_ftp_reply("OpenFileRO", timeout=5)
+    assert ret.error_code == FtpError.UnknownCommand
+    assert time.monotonic() - t0 < 4   # the answer, not the client's 5 s timeout, ended the wait
+
+
 def test_arm_start_run_then_locked_param_and_disarm(vehicle):
     assert vehicle.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
     assert vehicle.command(mav2.MAV_CMD_MISSION_START) == mav2.MAV_RESULT_ACCEPTED
@@ -242,48 +288,3 @@ def test_bad_signing_key_file(tmp_path):
     with pytest.raises(ValueError, match="No such file"):
         load_signing_key(str(tmp_path / "missing"))
 
-
-def _dev(msg):
-    """A message the ground station's dialect does not know, decoded with MAVLink's development dialect."""
-    from pymavlink.dialects.v20 import development
-
-    return development.MAVLink(None).decode(bytearray(msg.get_msgbuf()))
-
-
-def test_state_names_as_standard_modes(vehicle):
-    """AVAILABLE_MODES names the six safety states; CURRENT_MODE says which is in force (READY here)."""
-    vehicle.gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
-    modes = {}
-    end = time.monotonic() + 5
-    while len(modes) < 6 and time.monotonic() < end:
-        m = vehicle.gcs.recv_match(blocking=True, timeout=0.5)
-        if m is not None and m.get_msgId() == 435:
-            d = _dev(m)
-            modes[d.mode_index] = (d.mode_name.rstrip("\x00") if isinstance(d.mode_name, str) else d.mode_name,
-                                   d.custom_mode, d.number_modes)
-    assert [modes[i][0] for i in sorted(modes)] == ["INIT", "READY", "RUNNING", "STOPPING", "STOPPED", "FAULT"]
-    assert all(n == 6 for _, _, n in modes.values())
-    assert [c for _, c, _ in modes.values()] == list(range(6))        # = HEARTBEAT.custom_mode
-    current = None
-    end = time.monotonic() + 5
-    while time.monotonic() < end:  # CURRENT_MODE goes out just before each HEARTBEAT: the two agree
-        m = vehicle.gcs.recv_match(type=["CURRENT_MODE", "HEARTBEAT"], blocking=True, timeout=0.5)
-        if m is not None and m.get_type() == "CURRENT_MODE":
-            current = _dev(m).custom_mode
-        elif m is not None and current is not None:
-            assert m.custom_mode == current
-            break
-    else:
-        raise AssertionError("no CURRENT_MODE + HEARTBEAT within 5 s")
-
-
-def test_ftp_is_refused_at_once(vehicle):
-    """pymavlink's own FTP client (MAVProxy's, moved into pymavlink) gets a NAK, not a timeout."""
-    from pymavlink.mavftp import MAVFTP, FtpError
-
-    ftp = MAVFTP(vehicle.gcs, 1, 1)
-    t0 = time.monotonic()
-    ftp.cmd_get(["@PARAM/param.pck"], callback=lambda fh: None)
-    ret = ftp.process_ftp_reply("OpenFileRO", timeout=5)
-    assert ret.error_code == FtpError.UnknownCommand
-    assert time.monotonic() - t0 < 4   # the answer, not the client's 5 s timeout, ended the wait
