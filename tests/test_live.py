@@ -305,7 +305,7 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path):
     seen: dict = {}
     halt = threading.Event()
     try:
-        fw = start_firmware([*common, "--rate", "500", "--duration", "6", "--live", "--live-port", "0"])
+        fw = start_firmware([*common, "--rate", "500", "--duration", "4", "--live", "--live-port", "0"])
         line = fw.stdout.readline()
         assert line.startswith("live: "), line
         url = line.split()[4]
