@@ -116,9 +116,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from tools.doctor import one_line
 
         print(one_line(), flush=True)
-    summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
-                  Path(args.out), args.bitrate, show_progress=not args.quiet)
+    from tools.live import start_bench_live
+
+    live = start_bench_live(args)  # None without --live; else the server, the processes' taps pointed at it
+    try:
+        summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
+                      Path(args.out), args.bitrate, show_progress=not args.quiet)
+    finally:
+        if live is not None:
+            live_counts = live.stop()
+    if live is not None:
+        summary["live"] = live_counts
     print_summary(summary)
+    if live is not None:
+        print(f"live: {live_counts['published']} messages served on {live_counts['url']} "
+              f"({live_counts['received']} received from the taps)")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return exit_status(summary)
@@ -188,6 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
     fw.add_argument("--out", help="MCAP part to write")
     fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
     add_transport_args(fw)
+    from tools.live import add_live_args
+
+    add_live_args(fw)
     fw.set_defaults(func=cmd_firmware)
 
     b = sub.add_parser("bench", help="run plant and firmware as two processes; merged MCAP and a summary")
@@ -201,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", help="also write the summary here")
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_live_args(b)
     b.set_defaults(func=cmd_bench)
 
     doc = sub.add_parser("doctor", help="what this host offers the bench (CAN, PREEMPT_RT, SCHED_FIFO, CPUs, "
@@ -226,6 +242,16 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--baseline", choices=("cyclictest",), help="run cyclictest with the run's period beside it")
     a.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus load [bit/s]")
     a.set_defaults(func=cmd_analyze)
+    from tools.replay import cmd_replay
+
+    rp = sub.add_parser("replay", help="serve a recorded run.mcap to Foxglove as if live")
+    rp.add_argument("run", help="RUN.mcap")
+    rp.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice as fast as recorded)")
+    rp.add_argument("--wait", type=float, default=30.0, help="seconds to wait for a viewer before playing")
+    rp.add_argument("--live-port", type=int, default=8765, help="port of the live view (default 8765)")
+    rp.add_argument("--live-host", help="bind to this address instead of 127.0.0.1 (explicit opt-in)")
+    rp.set_defaults(func=cmd_replay)
+
     pt = sub.add_parser("plot", help="the paper's Figs. 3-6 from a run")
     pt.add_argument("run")
     pt.add_argument("--out", default="out/plots")

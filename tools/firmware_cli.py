@@ -51,8 +51,12 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()  # first: a stop asked for during start-up is kept, not lost
     sc = with_firmware_args(sc, args)
+    from tools.live import start_firmware_live
+
+    live = start_firmware_live(args)  # None without --live; else the server in this process, fed by the tap
     bus, desc = open_bus(transport_from_args(args))
-    runlog = RunLog(args.out, "firmware") if args.out else NullLog()
+    runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
+        RunLog(args.out, "firmware") if args.out else NullLog())
     progress = say_progress if args.progress else None
     fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
@@ -75,6 +79,8 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     finally:
         runlog.close()
         bus.shutdown()
+        if live:
+            live.stop(keep=bool(args.out))
     say_summary(fw.summary())
     reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
     print(f"firmware: {reason}", file=sys.stderr)
