@@ -325,8 +325,10 @@ class Firmware:
         self._mode_cycles += 1
         sup = self.supervisor
         if mode == Mode.READY:
-            enabled = sup.walk_to_enabled(samples) and len(samples) == len(self.nodes)
-            if enabled and self.armed and self._start_requested:
+            # a cycle without a drive's sample neither starts the run nor counts against the enable
+            # walk (a drive that is gone is the loss and heartbeat supervision's to find)
+            enabled = sup.walk_to_enabled(samples)
+            if enabled and len(samples) == len(self.nodes) and self.armed and self._start_requested:
                 self.safety.go(Mode.RUNNING, "both drives in OPERATION ENABLED")
                 self._control(samples, k)
             elif not enabled and self._mode_cycles > self.cfg.enable_cycles:

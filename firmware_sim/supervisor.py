@@ -87,10 +87,13 @@ class DriveHealth:
     def enable_step(self, sample: Sample | None) -> bool:
         """READY: set the controlword that moves the drive on towards OPERATION ENABLED; returns
         whether it is there."""
-        state = decode_state(sample.statusword) if sample else None
+        if sample is None:  # no answer this cycle: keep the command; judge by the last statusword seen
+            self.torque_permille = 0
+            return self.last_answer_t is not None and decode_state(self.statusword) == State.OPERATION_ENABLED
+        state = decode_state(sample.statusword)
         if state == State.FAULT and self.controlword & cia402.CW_FAULT_RESET:
             self.controlword = 0x0000  # fault reset acts on a rising edge: drop the bit first
-        elif state is not None:
+        else:
             self.controlword = cia402.NEXT_COMMAND_TO_ENABLE.get(state, cia402.CMD_SHUTDOWN)
         self.torque_permille = 0
         return state == State.OPERATION_ENABLED
