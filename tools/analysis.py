@@ -3,17 +3,22 @@
 ``wire_timing`` derives what the wire alone tells from (time, id, dlc) triples — SYNC period and
 jitter, per-node TPDO response times, RPDO timing relative to the next SYNC, bus load, unknown
 ids, error frames — and so works on any CiA 402 bus's candump/ASC/BLF log as well as on a run's
-``/can/frames``. ``run_timing`` adds what only the firmware's cycle records know.
+``/can/frames``. ``RunTiming`` adds what only the firmware's cycle records know. Both stream:
+records are added in blocks, percentiles come from fixed-resolution histograms
+(:mod:`tools.histogram`: within 0.125 µs of the exact order statistic below 65 ms).
 """
 
 from __future__ import annotations
 
 import math
-from collections import defaultdict
 from collections.abc import Iterable
 from typing import NamedTuple
 
-from bus.bus_time import frame_bits
+import numpy as np
+
+from tools.canlog import ERR, EXT, RTR, FrameBatch
+from tools.histogram import ERROR_US, StreamHistogram
+from tools.wire_stream import WireAccumulator, WireAnalysis
 
 
 class WireFrame(NamedTuple):
@@ -45,86 +50,30 @@ def histogram(values: list[float], bins: int = 50) -> dict:
     return {"edges": [lo + i * width for i in range(bins + 1)], "counts": counts}
 
 
-def _known(can_id: int) -> bool:
-    if can_id in (0x000, 0x080):
-        return True
-    base, node = can_id & 0x780, can_id & 0x7F
-    return base in (0x080, 0x180, 0x200, 0x580, 0x600, 0x700) and node > 0
+def _batch(frames: list[WireFrame]) -> FrameBatch:
+    frames = sorted(frames, key=lambda f: f.t_ns)
+    n = len(frames)
+    kind = np.array([EXT * f.is_extended | ERR * f.is_error for f in frames], np.uint8)
+    return FrameBatch(np.array([f.t_ns for f in frames], np.int64), np.array([f.can_id for f in frames], np.uint32),
+                      np.array([f.dlc for f in frames], np.int16), kind, np.zeros(n, np.int16))
 
 
 def wire_timing(frames: list[WireFrame], bitrate: float = 1e6, window_s: float = 0.1,
                 sync_period_s: float | None = None) -> dict:
-    """Everything the frame time stamps say (µs figures, load as a fraction of ``bitrate``).
+    """Everything the frame time stamps say (µs figures, load as a fraction of ``bitrate``), via
+    the streaming :class:`tools.wire_stream.WireAccumulator` (``window_s`` is kept for callers;
+    the load maximum is over 0.1 s windows).
 
     ``sync_period_s``: for a lockstep run, whose wall-clock pace is not the bus's, the load is
     taken per SYNC period of that nominal length instead of per wall-clock window.
     """
-    frames = sorted(frames, key=lambda f: f.t_ns)
-    syncs = [f.t_ns for f in frames if f.can_id == 0x080 and not f.is_error]
-    periods = [(b - a) / 1000.0 for a, b in zip(syncs, syncs[1:])]
-    response: dict[int, list[float]] = defaultdict(list)
-    rpdo_before_next_sync: dict[int, list[float]] = defaultdict(list)
-    last_sync = None
-    pending_rpdo: dict[int, int] = {}
-    seen_tpdo: set[int] = set()
-    unknown: dict[int, int] = defaultdict(int)
-    errors = 0
-    for f in frames:
-        if f.is_error:
-            errors += 1
-            continue
-        cid = f.can_id
-        if cid == 0x080:
-            for node, t in pending_rpdo.items():
-                rpdo_before_next_sync[node].append((f.t_ns - t) / 1000.0)
-            pending_rpdo.clear()
-            last_sync = f.t_ns
-            seen_tpdo.clear()
-        elif 0x181 <= cid <= 0x1FF and last_sync is not None and cid not in seen_tpdo:
-            response[cid - 0x180].append((f.t_ns - last_sync) / 1000.0)
-            seen_tpdo.add(cid)
-        elif 0x201 <= cid <= 0x27F:
-            pending_rpdo[cid - 0x200] = f.t_ns
-        if not _known(cid) or f.is_extended:
-            unknown[cid] += 1
-    load = {"mean": None, "max": None, "bitrate": bitrate, "windows": 0}
-    if sync_period_s and len(syncs) > 2:
-        per_sync, bits, started = [], 0, False
-        for f in frames:
-            if f.is_error:
-                continue
-            if f.can_id == 0x080:
-                if started:
-                    per_sync.append(bits / sync_period_s / bitrate)
-                bits, started = 0, True
-            bits += frame_bits(min(f.dlc, 8), f.is_extended)
-        load = {"mean": sum(per_sync) / len(per_sync), "max": max(per_sync), "bitrate": bitrate,
-                "windows": len(per_sync), "per_sync_period_s": sync_period_s}
-    elif len(frames) > 1:
-        t0, t1 = frames[0].t_ns, frames[-1].t_ns
-        span = max(t1 - t0, 1)
-        total_bits = sum(frame_bits(min(f.dlc, 8), f.is_extended) for f in frames if not f.is_error)
-        w = int(window_s * 1e9)
-        buckets: dict[int, int] = defaultdict(int)
-        for f in frames:
-            if not f.is_error:
-                buckets[(f.t_ns - t0) // w] += frame_bits(min(f.dlc, 8), f.is_extended)
-        n_windows = max(1, span // w)
-        per_window = [buckets.get(i, 0) / window_s / bitrate for i in range(n_windows)]
-        load = {"mean": total_bits / (span * 1e-9) / bitrate, "max": max(per_window), "bitrate": bitrate,
-                "windows": n_windows, "window_s": window_s}
-    period_stats = stats(periods)
-    jitter = stats([abs(p - period_stats["p50"]) for p in periods]) if period_stats else None
-    return {
-        "frames": len(frames),
-        "sync_period_us": period_stats,
-        "sync_jitter_us": jitter,
-        "tpdo_response_us": {str(n): stats(v) for n, v in sorted(response.items())},
-        "rpdo_to_next_sync_us": {str(n): stats(v) for n, v in sorted(rpdo_before_next_sync.items())},
-        "bus_load": load,
-        "unknown_ids": {f"0x{k:03X}": n for k, n in sorted(unknown.items())},
-        "error_frames": errors,
-    }
+    wa = WireAnalysis(sync_period_s=sync_period_s)
+    if frames:
+        wa.add(_batch(frames))
+    accs = wa.finish()
+    if not accs:
+        return WireAccumulator(0).report(bitrate)
+    return accs[0].report(bitrate)
 
 
 def frames_from_topic(records: list[dict], source: str | None = "plant") -> list[WireFrame]:
@@ -140,42 +89,295 @@ def frames_from_topic(records: list[dict], source: str | None = "plant") -> list
     return out
 
 
+class _Grow:
+    """A growing numpy column (amortised doubling), for the few per-cycle values kept whole."""
+
+    def __init__(self, dtype) -> None:
+        self.a = np.zeros(1024, dtype)
+        self.n = 0
+
+    def extend(self, values) -> None:
+        v = np.asarray(values, self.a.dtype)
+        while self.n + len(v) > len(self.a):
+            self.a = np.concatenate((self.a, np.zeros(len(self.a), self.a.dtype)))
+        self.a[self.n:self.n + len(v)] = v
+        self.n += len(v)
+
+    def view(self) -> np.ndarray:
+        return self.a[:self.n]
+
+
+RUN_TOPICS = ("/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/firmware/gap")
+FRAME_BLOCK = 100_000
+JOIN_KEEP = 20_000   # truth / controller samples waiting for their partner in the µs join
+
+
+class RunTiming:
+    """The ``timing`` object of a run, accumulated from its records in log order, in bounded
+    memory: wire timing of the plant's ``/can/frames`` (one interface, named by the frames'
+    ``frame_id``) plus the firmware's own cycle accounting, the plant's latencies, torque
+    quantisation, velocity-estimate error and the firmware's predicted gaps. What is kept whole
+    is 9 bytes per control cycle (sample age, |e|, a join flag) for the latency correlation.
+    """
+
+    def __init__(self, bitrate: float = 1e6, lockstep_period_s: float | None = None, window_s: float = 1.0,
+                 t_from_s: float | None = None, t_to_s: float | None = None, origin_ns: int | None = None,
+                 source: str | None = "plant") -> None:
+        self.bitrate = bitrate
+        self.source = source
+        self.wire = WireAnalysis(window_s, t_from_s, t_to_s, lockstep_period_s, origin_ns)
+        self.iface_names: list[str] = []
+        self._frames: list[list] = [[], [], [], [], []]
+        self.cycles = 0
+        self.wake = StreamHistogram()
+        self.compute = StreamHistogram()
+        self.cycle_time = StreamHistogram()
+        self.tpdo_to_rpdo = StreamHistogram()
+        self.misses = 0
+        self.miss_clusters = 0
+        self._last_miss: int | None = None
+        self._last_sync_sent: int | None = None
+        self.missing_tpdo_cycles = 0
+        self.actuation = StreamHistogram()
+        self.latch_spread = StreamHistogram()
+        self.states = 0
+        self.q_sq, self.q_n, self.q_max = 0.0, 0, 0.0
+        self._truth_by_t: dict[int, tuple[float, float]] = {}
+        self._state_wait: dict[int, tuple[int, float, float]] = {}
+        self.dv_sq, self.dw_sq, self.dvw_n = 0.0, 0.0, 0
+        self._ages = _Grow(np.float32)
+        self._enorm = _Grow(np.float32)
+        self._matched = _Grow(np.bool_)
+        self.gaps = 0
+        self.gap_len = StreamHistogram()
+        self.gap_cycles = 0
+        self.gap_causes: dict[str, int] = {}
+        self.gap_nodes: dict[str, int] = {}
+        self.gap_windows: dict[int, list[int]] = {}
+
+    # --------------------------------------------------------------- records
+    def add(self, topic: str, records: list[dict]) -> None:
+        getattr(self, {"/can/frames": "add_frames", "/firmware/cycle": "add_cycles", "/plant/truth": "add_truth",
+                       "/controller/state": "add_states", "/firmware/gap": "add_gaps"}[topic])(records)
+
+    def add_frames(self, records: list[dict]) -> None:
+        t, ids, dlc, kind, iface = self._frames
+        src = self.source
+        for r in records:
+            if src is not None and r.get("source") != src:
+                continue
+            st = r["header"]["stamp"]
+            t.append(st["sec"] * 1_000_000_000 + st["nsec"])
+            ids.append(r["id"])
+            dlc.append(r["dlc"])
+            kind.append(EXT * bool(r.get("is_extended")) | ERR * bool(r.get("is_error"))
+                        | RTR * bool(r.get("is_rtr")))
+            name = r["header"].get("frame_id") or "can0"
+            if name not in self.iface_names:
+                self.iface_names.append(name)
+            iface.append(self.iface_names.index(name) if len(self.iface_names) > 1 else 0)
+        if len(t) >= FRAME_BLOCK:
+            self._flush_frames()
+
+    def _flush_frames(self) -> None:
+        t, ids, dlc, kind, iface = self._frames
+        if t:
+            self.wire.add(FrameBatch(np.array(t, np.int64), np.array(ids, np.uint32), np.array(dlc, np.int16),
+                                     np.array(kind, np.uint8), np.array(iface, np.int16)))
+        self._frames = [[], [], [], [], []]
+
+    def _inside(self, t_ns: int | None) -> bool:
+        if t_ns is None or (self.wire.t_from_s is None and self.wire.t_to_s is None):
+            return True
+        if self.wire.origin is None:
+            self.wire.origin = t_ns
+        return bool(self.wire.keep(np.array([t_ns], np.int64))[0])
+
+    def add_cycles(self, cycles: list[dict]) -> None:
+        cycles = [c for c in cycles if self._inside(c.get("sync_sent_ns"))]
+        if not cycles:
+            return
+        self.cycles += len(cycles)
+        self.wake.add(np.array([c["wake_latency_ns"] for c in cycles], np.int64))
+        self.compute.add(np.array([c["compute_ns"] for c in cycles], np.int64))
+        sent = np.array([c["sync_sent_ns"] for c in cycles], np.int64)
+        if self._last_sync_sent is not None:
+            sent_all = np.concatenate(([self._last_sync_sent], sent))
+        else:
+            sent_all = sent
+        self.cycle_time.add(np.diff(sent_all))
+        self._last_sync_sent = int(sent[-1])
+        resp = [c["rpdo_sent_ns"] - max(t for t in c["tpdo_rx_ns"] if t is not None)
+                for c in cycles if c["tpdo_rx_ns"] and all(c["tpdo_rx_ns"])]
+        self.tpdo_to_rpdo.add(np.array(resp, np.int64))
+        for c in cycles:
+            if c["miss"]:
+                self.misses += 1
+                if self._last_miss is None or c["cycle"] - self._last_miss > 1:
+                    self.miss_clusters += 1
+                self._last_miss = c["cycle"]
+            if c["missing_tpdo"]:
+                self.missing_tpdo_cycles += 1
+        self._ages.extend([np.nan if c.get("sample_age_us") is None else c["sample_age_us"]
+                           for c in cycles if c.get("miss") is not None])
+
+    def add_truth(self, truth: list[dict]) -> None:
+        truth = [r for r in truth if self._inside(r.get("sample_time_ns"))]
+        lat = [r["actuation_latency_us"] for r in truth if r.get("actuation_latency_us") is not None]
+        self.actuation.add(np.rint(np.array(lat, float) * 1000).astype(np.int64))
+        self.latch_spread.add(np.array([r["sample_time_ns"] - r["sync_arrival_ns"] for r in truth
+                                        if r.get("sync_arrival_ns")], np.int64))
+        by_t, wait = self._truth_by_t, self._state_wait
+        for r in truth:
+            key = round(r["t"] * 1e6)
+            w = wait.pop(key, None)
+            if w is not None:
+                self._join(w, r["v"], r["omega"])
+            by_t[key] = (r["v"], r["omega"])
+        while len(by_t) > JOIN_KEEP:
+            del by_t[next(iter(by_t))]
+
+    def _join(self, w: tuple[int, float, float], v: float, omega: float) -> None:
+        idx, sv, sw = w
+        self.dv_sq += (sv - v) ** 2
+        self.dw_sq += (sw - omega) ** 2
+        self.dvw_n += 1
+        self._matched.a[idx] = True
+
+    def add_states(self, states: list[dict]) -> None:
+        if not states:
+            return
+        self.states += len(states)
+        for s in states:
+            for a, b in zip(s["tau"], s["tau_q"]):
+                q = abs(a - b)
+                self.q_sq += q * q
+                self.q_n += 1
+                self.q_max = max(self.q_max, q)
+        base = self._enorm.n
+        self._enorm.extend([math.sqrt(sum(x * x for x in s["e"])) for s in states])
+        self._matched.extend(np.zeros(len(states), bool))
+        by_t, wait = self._truth_by_t, self._state_wait
+        for i, s in enumerate(states):
+            key = round(s["t"] * 1e6)
+            w = (base + i, s["velocity"][0], s["velocity"][1])
+            tr = by_t.get(key)
+            if tr is not None:
+                self._join(w, *tr)
+            else:
+                wait[key] = w
+        while len(wait) > JOIN_KEEP:
+            del wait[next(iter(wait))]
+
+    def add_gaps(self, gaps: list[dict]) -> None:
+        """``/firmware/gap``: communication gaps the firmware predicted through."""
+        gaps = [g for g in gaps if self._inside(g.get("t_ns"))]
+        if not gaps:
+            return
+        self.gaps += len(gaps)
+        self.gap_len.add(np.rint(np.array([g["length_us"] for g in gaps], float) * 1000).astype(np.int64))
+        for g in gaps:
+            self.gap_cycles += int(g.get("cycles_predicted") or 0)
+            cause = str(g.get("cause"))
+            self.gap_causes[cause] = self.gap_causes.get(cause, 0) + 1
+            node = str(g.get("node"))
+            self.gap_nodes[node] = self.gap_nodes.get(node, 0) + 1
+            if self.wire.origin is not None:
+                w = (g["t_ns"] - self.wire.window_origin()) // self.wire.window_ns
+                slot = self.gap_windows.setdefault(int(w), [0, 0])
+                slot[0] += 1
+                slot[1] += int(g.get("cycles_predicted") or 0)
+
+    # --------------------------------------------------------------- result
+    def finish(self) -> None:
+        self._flush_frames()
+        self.wire.finish()
+
+    def interfaces(self) -> dict[str, WireAccumulator]:
+        names = self.iface_names or ["can0"]
+        return {names[i] if i < len(names) else str(i): acc for i, acc in sorted(self.wire.accs.items())}
+
+    def report(self) -> dict:
+        """The ``timing`` object (call :meth:`finish` first); wire figures at top level."""
+        accs = self.interfaces()
+        out = next(iter(accs.values())).report(self.bitrate) if accs else WireAccumulator(0).report(self.bitrate)
+        if self.cycles:
+            out.update({
+                "cycles": self.cycles,
+                "wake_latency_us": self.wake.stats(),
+                "wake_latency_histogram_us": self.wake.histogram(),
+                "compute_us": self.compute.stats(),
+                "deadline_misses": self.misses,
+                "deadline_miss_ratio": self.misses / self.cycles,
+                "deadline_miss_clusters": self.miss_clusters,
+                "cycle_time_us": self.cycle_time.stats(),
+                "tpdo_to_rpdo_us": self.tpdo_to_rpdo.stats(),
+                "missing_tpdo_cycles": self.missing_tpdo_cycles,
+            })
+        if self.actuation.n:
+            out["sample_to_actuation_us"] = self.actuation.stats()
+        if self.latch_spread.n:
+            out["latch_after_sync_arrival_us"] = self.latch_spread.stats()
+        if self.states:
+            out["torque_quantisation_nm"] = {"rms": math.sqrt(self.q_sq / self.q_n) if self.q_n else None,
+                                             "max": self.q_max}
+            out["velocity_estimate_error"] = {
+                "v_rms_m_s": math.sqrt(self.dv_sq / self.dvw_n) if self.dvw_n else None,
+                "omega_rms_rad_s": math.sqrt(self.dw_sq / self.dvw_n) if self.dvw_n else None,
+                "samples": self.dvw_n}
+            ages, enorm, matched = self._ages.view(), self._enorm.view(), self._matched.view()
+            if len(ages) >= len(enorm):
+                running = ages[len(ages) - len(enorm):]
+                sel = matched & ~np.isnan(running)
+                if sel.any():
+                    out["tracking_error_vs_latency"] = {
+                        "pearson_r": _pearson(enorm[sel].astype(float).tolist(), running[sel].astype(float).tolist()),
+                        "samples": int(sel.sum())}
+        if self.gaps:
+            out["gaps"] = self.gap_report()
+        out["percentile_error"] = ERROR_US
+        return out
+
+    def gap_report(self) -> dict:
+        st = self.gap_len.stats()
+        return {"count": self.gaps, "length_p50_us": st["p50"], "length_max_us": st["max"],
+                "cycles_predicted": self.gap_cycles, "by_cause": dict(self.gap_causes),
+                "by_node": dict(self.gap_nodes)}
+
+    def timeline_rows(self) -> list[dict]:
+        accs = self.interfaces()
+        if not accs:
+            return []
+        rows = next(iter(accs.values())).timeline_rows(self.bitrate)
+        if self.gap_windows or self.gaps:
+            w_s = self.wire.window_ns * 1e-9
+            for r in rows:
+                slot = self.gap_windows.get(round(r["t_s"] / w_s), [0, 0])
+                r["gaps"], r["gap_cycles_predicted"] = slot
+        return rows
+
+
 def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_period_s: float | None = None) -> dict:
-    """The ``timing`` object of a run: wire timing plus the firmware's own cycle accounting."""
-    out = wire_timing(frames_from_topic(topics.get("/can/frames", [])), bitrate, sync_period_s=lockstep_period_s)
-    cycles = topics.get("/firmware/cycle", [])
-    if cycles:
-        wake = [c["wake_latency_ns"] / 1000.0 for c in cycles]
-        misses = [c for c in cycles if c["miss"]]
-        miss_idx = [c["cycle"] for c in misses]
-        clusters = sum(1 for a, b in zip([None, *miss_idx], miss_idx) if a is None or b - a > 1)
-        sync_sent = [c["sync_sent_ns"] for c in cycles]
-        out.update({
-            "cycles": len(cycles),
-            "wake_latency_us": stats(wake),
-            "wake_latency_histogram_us": histogram(wake),
-            "compute_us": stats([c["compute_ns"] / 1000.0 for c in cycles]),
-            "deadline_misses": len(misses),
-            "deadline_miss_ratio": len(misses) / len(cycles),
-            "deadline_miss_clusters": clusters,
-            "cycle_time_us": stats([(b - a) / 1000.0 for a, b in zip(sync_sent, sync_sent[1:])]),
-            "tpdo_to_rpdo_us": stats([(c["rpdo_sent_ns"] - max(t for t in c["tpdo_rx_ns"] if t is not None)) / 1000.0
-                                      for c in cycles if c["tpdo_rx_ns"] and all(c["tpdo_rx_ns"])]),
-            "missing_tpdo_cycles": sum(1 for c in cycles if c["missing_tpdo"]),
-        })
-    truth = topics.get("/plant/truth", [])
-    lat = [r["actuation_latency_us"] for r in truth if r.get("actuation_latency_us") is not None]
-    if lat:
-        out["sample_to_actuation_us"] = stats(lat)
-    spread = [(r["sample_time_ns"] - r["sync_arrival_ns"]) / 1000.0 for r in truth if r.get("sync_arrival_ns")]
-    if spread:
-        out["latch_after_sync_arrival_us"] = stats(spread)
-    state = topics.get("/controller/state", [])
-    if state:
-        q = [abs(a - b) for s in state for a, b in zip(s["tau"], s["tau_q"])]
-        out["torque_quantisation_nm"] = {"rms": math.sqrt(sum(x * x for x in q) / len(q)), "max": max(q)}
-        out.update(_estimation_and_latency(state, truth, cycles))
-    return out
+    """The ``timing`` object of a run from its records by topic (what ``read_topics`` returns);
+    the same code path as :func:`run_timing_of_file`."""
+    rt = RunTiming(bitrate, lockstep_period_s)
+    for topic in RUN_TOPICS:
+        recs = topics.get(topic, [])
+        for i in range(0, len(recs), FRAME_BLOCK):
+            rt.add(topic, recs[i:i + FRAME_BLOCK])
+    rt.finish()
+    return rt.report()
+
+
+def run_timing_of_file(path, bitrate: float = 1e6, lockstep_period_s: float | None = None) -> dict:
+    """The ``timing`` object of a run file, read chunk by chunk (what the bench calls on run.mcap)."""
+    from pathlib import Path
+
+    from tools.run_stream import read_run
+
+    if not Path(path).exists():   # no part was readable: an empty report
+        return run_timing({}, bitrate, lockstep_period_s)
+    return read_run(path, bitrate, lockstep_period_s).timing.report()
 
 
 def _rms(values: list[float]) -> float | None:
@@ -190,26 +392,3 @@ def _pearson(a: list[float], b: list[float]) -> float | None:
     cov = sum((x - ma) * (y - mb) for x, y in zip(a, b))
     va, vb = sum((x - ma) ** 2 for x in a), sum((y - mb) ** 2 for y in b)
     return cov / math.sqrt(va * vb) if va > 0 and vb > 0 else None
-
-
-def _estimation_and_latency(state: list[dict], truth: list[dict], cycles: list[dict]) -> dict:
-    """Velocity-estimate error against the truth (what the encoder resolution costs) and how the
-    tracking error correlates with the cycle's latency."""
-    by_t = {round(r["t"] * 1e6): r for r in truth}
-    dv, dw, err, lat = [], [], [], []
-    ages = [c.get("sample_age_us") for c in cycles if c.get("miss") is not None]
-    running_ages = ages[-len(state):] if len(ages) >= len(state) else [None] * len(state)
-    for s, age in zip(state, running_ages):
-        tr = by_t.get(round(s["t"] * 1e6))
-        if tr is None:
-            continue
-        dv.append(s["velocity"][0] - tr["v"])
-        dw.append(s["velocity"][1] - tr["omega"])
-        e = math.sqrt(sum(x * x for x in s["e"]))
-        if age is not None:
-            err.append(e)
-            lat.append(age)
-    out = {"velocity_estimate_error": {"v_rms_m_s": _rms(dv), "omega_rms_rad_s": _rms(dw), "samples": len(dv)}}
-    if err:
-        out["tracking_error_vs_latency"] = {"pearson_r": _pearson(err, lat), "samples": len(err)}
-    return out

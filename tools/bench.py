@@ -19,7 +19,7 @@ from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
 from bus.transport import channel_for_run, socketcan_problem
-from tools.analysis import run_timing
+from tools.analysis import run_timing_of_file
 from tools.launch import LaunchError, start_firmware, start_plant
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
@@ -137,7 +137,7 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
     except ValueError as exc:
         summary["metrics"] = {"error": str(exc)}
     fw_rate = rate or scenario.firmware.rate_hz
-    timing = run_timing(topics, bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
+    timing = run_timing_of_file(out_dir / "run.mcap", bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
     traj = fw_state.get("summary", {}).get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):

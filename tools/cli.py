@@ -180,7 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
     from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
 
     a = sub.add_parser("analyze", help="timing/jitter/latency/quantisation/bus-load report of a run or a CAN log")
-    a.add_argument("run", help="RUN.mcap, or a candump .log / .asc / .blf of any CiA 402 bus")
+    a.add_argument("run", nargs="?", help="RUN.mcap, or a candump .log / .asc / .blf of any CiA 402 bus")
+    a.add_argument("--channel", help="the interface to report (a log with several: can0, ch1, …)")
+    a.add_argument("--from", dest="t_from", type=float, metavar="S", help="from S seconds after the first frame")
+    a.add_argument("--to", dest="t_to", type=float, metavar="S", help="up to S seconds after the first frame")
+    a.add_argument("--window", type=float, default=1.0, metavar="S", help="timeline window [s] (default 1)")
+    a.add_argument("--compare", nargs=2, metavar=("A", "B"), help="timing figures of two logs side by side")
     a.add_argument("--json", help="write the report as JSON")
     a.add_argument("--plots", help="directory for PNG plots")
     a.add_argument("--baseline", choices=("cyclictest",), help="run cyclictest with the run's period beside it")

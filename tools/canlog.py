@@ -1,0 +1,401 @@
+"""Vectorised readers of candump ``-L`` logs, Vector ASC and BLF: CAN frames as numpy columns, in
+blocks, so an hour-long log is read in bounded memory.
+
+Text logs (candump, ASC) are read in blocks of whole lines; each block becomes one pyarrow binary
+array of lines, and pyarrow's compute kernels (RE2 ``extract_regex``, string padding, casts) parse
+every line of the block in C++; the hexadecimal ids are turned into integers with numpy. Chosen
+over polars (a new dependency) and over numpy alone (no vectorised regex): pyarrow is already a
+core dependency for the Parquet timeline, and no Python code runs per line. A line that is not a
+frame fails the regular expression and is counted, with the number of the first such line; blank
+lines and an ASC file's header and trigger-block lines are structure, not counted.
+
+BLF (binary, zlib-compressed containers of variable-length objects) is walked object by object
+with ``struct`` — there is no per-line text to vectorise — but only the CAN message, CAN FD and
+error objects are unpacked, without building python-can ``Message`` objects.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
+CAN_ERR_FLAG = 0x20000000
+BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+
+
+def _event_id(can_id: np.ndarray) -> np.ndarray:
+    """NMT (0x000), EMCY (0x081–0x0FF) and heartbeat (0x701–0x77F): their data is kept."""
+    return (can_id == 0) | ((can_id >= 0x081) & (can_id <= 0x0FF)) | ((can_id >= 0x701) & (can_id <= 0x77F))
+
+
+@dataclass
+class FrameBatch:
+    """A block of frames in log order. ``t_ns`` int64 time stamps, ``can_id`` the 11/29-bit id,
+    ``dlc`` the data length in bytes (FD up to 64), ``kind`` EXT|RTR|ERR|FD bits, ``iface`` an
+    index into the reader's ``interfaces``; ``events`` (row, data) of NMT/EMCY/heartbeat rows."""
+    t_ns: np.ndarray
+    can_id: np.ndarray
+    dlc: np.ndarray
+    kind: np.ndarray
+    iface: np.ndarray
+    events: list[tuple[int, bytes]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    def take(self, mask: np.ndarray) -> FrameBatch:
+        rows = np.flatnonzero(mask)
+        where = {int(r): i for i, r in enumerate(rows)}
+        return FrameBatch(self.t_ns[rows], self.can_id[rows], self.dlc[rows], self.kind[rows], self.iface[rows],
+                          [(where[r], d) for r, d in self.events if r in where])
+
+
+class LogReadError(ValueError):
+    """A file that is no readable CAN log; one line."""
+
+
+class CanLogReader:
+    """Iterate :class:`FrameBatch` blocks of a candump/ASC/BLF log; counts as it goes.
+
+    After iteration: ``lines``, ``unreadable_lines``, ``first_unreadable_line`` (1-based; for
+    BLF the object number), ``interfaces`` (names in order of appearance).
+    """
+
+    def __init__(self, path: str | Path, block_bytes: int = BLOCK_BYTES) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise LogReadError(f"{self.path}: no such file")
+        self.format = {".log": "candump", ".asc": "asc", ".blf": "blf"}.get(self.path.suffix.lower())
+        if self.format is None:
+            raise LogReadError(f"{self.path}: not a CAN log (.log, .asc or .blf)")
+        self.block_bytes = block_bytes
+        self.lines = 0
+        self.unreadable_lines = 0
+        self.first_unreadable_line: int | None = None
+        self.interfaces: list[str] = []
+        self._iface_index: dict[str, int] = {}
+        self._asc_decimal = False
+
+    def __iter__(self) -> Iterator[FrameBatch]:
+        if self.format == "blf":
+            yield from self._blf()
+        else:
+            yield from self._text()
+
+    # ---------------------------------------------------------------- text logs
+    def _line_blocks(self) -> Iterator[pa.BinaryArray]:
+        with open(self.path, "rb") as fh:
+            tail = b""
+            while True:
+                chunk = fh.read(self.block_bytes)
+                buf = tail + chunk
+                if not buf:
+                    return
+                if chunk:
+                    cut = buf.rfind(b"\n") + 1
+                    if cut == 0:
+                        tail = buf
+                        continue
+                    buf, tail = buf[:cut], buf[cut:]
+                else:
+                    tail = b""
+                    if not buf.endswith(b"\n"):
+                        buf += b"\n"
+                raw = np.frombuffer(buf, np.uint8)
+                ends = np.flatnonzero(raw == 10) + 1
+                offsets = np.concatenate(([0], ends)).astype(np.int32)
+                yield pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets),
+                                                                           pa.py_buffer(buf)])
+                if not chunk:
+                    return
+
+    def _count_bad(self, bad: np.ndarray, first_line: int) -> None:
+        if bad.any():
+            self.unreadable_lines += int(bad.sum())
+            if self.first_unreadable_line is None:
+                self.first_unreadable_line = first_line + int(np.argmax(bad))
+
+    def _iface_ids(self, names: pa.Array) -> np.ndarray:
+        """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
+        enc = pc.dictionary_encode(names.cast(pa.string()))
+        prefix = "" if self.format == "candump" else "ch"
+        local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
+                 for n in enc.dictionary.to_pylist()]
+        self.interfaces = list(self._iface_index)
+        return np.asarray(local, np.int16)[enc.indices.to_numpy(zero_copy_only=False)]
+
+    def _text(self) -> Iterator[FrameBatch]:
+        first_line = 1
+        for lines in self._line_blocks():
+            n = len(lines)
+            self.lines += n
+            batch = (self._candump if self.format == "candump" else self._asc)(lines, first_line)
+            first_line += n
+            if batch is not None and len(batch):
+                yield batch
+
+    def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+        m = pc.extract_regex(lines, CANDUMP_RE)
+        ok = m.is_valid().to_numpy(zero_copy_only=False)
+        blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+        self._count_bad(~ok & ~blank, first_line)
+        if not ok.any():
+            return None
+        m = m.filter(pa.array(ok))
+        t_ns = _time_ns(m.field("sec"), m.field("frac"))
+        id_txt = m.field("id")
+        raw_id = _hex(id_txt)
+        ext = pc.binary_length(id_txt).to_numpy() > 3            # python-can's rule: more than 3 digits
+        fd = pc.binary_length(m.field("fd")).to_numpy() > 0
+        rtr_txt = m.field("rtr")
+        rtr = pc.binary_length(rtr_txt).to_numpy() > 0
+        data = m.field("data")
+        dlc = (pc.binary_length(data).to_numpy() // 2).astype(np.int16)
+        if rtr.any():
+            rdlc = pc.binary_length(rtr_txt).to_numpy() > 1
+            if rdlc.any():
+                digits = _hex(pc.if_else(pa.array(rdlc), pc.utf8_slice_codeunits(rtr_txt.cast(pa.string()), 1, 2),
+                                         pa.scalar("0")).cast(pa.binary()))
+                dlc = np.where(rtr & rdlc, digits, dlc).astype(np.int16)
+        err = (raw_id & CAN_ERR_FLAG) != 0
+        kind = (ext * EXT | rtr * RTR | err * ERR | fd * FD).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_ids(m.field("iface"))
+        return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
+
+    def _asc(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+        if first_line == 1 and len(lines):
+            head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
+            self._asc_decimal = b"base dec" in head
+        classic = pc.extract_regex(lines, ASC_RE)
+        fdm = pc.extract_regex(lines, ASC_FD_RE)
+        errm = pc.extract_regex(lines, ASC_ERR_RE)
+        ok_c = classic.is_valid().to_numpy(zero_copy_only=False)
+        ok_f = fdm.is_valid().to_numpy(zero_copy_only=False)
+        ok_e = errm.is_valid().to_numpy(zero_copy_only=False)
+        structure = pc.match_substring_regex(lines, ASC_STRUCTURE_RE, ignore_case=True).to_numpy(zero_copy_only=False)
+        self._count_bad(~(ok_c | ok_f | ok_e | structure), first_line)
+        parts = []
+        radix = 10 if self._asc_decimal else 16
+        if ok_c.any():
+            m = classic.filter(pa.array(ok_c))
+            raw_id = _hex(m.field("id"), radix)
+            ext = pc.binary_length(m.field("x")).to_numpy() > 0
+            rtr = pc.equal(m.field("dr"), pa.scalar(b"r")).to_numpy(zero_copy_only=False)
+            dlc = _hex(m.field("dlc")).astype(np.int16)
+            data = pc.replace_substring(m.field("data"), b" ", b"")
+            parts.append((np.flatnonzero(ok_c), _time_ns(m.field("sec"), m.field("frac")), raw_id, dlc,
+                          ext * EXT | rtr * RTR, m.field("ch"), data))
+        if ok_f.any():
+            m = fdm.filter(pa.array(ok_f))
+            raw_id = _hex(m.field("id"), radix)
+            ext = pc.binary_length(m.field("x")).to_numpy() > 0
+            dlc = _dec(m.field("len")).astype(np.int16)
+            data = pc.replace_substring(m.field("data"), b" ", b"")
+            parts.append((np.flatnonzero(ok_f), _time_ns(m.field("sec"), m.field("frac")), raw_id, dlc,
+                          ext * EXT | FD, m.field("ch"), data))
+        if ok_e.any():
+            m = errm.filter(pa.array(ok_e))
+            k = len(m)
+            parts.append((np.flatnonzero(ok_e), _time_ns(m.field("sec"), m.field("frac")), np.zeros(k, np.int64),
+                          np.zeros(k, np.int16), np.full(k, ERR), m.field("ch"), pa.array([b""] * k, pa.binary())))
+        if not parts:
+            return None
+        rows = np.concatenate([p[0] for p in parts])
+        order = np.argsort(rows, kind="stable")
+        t_ns = np.concatenate([p[1] for p in parts])[order]
+        raw_id = np.concatenate([p[2] for p in parts])[order]
+        dlc = np.concatenate([p[3] for p in parts])[order]
+        kind = np.concatenate([np.asarray(p[4], np.uint8) for p in parts])[order]
+        ext = (kind & EXT) != 0
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        ch = pa.concat_arrays([p[5] for p in parts]).take(pa.array(order))
+        data = pa.concat_arrays([p[6] for p in parts]).take(pa.array(order))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_ids(ch), _events(can_id, kind, data))
+
+    # ---------------------------------------------------------------- BLF
+    def _blf(self) -> Iterator[FrameBatch]:
+        with open(self.path, "rb") as fh:
+            head = fh.read(144)
+            if len(head) < 8 or head[:4] != b"LOGG":
+                raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
+            header_size = struct.unpack_from("<I", head, 4)[0]
+            fh.seek(header_size)
+            data = b""
+            pos = 0
+            cols: list[list] = [[], [], [], [], [], []]
+            objects = 0
+            while True:
+                hdr = fh.read(16)
+                if len(hdr) < 16:
+                    break
+                sig, _hs, _hv, size, otype = struct.unpack("<4sHHII", hdr)
+                if sig != b"LOBJ":
+                    self._blf_bad(objects + 1)
+                    break
+                body = fh.read(size - 16)
+                fh.read(size % 4)  # containers are padded to 4 bytes
+                if len(body) < size - 16:
+                    self._blf_bad(objects + 1)
+                    break
+                if otype != 10:   # LOG_CONTAINER
+                    continue
+                method = struct.unpack_from("<H", body, 0)[0]
+                payload = body[16:]
+                try:
+                    payload = zlib.decompress(payload) if method == 2 else payload
+                except zlib.error:
+                    self._blf_bad(objects + 1)
+                    continue
+                data = data[pos:] + payload
+                pos = 0
+                pos, objects = self._blf_objects(data, pos, cols, objects)
+                if len(cols[0]) >= 200_000:
+                    yield self._blf_batch(cols)
+                    cols = [[], [], [], [], [], []]
+            if cols[0]:
+                yield self._blf_batch(cols)
+        self.lines = objects
+
+    def _blf_bad(self, number: int) -> None:
+        self.unreadable_lines += 1
+        if self.first_unreadable_line is None:
+            self.first_unreadable_line = number
+
+    def _blf_objects(self, data: bytes, pos: int, cols: list[list], objects: int) -> tuple[int, int]:
+        """Unpack the frames of the whole objects in ``data[pos:]``; returns where the first
+        incomplete object starts (it continues in the next container) and the object count."""
+        t_ns, ids, dlcs, kinds, chans, datas = cols
+        unpack = struct.unpack_from
+        end = len(data)
+        while pos + 16 <= end:
+            if data[pos:pos + 4] != b"LOBJ":   # objects inside a container may be padded
+                nxt = data.find(b"LOBJ", pos, pos + 12)
+                if nxt < 0:
+                    if end - pos < 12:
+                        return pos, objects
+                    self._blf_bad(objects + 1)
+                    nxt = data.find(b"LOBJ", pos + 1)
+                    if nxt < 0:
+                        return end, objects
+                pos = nxt
+                if pos + 16 > end:
+                    break
+            _sig, _hs, hv, size, otype = unpack("<4sHHII", data, pos)
+            if size < 16:
+                self._blf_bad(objects + 1)
+                pos += 4
+                continue
+            if pos + size > end:
+                break
+            objects += 1
+            flags, ts = unpack("<I4xQ", data, pos + 16)
+            base = pos + (32 if hv == 1 else 40)
+            ts = ts * 10_000 if flags == 1 else ts   # TIME_TEN_MICS or ns
+            try:
+                if otype in (1, 86):   # CAN_MESSAGE, CAN_MESSAGE2
+                    ch, fl, dlc, can_id = unpack("<HBBL", data, base)
+                    n = min(dlc, 8)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fl & 0x80)
+                    payload = data[base + 8:base + 8 + n]
+                elif otype == 100:   # CAN_FD_MESSAGE
+                    ch, fl, _dlc, can_id, _ft, _ac, fdf, n = unpack("<HBBLLBBB", data, base)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fl & 0x80) | FD * bool(fdf & 1)
+                    payload = data[base + 20:base + 20 + n]
+                elif otype == 101:   # CAN_FD_MESSAGE_64
+                    ch, _dlc, n, _txc, can_id, _fl, fdfl = unpack("<BBBBLLL", data, base)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fdfl & 0x10) | FD * bool(fdfl & 0x1000)
+                    payload = data[base + 40:base + 40 + n]
+                elif otype == 73:    # CAN_ERROR_EXT
+                    ch, can_id, n, kind, payload = unpack("<H", data, base)[0], 0, 0, ERR, b""
+                else:
+                    pos += size
+                    continue
+            except struct.error:
+                self._blf_bad(objects)
+                pos += size
+                continue
+            t_ns.append(ts)
+            ids.append(can_id & 0x1FFFFFFF)
+            dlcs.append(n)
+            kinds.append(kind)
+            chans.append(ch)
+            datas.append(payload)
+            pos += size
+        return pos, objects
+
+    def _blf_batch(self, cols: list[list]) -> FrameBatch:
+        t_ns = np.asarray(cols[0], np.int64)
+        can_id = np.asarray(cols[1], np.uint32)
+        kind = np.asarray(cols[3], np.uint8)
+        names = pa.array([str(c) for c in cols[4]])
+        ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
+        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind, self._iface_ids(names),
+                          [(int(i), cols[5][i]) for i in ev])
+
+
+CANDUMP_RE = (rb"^\s*\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})#"
+              rb"(?P<fd>#[0-9A-Fa-f])?(?P<rtr>R[0-9A-Fa-f]?)?(?P<data>(?:[0-9A-Fa-f]{2})*)(?:\s+[RT])?\s*$")
+ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+(?:Rx|Tx)\s+"
+          rb"(?P<dr>[dr])\s+(?P<dlc>[0-9A-Fa-f])(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
+ASC_FD_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)"
+             rb"\s+[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
+ASC_ERR_RE = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?:CANFD\s+)?(?P<ch>\d+)\s+ErrorFrame"
+ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
+                    r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
+
+_HEXVAL = np.full(256, -1, np.int64)
+for _i, _c in enumerate(b"0123456789abcdef"):
+    _HEXVAL[_c] = _i
+for _i, _c in enumerate(b"ABCDEF"):
+    _HEXVAL[_c] = 10 + _i
+
+
+def _fixed_width(arr: pa.Array, width: int) -> np.ndarray:
+    """Left-pad every value with '0' to ``width`` and view the bytes as an (n, width) uint8 array."""
+    padded = pc.utf8_lpad(arr.cast(pa.string()), width, "0")
+    if isinstance(padded, pa.ChunkedArray):
+        padded = padded.combine_chunks()
+    offsets = np.frombuffer(padded.buffers()[1], np.int32)[padded.offset:padded.offset + len(padded) + 1]
+    raw = np.frombuffer(padded.buffers()[2], np.uint8)[offsets[0]:offsets[-1]]
+    if raw.size != width * len(padded):   # longer than width: cannot happen with the regexes' limits
+        raise ValueError("field wider than expected")
+    return raw.reshape(len(padded), width)
+
+
+def _hex(arr: pa.Array, radix: int = 16) -> np.ndarray:
+    digits = _HEXVAL[_fixed_width(arr, 10)]
+    return digits @ (radix ** np.arange(9, -1, -1, dtype=np.int64))
+
+
+def _dec(arr: pa.Array) -> np.ndarray:
+    return pc.cast(arr.cast(pa.string()), pa.int64()).to_numpy()
+
+
+def _time_ns(sec: pa.Array, frac: pa.Array) -> np.ndarray:
+    """Exact integer nanoseconds of 'sec.frac' (no float rounding of epoch seconds)."""
+    s = pc.cast(sec.cast(pa.string()), pa.int64()).to_numpy()
+    f9 = pc.utf8_slice_codeunits(pc.utf8_rpad(frac.cast(pa.string()), 9, "0"), 0, 9)
+    return s * 1_000_000_000 + pc.cast(f9, pa.int64()).to_numpy()
+
+
+def _events(can_id: np.ndarray, kind: np.ndarray, data: pa.Array) -> list[tuple[int, bytes]]:
+    rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
+    if rows.size == 0:
+        return []
+    texts = data.take(pa.array(rows)).to_pylist()
+    out = []
+    for r, txt in zip(rows.tolist(), texts):
+        try:
+            out.append((r, bytes.fromhex(txt.decode())))
+        except ValueError:
+            out.append((r, b""))
+    return out

@@ -1,0 +1,426 @@
+"""What the wire tells, accumulated block by block in fixed memory: one :class:`WireAccumulator`
+per bus interface, fed :class:`tools.canlog.FrameBatch` blocks in log order.
+
+Each block is handled with numpy as a whole: a frame's *interval* is the number of SYNCs up to
+and including it, so "the TPDO of node n answering SYNC k" is the first frame with id 0x180+n in
+interval k, and "the last RPDO before the next SYNC" the last 0x200+n of interval k; what is still
+open at the end of a block (the current interval, pending RPDOs, the last time window) is carried
+to the next. Percentiles come from :class:`tools.histogram.StreamHistogram` (error stated there);
+the per-window timeline keeps only the values of the window still open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bus.bus_time import frame_bits
+from tools.canlog import ERR, EXT, FD, RTR, FrameBatch
+from tools.histogram import StreamHistogram
+
+LATE_FRACTION = 0.6          # a TPDO later than this part of the SYNC period is late (firmware.tpdo_budget)
+LOAD_WINDOW_NS = 100_000_000  # the bus-load maximum is taken over 0.1 s windows (as before)
+MAX_EVENTS = 1000             # EMCY / NMT / boot-up events listed in the report (all are counted)
+_BITS = np.array([[frame_bits(n, ext) for n in range(9)] for ext in (False, True)], np.int64)
+_KNOWN_BASES = np.array([0x080, 0x180, 0x200, 0x580, 0x600, 0x700])
+
+
+def known_ids(can_id: np.ndarray) -> np.ndarray:
+    """CiA 301/402 ids of the emulated drives' communication profile (NMT, SYNC, EMCY, PDO1, SDO, heartbeat)."""
+    base, node = can_id & 0x780, can_id & 0x7F
+    return (can_id == 0) | (can_id == 0x080) | (np.isin(base, _KNOWN_BASES) & (node > 0))
+
+
+def frame_bits_of(dlc: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """Wire bits of each frame (bus_time.frame_bits; CAN FD frames counted as 8-byte classic frames at
+    the nominal rate — the data phase's bit rate is not in the log); error frames 0."""
+    ext = (kind & EXT) != 0
+    bits = _BITS[ext.astype(np.int64), np.minimum(np.where((kind & RTR) != 0, 0, dlc), 8)]
+    return np.where((kind & ERR) != 0, 0, bits)
+
+
+class _Timeline:
+    """Per-window rows; values of windows not yet closed are held until a later window appears."""
+
+    COLS = ("period", "response", "missing", "bits", "frames", "errors", "emcy", "nmt")
+
+    def __init__(self, origin_ns: int, window_ns: int) -> None:
+        self.origin, self.window = origin_ns, window_ns
+        self.pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {c: [] for c in self.COLS}
+        self.rows: list[dict] = []
+        self.last_p50_ns: float | None = None
+        self.late_total = 0
+        self.missing_total = 0
+
+    def win(self, t_ns: np.ndarray) -> np.ndarray:
+        return (np.asarray(t_ns, np.int64) - self.origin) // self.window
+
+    def add(self, col: str, t_ns: np.ndarray, values: np.ndarray) -> None:
+        if len(t_ns):
+            self.pending[col].append((self.win(t_ns), np.asarray(values, np.int64)))
+
+    def close_before(self, window: int | None) -> None:
+        """Finalise every window < ``window`` (all of them if None)."""
+        joined = {}
+        lo = None
+        for c, parts in self.pending.items():
+            if not parts:
+                joined[c] = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+                continue
+            w = np.concatenate([p[0] for p in parts])
+            v = np.concatenate([p[1] for p in parts])
+            joined[c] = (w, v)
+            if len(w):
+                m = int(w.min())
+                lo = m if lo is None else min(lo, m)
+        if lo is None:
+            return
+        hi = max(int(w.max()) for w, _ in joined.values() if len(w)) + 1 if window is None else window
+        if hi <= lo:
+            return
+        done = {}
+        for c, (w, v) in joined.items():
+            sel = w < hi
+            done[c] = (w[sel], v[sel])
+            self.pending[c] = [(w[~sel], v[~sel])] if (~sel).any() else []
+        self._rows(done, lo, hi)
+
+    def _rows(self, done: dict, lo: int, hi: int) -> None:
+        n = hi - lo
+        sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n) for c in
+                ("missing", "bits", "frames", "errors", "emcy", "nmt")}
+        per = _grouped(done["period"], lo, n)
+        resp = _grouped(done["response"], lo, n)
+        for i in range(n):
+            p = per[i]
+            r = resp[i]
+            if p is not None:
+                self.last_p50_ns = p[0]
+            late = 0
+            if r is not None and self.last_p50_ns:
+                late = int((r[4] > LATE_FRACTION * self.last_p50_ns).sum())
+            self.late_total += late
+            self.missing_total += int(sums["missing"][i])
+            self.rows.append({
+                "t_s": (lo + i) * self.window * 1e-9,
+                "frames": int(sums["frames"][i]),
+                "syncs": 0 if p is None else int(p[5]),
+                "sync_period_p50_us": None if p is None else p[0] / 1e3,
+                "sync_period_p99_us": None if p is None else p[1] / 1e3,
+                "sync_period_min_us": None if p is None else p[2] / 1e3,
+                "sync_period_max_us": None if p is None else p[3] / 1e3,
+                "sync_jitter_p50_us": None if p is None else p[6] / 1e3,
+                "sync_jitter_p99_us": None if p is None else p[7] / 1e3,
+                "sync_jitter_max_us": None if p is None else p[8] / 1e3,
+                "tpdo_response_p50_us": None if r is None else r[0] / 1e3,
+                "tpdo_response_p99_us": None if r is None else r[1] / 1e3,
+                "tpdo_response_max_us": None if r is None else r[3] / 1e3,
+                "late_tpdos": late,
+                "missing_tpdos": int(sums["missing"][i]),
+                "bus_load": float(sums["bits"][i]) / (self.window * 1e-9),   # bit/s; divided by the bitrate later
+                "error_frames": int(sums["errors"][i]),
+                "emcy": int(sums["emcy"][i]),
+                "nmt": int(sums["nmt"][i]),
+            })
+
+
+def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> list:
+    """Per window: (p50, p99, min, max, values, count, |v − p50| p50, p99, max), exact (a window is small)."""
+    w, v = wv
+    out: list = [None] * n
+    if not len(w):
+        return out
+    order = np.lexsort((v, w))
+    w, v = w[order] - lo, v[order]
+    starts = np.searchsorted(w, np.arange(n), "left")
+    ends = np.searchsorted(w, np.arange(n), "right")
+    for i in np.flatnonzero(ends > starts):
+        x = v[starts[i]:ends[i]]
+        k = len(x)
+        p50 = float(x[k // 2])
+        dev = np.sort(np.abs(x - p50))
+        out[i] = (p50, float(x[min(k - 1, int(k * 0.99))]), float(x[0]), float(x[-1]), x, k,
+                  float(dev[k // 2]), float(dev[min(k - 1, int(k * 0.99))]), float(dev[-1]))
+    return out
+
+
+class WireAccumulator:
+    """The wire report of one interface, fed blocks in log order (``add``), read by ``report``."""
+
+    def __init__(self, origin_ns: int, window_ns: int = 1_000_000_000, sync_period_s: float | None = None) -> None:
+        self.origin = origin_ns
+        self.sync_period_s = sync_period_s
+        self.frames = 0
+        self.kinds = {"data": 0, "fd": 0, "remote": 0, "error": 0, "extended": 0}
+        self.out_of_order = 0
+        self.t_first: int | None = None
+        self.t_last: int | None = None
+        self.n_syncs = 0
+        self.last_sync: int | None = None
+        self.period = StreamHistogram()
+        self.response: dict[int, StreamHistogram] = {}
+        self.rpdo_next: dict[int, StreamHistogram] = {}
+        self.seen_current = np.zeros(128, bool)
+        self.first_interval = np.full(128, np.iinfo(np.int64).max, np.int64)
+        self.pending_rpdo = np.full(128, -1, np.int64)
+        self.total_bits = 0
+        self.load_windows: dict[int, int] = {}
+        self.per_sync = {"n": 0, "sum": 0.0, "max": 0.0, "cur_bits": 0}
+        self.unknown: dict[int, int] = {}
+        self.events: list[dict] = []
+        self.event_counts = {"emcy": 0, "nmt": 0, "bootup": 0}
+        self.heartbeat_state: dict[int, int] = {}
+        self.timeline = _Timeline(origin_ns, window_ns)
+
+    # ------------------------------------------------------------------ feeding
+    def add(self, b: FrameBatch) -> None:
+        if not len(b):
+            return
+        t = b.t_ns
+        if self.t_last is not None and t[0] < self.t_last:
+            self.out_of_order += int((t < self.t_last).sum())
+        d = np.diff(t)
+        if (d < 0).any():   # a log that is not time-ordered: order within the block (candump -L any is)
+            self.out_of_order += int((d < 0).sum())
+            order = np.argsort(t, kind="stable")
+            where = np.empty_like(order)
+            where[order] = np.arange(len(order))
+            b = FrameBatch(t[order], b.can_id[order], b.dlc[order], b.kind[order], b.iface[order],
+                           sorted((int(where[r]), dat) for r, dat in b.events))
+            t = b.t_ns
+        cid, kind = b.can_id.astype(np.int64), b.kind
+        n = len(t)
+        self.frames += n
+        err = (kind & ERR) != 0
+        self.kinds["error"] += int(err.sum())
+        self.kinds["fd"] += int(((kind & FD) != 0).sum())
+        self.kinds["remote"] += int((((kind & RTR) != 0) & ~err).sum())
+        self.kinds["extended"] += int((((kind & EXT) != 0) & ~err).sum())
+        self.kinds["data"] += int((kind == 0).sum())
+        self.t_first = int(t[0]) if self.t_first is None else self.t_first
+        self.t_last = int(t[-1])
+        plain = kind == 0            # classic standard-id data frames: the CANopen traffic
+        bits = frame_bits_of(b.dlc, kind)
+        self.total_bits += int(bits.sum())
+        lw = (t - self.origin) // LOAD_WINDOW_NS
+        wk, winv = np.unique(lw, return_inverse=True)
+        for k, s in zip(wk.tolist(), np.bincount(winv, weights=bits).tolist()):
+            self.load_windows[k] = self.load_windows.get(k, 0) + int(s)
+        unk = ~err & (~known_ids(cid) | ((kind & EXT) != 0))
+        if unk.any():
+            ids, counts = np.unique(cid[unk], return_counts=True)
+            for i, c in zip(ids.tolist(), counts.tolist()):
+                self.unknown[i] = self.unknown.get(i, 0) + c
+        tl = self.timeline
+        tl.add("frames", t, np.ones(n, np.int64))
+        tl.add("bits", t, bits)
+        tl.add("errors", t[err], np.ones(int(err.sum()), np.int64))
+
+        # SYNC intervals
+        is_sync = plain & (cid == 0x080)
+        sync_t = t[is_sync]
+        k0 = self.n_syncs
+        gk = k0 + np.cumsum(is_sync)                     # interval of every frame
+        prev = [] if self.last_sync is None else [self.last_sync]
+        all_sync = np.concatenate((np.asarray(prev, np.int64), sync_t))
+        periods = np.diff(all_sync)
+        self.period.add(periods)
+        tl.add("period", all_sync[1:], periods)
+        # the time of interval k's SYNC: sync_t[k - k0 - 1], or the carried one for k == k0
+        sync_of = np.concatenate((np.asarray([self.last_sync if self.last_sync is not None else -1], np.int64),
+                                  sync_t))
+
+        def interval_sync(k: np.ndarray) -> np.ndarray:
+            return sync_of[k - k0]
+
+        # TPDO responses: the first TPDO of each node in each interval (after the first SYNC)
+        tp = plain & (cid >= 0x181) & (cid <= 0x1FF) & (gk > 0)
+        rows = np.flatnonzero(tp)
+        node = cid[rows] - 0x180
+        key = gk[rows] * 128 + node
+        _, first = np.unique(key, return_index=True)
+        rows, node = rows[first], node[first]
+        carried = (gk[rows] == k0) & self.seen_current[node]
+        rows, node = rows[~carried], node[~carried]
+        resp = t[rows] - interval_sync(gk[rows])
+        for nd in np.unique(node).tolist():
+            self.response.setdefault(nd, StreamHistogram()).add(resp[node == nd])
+        tl.add("response", t[rows], resp)
+        np.minimum.at(self.first_interval, node, gk[rows])
+        # missing TPDOs of the intervals this block closed: nodes known by then without an answer
+        k_new = k0 + len(sync_t)
+        closed = np.arange(max(k0, 1), k_new)
+        if len(closed) and (self.first_interval < np.iinfo(np.int64).max).any():
+            known_first = np.sort(self.first_interval[self.first_interval < np.iinfo(np.int64).max])
+            present = np.bincount(gk[rows] - k0, minlength=len(sync_t) + 1)[closed - k0]
+            present = present + ((closed == k0) * self.seen_current.sum())
+            expected = np.searchsorted(known_first, closed, "right")
+            missing = np.maximum(expected - present, 0)
+            tl.add("missing", interval_sync(closed), missing)
+        # what stays open: nodes seen in the last interval
+        last_rows = rows[gk[rows] == k_new]
+        if k_new > k0:
+            self.seen_current[:] = False
+        self.seen_current[cid[last_rows] - 0x180] = True
+
+        # RPDO → next SYNC: the last RPDO of each node in each interval
+        rp = plain & (cid >= 0x201) & (cid <= 0x27F)
+        r_rows = np.flatnonzero(rp)
+        pend_nodes = np.flatnonzero(self.pending_rpdo >= 0)
+        r_t = np.concatenate((self.pending_rpdo[pend_nodes], t[r_rows]))
+        r_node = np.concatenate((pend_nodes, cid[r_rows] - 0x200))
+        r_k = np.concatenate((np.full(len(pend_nodes), k0, np.int64), gk[r_rows]))
+        key = r_k * 128 + r_node
+        _, last_rev = np.unique(key[::-1], return_index=True)
+        last = len(key) - 1 - last_rev
+        r_t, r_node, r_k = r_t[last], r_node[last], r_k[last]
+        done = r_k < k_new
+        nxt = sync_of[np.minimum(r_k - k0 + 1, len(sync_of) - 1)]
+        for nd in np.unique(r_node[done]).tolist():
+            sel = done & (r_node == nd)
+            self.rpdo_next.setdefault(int(nd), StreamHistogram()).add(nxt[sel] - r_t[sel])
+        self.pending_rpdo[:] = -1
+        self.pending_rpdo[r_node[~done]] = r_t[~done]
+
+        # load per SYNC period (lockstep: the wall clock is not the bus's pace)
+        if self.sync_period_s:
+            per = np.bincount(gk - k0, weights=bits, minlength=len(sync_t) + 1)
+            per[0] += self.per_sync["cur_bits"]
+            closed_bits = per[:-1] if k0 > 0 else per[1:-1]
+            if len(closed_bits):
+                frac = closed_bits / self.sync_period_s
+                self.per_sync["n"] += len(frac)
+                self.per_sync["sum"] += float(frac.sum())
+                self.per_sync["max"] = max(self.per_sync["max"], float(frac.max()))
+            self.per_sync["cur_bits"] = int(per[-1]) if k_new > 0 else 0
+
+        self.n_syncs = k_new
+        if len(sync_t):
+            self.last_sync = int(sync_t[-1])
+        self._events(b, t)
+        tl.close_before(int(tl.win(t[-1:])[0]))
+
+    def _events(self, b: FrameBatch, t: np.ndarray) -> None:
+        tl = self.timeline
+        emcy_t, nmt_t = [], []
+        for row, data in b.events:
+            cid = int(b.can_id[row])
+            ts = int(t[row])
+            ev = None
+            if 0x081 <= cid <= 0x0FF:
+                self.event_counts["emcy"] += 1
+                emcy_t.append(ts)
+                code = int.from_bytes(data[:2], "little") if len(data) >= 2 else None
+                ev = {"kind": "emcy", "node": cid - 0x080, "code": None if code is None else f"0x{code:04X}",
+                      "register": data[2] if len(data) > 2 else None}
+            elif cid == 0:
+                self.event_counts["nmt"] += 1
+                nmt_t.append(ts)
+                ev = {"kind": "nmt", "command": data[0] if data else None, "node": data[1] if len(data) > 1 else None}
+            elif data:
+                node, state = cid - 0x700, data[0] & 0x7F
+                old = self.heartbeat_state.get(node)
+                if old != state:
+                    self.heartbeat_state[node] = state
+                    if state == 0:
+                        self.event_counts["bootup"] += 1
+                    if old is not None or state == 0:
+                        nmt_t.append(ts)
+                        ev = {"kind": "bootup" if state == 0 else "heartbeat_state", "node": node, "state": state}
+            if ev is not None and len(self.events) < MAX_EVENTS:
+                self.events.append({"t_s": (ts - self.origin) * 1e-9, **ev})
+        tl.add("emcy", np.asarray(emcy_t, np.int64), np.ones(len(emcy_t), np.int64))
+        tl.add("nmt", np.asarray(nmt_t, np.int64), np.ones(len(nmt_t), np.int64))
+
+    # ------------------------------------------------------------------ result
+    def finish(self) -> None:
+        self.timeline.close_before(None)
+
+    def report(self, bitrate: float = 1e6) -> dict:
+        """The figures of ``analysis.wire_timing`` (µs; load as a fraction of ``bitrate``) plus
+        counts by kind, late/missing TPDOs, events; call :meth:`finish` first."""
+        ps = self.period.stats()
+        jitter = self.period.deviation_from(self.period.quantiles_ns((0.5,))[0]).stats() if ps else None
+        load: dict = {"mean": None, "max": None, "bitrate": bitrate, "windows": 0}
+        if self.sync_period_s and self.n_syncs > 2 and self.per_sync["n"]:
+            load = {"mean": self.per_sync["sum"] / self.per_sync["n"] / bitrate,
+                    "max": self.per_sync["max"] / bitrate, "bitrate": bitrate, "windows": self.per_sync["n"],
+                    "per_sync_period_s": self.sync_period_s}
+        elif self.frames > 1:
+            span = max(self.t_last - self.t_first, 1)
+            w0 = (self.t_first - self.origin) // LOAD_WINDOW_NS
+            n_windows = max(1, span // LOAD_WINDOW_NS)
+            full = [self.load_windows.get(w0 + i, 0) for i in range(n_windows)]
+            load = {"mean": self.total_bits / (span * 1e-9) / bitrate,
+                    "max": max(full) / (LOAD_WINDOW_NS * 1e-9) / bitrate, "bitrate": bitrate,
+                    "windows": n_windows, "window_s": LOAD_WINDOW_NS * 1e-9}
+        return {
+            "frames": self.frames,
+            "frame_kinds": dict(self.kinds),
+            "sync_period_us": ps,
+            "sync_jitter_us": jitter,
+            "tpdo_response_us": {str(n): h.stats() for n, h in sorted(self.response.items())},
+            "rpdo_to_next_sync_us": {str(n): h.stats() for n, h in sorted(self.rpdo_next.items())},
+            "late_tpdos": self.timeline.late_total,
+            "late_tpdo_rule": f"response > {LATE_FRACTION} x the window's SYNC period p50",
+            "missing_tpdos": self.timeline.missing_total,
+            "bus_load": load,
+            "unknown_ids": {f"0x{k:03X}": n for k, n in sorted(self.unknown.items())},
+            "error_frames": self.kinds["error"],
+            "out_of_order_frames": self.out_of_order,
+            "events": dict(self.event_counts),
+            "event_list": list(self.events),
+        }
+
+    def timeline_rows(self, bitrate: float) -> list[dict]:
+        return [{**r, "bus_load": r["bus_load"] / bitrate} for r in self.timeline.rows]
+
+
+class WireAnalysis:
+    """One :class:`WireAccumulator` per interface index, fed blocks (``add``); ``t_from_s`` /
+    ``t_to_s`` keep frames that far after ``origin_ns`` (default: the first frame's time stamp)."""
+
+    def __init__(self, window_s: float = 1.0, t_from_s: float | None = None, t_to_s: float | None = None,
+                 sync_period_s: float | None = None, origin_ns: int | None = None) -> None:
+        self.window_ns = int(window_s * 1e9)
+        self.t_from_s, self.t_to_s = t_from_s, t_to_s
+        self.sync_period_s = sync_period_s
+        self.origin = origin_ns
+        self.accs: dict[int, WireAccumulator] = {}
+
+    def add(self, b: FrameBatch) -> None:
+        if not len(b):
+            return
+        if self.origin is None:
+            self.origin = int(b.t_ns[0])
+        if self.t_from_s is not None or self.t_to_s is not None:
+            keep = self.keep(b.t_ns)
+            if not keep.all():
+                b = b.take(keep)
+                if not len(b):
+                    return
+        ifaces = np.unique(b.iface)
+        for i in ifaces.tolist():
+            part = b if len(ifaces) == 1 else b.take(b.iface == i)
+            acc = self.accs.get(i)
+            if acc is None:
+                acc = self.accs[i] = WireAccumulator(self.window_origin(), self.window_ns, self.sync_period_s)
+            acc.add(part)
+
+    def window_origin(self) -> int:
+        return self.origin + (int(self.t_from_s * 1e9) if self.t_from_s else 0)
+
+    def keep(self, t_ns: np.ndarray) -> np.ndarray:
+        """Which time stamps lie inside --from/--to (all if neither is set or no origin yet)."""
+        keep = np.ones(len(t_ns), bool)
+        if self.origin is None:
+            return keep
+        if self.t_from_s is not None:
+            keep &= t_ns >= self.origin + int(self.t_from_s * 1e9)
+        if self.t_to_s is not None:
+            keep &= t_ns < self.origin + int(self.t_to_s * 1e9)
+        return keep
+
+    def finish(self) -> dict[int, WireAccumulator]:
+        for acc in self.accs.values():
+            acc.finish()
+        return self.accs
