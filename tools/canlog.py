@@ -143,13 +143,68 @@ class CanLogReader:
                 yield batch
 
     def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
-        m = pc.extract_regex(lines, CANDUMP_RE)
-        ok = m.is_valid().to_numpy(zero_copy_only=False)
-        blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
-        self._count_bad(~ok & ~blank, first_line)
-        if not ok.any():
+        """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
+        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
+        if not ok.all():
+            blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+            self._count_bad(~ok & ~blank, first_line)
+        rows = np.flatnonzero(ok)
+        if rows.size == 0:
             return None
-        m = m.filter(pa.array(ok))
+        raw = np.frombuffer(lines.buffers()[2], np.uint8)
+        offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64)
+        fast = _candump_fast(raw, offsets[rows], offsets[rows + 1])
+        if fast is None:
+            return self._candump_captures(lines.filter(pa.array(ok)))
+        t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
+        if not good.all():   # odd layout: those lines through the capture path, merged back in line order
+            slow = self._candump_captures(lines.take(pa.array(rows[~good])))
+            keep = np.flatnonzero(good)
+            b = self._candump_batch(raw, t_ns[keep], raw_id[keep], id_len[keep], dlc[keep], fd[keep], rtr[keep],
+                                    name_start[keep], name_end[keep], data_start[keep])
+            order = np.argsort(np.concatenate((rows[good], rows[~good])), kind="stable")
+            return _concat([b, slow], order)
+        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start)
+
+    def _candump_batch(self, raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start) -> FrameBatch:
+        ext = id_len > 3                                  # python-can's rule: more than 3 digits
+        err = (raw_id & CAN_ERR_FLAG) != 0
+        kind = (ext * EXT | rtr * RTR | err * ERR | fd * FD).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_bytes(raw, name_start, name_end)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(data_start[r])
+            try:
+                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
+            except ValueError:
+                events.append((r, b""))
+        return FrameBatch(t_ns, can_id, dlc.astype(np.int16), kind, iface, events)
+
+    def _iface_bytes(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """Interface indices from the name bytes (names up to 16 bytes: Linux's IFNAMSIZ), keyed
+        as two little-endian words; one interface (the usual case) costs one comparison."""
+        longest = min(int((end - start).max()), 16)
+        words = []
+        for w in range(0, longest, 8):
+            key = np.zeros(len(start), np.uint64)
+            for j in range(min(8, longest - w)):
+                idx = start + w + j
+                key |= np.where(idx < end, raw[np.minimum(idx, len(raw) - 1)], 0).astype(np.uint64) << np.uint64(8 * j)
+            words.append(key)
+        keys = np.stack(words, 1) if len(words) > 1 else words[0][:, None]
+        if (keys == keys[0]).all():
+            uniq, inv = keys[:1], np.zeros(len(start), np.int64)
+        else:
+            uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+        local = [self._iface_index.setdefault(u.astype("<u8").tobytes().rstrip(b"\0").decode("utf-8", "replace"),
+                                              len(self._iface_index)) for u in uniq]
+        self.interfaces = list(self._iface_index)
+        return np.asarray(local, np.int16)[inv.ravel()]
+
+    def _candump_captures(self, lines: pa.BinaryArray) -> FrameBatch:
+        m = pc.extract_regex(lines, CANDUMP_RE)
         t_ns = _time_ns(m.field("sec"), m.field("frac"))
         id_txt = m.field("id")
         raw_id = _hex(id_txt)
@@ -342,6 +397,82 @@ class CanLogReader:
                           [(int(i), cols[5][i]) for i in ev])
 
 
+def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """For each ``after``, the first of the sorted ``positions`` ≥ it (len(buffer) when none)."""
+    k = np.searchsorted(positions, after)
+    return np.append(positions, np.iinfo(np.int64).max)[k]
+
+
+def _digits(raw: np.ndarray, start: np.ndarray, end: np.ndarray, width: int, table: np.ndarray,
+            radix: int, right: bool = True) -> np.ndarray:
+    """The numbers written in ``raw[start:end]`` (at most ``width`` digits; ``right``: right-aligned,
+    else the first ``width`` digits as a fraction scaled to ``radix ** width``); one gather of n
+    bytes per digit column (only as many columns as the longest field), masks only where a field
+    is shorter than the longest."""
+    n_len = end - start
+    longest, shortest = int(n_len.max()), int(n_len.min())
+    used = min(width, longest)
+    acc = np.zeros(len(start), np.int64)
+    top = len(raw) - 1
+    for j in range(used):
+        idx = end - used + j if right else start + j
+        d = table[raw[np.clip(idx, 0, top)] if j == 0 or j == used - 1 else raw[idx]]
+        acc *= radix
+        if (right and j < used - shortest) or (not right and j >= shortest):
+            acc += np.where(idx >= start if right else idx < end, d, 0)
+        else:
+            acc += d
+    if not right and used < width:
+        acc *= radix ** (width - used)
+    return acc
+
+
+def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
+    """Field positions of regex-checked candump lines ``raw[st:en]`` in the usual layout
+    ``(sec.frac) iface id#data[ flag]``; ``good`` False where the layout differs."""
+    if st.size == 0:
+        return None
+    lo, hi = int(st[0]), int(en[-1])
+    seg = raw[lo:hi]
+    spaces = np.flatnonzero(seg == 32) + lo
+    dots = np.flatnonzero(seg == 46) + lo
+    hashes = np.flatnonzero(seg == 35) + lo
+    s1 = _first_after(spaces, st)
+    s2 = _first_after(spaces, s1 + 1)
+    h = _first_after(hashes, s2)
+    tok_end = np.minimum(_first_after(spaces, h), en - 1)
+    cp = s1 - 1
+    dot = _first_after(dots, st)
+    good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en)
+    good &= (cp - dot - 1 <= 9) & (dot - st - 1 <= 12)
+    if not good.all():
+        st, dot, cp, s1, s2, h, tok_end = (np.where(good, a, st) for a in (st, dot, cp, s1, s2, h, tok_end))
+    sec = _digits(raw, st + 1, dot, 12, _DECVAL, 10)
+    frac = _digits(raw, dot + 1, cp, 9, _DECVAL, 10, right=False)
+    raw_id = _digits(raw, s2 + 1, h, 8, _HEXVAL0, 16)
+    nxt = raw[np.minimum(h + 1, len(raw) - 1)]
+    fd = nxt == 35
+    rtr = nxt == 82
+    data_start = np.where(fd, h + 3, h + 1)
+    dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
+    has_len = rtr & (tok_end - h > 2)
+    if has_len.any():
+        dlc = np.where(has_len, _HEXVAL0[raw[np.minimum(h + 2, len(raw) - 1)]], dlc)
+    return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
+
+
+def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
+    """Batches joined, rows put in ``order`` (an argsort of their line numbers)."""
+    where = np.empty_like(order)
+    where[order] = np.arange(len(order))
+    events, base = [], 0
+    for b in batches:
+        events += [(int(where[base + r]), d) for r, d in b.events]
+        base += len(b)
+    cat = [np.concatenate([getattr(b, f) for b in batches])[order] for f in ("t_ns", "can_id", "dlc", "kind", "iface")]
+    return FrameBatch(*cat, sorted(events))
+
+
 CANDUMP_RE = (rb"^\s*\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})#"
               rb"(?P<fd>#[0-9A-Fa-f])?(?P<rtr>R[0-9A-Fa-f]?)?(?P<data>(?:[0-9A-Fa-f]{2})*)(?:\s+[RT])?\s*$")
 ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+(?:Rx|Tx)\s+"
@@ -357,6 +488,8 @@ for _i, _c in enumerate(b"0123456789abcdef"):
     _HEXVAL[_c] = _i
 for _i, _c in enumerate(b"ABCDEF"):
     _HEXVAL[_c] = 10 + _i
+_HEXVAL0 = np.maximum(_HEXVAL, 0).astype(np.uint8)   # for regex-checked text: no invalid digit is left
+_DECVAL = np.where((np.arange(256) >= 48) & (np.arange(256) < 58), np.arange(256) - 48, 0).astype(np.uint8)
 
 
 def _fixed_width(arr: pa.Array, width: int) -> np.ndarray:

@@ -57,7 +57,9 @@ class StreamHistogram:
             if self._lin is None:
                 self._lin = np.zeros(2 * HALF_BINS, np.int64)
             idx = v[inside] // BIN_NS + HALF_BINS
-            self._lin += np.bincount(idx, weights=w[inside], minlength=2 * HALF_BINS).astype(np.int64)
+            lo = int(idx.min())
+            counts = np.bincount(idx - lo) if weights is None else np.bincount(idx - lo, weights=w[inside])
+            self._lin[lo:lo + len(counts)] += counts.astype(np.int64)
         if not inside.all():
             far_v, far_w = v[~inside], w[~inside]
             keys, inv = np.unique(_far_key(far_v), return_inverse=True)
