@@ -244,7 +244,7 @@ class WireAccumulator:
         resp = t[rows] - interval_sync(gk[rows])
         for nd in np.unique(node).tolist():
             self.response.setdefault(nd, StreamHistogram()).add(resp[node == nd])
-        tl.add("response", t[rows], resp)
+        tl.add("response", interval_sync(gk[rows]), resp)   # in the window of the SYNC answered
         np.minimum.at(self.first_interval, node, gk[rows])
         # missing TPDOs of the intervals this block closed: nodes known by then without an answer
         k_new = k0 + len(sync_t)
