@@ -176,6 +176,8 @@ class RunTiming:
             if name not in self.iface_names:
                 self.iface_names.append(name)
             iface.append(self.iface_names.index(name) if len(self.iface_names) > 1 else 0)
+        if t and self.wire.origin is None:
+            self.wire.origin = t[0]   # windows and --from/--to count from the first frame
         if len(t) >= FRAME_BLOCK:
             self._flush_frames()
 
