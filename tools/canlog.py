@@ -152,8 +152,9 @@ class CanLogReader:
         rows = np.flatnonzero(ok)
         if rows.size == 0:
             return None
-        raw = np.frombuffer(lines.buffers()[2], np.uint8)
-        offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64)
+        pad = np.zeros(16, np.uint8)
+        raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
+        offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
         fast = _candump_fast(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
             return self._candump_captures(lines.filter(pa.array(ok)))
@@ -427,37 +428,69 @@ def _digits(raw: np.ndarray, start: np.ndarray, end: np.ndarray, width: int, tab
     return acc
 
 
+def _swar8(words: np.ndarray) -> np.ndarray:
+    """Eight ASCII decimal digits per little-endian uint64 to their value (SWAR: three
+    multiply-shift steps instead of eight digit steps)."""
+    x = (words - np.uint64(0x3030303030303030)) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    x = (x * np.uint64(2561)) >> np.uint64(8)
+    x = ((x & np.uint64(0x00FF00FF00FF00FF)) * np.uint64(6553601)) >> np.uint64(16)
+    x = ((x & np.uint64(0x0000FFFF0000FFFF)) * np.uint64(42949672960001)) >> np.uint64(32)
+    return x.astype(np.int64)
+
+
+def _decimal_fields(win: np.ndarray, start: np.ndarray, end: np.ndarray, right: bool) -> np.ndarray:
+    """16 bytes of each field as an (n, 16) array, digits right-aligned (``right``) or left-aligned,
+    the rest '0'; ``win`` is the sliding 16-byte window view of the buffer."""
+    length = end - start
+    cells = win[end - 16] if right else win[start]
+    lo, hi = int(length.min()), int(length.max())
+    cells = np.array(cells)
+    if lo == hi:   # the usual case: one width in the whole block
+        if right:
+            cells[:, :16 - lo] = 48
+        else:
+            cells[:, lo:] = 48
+    else:
+        cols = np.arange(16)
+        pad = cols < (16 - length)[:, None] if right else cols >= length[:, None]
+        cells[pad] = 48
+    return cells
+
+
 def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     """Field positions of regex-checked candump lines ``raw[st:en]`` in the usual layout
-    ``(sec.frac) iface id#data[ flag]``; ``good`` False where the layout differs."""
+    ``(sec.frac) iface id#data[ flag]``; ``good`` False where the layout differs. ``raw`` must
+    have 16 bytes before the first line and after the last (the sliding windows)."""
     if st.size == 0:
         return None
     lo, hi = int(st[0]), int(en[-1])
     seg = raw[lo:hi]
-    spaces = np.flatnonzero(seg == 32) + lo
-    dots = np.flatnonzero(seg == 46) + lo
-    hashes = np.flatnonzero(seg == 35) + lo
-    s1 = _first_after(spaces, st)
-    s2 = _first_after(spaces, s1 + 1)
-    h = _first_after(hashes, s2)
-    tok_end = np.minimum(_first_after(spaces, h), en - 1)
+    spaces = np.append(np.flatnonzero(seg == 32) + lo, [np.iinfo(np.int64).max] * 3)
+    k = np.searchsorted(spaces, st)
+    s1, s2, s3 = spaces[k], spaces[k + 1], spaces[k + 2]
+    h = _first_after(np.flatnonzero(seg == 35) + lo, s2)
+    dot = _first_after(np.flatnonzero(seg == 46) + lo, st)
+    tok_end = np.minimum(s3, en - 1)
     cp = s1 - 1
-    dot = _first_after(dots, st)
-    good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en)
-    good &= (cp - dot - 1 <= 9) & (dot - st - 1 <= 12)
+    good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en) & (s2 < en)
+    good &= (cp - dot - 1 <= 8) & (dot - st - 1 <= 16) & (h < tok_end)
     if not good.all():
         st, dot, cp, s1, s2, h, tok_end = (np.where(good, a, st) for a in (st, dot, cp, s1, s2, h, tok_end))
-    sec = _digits(raw, st + 1, dot, 12, _DECVAL, 10)
-    frac = _digits(raw, dot + 1, cp, 9, _DECVAL, 10, right=False)
+        dot, cp, h, tok_end = np.maximum(dot, st + 2), np.maximum(cp, st + 3), np.maximum(h, st + 4), \
+            np.maximum(tok_end, st + 5)
+    win = np.lib.stride_tricks.sliding_window_view(raw, 16)
+    sec_words = _decimal_fields(win, st + 1, dot, True).view("<u8")
+    sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
+    frac = _swar8(_decimal_fields(win, dot + 1, cp, False).view("<u8")[:, 0]) * 10   # 8 digits: 10 ns
     raw_id = _digits(raw, s2 + 1, h, 8, _HEXVAL0, 16)
-    nxt = raw[np.minimum(h + 1, len(raw) - 1)]
+    nxt = raw[h + 1]
     fd = nxt == 35
     rtr = nxt == 82
     data_start = np.where(fd, h + 3, h + 1)
     dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
     has_len = rtr & (tok_end - h > 2)
     if has_len.any():
-        dlc = np.where(has_len, _HEXVAL0[raw[np.minimum(h + 2, len(raw) - 1)]], dlc)
+        dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
 
 

@@ -58,6 +58,18 @@ class _Timeline:
         if len(t_ns):
             self.pending[col].append((self.win(t_ns), np.asarray(values, np.int64)))
 
+    def add_sums(self, col: str, t_ns: np.ndarray, values: np.ndarray | None = None) -> None:
+        """Like ``add`` for a column that is only summed: one (window, sum) per window of the
+        time-ordered ``t_ns`` instead of one per frame."""
+        if not len(t_ns):
+            return
+        w = self.win(t_ns)
+        cut = np.flatnonzero(np.diff(w)) + 1
+        starts = np.concatenate(([0], cut))
+        sums = np.diff(np.append(starts, len(w))) if values is None else np.add.reduceat(np.asarray(values, np.int64),
+                                                                                            starts)
+        self.pending[col].append((w[starts], sums.astype(np.int64)))
+
     def close_before(self, window: int | None) -> None:
         """Finalise every window < ``window`` (all of them if None)."""
         joined = {}
@@ -129,7 +141,8 @@ def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> list:
     out: list = [None] * n
     if not len(w):
         return out
-    order = np.lexsort((v, w))
+    vmin = int(v.min())
+    order = np.argsort((w - lo) * (int(v.max()) - vmin + 1) + (v - vmin))   # one int64 sort: window, then value
     w, v = w[order] - lo, v[order]
     starts = np.searchsorted(w, np.arange(n), "left")
     ends = np.searchsorted(w, np.arange(n), "right")
@@ -202,8 +215,8 @@ class WireAccumulator:
         bits = frame_bits_of(b.dlc, kind)
         self.total_bits += int(bits.sum())
         lw = (t - self.origin) // LOAD_WINDOW_NS
-        wk, winv = np.unique(lw, return_inverse=True)
-        for k, s in zip(wk.tolist(), np.bincount(winv, weights=bits).tolist()):
+        starts = np.concatenate(([0], np.flatnonzero(np.diff(lw)) + 1))
+        for k, s in zip(lw[starts].tolist(), np.add.reduceat(bits, starts).tolist()):
             self.load_windows[k] = self.load_windows.get(k, 0) + int(s)
         unk = ~err & (~known_ids(cid) | ((kind & EXT) != 0))
         if unk.any():
@@ -211,9 +224,9 @@ class WireAccumulator:
             for i, c in zip(ids.tolist(), counts.tolist()):
                 self.unknown[i] = self.unknown.get(i, 0) + c
         tl = self.timeline
-        tl.add("frames", t, np.ones(n, np.int64))
-        tl.add("bits", t, bits)
-        tl.add("errors", t[err], np.ones(int(err.sum()), np.int64))
+        tl.add_sums("frames", t)
+        tl.add_sums("bits", t, bits)
+        tl.add_sums("errors", t[err])
 
         # SYNC intervals
         is_sync = plain & (cid == 0x080)
