@@ -155,7 +155,7 @@ class CanLogReader:
         pad = np.zeros(16, np.uint8)
         raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
         offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
-        fast = _candump_fast(raw, offsets[rows], offsets[rows + 1])
+        fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
             return self._candump_captures(lines.filter(pa.array(ok)))
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
@@ -492,6 +492,75 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     if has_len.any():
         dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
+
+
+def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
+    """Offsets of '.', ')', the two spaces and '#' in a candump line of the usual layout."""
+    try:
+        dot, cp = line.index(b"."), line.index(b")")
+        s1 = cp + 1
+        s2 = line.index(b" ", s1 + 1)
+        h = line.index(b"#", s2)
+    except ValueError:
+        return None
+    if not (line[:1] == b"(" and line[s1:s1 + 1] == b" " and dot < cp and s2 > s1 + 1 and cp - dot - 1 <= 8
+            and dot <= 17):
+        return None
+    return dot, cp, s1, s2, h
+
+
+def _candump_positions(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
+    """:func:`_candump_fast`'s result, taking a shortcut for the lines laid out like the block's
+    first line (same time stamp width, interface name length and id length: nearly all lines of
+    a log): their separators are checked at fixed offsets instead of searched for."""
+    lay = _layout(raw[st[0]:en[0]].tobytes()) if st.size else None
+    if lay is None:
+        return _candump_fast(raw, st, en)
+    dot, cp, s1, s2, h = lay
+    same = ((raw[st] == 40) & (raw[st + dot] == 46) & (raw[st + cp] == 41) & (raw[st + s1] == 32)
+            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1))
+    if not same.all():
+        fixed = _candump_fixed(raw, st[same], en[same], lay)
+        other = _candump_fast(raw, st[~same], en[~same])
+        if other is None:
+            return fixed
+        out = []
+        for a, b in zip(fixed, other):
+            col = np.empty(len(st), np.result_type(a, b))
+            col[same], col[~same] = a, b
+            out.append(col)
+        return tuple(out)
+    return _candump_fixed(raw, st, en, lay)
+
+
+def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int]):
+    dot, cp, s1, s2, h = lay
+    n = len(st)
+    win = np.lib.stride_tricks.sliding_window_view(raw, 16)
+    sec_cells = np.array(win[st + dot - 16])
+    sec_cells[:, :16 - (dot - 1)] = 48
+    sec_words = sec_cells.view("<u8")
+    sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
+    frac_cells = np.array(win[st + dot + 1][:, :8])
+    frac_cells[:, cp - dot - 1:] = 48
+    frac = _swar8(frac_cells.view("<u8")[:, 0]) * 10
+    id_len = h - s2 - 1
+    raw_id = np.zeros(n, np.int64)
+    for j in range(id_len):
+        raw_id = raw_id * 16 + _HEXVAL0[raw[st + s2 + 1 + j]]
+    nxt = raw[st + h + 1]
+    fd = nxt == 35
+    rtr = nxt == 82
+    data_start = st + np.where(fd, h + 3, h + 1)
+    e = en - 1                                   # the newline; before it maybe '\r' and ' R' / ' T'
+    e = np.where(raw[e - 1] == 13, e - 1, e)
+    e = np.where(raw[e - 2] == 32, e - 2, e)
+    dlc = np.where(rtr, 0, (e - data_start) // 2)
+    has_len = rtr & (e - (st + h) > 2)
+    if has_len.any():
+        dlc = np.where(has_len, _HEXVAL0[raw[st + h + 2]], dlc)
+    return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
+            np.ones(n, bool))
 
 
 def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
