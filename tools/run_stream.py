@@ -23,6 +23,9 @@ _SLIM = {"/controller/state": ("t", "v_c", "k", "f_hat", "tau", "tau_q", "veloci
          "/reference": ("t", "x", "y", "theta")}
 
 
+_FIRMWARE_COPY = b'"source":"firmware"'   # as the run logger (orjson) writes it; others are decoded and filtered
+
+
 @dataclass
 class RunRead:
     path: Path
@@ -63,12 +66,18 @@ def read_run(path: str | Path, bitrate: float = 1e6, lockstep_period_s: float | 
                 period = lockstep_period({f"{n}.{k}": v for n, d in stream.metadata.items() for k, v in d.items()})
             timing = RunTiming(bitrate, period, window_s, t_from_s, t_to_s)
         for topic, items in chunk.items():
-            recs = []
-            for _log_time, data in items:
-                try:
-                    recs.append(loads(data))
-                except orjson.JSONDecodeError:
-                    continue   # a message that is not JSON is skipped, not fatal
+            datas = [d for _, d in items]
+            if topic == "/can/frames":   # the firmware's copy of each frame is not analysed: not decoded
+                datas = [d for d in datas if _FIRMWARE_COPY not in d]
+            try:   # the chunk's messages as one JSON array: one call instead of one per message
+                recs = loads(b"[" + b",".join(datas) + b"]")
+            except orjson.JSONDecodeError:
+                recs = []
+                for data in datas:
+                    try:
+                        recs.append(loads(data))
+                    except orjson.JSONDecodeError:
+                        continue   # a message that is not JSON is skipped, not fatal
             if topic in _SLIM and kept is not None:
                 keys = _SLIM[topic]
                 kept[topic].extend({k: r[k] for k in keys if k in r} for r in recs)

@@ -1,0 +1,190 @@
+"""``wmr-hil analyze`` at scale (issue 13): wall time and peak memory of the analysis next to
+python-can's reader and the ``mcap`` package's reader iterating the same files, in the same run,
+in A B B A order (each measurement its own process, so its peak RSS is its own).
+
+Files (generated under /tmp/wmr_analyze_bench, reused when present, never committed):
+- candump logs of a 500 Hz two-drive bus (5 frames a cycle): 1.5 M lines (10 min) and 6 M lines
+  (40 min); ASC and BLF of 300 k frames (python-can's writers are slow);
+- MCAP runs of 60 s and 300 s at 1 kHz written with the project's run logger: every topic of a
+  bench run at its rate (``/can/frames`` from both processes, cycle, truth, state, reference at
+  1 kHz, poses and tf at 100 Hz, 14.3 messages a millisecond as a real run has), each message a
+  copy of the first of its topic in ``--template RUN.mcap`` (a real bench run) with its times moved.
+
+    python benchmarks/analyze_benchmarks.py --template out/paper/run.mcap [--rounds 2] [--only candump]
+"""
+
+from __future__ import annotations
+
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+_sys.path.insert(0, str(_Path(__file__).resolve().parent.parent))
+
+import argparse
+import copy
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from report import emit
+
+DIR = Path("/tmp/wmr_analyze_bench")
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = r"""
+import resource, sys, time
+kind, path = sys.argv[1], sys.argv[2]
+t0 = time.perf_counter()
+if kind == "analyze":
+    from tools.analyze_cli import analyze
+    doc = analyze(path, 1e6, None, None)
+    n = doc["timing"]["frames"]
+elif kind == "python-can":
+    import can
+    n = 0
+    for _ in can.LogReader(path):
+        n += 1
+elif kind == "mcap":
+    from mcap.reader import make_reader
+    n = 0
+    with open(path, "rb") as fh:
+        for _ in make_reader(fh).iter_messages():
+            n += 1
+print(time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, n)
+"""
+
+
+def measure(kind: str, path: Path) -> dict:
+    r = subprocess.run([sys.executable, "-c", CHILD, kind, str(path)], cwd=ROOT, capture_output=True, text=True,
+                       check=True)
+    wall, rss, n = r.stdout.split()
+    return {"wall_s": float(wall), "peak_rss_mb": float(rss), "items": int(n), "load": os.getloadavg()[0]}
+
+
+def abba(path: Path, reference: str, rounds: int) -> dict:
+    runs: dict[str, list[dict]] = {"analyze": [], reference: []}
+    for i in range(rounds):
+        order = ("analyze", reference) if i % 2 == 0 else (reference, "analyze")
+        for kind in order:
+            runs[kind].append(measure(kind, path))
+            print(f"  {path.name} {kind}: {runs[kind][-1]}", file=sys.stderr, flush=True)
+    ratios = [r["wall_s"] / a["wall_s"] for a, r in zip(runs["analyze"], runs[reference])]
+    return {"file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
+            f"{reference}_time_over_analyze_time": ratios, "median_ratio": statistics.median(ratios),
+            "analyze_peak_rss_mb": max(r["peak_rss_mb"] for r in runs["analyze"]),
+            f"{reference}_peak_rss_mb": max(r["peak_rss_mb"] for r in runs[reference])}
+
+
+def candump(lines: int) -> Path:
+    from tools.synthlog import cia402_bus, write_candump
+
+    path = DIR / f"bus_{lines // 1000}k.log"
+    if not path.exists():
+        write_candump(path, [cia402_bus(lines // 5)])
+    return path
+
+
+def python_can_log(suffix: str, frames: int = 300_000) -> Path:
+    from tools.synthlog import cia402_bus, write_python_can
+
+    path = DIR / f"bus_{frames // 1000}k{suffix}"
+    if not path.exists():
+        write_python_can(path, cia402_bus(frames // 5))
+    return path
+
+
+def _templates(run: Path) -> dict[str, dict]:
+    import orjson
+    from mcap.reader import make_reader
+
+    out: dict[str, dict] = {}
+    with open(run, "rb") as fh:
+        for _, channel, msg in make_reader(fh).iter_messages():
+            key = channel.topic
+            if key == "/can/frames":
+                rec = orjson.loads(msg.data)
+                key = f"/can/frames {rec['source']}"
+            if key not in out:
+                out[key] = orjson.loads(msg.data)
+    return out
+
+
+def synth_run(seconds: int, template: Path) -> Path:
+    """A run of ``seconds`` at 1 kHz through the project's run logger (see the module docstring)."""
+    from runlog import schemas
+    from runlog.writer import RunLog, stamp
+
+    path = DIR / f"run_{seconds}s.mcap"
+    if path.exists():
+        return path
+    tpl = _templates(template)
+    log = RunLog(path, "bench", chunk_size=1 << 20)
+    log.metadata("firmware", {"mode": "lockstep", "rate_hz": "1000"})
+    names = {"/can/frames": schemas.CAN_FRAME, "/firmware/cycle": schemas.FIRMWARE_CYCLE,
+             "/plant/truth": schemas.PLANT_TRUTH}
+    ch = {t: log.channel(t, names.get(t, {"title": t, "type": "object"}))
+          for t in ("/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference",
+                    "/robot/pose", "/reference/pose", "/tf")}
+    frames = [(0x080, 1, 0), (0x201, 4, 300), (0x202, 4, 310), (0x181, 8, 60), (0x182, 8, 75)]
+    t0 = 1_000_000_000_000
+    for k in range(seconds * 1000):
+        base = t0 + k * 1_000_000
+        for cid, dlc, off in frames:
+            ns = base + off * 1000
+            for source in ("plant", "firmware"):
+                rec = dict(tpl[f"/can/frames {source}"])
+                rec["header"] = {"stamp": stamp(ns), "frame_id": "can"}
+                rec["id"], rec["dlc"], rec["data"] = cid, dlc, [0] * dlc
+                log.write(ch["/can/frames"], ns, ns, rec)
+        cyc = dict(tpl["/firmware/cycle"])
+        cyc.update(cycle=k, deadline_ns=base, wake_ns=base, sync_sent_ns=base, rpdo_sent_ns=base + 300_000,
+                   tpdo_rx_ns=[base + 60_000, base + 75_000], wake_latency_ns=0, miss=False, missing_tpdo=[])
+        log.write(ch["/firmware/cycle"], base + 300_000, base + 300_000, cyc)
+        for topic in ("/plant/truth", "/controller/state", "/reference"):
+            rec = copy.deepcopy(tpl[topic])
+            rec["t"] = k * 1e-3
+            if topic == "/plant/truth":
+                rec["sample_time_ns"], rec["sync_arrival_ns"] = base + 20_000, base + 10_000
+            log.write(ch[topic], base + 50_000, base + 50_000, rec)
+        if k % 10 == 0:
+            for topic in ("/robot/pose", "/reference/pose", "/tf"):
+                log.write(ch[topic], base, base, tpl[topic])
+        if k % 100 == 0:
+            log.drain(log.pending)
+    log.close()
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=2, help="A B rounds (alternating order)")
+    ap.add_argument("--template", help="a bench run.mcap whose messages the synthetic runs copy")
+    ap.add_argument("--only", choices=("candump", "asc", "blf", "mcap"), action="append")
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    DIR.mkdir(exist_ok=True)
+    only = set(args.only or ("candump", "asc", "blf", "mcap"))
+    report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
+    t_start = time.time()
+    if "candump" in only:
+        for lines in (1_500_000, 6_000_000):
+            report["results"].append(abba(candump(lines), "python-can", args.rounds))
+    for suffix in (".asc", ".blf"):
+        if suffix[1:] in only:
+            report["results"].append(abba(python_can_log(suffix), "python-can", args.rounds))
+    if "mcap" in only:
+        if not args.template:
+            ap.error("--template RUN.mcap is needed for the MCAP runs (a bench run: wmr-hil bench --rate 1000)")
+        for seconds in (60, 300):
+            report["results"].append(abba(synth_run(seconds, Path(args.template)), "mcap", args.rounds))
+    report["uptime_load_end"] = os.getloadavg()
+    report["wall_s"] = time.time() - t_start
+    emit(report, args.json)
+
+
+if __name__ == "__main__":
+    main()
