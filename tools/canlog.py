@@ -285,9 +285,9 @@ class CanLogReader:
                 raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
             header_size = struct.unpack_from("<I", head, 4)[0]
             fh.seek(header_size)
-            data = b""
-            pos = 0
-            cols: list[list] = [[], [], [], [], [], []]
+            tail = b""
+            pending: list[bytes] = []
+            size_pending = 0
             objects = 0
             while True:
                 hdr = fh.read(16)
@@ -311,15 +311,103 @@ class CanLogReader:
                 except zlib.error:
                     self._blf_bad(objects + 1)
                     continue
-                data = data[pos:] + payload
-                pos = 0
-                pos, objects = self._blf_objects(data, pos, cols, objects)
-                if len(cols[0]) >= 200_000:
-                    yield self._blf_batch(cols)
-                    cols = [[], [], [], [], [], []]
-            if cols[0]:
-                yield self._blf_batch(cols)
+                pending.append(payload)
+                size_pending += len(payload)
+                if size_pending >= self.block_bytes:
+                    data = tail + b"".join(pending)
+                    pending, size_pending = [], 0
+                    batch, tail, objects = self._blf_block(data, objects)
+                    if batch is not None:
+                        yield batch
+            data = tail + b"".join(pending)
+            if data:
+                batch, tail, objects = self._blf_block(data, objects)
+                if batch is not None:
+                    yield batch
         self.lines = objects
+
+    def _blf_block(self, data: bytes, objects: int) -> tuple[FrameBatch | None, bytes, int]:
+        """The frames of the whole objects in ``data``, the incomplete rest, the object count.
+        Vectorised when the objects are where their sizes say (no padding, no 'LOBJ' inside
+        data): every field is gathered with numpy; otherwise walked one by one."""
+        buf = np.frombuffer(data, np.uint8)
+        n = len(buf)
+        if n >= 48:
+            cand = np.flatnonzero((buf[:-3] == 76) & (buf[1:-2] == 79) & (buf[2:-1] == 66) & (buf[3:] == 74))
+            cand = cand[cand + 16 <= n]
+            if cand.size:
+                words = _u32(buf, cand + 8)
+                nxt = cand + words
+                whole = nxt <= n
+                chain = (cand[0] == 0) & np.all(nxt[:-1] == cand[1:]) & (words.min() >= 16)
+                if chain:
+                    cand, nxt = cand[whole], nxt[whole]
+                    tail_at = int(nxt[-1]) if len(nxt) else 0
+                    batch = self._blf_vector(buf, cand)
+                    return batch, data[tail_at:], objects + len(cand)
+        cols: list[list] = [[], [], [], [], [], []]
+        pos, objects = self._blf_objects(data, 0, cols, objects)
+        return (self._blf_batch(cols) if cols[0] else None), data[pos:], objects
+
+    def _blf_vector(self, buf: np.ndarray, p: np.ndarray) -> FrameBatch | None:
+        hv = _u16(buf, p + 6)
+        otype = _u32(buf, p + 12)
+        flags = _u32(buf, p + 16)
+        ts = _u64(buf, p + 24)
+        ts = np.where(flags == 1, ts * 10_000, ts)
+        base = p + np.where(hv == 1, 32, 40)
+        classic = (otype == 1) | (otype == 86)
+        other = np.flatnonzero(np.isin(otype, (100, 101, 73)))
+        parts = []
+        if classic.any():
+            b = base[classic]
+            ch = _u16(buf, b)
+            fl = buf[b + 2]
+            dlc = np.minimum(buf[b + 3], 8).astype(np.int16)
+            cid = _u32(buf, b + 4)
+            kind = (EXT * ((cid & 0x80000000) != 0) | RTR * ((fl & 0x80) != 0)).astype(np.uint8)
+            parts.append((np.flatnonzero(classic), ts[classic], cid & 0x1FFFFFFF, dlc, kind, ch, b + 8))
+        if other.size:   # CAN FD and error objects: few in a classic log; one by one
+            cols: list[list] = [[], [], [], [], [], []]
+            data = buf.tobytes()
+            for i in other.tolist():
+                self._blf_objects(data[int(p[i]):int(p[i]) + int(_u32(buf, p[i:i + 1] + 8)[0])], 0, cols, 0)
+            k = len(cols[0])
+            parts.append((other[:k], np.asarray(cols[0], np.int64), np.asarray(cols[1], np.int64),
+                          np.asarray(cols[2], np.int16), np.asarray(cols[3], np.uint8), np.asarray(cols[4], np.int64),
+                          None, cols[5]))
+        if not parts:
+            return None
+        rows = np.concatenate([q[0] for q in parts])
+        order = np.argsort(rows, kind="stable")
+        t_ns = np.concatenate([q[1] for q in parts])[order]
+        can_id = np.concatenate([q[2] for q in parts]).astype(np.uint32)[order]
+        dlc = np.concatenate([q[3] for q in parts])[order]
+        kind = np.concatenate([q[4] for q in parts])[order]
+        ch = np.concatenate([q[5] for q in parts])[order]
+        uniq, inv = np.unique(ch, return_inverse=True)
+        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
+                           np.int16)
+        self.interfaces = list(self._iface_index)
+        payload: list[bytes | None] = []
+        for q in parts:
+            if q[6] is not None:
+                payload.append(q[6])
+        events = []
+        ev_rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
+        if ev_rows.size:
+            starts = np.concatenate([q[6] if q[6] is not None else np.full(len(q[0]), -1) for q in parts])[order]
+            extra = [d for q in parts if q[6] is None for d in q[7]]
+            n_classic = sum(len(q[0]) for q in parts if q[6] is not None)
+            where = np.empty_like(order)
+            where[order] = np.arange(len(order))
+            for r in ev_rows.tolist():
+                a = int(starts[r])
+                if a >= 0:
+                    events.append((r, buf[a:a + int(dlc[r])].tobytes()))
+                else:
+                    events.append((r, extra[int(order[r]) - n_classic]))
+        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
 
     def _blf_bad(self, number: int) -> None:
         self.unreadable_lines += 1
@@ -492,6 +580,18 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     if has_len.any():
         dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
+
+
+def _u16(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return buf[pos].astype(np.int64) | (buf[pos + 1].astype(np.int64) << 8)
+
+
+def _u32(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return _u16(buf, pos) | (_u16(buf, pos + 2) << 16)
+
+
+def _u64(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return _u32(buf, pos) | (_u32(buf, pos + 4) << 32)
 
 
 def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
