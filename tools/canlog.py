@@ -16,6 +16,7 @@ error objects are unpacked, without building python-can ``Message`` objects.
 
 from __future__ import annotations
 
+import re
 import struct
 import zlib
 from collections.abc import Iterator
@@ -199,8 +200,9 @@ class CanLogReader:
             uniq, inv = keys[:1], np.zeros(len(start), np.int64)
         else:
             uniq, inv = np.unique(keys, axis=0, return_inverse=True)
-        local = [self._iface_index.setdefault(u.astype("<u8").tobytes().rstrip(b"\0").decode("utf-8", "replace"),
-                                              len(self._iface_index)) for u in uniq]
+        prefix = "" if self.format == "candump" else "ch"
+        names = [prefix + u.astype("<u8").tobytes().rstrip(b"\0").decode("utf-8", "replace") for u in uniq]
+        local = [self._iface_index.setdefault(name, len(self._iface_index)) for name in names]
         self.interfaces = list(self._iface_index)
         return np.asarray(local, np.int16)[inv.ravel()]
 
@@ -228,17 +230,91 @@ class CanLogReader:
         return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
 
     def _asc(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+        """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
+        first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
+        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
         if first_line == 1 and len(lines):
             head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
             self._asc_decimal = b"base dec" in head
+        def match(rx, **kw):
+            return pc.match_substring_regex(lines, rx, **kw).to_numpy(zero_copy_only=False)
+        ok_c, ok_f, ok_e = match(ASC_RE), match(ASC_FD_RE), match(ASC_ERR_RE)
+        frames = ok_c | ok_f | ok_e
+        if not frames.all():
+            self._count_bad(~(frames | match(ASC_STRUCTURE_RE, ignore_case=True)), first_line)
+        rows = np.flatnonzero(frames)
+        if rows.size == 0:
+            return None
+        fixed = np.zeros(len(lines), bool)
+        batches, where = [], []
+        if not self._asc_decimal and ok_c.any():
+            pad = np.zeros(16, np.uint8)
+            raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
+            offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
+            rc = np.flatnonzero(ok_c)
+            for _ in range(8):   # a few layouts per block: the time stamp's width grows at 10 s, 100 s…
+                got = self._asc_fixed(raw, offsets[rc], offsets[rc + 1])
+                if got is None:
+                    break
+                same, batch = got
+                fixed[rc[same]] = True
+                batches.append(batch)
+                where.append(rc[same])
+                rc = rc[~same]
+                if rc.size == 0:
+                    break
+        rest = rows[~fixed[rows]]
+        if rest.size:
+            batch = self._asc_captures(lines.take(pa.array(rest)))
+            if batch is not None:
+                batches.append(batch)
+                where.append(rest)
+        if len(batches) == 1:
+            return batches[0]
+        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
+
+    def _asc_fixed(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray) -> tuple[np.ndarray, FrameBatch] | None:
+        line = raw[st[0]:en[0]].tobytes()
+        tokens = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
+        if len(tokens) < 6 or b"." not in line[tokens[0][0]:tokens[0][1]]:
+            return None
+        (t0, t1), (c0, _), (i0, _), (d0, _), (r0, _), (l0, _) = tokens[:6]
+        dot = line.index(b".", t0)
+        sp = 32
+        same = ((raw[st + dot] == 46) & (raw[st + t1] == sp) & (raw[st + c0 - 1] == sp) & (raw[st + c0] != sp)
+                & (raw[st + i0 - 1] == sp) & (raw[st + i0] != sp) & (raw[st + d0 - 1] == sp) & (raw[st + d0 + 1] == 120)
+                & (raw[st + r0 - 1] == sp) & (raw[st + r0 + 1] == sp) & (raw[st + l0 - 1] == sp)
+                & (raw[st + l0 + 1] <= sp) & (en - st > l0 + 1) & (raw[st + t1 - 1] != sp))
+        if not same.any():
+            return None
+        st, en = st[same], en[same]
+        sec = _digits(raw, st, st + dot, 12, _DECVAL, 10)
+        frac = _digits(raw, st + dot + 1, st + t1, 9, _DECVAL, 10, right=False)
+        ch_end = _token_end(raw, st + c0, 4)
+        id_end = _token_end(raw, st + i0, 10)
+        ext = raw[id_end - 1] == 120
+        raw_id = _digits(raw, st + i0, id_end - ext, 8, _HEXVAL0, 16)
+        rtr = raw[st + r0] == 114
+        dlc = _HEXVAL0[raw[st + l0]].astype(np.int16)
+        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_bytes(raw, st + c0, ch_end)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(st[r]) + l0 + 1
+            try:
+                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
+            except ValueError:
+                events.append((r, b""))
+        return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
+
+    def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
         classic = pc.extract_regex(lines, ASC_RE)
         fdm = pc.extract_regex(lines, ASC_FD_RE)
         errm = pc.extract_regex(lines, ASC_ERR_RE)
         ok_c = classic.is_valid().to_numpy(zero_copy_only=False)
         ok_f = fdm.is_valid().to_numpy(zero_copy_only=False)
         ok_e = errm.is_valid().to_numpy(zero_copy_only=False)
-        structure = pc.match_substring_regex(lines, ASC_STRUCTURE_RE, ignore_case=True).to_numpy(zero_copy_only=False)
-        self._count_bad(~(ok_c | ok_f | ok_e | structure), first_line)
         parts = []
         radix = 10 if self._asc_decimal else 16
         if ok_c.any():
@@ -592,6 +668,14 @@ def _u32(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
 
 def _u64(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return _u32(buf, pos) | (_u32(buf, pos + 4) << 32)
+
+
+def _token_end(raw: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+    """The first blank at or after each ``start`` within ``width`` bytes (else start + width)."""
+    end = start + width
+    for j in range(width - 1, 0, -1):
+        end = np.where(raw[start + j] <= 32, start + j, end)
+    return end
 
 
 def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
