@@ -1,7 +1,7 @@
 """Streaming percentiles in fixed memory: a fixed-resolution histogram of integer nanoseconds.
 
-Values within ±65.536 ms fall in linear bins 250 ns wide (2^19 bins, allocated on the first
-value: 4 MB); a percentile there is the centre of the bin holding its rank, so it is within
+Values within ±65.536 ms fall in linear bins 250 ns wide (2^19 bins, allocated in pages of
+4096 as values arrive: 4 MB at most); a percentile there is the centre of the bin holding its rank, so it is within
 **0.125 µs** of the exact order statistic. Values beyond ±65.536 ms fall in log-linear bins
 (1024 per octave, as HDR histograms do): within **0.05 %** of the exact value. Count, sum (so
 the mean is exact), min and max are kept exactly.
@@ -24,10 +24,11 @@ ERROR_US = {"linear_us": BIN_NS / 2000.0, "beyond_65.536ms_relative": 1.0 / (2 *
 class StreamHistogram:
     """Counts of int64 nanosecond values; :meth:`stats` gives the figures of ``analysis.stats`` in µs."""
 
-    __slots__ = ("_far", "_lin", "max_ns", "min_ns", "n", "sum_ns")
+    __slots__ = ("_far", "_lin", "_lin_lo", "max_ns", "min_ns", "n", "sum_ns")
 
     def __init__(self) -> None:
         self._lin: np.ndarray | None = None
+        self._lin_lo = 0
         self._far: dict[int, int] = {}
         self.n = 0
         self.sum_ns = 0
@@ -54,18 +55,33 @@ class StreamHistogram:
         self.sum_ns += int((v * w).sum())   # int64: safe below 9e18 ns·counts per batch
         inside = (v >= -LINEAR_LIMIT_NS) & (v < LINEAR_LIMIT_NS)
         if inside.any():
-            if self._lin is None:
-                self._lin = np.zeros(2 * HALF_BINS, np.int64)
             idx = v[inside] // BIN_NS + HALF_BINS
             lo = int(idx.min())
             counts = np.bincount(idx - lo) if weights is None else np.bincount(idx - lo, weights=w[inside])
-            self._lin[lo:lo + len(counts)] += counts.astype(np.int64)
+            self._cover(lo, lo + len(counts))
+            at = lo - self._lin_lo
+            self._lin[at:at + len(counts)] += counts.astype(np.int64)
         if not inside.all():
             far_v, far_w = v[~inside], w[~inside]
             keys, inv = np.unique(_far_key(far_v), return_inverse=True)
             sums = np.bincount(inv, weights=far_w)
             for k, c in zip(keys.tolist(), sums.tolist()):
                 self._far[k] = self._far.get(k, 0) + int(c)
+
+    def _cover(self, lo: int, hi: int) -> None:
+        """Grow the allocated part of the linear bins to hold [lo, hi) (whole 4096-bin pages): a
+        series within a few ms costs kilobytes, the whole ±65 ms range 4 MB."""
+        lo, hi = lo & ~4095, min(2 * HALF_BINS, (hi + 4095) & ~4095)
+        if self._lin is None:
+            self._lin, self._lin_lo = np.zeros(hi - lo, np.int64), lo
+            return
+        cur_lo, cur_hi = self._lin_lo, self._lin_lo + len(self._lin)
+        if lo >= cur_lo and hi <= cur_hi:
+            return
+        new_lo, new_hi = min(lo, cur_lo), max(hi, cur_hi)
+        grown = np.zeros(new_hi - new_lo, np.int64)
+        grown[cur_lo - new_lo:cur_hi - new_lo] = self._lin
+        self._lin, self._lin_lo = grown, new_lo
 
     def merge(self, other: StreamHistogram) -> None:
         if other.n == 0:
@@ -77,7 +93,9 @@ class StreamHistogram:
         self.n += other.n
         self.sum_ns += other.sum_ns
         if other._lin is not None:
-            self._lin = other._lin.copy() if self._lin is None else self._lin + other._lin
+            self._cover(other._lin_lo, other._lin_lo + len(other._lin))
+            at = other._lin_lo - self._lin_lo
+            self._lin[at:at + len(other._lin)] += other._lin
         for k, c in other._far.items():
             self._far[k] = self._far.get(k, 0) + c
 
@@ -92,7 +110,7 @@ class StreamHistogram:
             counts.append(np.array([c for _, c in neg], np.int64))
         if self._lin is not None:
             nz = np.flatnonzero(self._lin)
-            reps.append((nz - HALF_BINS) * float(BIN_NS) + BIN_NS / 2.0)
+            reps.append((nz + self._lin_lo - HALF_BINS) * float(BIN_NS) + BIN_NS / 2.0)
             counts.append(self._lin[nz])
         if pos:
             reps.append(np.array([_far_rep(k) for k, _ in pos], float))
