@@ -9,11 +9,9 @@ import sys
 from pathlib import Path
 
 from tools.canlog import CanLogReader, LogReadError
-from tools.export import export_frames
 from tools.histogram import ERROR_US
-from tools.run_stream import read_run
 from tools.runfile import RunFileError, read_topics
-from tools.timeline import worst_windows, write_timeline
+from tools.timeline import worst_windows
 from tools.wire_stream import WireAnalysis
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
@@ -78,6 +76,8 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
             raise ValueError(str(exc)) from None
         doc = {"source": str(p), "kind": "can log", "format": CanLogReader(p).format, "timing": timing}
     else:
+        from tools.run_stream import read_run
+
         run = read_run(p, bitrate, window_s=window_s, t_from_s=t_from, t_to_s=t_to, metrics=True,
                        period_from_metadata=True)
         rt = run.timing
@@ -115,6 +115,8 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
     if t_from is not None or t_to is not None:
         doc["timeline"]["from_s"], doc["timeline"]["to_s"] = t_from, t_to
     if plots and rows:
+        from tools.timeline import write_timeline
+
         doc.setdefault("plots", []).extend(str(x) for x in write_timeline(rows, plots, window_s))
     if baseline == "cyclictest":
         sp = doc["timing"].get("sync_period_us") or {}
@@ -301,7 +303,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from tools.export import FORMATS
+    from tools.export import FORMATS, export_frames
 
     out = args.output or str(Path(args.run).with_suffix(FORMATS[args.format]))
     try:

@@ -17,7 +17,7 @@ from tools.analysis import RUN_TOPICS, RunTiming
 from tools.mcap_stream import McapStream
 
 METRICS_TOPICS = ("/controller/state", "/plant/truth", "/reference")
-METRICS_MAX_SAMPLES = 60_000   # controller samples kept for the tracking metrics (60 s at 1 kHz, ~150 MB)
+METRICS_MAX_SAMPLES = 30_000   # controller samples kept for the tracking metrics (30 s at 1 kHz: ~60 MB)
 _SLIM = {"/controller/state": ("t", "v_c", "k", "f_hat", "tau", "tau_q", "velocity"),
          "/plant/truth": ("t", "x", "y", "theta", "v", "omega", "delta"),
          "/reference": ("t", "x", "y", "theta")}

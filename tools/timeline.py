@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 PLOTTED = (("sync_period_max_us", "SYNC period max [µs]"), ("sync_jitter_p99_us", "SYNC jitter p99 [µs]"),
            ("tpdo_response_p99_us", "TPDO response p99 [µs]"), ("bus_load", "bus load"),
@@ -34,6 +33,8 @@ def worst_windows(rows_by_iface: dict[str, list[dict]], n: int = 3) -> list[dict
 
 def write_timeline(rows_by_iface: dict[str, list[dict]], out_dir: str | Path, window_s: float) -> list[Path]:
     """``out_dir/timeline.parquet`` and ``out_dir/timeline.png``; returns both paths."""
+    import pyarrow.parquet as pq
+
     from tools.plots import _pyplot, _save
 
     out = Path(out_dir)
