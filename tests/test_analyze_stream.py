@@ -63,7 +63,7 @@ from tools.wire_stream import WireAnalysis
 import tools.canlog as cl
 tracemalloc.start()
 wa = WireAnalysis()
-for b in CanLogReader(sys.argv[1], block_bytes=1 << 20):
+for b in CanLogReader(sys.argv[1], block_bytes=1 << 18):
     wa.add(b)
 acc = wa.finish()[0]
 rep = acc.report()
@@ -73,7 +73,7 @@ print(tracemalloc.get_traced_memory()[1], pa.default_memory_pool().max_memory(),
 
 def test_memory_stays_flat_from_a_short_to_a_4x_longer_log(tmp_path):
     peaks = []
-    for cycles in (25_000, 100_000):   # 125 k and 500 k lines: 5 and 20 blocks of 1 MB
+    for cycles in (10_000, 40_000):   # 50 k and 200 k lines: 7 and 27 blocks of 256 kB
         log = write_candump(tmp_path / f"{cycles}.log", [cia402_bus(cycles, seed=cycles)])
         r = subprocess.run([sys.executable, "-c", _PEAK, str(log)], cwd=ROOT, capture_output=True, text=True,
                            timeout=120)
