@@ -2,16 +2,21 @@
 blocks, so an hour-long log is read in bounded memory.
 
 Text logs (candump, ASC) are read in blocks of whole lines; each block becomes one pyarrow binary
-array of lines, and pyarrow's compute kernels (RE2 ``extract_regex``, string padding, casts) parse
-every line of the block in C++; the hexadecimal ids are turned into integers with numpy. Chosen
-over polars (a new dependency) and over numpy alone (no vectorised regex): pyarrow is already a
-core dependency for the Parquet timeline, and no Python code runs per line. A line that is not a
-frame fails the regular expression and is counted, with the number of the first such line; blank
-lines and an ASC file's header and trigger-block lines are structure, not counted.
+array of lines, checked by one RE2 match per line format in pyarrow's compute kernels (a match
+without captures: RE2's fast path; ``extract_regex`` with captures cost 7 µs a line and is kept
+only for unusual layouts). The checked lines are then cut with numpy on the block's bytes: lines
+laid out like the block's first (the same time-stamp width, interface and id length — nearly all)
+at fixed offsets, others by searching the separators; decimal time stamps are read eight digits
+at a time (SWAR) into exact integer nanoseconds (candump keeps 8 decimals: 10 ns). Chosen: pyarrow
+(already a core dependency, for the Parquet timeline) for the regex check, numpy for the cutting;
+polars would be a new dependency, and no Python code runs per line. A line that is not a frame
+fails the check and is counted, with the number of the first such line; blank lines and an ASC
+file's header and trigger-block lines are structure, not counted.
 
-BLF (binary, zlib-compressed containers of variable-length objects) is walked object by object
-with ``struct`` — there is no per-line text to vectorise — but only the CAN message, CAN FD and
-error objects are unpacked, without building python-can ``Message`` objects.
+BLF (zlib-compressed containers of variable-length objects): the decompressed objects are located
+with numpy (the 'LOBJ' signatures, checked against each object's size) and their fields gathered
+with numpy; CAN FD and error objects, and a block whose objects do not chain, are unpacked one by
+one with ``struct``. BLF time stamps are relative to the file's start (python-can adds the start).
 """
 
 from __future__ import annotations

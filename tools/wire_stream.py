@@ -350,7 +350,8 @@ class WireAccumulator:
 
     def report(self, bitrate: float = 1e6) -> dict:
         """The figures of ``analysis.wire_timing`` (µs; load as a fraction of ``bitrate``) plus
-        counts by kind, late/missing TPDOs, events; call :meth:`finish` first."""
+        counts by kind (``data``: classic standard-id data frames, the CANopen traffic; ``fd``,
+        ``remote``, ``error``, ``extended``), late/missing TPDOs, events; call :meth:`finish` first."""
         ps = self.period.stats()
         jitter = self.period.deviation_from(self.period.quantiles_ns((0.5,))[0]).stats() if ps else None
         load: dict = {"mean": None, "max": None, "bitrate": bitrate, "windows": 0}
