@@ -4,7 +4,7 @@ in A B B A order (each measurement its own process, so its peak RSS is its own).
 
 Files (generated under /tmp/wmr_analyze_bench, reused when present, never committed):
 - candump logs of a 500 Hz two-drive bus (5 frames a cycle): 1.5 M lines (10 min) and 6 M lines
-  (40 min); ASC and BLF of 300 k frames (python-can's writers are slow);
+  (40 min); ASC and BLF of 1 M frames (python-can's writers are slow);
 - MCAP runs of 60 s and 300 s at 1 kHz written with the project's run logger: every topic of a
   bench run at its rate (``/can/frames`` from both processes, cycle, truth, state, reference at
   1 kHz, poses and tf at 100 Hz, 14.3 messages a millisecond as a real run has), each message a
@@ -41,28 +41,33 @@ kind, path = sys.argv[1], sys.argv[2]
 t0 = time.perf_counter()
 if kind == "analyze":
     from tools.analyze_cli import analyze
+    t1 = time.perf_counter()
     doc = analyze(path, 1e6, None, None)
     n = doc["timing"]["frames"]
 elif kind == "python-can":
     import can
+    t1 = time.perf_counter()
     n = 0
     for _ in can.LogReader(path):
         n += 1
 elif kind == "mcap":
     from mcap.reader import make_reader
+    t1 = time.perf_counter()
     n = 0
     with open(path, "rb") as fh:
         for _ in make_reader(fh).iter_messages():
             n += 1
-print(time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, n)
+t2 = time.perf_counter()
+print(t2 - t0, t2 - t1, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, n)
 """
 
 
 def measure(kind: str, path: Path) -> dict:
     r = subprocess.run([sys.executable, "-c", CHILD, kind, str(path)], cwd=ROOT, capture_output=True, text=True,
                        check=True)
-    wall, rss, n = r.stdout.split()
-    return {"wall_s": float(wall), "peak_rss_mb": float(rss), "items": int(n), "load": os.getloadavg()[0]}
+    wall, work, rss, n = r.stdout.split()
+    return {"wall_s": float(wall), "after_imports_s": float(work), "peak_rss_mb": float(rss), "items": int(n),
+            "load": os.getloadavg()[0]}
 
 
 def abba(path: Path, reference: str, rounds: int) -> dict:
@@ -73,8 +78,10 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
             runs[kind].append(measure(kind, path))
             print(f"  {path.name} {kind}: {runs[kind][-1]}", file=sys.stderr, flush=True)
     ratios = [r["wall_s"] / a["wall_s"] for a, r in zip(runs["analyze"], runs[reference])]
+    work = [r["after_imports_s"] / a["after_imports_s"] for a, r in zip(runs["analyze"], runs[reference])]
     return {"file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
             f"{reference}_time_over_analyze_time": ratios, "median_ratio": statistics.median(ratios),
+            "after_imports_ratios": work, "median_after_imports_ratio": statistics.median(work),
             "analyze_peak_rss_mb": max(r["peak_rss_mb"] for r in runs["analyze"]),
             f"{reference}_peak_rss_mb": max(r["peak_rss_mb"] for r in runs[reference])}
 
@@ -88,7 +95,7 @@ def candump(lines: int) -> Path:
     return path
 
 
-def python_can_log(suffix: str, frames: int = 300_000) -> Path:
+def python_can_log(suffix: str, frames: int = 1_000_000) -> Path:
     from tools.synthlog import cia402_bus, write_python_can
 
     path = DIR / f"bus_{frames // 1000}k{suffix}"
