@@ -21,13 +21,14 @@ LATE_FRACTION = 0.6          # a TPDO later than this part of the SYNC period is
 LOAD_WINDOW_NS = 100_000_000  # the bus-load maximum is taken over 0.1 s windows (as before)
 MAX_EVENTS = 1000             # EMCY / NMT / boot-up events listed in the report (all are counted)
 _BITS = np.array([[frame_bits(n, ext) for n in range(9)] for ext in (False, True)], np.int64)
-_KNOWN_BASES = np.array([0x080, 0x180, 0x200, 0x580, 0x600, 0x700])
+_KNOWN_BASE = np.zeros(16, bool)
+_KNOWN_BASE[[0x080 >> 7, 0x180 >> 7, 0x200 >> 7, 0x580 >> 7, 0x600 >> 7, 0x700 >> 7]] = True
 
 
 def known_ids(can_id: np.ndarray) -> np.ndarray:
     """CiA 301/402 ids of the emulated drives' communication profile (NMT, SYNC, EMCY, PDO1, SDO, heartbeat)."""
-    base, node = can_id & 0x780, can_id & 0x7F
-    return (can_id == 0) | (can_id == 0x080) | (np.isin(base, _KNOWN_BASES) & (node > 0))
+    return (can_id == 0) | (can_id == 0x080) | (_KNOWN_BASE[(can_id >> 7) & 0xF] & ((can_id & 0x7F) > 0)
+                                                 & (can_id < 0x800))
 
 
 def frame_bits_of(dlc: np.ndarray, kind: np.ndarray) -> np.ndarray:
