@@ -171,6 +171,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2, help="A B rounds (alternating order)")
     ap.add_argument("--template", help="a bench run.mcap whose messages the synthetic runs copy")
     ap.add_argument("--only", choices=("candump", "asc", "blf", "mcap"), action="append")
+    ap.add_argument("--lines", type=int, action="append", help="candump sizes (default 1.5 M and 6 M lines)")
     ap.add_argument("--json")
     args = ap.parse_args()
     DIR.mkdir(exist_ok=True)
@@ -178,7 +179,7 @@ def main() -> None:
     report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
     t_start = time.time()
     if "candump" in only:
-        for lines in (1_500_000, 6_000_000):
+        for lines in args.lines or (1_500_000, 6_000_000):
             report["results"].append(abba(candump(lines), "python-can", args.rounds))
     for suffix in (".asc", ".blf"):
         if suffix[1:] in only:
