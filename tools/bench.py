@@ -28,7 +28,7 @@ import uuid
 from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
-from tools.analysis import run_timing
+from tools.analysis import run_timing_of_file
 from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
 from tools.metrics import compute_metrics
@@ -157,7 +157,7 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
     except ValueError as exc:
         summary["metrics"] = {"error": str(exc)}
     fw_rate = rate or scenario.firmware.rate_hz
-    timing = run_timing(topics, bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
+    timing = run_timing_of_file(out_dir / "run.mcap", bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):

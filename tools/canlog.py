@@ -1,0 +1,825 @@
+"""Vectorised readers of candump ``-L`` logs, Vector ASC and BLF: CAN frames as numpy columns, in
+blocks, so an hour-long log is read in bounded memory.
+
+Text logs (candump, ASC) are read in blocks of whole lines; each block becomes one pyarrow binary
+array of lines, checked by one RE2 match per line format in pyarrow's compute kernels (a match
+without captures: RE2's fast path; ``extract_regex`` with captures cost 7 µs a line and is kept
+only for unusual layouts). The checked lines are then cut with numpy on the block's bytes: lines
+laid out like the block's first (the same time-stamp width, interface and id length — nearly all)
+at fixed offsets, others by searching the separators; decimal time stamps are read eight digits
+at a time (SWAR) into exact integer nanoseconds (candump keeps 8 decimals: 10 ns). Chosen: pyarrow
+(already a core dependency, for the Parquet timeline) for the regex check, numpy for the cutting;
+polars would be a new dependency, and no Python code runs per line. A line that is not a frame
+fails the check and is counted, with the number of the first such line; blank lines and an ASC
+file's header and trigger-block lines are structure, not counted.
+
+BLF (zlib-compressed containers of variable-length objects): the decompressed objects are located
+with numpy (the 'LOBJ' signatures, checked against each object's size) and their fields gathered
+with numpy; CAN FD and error objects, and a block whose objects do not chain, are unpacked one by
+one with ``struct``. BLF time stamps are relative to the file's start (python-can adds the start).
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
+CAN_ERR_FLAG = 0x20000000
+BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+
+
+def _event_id(can_id: np.ndarray) -> np.ndarray:
+    """NMT (0x000), EMCY (0x081–0x0FF) and heartbeat (0x701–0x77F): their data is kept."""
+    return (can_id == 0) | ((can_id >= 0x081) & (can_id <= 0x0FF)) | ((can_id >= 0x701) & (can_id <= 0x77F))
+
+
+@dataclass
+class FrameBatch:
+    """A block of frames in log order. ``t_ns`` int64 time stamps, ``can_id`` the 11/29-bit id,
+    ``dlc`` the data length in bytes (FD up to 64), ``kind`` EXT|RTR|ERR|FD bits, ``iface`` an
+    index into the reader's ``interfaces``; ``events`` (row, data) of NMT/EMCY/heartbeat rows."""
+    t_ns: np.ndarray
+    can_id: np.ndarray
+    dlc: np.ndarray
+    kind: np.ndarray
+    iface: np.ndarray
+    events: list[tuple[int, bytes]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    def take(self, mask: np.ndarray) -> FrameBatch:
+        rows = np.flatnonzero(mask)
+        where = {int(r): i for i, r in enumerate(rows)}
+        return FrameBatch(self.t_ns[rows], self.can_id[rows], self.dlc[rows], self.kind[rows], self.iface[rows],
+                          [(where[r], d) for r, d in self.events if r in where])
+
+
+class LogReadError(ValueError):
+    """A file that is no readable CAN log; one line."""
+
+
+class CanLogReader:
+    """Iterate :class:`FrameBatch` blocks of a candump/ASC/BLF log; counts as it goes.
+
+    After iteration: ``lines``, ``unreadable_lines``, ``first_unreadable_line`` (1-based; for
+    BLF the object number), ``interfaces`` (names in order of appearance).
+    """
+
+    def __init__(self, path: str | Path, block_bytes: int = BLOCK_BYTES) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise LogReadError(f"{self.path}: no such file")
+        self.format = {".log": "candump", ".asc": "asc", ".blf": "blf"}.get(self.path.suffix.lower())
+        if self.format is None:
+            raise LogReadError(f"{self.path}: not a CAN log (.log, .asc or .blf)")
+        self.block_bytes = block_bytes
+        self.lines = 0
+        self.unreadable_lines = 0
+        self.first_unreadable_line: int | None = None
+        self.interfaces: list[str] = []
+        self._iface_index: dict[str, int] = {}
+        self._asc_decimal = False
+
+    def __iter__(self) -> Iterator[FrameBatch]:
+        if self.format == "blf":
+            yield from self._blf()
+        else:
+            yield from self._text()
+
+    # ---------------------------------------------------------------- text logs
+    def _line_blocks(self) -> Iterator[pa.BinaryArray]:
+        with open(self.path, "rb") as fh:
+            tail = b""
+            while True:
+                chunk = fh.read(self.block_bytes)
+                buf = tail + chunk
+                if not buf:
+                    return
+                if chunk:
+                    cut = buf.rfind(b"\n") + 1
+                    if cut == 0:
+                        tail = buf
+                        continue
+                    buf, tail = buf[:cut], buf[cut:]
+                else:
+                    tail = b""
+                    if not buf.endswith(b"\n"):
+                        buf += b"\n"
+                raw = np.frombuffer(buf, np.uint8)
+                ends = np.flatnonzero(raw == 10) + 1
+                offsets = np.concatenate(([0], ends)).astype(np.int32)
+                yield pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets),
+                                                                           pa.py_buffer(buf)])
+                if not chunk:
+                    return
+
+    def _count_bad(self, bad: np.ndarray, first_line: int) -> None:
+        if bad.any():
+            self.unreadable_lines += int(bad.sum())
+            if self.first_unreadable_line is None:
+                self.first_unreadable_line = first_line + int(np.argmax(bad))
+
+    def _iface_ids(self, names: pa.Array) -> np.ndarray:
+        """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
+        enc = pc.dictionary_encode(names.cast(pa.string()))
+        prefix = "" if self.format == "candump" else "ch"
+        local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
+                 for n in enc.dictionary.to_pylist()]
+        self.interfaces = list(self._iface_index)
+        return np.asarray(local, np.int16)[enc.indices.to_numpy(zero_copy_only=False)]
+
+    def _text(self) -> Iterator[FrameBatch]:
+        first_line = 1
+        for lines in self._line_blocks():
+            n = len(lines)
+            self.lines += n
+            batch = (self._candump if self.format == "candump" else self._asc)(lines, first_line)
+            first_line += n
+            if batch is not None and len(batch):
+                yield batch
+
+    def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+        """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
+        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
+        if not ok.all():
+            blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+            self._count_bad(~ok & ~blank, first_line)
+        rows = np.flatnonzero(ok)
+        if rows.size == 0:
+            return None
+        pad = np.zeros(16, np.uint8)
+        raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
+        offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
+        fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
+        if fast is None:
+            return self._candump_captures(lines.filter(pa.array(ok)))
+        t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
+        if not good.all():   # odd layout: those lines through the capture path, merged back in line order
+            slow = self._candump_captures(lines.take(pa.array(rows[~good])))
+            keep = np.flatnonzero(good)
+            b = self._candump_batch(raw, t_ns[keep], raw_id[keep], id_len[keep], dlc[keep], fd[keep], rtr[keep],
+                                    name_start[keep], name_end[keep], data_start[keep])
+            order = np.argsort(np.concatenate((rows[good], rows[~good])), kind="stable")
+            return _concat([b, slow], order)
+        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start)
+
+    def _candump_batch(self, raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start) -> FrameBatch:
+        ext = id_len > 3                                  # python-can's rule: more than 3 digits
+        err = (raw_id & CAN_ERR_FLAG) != 0
+        kind = (ext * EXT | rtr * RTR | err * ERR | fd * FD).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_bytes(raw, name_start, name_end)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(data_start[r])
+            try:
+                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
+            except ValueError:
+                events.append((r, b""))
+        return FrameBatch(t_ns, can_id, dlc.astype(np.int16), kind, iface, events)
+
+    def _iface_bytes(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """Interface indices from the name bytes (names up to 16 bytes: Linux's IFNAMSIZ), keyed
+        as two little-endian words; one interface (the usual case) costs one comparison."""
+        longest = min(int((end - start).max()), 16)
+        words = []
+        for w in range(0, longest, 8):
+            key = np.zeros(len(start), np.uint64)
+            for j in range(min(8, longest - w)):
+                idx = start + w + j
+                key |= np.where(idx < end, raw[np.minimum(idx, len(raw) - 1)], 0).astype(np.uint64) << np.uint64(8 * j)
+            words.append(key)
+        keys = np.stack(words, 1) if len(words) > 1 else words[0][:, None]
+        if (keys == keys[0]).all():
+            uniq, inv = keys[:1], np.zeros(len(start), np.int64)
+        else:
+            uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+        prefix = "" if self.format == "candump" else "ch"
+        names = [prefix + u.astype("<u8").tobytes().rstrip(b"\0").decode("utf-8", "replace") for u in uniq]
+        local = [self._iface_index.setdefault(name, len(self._iface_index)) for name in names]
+        self.interfaces = list(self._iface_index)
+        return np.asarray(local, np.int16)[inv.ravel()]
+
+    def _candump_captures(self, lines: pa.BinaryArray) -> FrameBatch:
+        m = pc.extract_regex(lines, CANDUMP_RE)
+        t_ns = _time_ns(m.field("sec"), m.field("frac"))
+        id_txt = m.field("id")
+        raw_id = _hex(id_txt)
+        ext = pc.binary_length(id_txt).to_numpy() > 3            # python-can's rule: more than 3 digits
+        fd = pc.binary_length(m.field("fd")).to_numpy() > 0
+        rtr_txt = m.field("rtr")
+        rtr = pc.binary_length(rtr_txt).to_numpy() > 0
+        data = m.field("data")
+        dlc = (pc.binary_length(data).to_numpy() // 2).astype(np.int16)
+        if rtr.any():
+            rdlc = pc.binary_length(rtr_txt).to_numpy() > 1
+            if rdlc.any():
+                digits = _hex(pc.if_else(pa.array(rdlc), pc.utf8_slice_codeunits(rtr_txt.cast(pa.string()), 1, 2),
+                                         pa.scalar("0")).cast(pa.binary()))
+                dlc = np.where(rtr & rdlc, digits, dlc).astype(np.int16)
+        err = (raw_id & CAN_ERR_FLAG) != 0
+        kind = (ext * EXT | rtr * RTR | err * ERR | fd * FD).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_ids(m.field("iface"))
+        return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
+
+    def _asc(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+        """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
+        first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
+        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
+        if first_line == 1 and len(lines):
+            head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
+            self._asc_decimal = b"base dec" in head
+        def match(rx, **kw):
+            return pc.match_substring_regex(lines, rx, **kw).to_numpy(zero_copy_only=False)
+        ok_c, ok_f, ok_e = match(ASC_RE), match(ASC_FD_RE), match(ASC_ERR_RE)
+        frames = ok_c | ok_f | ok_e
+        if not frames.all():
+            self._count_bad(~(frames | match(ASC_STRUCTURE_RE, ignore_case=True)), first_line)
+        rows = np.flatnonzero(frames)
+        if rows.size == 0:
+            return None
+        fixed = np.zeros(len(lines), bool)
+        batches, where = [], []
+        if not self._asc_decimal and ok_c.any():
+            pad = np.zeros(16, np.uint8)
+            raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
+            offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
+            rc = np.flatnonzero(ok_c)
+            for _ in range(8):   # a few layouts per block: the time stamp's width grows at 10 s, 100 s…
+                got = self._asc_fixed(raw, offsets[rc], offsets[rc + 1])
+                if got is None:
+                    break
+                same, batch = got
+                fixed[rc[same]] = True
+                batches.append(batch)
+                where.append(rc[same])
+                rc = rc[~same]
+                if rc.size == 0:
+                    break
+        rest = rows[~fixed[rows]]
+        if rest.size:
+            batch = self._asc_captures(lines.take(pa.array(rest)))
+            if batch is not None:
+                batches.append(batch)
+                where.append(rest)
+        if len(batches) == 1:
+            return batches[0]
+        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
+
+    def _asc_fixed(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray) -> tuple[np.ndarray, FrameBatch] | None:
+        line = raw[st[0]:en[0]].tobytes()
+        tokens = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
+        if len(tokens) < 6 or b"." not in line[tokens[0][0]:tokens[0][1]]:
+            return None
+        (t0, t1), (c0, _), (i0, _), (d0, _), (r0, _), (l0, _) = tokens[:6]
+        dot = line.index(b".", t0)
+        sp = 32
+        same = ((raw[st + dot] == 46) & (raw[st + t1] == sp) & (raw[st + c0 - 1] == sp) & (raw[st + c0] != sp)
+                & (raw[st + i0 - 1] == sp) & (raw[st + i0] != sp) & (raw[st + d0 - 1] == sp) & (raw[st + d0 + 1] == 120)
+                & (raw[st + r0 - 1] == sp) & (raw[st + r0 + 1] == sp) & (raw[st + l0 - 1] == sp)
+                & (raw[st + l0 + 1] <= sp) & (en - st > l0 + 1) & (raw[st + t1 - 1] != sp))
+        if not same.any():
+            return None
+        st, en = st[same], en[same]
+        sec = _digits(raw, st, st + dot, 12, _DECVAL, 10)
+        frac = _digits(raw, st + dot + 1, st + t1, 9, _DECVAL, 10, right=False)
+        ch_end = _token_end(raw, st + c0, 4)
+        id_end = _token_end(raw, st + i0, 10)
+        ext = raw[id_end - 1] == 120
+        raw_id = _digits(raw, st + i0, id_end - ext, 8, _HEXVAL0, 16)
+        rtr = raw[st + r0] == 114
+        dlc = _HEXVAL0[raw[st + l0]].astype(np.int16)
+        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        iface = self._iface_bytes(raw, st + c0, ch_end)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(st[r]) + l0 + 1
+            try:
+                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
+            except ValueError:
+                events.append((r, b""))
+        return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
+
+    def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
+        classic = pc.extract_regex(lines, ASC_RE)
+        fdm = pc.extract_regex(lines, ASC_FD_RE)
+        errm = pc.extract_regex(lines, ASC_ERR_RE)
+        ok_c = classic.is_valid().to_numpy(zero_copy_only=False)
+        ok_f = fdm.is_valid().to_numpy(zero_copy_only=False)
+        ok_e = errm.is_valid().to_numpy(zero_copy_only=False)
+        parts = []
+        radix = 10 if self._asc_decimal else 16
+        if ok_c.any():
+            m = classic.filter(pa.array(ok_c))
+            raw_id = _hex(m.field("id"), radix)
+            ext = pc.binary_length(m.field("x")).to_numpy() > 0
+            rtr = pc.equal(m.field("dr"), pa.scalar(b"r")).to_numpy(zero_copy_only=False)
+            dlc = _hex(m.field("dlc")).astype(np.int16)
+            data = pc.replace_substring(m.field("data"), b" ", b"")
+            parts.append((np.flatnonzero(ok_c), _time_ns(m.field("sec"), m.field("frac")), raw_id, dlc,
+                          ext * EXT | rtr * RTR, m.field("ch"), data))
+        if ok_f.any():
+            m = fdm.filter(pa.array(ok_f))
+            raw_id = _hex(m.field("id"), radix)
+            ext = pc.binary_length(m.field("x")).to_numpy() > 0
+            dlc = _dec(m.field("len")).astype(np.int16)
+            data = pc.replace_substring(m.field("data"), b" ", b"")
+            parts.append((np.flatnonzero(ok_f), _time_ns(m.field("sec"), m.field("frac")), raw_id, dlc,
+                          ext * EXT | FD, m.field("ch"), data))
+        if ok_e.any():
+            m = errm.filter(pa.array(ok_e))
+            k = len(m)
+            parts.append((np.flatnonzero(ok_e), _time_ns(m.field("sec"), m.field("frac")), np.zeros(k, np.int64),
+                          np.zeros(k, np.int16), np.full(k, ERR), m.field("ch"), pa.array([b""] * k, pa.binary())))
+        if not parts:
+            return None
+        rows = np.concatenate([p[0] for p in parts])
+        order = np.argsort(rows, kind="stable")
+        t_ns = np.concatenate([p[1] for p in parts])[order]
+        raw_id = np.concatenate([p[2] for p in parts])[order]
+        dlc = np.concatenate([p[3] for p in parts])[order]
+        kind = np.concatenate([np.asarray(p[4], np.uint8) for p in parts])[order]
+        ext = (kind & EXT) != 0
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        ch = pa.concat_arrays([p[5] for p in parts]).take(pa.array(order))
+        data = pa.concat_arrays([p[6] for p in parts]).take(pa.array(order))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_ids(ch), _events(can_id, kind, data))
+
+    # ---------------------------------------------------------------- BLF
+    def _blf(self) -> Iterator[FrameBatch]:
+        with open(self.path, "rb") as fh:
+            head = fh.read(144)
+            if len(head) < 8 or head[:4] != b"LOGG":
+                raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
+            header_size = struct.unpack_from("<I", head, 4)[0]
+            fh.seek(header_size)
+            tail = b""
+            pending: list[bytes] = []
+            size_pending = 0
+            objects = 0
+            while True:
+                hdr = fh.read(16)
+                if len(hdr) < 16:
+                    break
+                sig, _hs, _hv, size, otype = struct.unpack("<4sHHII", hdr)
+                if sig != b"LOBJ":
+                    self._blf_bad(objects + 1)
+                    break
+                body = fh.read(size - 16)
+                fh.read(size % 4)  # containers are padded to 4 bytes
+                if len(body) < size - 16:
+                    self._blf_bad(objects + 1)
+                    break
+                if otype != 10:   # LOG_CONTAINER
+                    continue
+                method = struct.unpack_from("<H", body, 0)[0]
+                payload = body[16:]
+                try:
+                    payload = zlib.decompress(payload) if method == 2 else payload
+                except zlib.error:
+                    self._blf_bad(objects + 1)
+                    continue
+                pending.append(payload)
+                size_pending += len(payload)
+                if size_pending >= self.block_bytes:
+                    data = tail + b"".join(pending)
+                    pending, size_pending = [], 0
+                    batch, tail, objects = self._blf_block(data, objects)
+                    if batch is not None:
+                        yield batch
+            data = tail + b"".join(pending)
+            if data:
+                batch, tail, objects = self._blf_block(data, objects)
+                if batch is not None:
+                    yield batch
+        self.lines = objects
+
+    def _blf_block(self, data: bytes, objects: int) -> tuple[FrameBatch | None, bytes, int]:
+        """The frames of the whole objects in ``data``, the incomplete rest, the object count.
+        Vectorised when the objects are where their sizes say (no padding, no 'LOBJ' inside
+        data): every field is gathered with numpy; otherwise walked one by one."""
+        buf = np.frombuffer(data, np.uint8)
+        n = len(buf)
+        if n >= 48:
+            cand = np.flatnonzero((buf[:-3] == 76) & (buf[1:-2] == 79) & (buf[2:-1] == 66) & (buf[3:] == 74))
+            cand = cand[cand + 16 <= n]
+            if cand.size:
+                words = _u32(buf, cand + 8)
+                nxt = cand + words
+                whole = nxt <= n
+                chain = (cand[0] == 0) & np.all(nxt[:-1] == cand[1:]) & (words.min() >= 16)
+                if chain:
+                    cand, nxt = cand[whole], nxt[whole]
+                    tail_at = int(nxt[-1]) if len(nxt) else 0
+                    batch = self._blf_vector(buf, cand)
+                    return batch, data[tail_at:], objects + len(cand)
+        cols: list[list] = [[], [], [], [], [], []]
+        pos, objects = self._blf_objects(data, 0, cols, objects)
+        return (self._blf_batch(cols) if cols[0] else None), data[pos:], objects
+
+    def _blf_vector(self, buf: np.ndarray, p: np.ndarray) -> FrameBatch | None:
+        hv = _u16(buf, p + 6)
+        otype = _u32(buf, p + 12)
+        flags = _u32(buf, p + 16)
+        ts = _u64(buf, p + 24)
+        ts = np.where(flags == 1, ts * 10_000, ts)
+        base = p + np.where(hv == 1, 32, 40)
+        classic = (otype == 1) | (otype == 86)
+        other = np.flatnonzero(np.isin(otype, (100, 101, 73)))
+        parts = []
+        if classic.any():
+            b = base[classic]
+            ch = _u16(buf, b)
+            fl = buf[b + 2]
+            dlc = np.minimum(buf[b + 3], 8).astype(np.int16)
+            cid = _u32(buf, b + 4)
+            kind = (EXT * ((cid & 0x80000000) != 0) | RTR * ((fl & 0x80) != 0)).astype(np.uint8)
+            parts.append((np.flatnonzero(classic), ts[classic], cid & 0x1FFFFFFF, dlc, kind, ch, b + 8))
+        if other.size:   # CAN FD and error objects: few in a classic log; one by one
+            cols: list[list] = [[], [], [], [], [], []]
+            data = buf.tobytes()
+            for i in other.tolist():
+                self._blf_objects(data[int(p[i]):int(p[i]) + int(_u32(buf, p[i:i + 1] + 8)[0])], 0, cols, 0)
+            k = len(cols[0])
+            parts.append((other[:k], np.asarray(cols[0], np.int64), np.asarray(cols[1], np.int64),
+                          np.asarray(cols[2], np.int16), np.asarray(cols[3], np.uint8), np.asarray(cols[4], np.int64),
+                          None, cols[5]))
+        if not parts:
+            return None
+        rows = np.concatenate([q[0] for q in parts])
+        order = np.argsort(rows, kind="stable")
+        t_ns = np.concatenate([q[1] for q in parts])[order]
+        can_id = np.concatenate([q[2] for q in parts]).astype(np.uint32)[order]
+        dlc = np.concatenate([q[3] for q in parts])[order]
+        kind = np.concatenate([q[4] for q in parts])[order]
+        ch = np.concatenate([q[5] for q in parts])[order]
+        uniq, inv = np.unique(ch, return_inverse=True)
+        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
+                           np.int16)
+        self.interfaces = list(self._iface_index)
+        payload: list[bytes | None] = []
+        for q in parts:
+            if q[6] is not None:
+                payload.append(q[6])
+        events = []
+        ev_rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
+        if ev_rows.size:
+            starts = np.concatenate([q[6] if q[6] is not None else np.full(len(q[0]), -1) for q in parts])[order]
+            extra = [d for q in parts if q[6] is None for d in q[7]]
+            n_classic = sum(len(q[0]) for q in parts if q[6] is not None)
+            where = np.empty_like(order)
+            where[order] = np.arange(len(order))
+            for r in ev_rows.tolist():
+                a = int(starts[r])
+                if a >= 0:
+                    events.append((r, buf[a:a + int(dlc[r])].tobytes()))
+                else:
+                    events.append((r, extra[int(order[r]) - n_classic]))
+        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
+
+    def _blf_bad(self, number: int) -> None:
+        self.unreadable_lines += 1
+        if self.first_unreadable_line is None:
+            self.first_unreadable_line = number
+
+    def _blf_objects(self, data: bytes, pos: int, cols: list[list], objects: int) -> tuple[int, int]:
+        """Unpack the frames of the whole objects in ``data[pos:]``; returns where the first
+        incomplete object starts (it continues in the next container) and the object count."""
+        t_ns, ids, dlcs, kinds, chans, datas = cols
+        unpack = struct.unpack_from
+        end = len(data)
+        while pos + 16 <= end:
+            if data[pos:pos + 4] != b"LOBJ":   # objects inside a container may be padded
+                nxt = data.find(b"LOBJ", pos, pos + 12)
+                if nxt < 0:
+                    if end - pos < 12:
+                        return pos, objects
+                    self._blf_bad(objects + 1)
+                    nxt = data.find(b"LOBJ", pos + 1)
+                    if nxt < 0:
+                        return end, objects
+                pos = nxt
+                if pos + 16 > end:
+                    break
+            _sig, _hs, hv, size, otype = unpack("<4sHHII", data, pos)
+            if size < 16:
+                self._blf_bad(objects + 1)
+                pos += 4
+                continue
+            if pos + size > end:
+                break
+            objects += 1
+            flags, ts = unpack("<I4xQ", data, pos + 16)
+            base = pos + (32 if hv == 1 else 40)
+            ts = ts * 10_000 if flags == 1 else ts   # TIME_TEN_MICS or ns
+            try:
+                if otype in (1, 86):   # CAN_MESSAGE, CAN_MESSAGE2
+                    ch, fl, dlc, can_id = unpack("<HBBL", data, base)
+                    n = min(dlc, 8)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fl & 0x80)
+                    payload = data[base + 8:base + 8 + n]
+                elif otype == 100:   # CAN_FD_MESSAGE
+                    ch, fl, _dlc, can_id, _ft, _ac, fdf, n = unpack("<HBBLLBBB", data, base)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fl & 0x80) | FD * bool(fdf & 1)
+                    payload = data[base + 20:base + 20 + n]
+                elif otype == 101:   # CAN_FD_MESSAGE_64
+                    ch, _dlc, n, _txc, can_id, _fl, fdfl = unpack("<BBBBLLL", data, base)
+                    kind = EXT * bool(can_id & 0x80000000) | RTR * bool(fdfl & 0x10) | FD * bool(fdfl & 0x1000)
+                    payload = data[base + 40:base + 40 + n]
+                elif otype == 73:    # CAN_ERROR_EXT
+                    ch, can_id, n, kind, payload = unpack("<H", data, base)[0], 0, 0, ERR, b""
+                else:
+                    pos += size
+                    continue
+            except struct.error:
+                self._blf_bad(objects)
+                pos += size
+                continue
+            t_ns.append(ts)
+            ids.append(can_id & 0x1FFFFFFF)
+            dlcs.append(n)
+            kinds.append(kind)
+            chans.append(ch)
+            datas.append(payload)
+            pos += size
+        return pos, objects
+
+    def _blf_batch(self, cols: list[list]) -> FrameBatch:
+        t_ns = np.asarray(cols[0], np.int64)
+        can_id = np.asarray(cols[1], np.uint32)
+        kind = np.asarray(cols[3], np.uint8)
+        names = pa.array([str(c) for c in cols[4]])
+        ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
+        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind, self._iface_ids(names),
+                          [(int(i), cols[5][i]) for i in ev])
+
+
+def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """For each ``after``, the first of the sorted ``positions`` ≥ it (len(buffer) when none)."""
+    k = np.searchsorted(positions, after)
+    return np.append(positions, np.iinfo(np.int64).max)[k]
+
+
+def _digits(raw: np.ndarray, start: np.ndarray, end: np.ndarray, width: int, table: np.ndarray,
+            radix: int, right: bool = True) -> np.ndarray:
+    """The numbers written in ``raw[start:end]`` (at most ``width`` digits; ``right``: right-aligned,
+    else the first ``width`` digits as a fraction scaled to ``radix ** width``); one gather of n
+    bytes per digit column (only as many columns as the longest field), masks only where a field
+    is shorter than the longest."""
+    n_len = end - start
+    longest, shortest = int(n_len.max()), int(n_len.min())
+    used = min(width, longest)
+    acc = np.zeros(len(start), np.int64)
+    top = len(raw) - 1
+    for j in range(used):
+        idx = end - used + j if right else start + j
+        d = table[raw[np.clip(idx, 0, top)] if j == 0 or j == used - 1 else raw[idx]]
+        acc *= radix
+        if (right and j < used - shortest) or (not right and j >= shortest):
+            acc += np.where(idx >= start if right else idx < end, d, 0)
+        else:
+            acc += d
+    if not right and used < width:
+        acc *= radix ** (width - used)
+    return acc
+
+
+def _swar8(words: np.ndarray) -> np.ndarray:
+    """Eight ASCII decimal digits per little-endian uint64 to their value (SWAR: three
+    multiply-shift steps instead of eight digit steps)."""
+    x = (words - np.uint64(0x3030303030303030)) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    x = (x * np.uint64(2561)) >> np.uint64(8)
+    x = ((x & np.uint64(0x00FF00FF00FF00FF)) * np.uint64(6553601)) >> np.uint64(16)
+    x = ((x & np.uint64(0x0000FFFF0000FFFF)) * np.uint64(42949672960001)) >> np.uint64(32)
+    return x.astype(np.int64)
+
+
+def _decimal_fields(win: np.ndarray, start: np.ndarray, end: np.ndarray, right: bool) -> np.ndarray:
+    """16 bytes of each field as an (n, 16) array, digits right-aligned (``right``) or left-aligned,
+    the rest '0'; ``win`` is the sliding 16-byte window view of the buffer."""
+    length = end - start
+    cells = win[end - 16] if right else win[start]
+    lo, hi = int(length.min()), int(length.max())
+    cells = np.array(cells)
+    if lo == hi:   # the usual case: one width in the whole block
+        if right:
+            cells[:, :16 - lo] = 48
+        else:
+            cells[:, lo:] = 48
+    else:
+        cols = np.arange(16)
+        pad = cols < (16 - length)[:, None] if right else cols >= length[:, None]
+        cells[pad] = 48
+    return cells
+
+
+def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
+    """Field positions of regex-checked candump lines ``raw[st:en]`` in the usual layout
+    ``(sec.frac) iface id#data[ flag]``; ``good`` False where the layout differs. ``raw`` must
+    have 16 bytes before the first line and after the last (the sliding windows)."""
+    if st.size == 0:
+        return None
+    lo, hi = int(st[0]), int(en[-1])
+    seg = raw[lo:hi]
+    spaces = np.append(np.flatnonzero(seg == 32) + lo, [np.iinfo(np.int64).max] * 3)
+    k = np.searchsorted(spaces, st)
+    s1, s2, s3 = spaces[k], spaces[k + 1], spaces[k + 2]
+    h = _first_after(np.flatnonzero(seg == 35) + lo, s2)
+    dot = _first_after(np.flatnonzero(seg == 46) + lo, st)
+    tok_end = np.minimum(s3, en - 1)
+    cp = s1 - 1
+    good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en) & (s2 < en)
+    good &= (cp - dot - 1 <= 8) & (dot - st - 1 <= 16) & (h < tok_end)
+    if not good.all():
+        st, dot, cp, s1, s2, h, tok_end = (np.where(good, a, st) for a in (st, dot, cp, s1, s2, h, tok_end))
+        dot, cp, h, tok_end = np.maximum(dot, st + 2), np.maximum(cp, st + 3), np.maximum(h, st + 4), \
+            np.maximum(tok_end, st + 5)
+    win = np.lib.stride_tricks.sliding_window_view(raw, 16)
+    sec_words = _decimal_fields(win, st + 1, dot, True).view("<u8")
+    sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
+    frac = _swar8(_decimal_fields(win, dot + 1, cp, False).view("<u8")[:, 0]) * 10   # 8 digits: 10 ns
+    raw_id = _digits(raw, s2 + 1, h, 8, _HEXVAL0, 16)
+    nxt = raw[h + 1]
+    fd = nxt == 35
+    rtr = nxt == 82
+    data_start = np.where(fd, h + 3, h + 1)
+    dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
+    has_len = rtr & (tok_end - h > 2)
+    if has_len.any():
+        dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
+    return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
+
+
+def _u16(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return buf[pos].astype(np.int64) | (buf[pos + 1].astype(np.int64) << 8)
+
+
+def _u32(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return _u16(buf, pos) | (_u16(buf, pos + 2) << 16)
+
+
+def _u64(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return _u32(buf, pos) | (_u32(buf, pos + 4) << 32)
+
+
+def _token_end(raw: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+    """The first blank at or after each ``start`` within ``width`` bytes (else start + width)."""
+    end = start + width
+    for j in range(width - 1, 0, -1):
+        end = np.where(raw[start + j] <= 32, start + j, end)
+    return end
+
+
+def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
+    """Offsets of '.', ')', the two spaces and '#' in a candump line of the usual layout."""
+    try:
+        dot, cp = line.index(b"."), line.index(b")")
+        s1 = cp + 1
+        s2 = line.index(b" ", s1 + 1)
+        h = line.index(b"#", s2)
+    except ValueError:
+        return None
+    if not (line[:1] == b"(" and line[s1:s1 + 1] == b" " and dot < cp and s2 > s1 + 1 and cp - dot - 1 <= 8
+            and dot <= 17):
+        return None
+    return dot, cp, s1, s2, h
+
+
+def _candump_positions(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
+    """:func:`_candump_fast`'s result, taking a shortcut for the lines laid out like the block's
+    first line (same time stamp width, interface name length and id length: nearly all lines of
+    a log): their separators are checked at fixed offsets instead of searched for."""
+    lay = _layout(raw[st[0]:en[0]].tobytes()) if st.size else None
+    if lay is None:
+        return _candump_fast(raw, st, en)
+    dot, cp, s1, s2, h = lay
+    same = ((raw[st] == 40) & (raw[st + dot] == 46) & (raw[st + cp] == 41) & (raw[st + s1] == 32)
+            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1))
+    if not same.all():
+        fixed = _candump_fixed(raw, st[same], en[same], lay)
+        other = _candump_fast(raw, st[~same], en[~same])
+        if other is None:
+            return fixed
+        out = []
+        for a, b in zip(fixed, other):
+            col = np.empty(len(st), np.result_type(a, b))
+            col[same], col[~same] = a, b
+            out.append(col)
+        return tuple(out)
+    return _candump_fixed(raw, st, en, lay)
+
+
+def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int]):
+    dot, cp, s1, s2, h = lay
+    n = len(st)
+    win = np.lib.stride_tricks.sliding_window_view(raw, 16)
+    sec_cells = np.array(win[st + dot - 16])
+    sec_cells[:, :16 - (dot - 1)] = 48
+    sec_words = sec_cells.view("<u8")
+    sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
+    frac_cells = np.array(win[st + dot + 1][:, :8])
+    frac_cells[:, cp - dot - 1:] = 48
+    frac = _swar8(frac_cells.view("<u8")[:, 0]) * 10
+    id_len = h - s2 - 1
+    raw_id = np.zeros(n, np.int64)
+    for j in range(id_len):
+        raw_id = raw_id * 16 + _HEXVAL0[raw[st + s2 + 1 + j]]
+    nxt = raw[st + h + 1]
+    fd = nxt == 35
+    rtr = nxt == 82
+    data_start = st + np.where(fd, h + 3, h + 1)
+    e = en - 1                                   # the newline; before it maybe '\r' and ' R' / ' T'
+    e = np.where(raw[e - 1] == 13, e - 1, e)
+    e = np.where(raw[e - 2] == 32, e - 2, e)
+    dlc = np.where(rtr, 0, (e - data_start) // 2)
+    has_len = rtr & (e - (st + h) > 2)
+    if has_len.any():
+        dlc = np.where(has_len, _HEXVAL0[raw[st + h + 2]], dlc)
+    return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
+            np.ones(n, bool))
+
+
+def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
+    """Batches joined, rows put in ``order`` (an argsort of their line numbers)."""
+    where = np.empty_like(order)
+    where[order] = np.arange(len(order))
+    events, base = [], 0
+    for b in batches:
+        events += [(int(where[base + r]), d) for r, d in b.events]
+        base += len(b)
+    cat = [np.concatenate([getattr(b, f) for b in batches])[order] for f in ("t_ns", "can_id", "dlc", "kind", "iface")]
+    return FrameBatch(*cat, sorted(events))
+
+
+CANDUMP_RE = (rb"^\s*\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})#"
+              rb"(?P<fd>#[0-9A-Fa-f])?(?P<rtr>R[0-9A-Fa-f]?)?(?P<data>(?:[0-9A-Fa-f]{2})*)(?:\s+[RT])?\s*$")
+ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+(?:Rx|Tx)\s+"
+          rb"(?P<dr>[dr])\s+(?P<dlc>[0-9A-Fa-f])(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
+ASC_FD_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)"
+             rb"\s+[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
+ASC_ERR_RE = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?:CANFD\s+)?(?P<ch>\d+)\s+ErrorFrame"
+ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
+                    r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
+
+_HEXVAL = np.full(256, -1, np.int64)
+for _i, _c in enumerate(b"0123456789abcdef"):
+    _HEXVAL[_c] = _i
+for _i, _c in enumerate(b"ABCDEF"):
+    _HEXVAL[_c] = 10 + _i
+_HEXVAL0 = np.maximum(_HEXVAL, 0).astype(np.uint8)   # for regex-checked text: no invalid digit is left
+_DECVAL = np.where((np.arange(256) >= 48) & (np.arange(256) < 58), np.arange(256) - 48, 0).astype(np.uint8)
+
+
+def _fixed_width(arr: pa.Array, width: int) -> np.ndarray:
+    """Left-pad every value with '0' to ``width`` and view the bytes as an (n, width) uint8 array."""
+    padded = pc.utf8_lpad(arr.cast(pa.string()), width, "0")
+    if isinstance(padded, pa.ChunkedArray):
+        padded = padded.combine_chunks()
+    offsets = np.frombuffer(padded.buffers()[1], np.int32)[padded.offset:padded.offset + len(padded) + 1]
+    raw = np.frombuffer(padded.buffers()[2], np.uint8)[offsets[0]:offsets[-1]]
+    if raw.size != width * len(padded):   # longer than width: cannot happen with the regexes' limits
+        raise ValueError("field wider than expected")
+    return raw.reshape(len(padded), width)
+
+
+def _hex(arr: pa.Array, radix: int = 16) -> np.ndarray:
+    digits = _HEXVAL[_fixed_width(arr, 10)]
+    return digits @ (radix ** np.arange(9, -1, -1, dtype=np.int64))
+
+
+def _dec(arr: pa.Array) -> np.ndarray:
+    return pc.cast(arr.cast(pa.string()), pa.int64()).to_numpy()
+
+
+def _time_ns(sec: pa.Array, frac: pa.Array) -> np.ndarray:
+    """Exact integer nanoseconds of 'sec.frac' (no float rounding of epoch seconds)."""
+    s = pc.cast(sec.cast(pa.string()), pa.int64()).to_numpy()
+    f9 = pc.utf8_slice_codeunits(pc.utf8_rpad(frac.cast(pa.string()), 9, "0"), 0, 9)
+    return s * 1_000_000_000 + pc.cast(f9, pa.int64()).to_numpy()
+
+
+def _events(can_id: np.ndarray, kind: np.ndarray, data: pa.Array) -> list[tuple[int, bytes]]:
+    rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
+    if rows.size == 0:
+        return []
+    texts = data.take(pa.array(rows)).to_pylist()
+    out = []
+    for r, txt in zip(rows.tolist(), texts):
+        try:
+            out.append((r, bytes.fromhex(txt.decode())))
+        except ValueError:
+            out.append((r, b""))
+    return out
