@@ -125,6 +125,7 @@ class RunTiming:
                  source: str | None = "plant") -> None:
         self.bitrate = bitrate
         self.source = source
+        self.lockstep = lockstep_period_s is not None
         self.wire = WireAnalysis(window_s, t_from_s, t_to_s, lockstep_period_s, origin_ns)
         self.iface_names: list[str] = []
         self._frames: list[list] = [[], [], [], [], []]
@@ -307,6 +308,8 @@ class RunTiming:
             out.update({
                 "cycles": self.cycles,
                 "wake_latency_us": self.wake.stats(),
+                # lockstep: the firmware never sleeps to a deadline, its "wake latency" is 0 by construction
+                "wake_latency_applies": not self.lockstep,
                 "wake_latency_histogram_us": self.wake.histogram(),
                 "compute_us": self.compute.stats(),
                 "deadline_misses": self.misses,

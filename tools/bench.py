@@ -204,8 +204,10 @@ def print_summary(s: dict) -> None:
               f"settle {m['settling_time_s']:.2f} s  max|τ| {m['max_abs_torque_nm']:.2f} N·m  "
               f"k {'/'.join(f'{k:.3g}' for k in m['final_gains'])}")
     w = t.get("wake_latency_us")
-    print(f"timing: cycles {t.get('cycles', 0)}  cycle p50 {_fmt(t.get('cycle_time_us'))} µs  "
-          f"wake latency p50/p99/max {_fmt(w)}/{_fmt(w, 'p99')}/{_fmt(w, 'max')} µs  "
+    # lockstep: the firmware never sleeps to a deadline, so a wake latency does not exist
+    wake = ("wake latency: does not apply in lockstep  " if s.get("mode") == "lockstep" else
+            f"wake latency p50/p99/max {_fmt(w)}/{_fmt(w, 'p99')}/{_fmt(w, 'max')} µs  ")
+    print(f"timing: cycles {t.get('cycles', 0)}  cycle p50 {_fmt(t.get('cycle_time_us'))} µs  {wake}"
           f"misses {t.get('deadline_misses', 0)} ({100 * t.get('deadline_miss_ratio', 0):.3f} %)  "
           f"compute p99 {_fmt(t.get('compute_us'), 'p99')} µs")
     a = t.get("sample_to_actuation_us")
