@@ -30,6 +30,11 @@ TIMING = {
     "tracking_error_vs_latency": {"pearson_r": "num", "samples": "num"},
     "real_time_factor": "num",
     "bus_load_model": {"bitrate": "num", "cyclic_fraction": "num", "cyclic_fraction_worst_stuffing": "num"},
+    "frame_kinds": {k: "num" for k in ("data", "fd", "remote", "error", "extended")},
+    "late_tpdos": "num", "missing_tpdos": "num", "out_of_order_frames": "num",
+    "events": {k: "num" for k in ("emcy", "nmt", "bootup")},
+    "percentile_error": {"linear_us": "num", "relative_above_65536_us": "num"},
+    "gaps": {k: "num" for k in ("count", "length_p50_us", "length_max_us", "cycles_predicted")},
 }
 FIRMWARE = {
     "exit_status": "num", "t": "num", "cycles": "num", "misses": "num", "skipped": "num", "missing_tpdo": "num",
@@ -37,10 +42,11 @@ FIRMWARE = {
     "malformed": "num", "unknown_id": "num", "echo": "num", "fault_cycle": "num",
     "wake_latency_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "compute_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
+    "gaps": {k: "num" for k in ("count", "cycles_predicted", "max_us", "window_ms")},
 }
 PLANT = {
     "exit_status": "num", "syncs": "num", "physics_time_s": "num", "frames_rx": "num", "frames_tx": "num",
-    "unknown_id": "num", "malformed": "num", "echo": "num",
+    "unknown_id": "num", "malformed": "num", "echo": "num", "spin_rx": "num",
     "drives": {NODE: {k: "num" for k in ("nmt", "malformed", "rejected", "watchdog_trips", "saturated")}},
 }
 

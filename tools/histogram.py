@@ -18,7 +18,7 @@ BIN_NS = 250
 HALF_BINS = 1 << 18                       # linear range: [-HALF_BINS, HALF_BINS) * BIN_NS
 LINEAR_LIMIT_NS = HALF_BINS * BIN_NS      # 65.536 ms
 SUB_BUCKETS = 1024                        # log-linear bins per octave beyond the linear range
-ERROR_US = {"linear_us": BIN_NS / 2000.0, "beyond_65.536ms_relative": 1.0 / (2 * SUB_BUCKETS)}
+ERROR_US = {"linear_us": BIN_NS / 2000.0, "relative_above_65536_us": 1.0 / (2 * SUB_BUCKETS)}
 
 
 class StreamHistogram:
