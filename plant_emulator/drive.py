@@ -157,6 +157,8 @@ class EmulatedDrive:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
             self.cycle_period_us = value
         elif index == QUICK_STOP_OPTION:
+            if value not in tuple(cia402.QuickStopOption):
+                raise SdoAbortedError(ABORT_VALUE_RANGE)  # manufacturer-specific codes: none here
             self.quick_stop_option = value
         elif index == ENCODER_RESOLUTION and subindex == 1:
             if value <= 0:
@@ -212,27 +214,28 @@ class EmulatedDrive:
     # ----------------------------------------------------------------- CiA 402 state machine
     def statusword(self) -> int:
         sw = cia402.STATE_BITS[self.state] | cia402.SW_REMOTE
-        if self.state in (State.SWITCHED_ON, State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
+        if self.state in cia402.VOLTAGE_STATES:
             sw |= cia402.SW_VOLTAGE_ENABLED
         if self.saturated:
             sw |= cia402.SW_INTERNAL_LIMIT
         return sw
 
     def _apply_controlword(self, cw: int) -> None:
-        previous = self.controlword
-        self.controlword = cw
+        """One controlword: the standard's transition for it (``cia402.DRIVE_TRANSITIONS``); in
+        FAULT only the rising edge of bit 7 acts (15). Quick stop is done at once (zero torque), so
+        with option codes 0–4 the drive goes on to SWITCH ON DISABLED in the same step (12)."""
+        previous, self.controlword = self.controlword, cw
         old = self.state
         if self.state == State.FAULT:
-            if cw & cia402.CW_FAULT_RESET and not previous & cia402.CW_FAULT_RESET:  # rising edge
-                self.state = State.SWITCH_ON_DISABLED  # transition 15
+            if cia402.fault_reset_edge(previous, cw):
+                _, self.state = cia402.TRANSITION_FAULT_RESET
                 self.fault_code = 0
                 self.error_register = 0
                 self.send(cob_id.emcy(self.id), encode_emcy(emcy_codes.NO_ERROR, 0))
         else:
-            command = cia402.command_of(cw)
-            self.state = _TRANSITIONS.get((self.state, command), self.state)
-            if self.state == State.QUICK_STOP_ACTIVE and self.quick_stop_option in (1, 2, 3, 4):
-                self.state = State.SWITCH_ON_DISABLED  # quick stop completed (zero torque at once)
+            _, self.state = cia402.DRIVE_TRANSITIONS.get((self.state, cia402.command_of(cw)), (None, self.state))
+            if self.state == State.QUICK_STOP_ACTIVE and not cia402.quick_stop_stays(self.quick_stop_option):
+                _, self.state = cia402.TRANSITION_QUICK_STOP_DONE
         if self.state != old:
             self.event("cia402", f"drive {self.id}: {old.value} -> {self.state.value}")
 
@@ -321,22 +324,3 @@ class EmulatedDrive:
                        f"master heartbeat lost for {(now_ns - self.last_master_hb_ns) / 1e6:.1f} ms",
                        watchdog=True)
 
-
-# (state, command) -> next state; the CiA 402 transitions 2–12 and 16
-_TRANSITIONS = {
-    (State.SWITCH_ON_DISABLED, "shutdown"): State.READY_TO_SWITCH_ON,            # 2
-    (State.READY_TO_SWITCH_ON, "switch_on"): State.SWITCHED_ON,                  # 3
-    (State.READY_TO_SWITCH_ON, "enable_operation"): State.SWITCHED_ON,           # 3 (then 4 next)
-    (State.SWITCHED_ON, "enable_operation"): State.OPERATION_ENABLED,            # 4
-    (State.OPERATION_ENABLED, "switch_on"): State.SWITCHED_ON,                   # 5
-    (State.SWITCHED_ON, "shutdown"): State.READY_TO_SWITCH_ON,                   # 6
-    (State.READY_TO_SWITCH_ON, "disable_voltage"): State.SWITCH_ON_DISABLED,     # 7
-    (State.READY_TO_SWITCH_ON, "quick_stop"): State.SWITCH_ON_DISABLED,          # 7
-    (State.OPERATION_ENABLED, "shutdown"): State.READY_TO_SWITCH_ON,             # 8
-    (State.OPERATION_ENABLED, "disable_voltage"): State.SWITCH_ON_DISABLED,      # 9
-    (State.SWITCHED_ON, "disable_voltage"): State.SWITCH_ON_DISABLED,            # 10
-    (State.SWITCHED_ON, "quick_stop"): State.SWITCH_ON_DISABLED,                 # 10
-    (State.OPERATION_ENABLED, "quick_stop"): State.QUICK_STOP_ACTIVE,            # 11
-    (State.QUICK_STOP_ACTIVE, "disable_voltage"): State.SWITCH_ON_DISABLED,      # 12
-    (State.QUICK_STOP_ACTIVE, "enable_operation"): State.OPERATION_ENABLED,      # 16
-}
