@@ -57,10 +57,13 @@ class SafetyMachine:
         return True
 
     def fault(self, cause: str, cycle: int | None = None) -> bool:
-        """Enter FAULT with ``cause``; the first cause is kept. Not from STOPPED."""
+        """Enter FAULT with ``cause``. Not from STOPPED. The first cause is kept until ``reset()``,
+        also through FAULT → STOPPING → FAULT (a drive that faults while the firmware stops after
+        a fault is a consequence, not the cause the run ends with)."""
         if self.mode in (Mode.FAULT, Mode.STOPPED):
             return False
-        self.cause, self.fault_cycle = cause, cycle
+        if self.cause is None:
+            self.cause, self.fault_cycle = cause, cycle
         self._set(Mode.FAULT, cause)
         return True
 
