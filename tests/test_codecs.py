@@ -87,8 +87,17 @@ def test_position_and_time_stamp_wrap():
 
 @given(st.integers(0, 0x7FF), st.binary(max_size=8))
 def test_decode_never_raises(can_id, data):
+    """Any frame decodes (never raises) to the type the CiA 301 predefined connection set gives
+    its COB-ID, when its length is that frame's (SYNC 0–1, NMT 2, heartbeat 1, EMCY/SDO 8 bytes,
+    RPDO1 4 and TPDO1 8 by the EDS mapping), else to a DecodeError."""
+    nodes = (1, 2)
+    by_id = {0x000: (NmtCommand, {2}), 0x080: (Sync, {0, 1}), 0x77F: (Heartbeat, {1})}
+    for n in nodes:
+        by_id |= {0x080 + n: (Emergency, {8}), 0x180 + n: (TxPdo1, {8}), 0x200 + n: (RxPdo1, {4}),
+                  0x580 + n: (SdoFrame, {8}), 0x600 + n: (SdoFrame, {8}), 0x700 + n: (Heartbeat, {1})}
     out = CODEC.decode(can_id, data)
-    assert isinstance(out, (Sync, RxPdo1, TxPdo1, Heartbeat, Emergency, NmtCommand, SdoFrame, DecodeError))
+    kind, lengths = by_id.get(can_id, (None, set()))
+    assert type(out) is (kind if len(data) in lengths else DecodeError)
 
 
 @pytest.mark.parametrize("can_id, data, reason", [
@@ -170,4 +179,6 @@ def test_plain_codec_without_od():
     codec = PdoCodec(mapping, (0x6071, 0x6040))
     assert codec.encode(-2, 6) == struct.pack("<Hh", 6, -2)
     assert codec.decode(struct.pack("<Hh", 6, -2)) == (-2, 6)
-    assert isinstance(FrameCodec((1,), codec, codec), FrameCodec)
+    # a FrameCodec takes the RPDO values in the order (controlword, target torque)
+    rpdo = PdoCodec(mapping, (0x6040, 0x6071))
+    assert FrameCodec((1,), rpdo, rpdo).decode(0x201, struct.pack("<Hh", 6, -2)) == RxPdo1(1, 6, -2)

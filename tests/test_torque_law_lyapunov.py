@@ -43,17 +43,35 @@ def test_consistent_law_gives_the_derived_negative_rate(e1, e2, e3, eta1, eta2, 
     assert rate <= 1e-9
 
 
+def printed_minus_consistent(e1, e3, eta1, eta2, k2, f1, f2):
+    """V̇(printed) − V̇(consistent), derived: with c = (e1, sin e3 / k2) + F̂ the printed law gives
+    B̄τ = −k4η − k5s(η) + B̄c instead of ... + c, so the difference is ηᵀ(B̄c − c)."""
+    c1, c2 = e1 + f1, math.sin(e3) / k2 + f2
+    bc1, bc2 = MODEL.generalised_force(c1, c2)
+    return eta1 * (bc1 - c1) + eta2 * (bc2 - c2)
+
+
 def test_printed_law_violates_the_lyapunov_decrease():
+    """On 2000 random states (seed 12) the printed law makes V̇ > 0 exactly where the derived
+    rate −k1e1² − v_r(k3/k2)sin²e3 − k4|η|² − k5(|η1|+|η2|) + ηᵀ(B̄c − c) is positive."""
     rng = random.Random(12)
-    positive = 0
+    positive = derived = 0
     n = 2000
+    k = (5, 5, 5, 5, 5)
     for _ in range(n):
         args = [rng.uniform(-3, 3) for _ in range(2)] + [rng.uniform(-math.pi, math.pi)]
         args += [rng.uniform(-3, 3) for _ in range(2)] + [rng.uniform(0, 2), rng.uniform(-3, 3)]
-        rate = lyapunov_rate(torque_printed, *args, (5, 5, 5, 5, 5), rng.uniform(-5, 5), rng.uniform(-5, 5))
+        f1, f2 = rng.uniform(-5, 5), rng.uniform(-5, 5)
+        rate = lyapunov_rate(torque_printed, *args, k, f1, f2)
         positive += rate > 0
-    # measured: 426 of 2000 random states have V̇ > 0 under the printed law (seed 12)
-    assert positive == 426
+        e1, _e2, e3, eta1, eta2, v_r, _w_r = args
+        consistent = (-5 * e1 ** 2 - v_r * math.sin(e3) ** 2 - 5 * (eta1 ** 2 + eta2 ** 2)
+                      - 5 * (abs(eta1) + abs(eta2)))
+        derived += consistent + printed_minus_consistent(e1, e3, eta1, eta2, 5, f1, f2) > 0
+    assert positive == derived
+    assert positive > n // 10                 # not a corner case: a fifth of the states
+    REGRESSION_POSITIVE_SEED_12 = 426         # copied from a run (same draws): a regression value
+    assert positive == REGRESSION_POSITIVE_SEED_12
 
 
 def test_printed_law_counterexample():
