@@ -72,12 +72,34 @@ def test_heartbeat_contents_and_rate(vehicle):
     hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.system_status == mav2.MAV_STATE_STANDBY)
     assert hb.custom_mode == 1 and hb.base_mode & mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED   # READY, waiting to arm
     assert not hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
-    t0, n = time.monotonic(), 0
-    while time.monotonic() - t0 < 3.0:
-        if vehicle.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5):
-            n += 1
-    assert 2 <= n <= 4   # 1 Hz
-    assert vehicle.recv("SYS_STATUS", 2) is not None
+    for _ in range(2):   # they keep coming (their rate: test_heartbeat_rate_on_the_links_clock)
+        assert vehicle.recv("HEARTBEAT", 10) is not None
+    assert vehicle.recv("SYS_STATUS", 5) is not None
+
+
+def test_heartbeat_rate_on_the_links_clock():
+    """1 Hz heartbeat and the configured telemetry rate, counted on a lockstep clock: the link in
+    process, serviced every 10 ms of its own time for 10 s, sends exactly 10 heartbeats."""
+    from firmware_sim.mavlink_link import MavlinkLink, VehicleState
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.setblocking(False)
+    state = VehicleState("READY", False, (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0, 0.0), (5.0, 5.0, 5.0),
+                         (0.0, 0.0), None)
+    link = MavlinkLink("127.0.0.1", gcs.getsockname()[1], False, 1, 1, 10.0, [], lambda: state,
+                       lambda cmd, p1: 0, lambda level, text: None)
+    try:
+        parser, kinds, received = mav2.MAVLink(None), [], 0
+        for k in range(1000):
+            link.service(k * 10_000_000)
+            while received < link.counters["tx"]:   # drain as it goes: the socket buffer is small
+                kinds += [m.get_type() for m in parser.parse_buffer(gcs.recv(4096)) or []]
+                received += 1
+    finally:
+        link.sock.close()
+        gcs.close()
+    assert kinds.count("HEARTBEAT") == 10
 
 
 def test_full_parameter_download(vehicle):

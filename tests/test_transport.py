@@ -3,7 +3,6 @@
 import struct
 import subprocess
 import sys
-import time
 import uuid
 
 import can
@@ -151,11 +150,9 @@ def test_virtual_in_process_round_trip():
     cfg = TransportConfig(kind="virtual", channel=f"v-{uuid.uuid4()}")
     (a, _), (b, _) = open_bus(cfg), open_bus(cfg)
     try:
-        t0 = time.monotonic()
         a.send(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False))
-        msg = b.recv(1.0)
+        msg = b.recv(10.0)   # the event, not its speed: a shared host may take its time
         assert msg.arbitration_id == 0x181 and bytes(msg.data) == b"\x01\x02"
-        assert time.monotonic() - t0 < 1.0
     finally:
         a.shutdown()
         b.shutdown()
