@@ -40,16 +40,6 @@ def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
     assert len(state) == 20001 and state[0]["t"] == 0.0 and state[-1]["t"] == pytest.approx(20.0)
 
 
-def _fault_cycle(run):
-    """Trajectory cycle at which the firmware entered FAULT, and the RPDOs it sent after it."""
-    log = run.topic(run.firmware_part, "/firmware/log")
-    fault_msgs = [r["message"] for r in log if "-> FAULT" in r["message"]]
-    assert len(fault_msgs) == 1, fault_msgs
-    cycles = run.topic(run.firmware_part, "/firmware/cycle")
-    frames = [f for f in run.topic(run.firmware_part, "/can/frames") if f["direction"] == "tx"]
-    return fault_msgs[0], cycles, frames
-
-
 def _rpdo_torques_after(run, t_fault_ns):
     frames = run.topic(run.plant_part, "/can/frames")
     out = []
@@ -73,12 +63,6 @@ def _assert_faulted(run, cause_part):
     assert after and all(torque == 0 for _, torque in after)
     assert after[0][0] in (0x0002, 0x0000)
     return t_fault
-
-
-def _cycles_at_fault(run):
-    cycles = run.topic(run.firmware_part, "/firmware/cycle")
-    state = run.topic(run.firmware_part, "/controller/state")
-    return cycles, state
 
 
 def test_missing_tpdo_faults_after_three_cycles(tmp_path):
