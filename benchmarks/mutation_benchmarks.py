@@ -44,8 +44,8 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = {
     "cia402": ("bus/cia402.py", ["tests/test_cia402_drive.py", "tests/test_cia402_master.py",
                                  "tests/test_plant_drives.py", "tests/test_codecs.py"]),
-    "drive": ("plant_emulator/drive.py", ["tests/test_cia402_drive.py", "tests/test_cia402_master.py",
-                                          "tests/test_plant_drives.py"]),
+    "drive": ("plant_emulator/drive.py", ["tests/test_cia402_drive.py", "tests/test_cia402_drive_objects.py",
+                                          "tests/test_cia402_master.py", "tests/test_plant_drives.py"]),
     "safety": ("firmware_sim/safety.py", ["tests/test_safety_machine.py", "tests/test_firmware_closed_loop.py"]),
     # the controller's unit tests; test_closed_loop (20 s simulations, minutes per surviving mutant)
     # is left out: the score says what the fast tests catch

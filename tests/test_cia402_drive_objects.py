@@ -1,0 +1,191 @@
+"""The emulated drive in process, around its state machine: the objects it serves over SDO
+(live values, range checks), NMT (CiA 301 states, reset), the heartbeat on a lockstep clock, the
+fault reaction's EMCY and error register, torque saturation, and the TPDO it latches.
+
+Expected values come from the standards (CiA 301 NMT states and heartbeat, EMCY layout, error
+register bits; CiA 402 objects) and from the EDS defaults the drive is documented to start with.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from canopen.sdo import SdoAbortedError
+from test_cia402_drive import OE, SOD, Bench
+
+from bus.codecs import NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_RESET_NODE, NMT_START, NMT_STOP
+
+# CiA 301 heartbeat states
+BOOTUP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
+
+
+def _obj(bench: Bench, index: int, sub: int):
+    entry = bench.drive.node.object_dictionary[index]
+    return entry[sub] if hasattr(entry, "subindices") else entry
+
+
+def read(bench: Bench, index: int, sub: int = 0) -> int:
+    """An SDO upload as the drive's server answers it (its read callback, decoded by the OD)."""
+    return _obj(bench, index, sub).decode_raw(bench.drive.node.get_data(index, sub))
+
+
+def write(bench: Bench, index: int, sub: int, value: int) -> None:
+    """An SDO download as the drive's server takes it (encoded with the object's EDS type)."""
+    bench.drive.node.set_data(index, sub, _obj(bench, index, sub).encode_raw(value))
+
+
+def emcy(frames, node=1):
+    """(code, error register, vendor bytes) of every EMCY of ``node`` (CiA 301: u16, u8, 5 bytes)."""
+    return [(int.from_bytes(d[:2], "little"), d[2], d[3:]) for i, d in frames if i == 0x80 + node]
+
+
+def test_live_objects_read_over_sdo():
+    bench = Bench()
+    bench.reach(OE)
+    bench.cycle(0x0F, 250)
+    d = bench.drive
+    assert read(bench, 0x6041) == d.statusword() == 0x0237        # OE + voltage + remote
+    assert read(bench, 0x6040) == 0x0F
+    assert read(bench, 0x6060) == read(bench, 0x6061) == 10
+    assert read(bench, 0x6077) == 250                              # torque actual ‰
+    d.tpdo(1000, 0)
+    d.tpdo(1040, 0)                                                # +40 increments in one 0x1006 period
+    assert read(bench, 0x6064) == 1040
+    assert read(bench, 0x606C) == round(40 * 1e6 / d.cycle_period_us)
+    assert read(bench, 0x1001) == 0
+
+
+def test_diagnostics_object_counts():
+    bench = Bench()
+    bench.reach(OE)
+    bench.drive.diagnostics.update(malformed=3, rejected=4, watchdog_trips=5, saturated=6)
+    assert [read(bench, 0x2010, s) for s in (1, 2, 3, 4)] == [3, 4, 5, 6]
+
+
+@pytest.mark.parametrize(("index", "sub", "bad"), [
+    (0x6060, 0, 3),            # profile velocity: not a supported mode (0x6502)
+    (0x6076, 0, 0),            # rated torque 0
+    (0x1006, 0, 0),            # cycle period 0
+    (0x608F, 1, 0),            # encoder increments 0
+    (0x6091, 1, 0),            # gear motor revolutions 0
+    (0x6091, 2, 0),            # gear shaft revolutions 0
+])
+def test_out_of_range_writes_abort_and_change_nothing(index, sub, bad):
+    bench = Bench()
+    d = bench.drive
+    before = (d.mode, d.rated_torque_mnm, d.cycle_period_us, d.increments, d.gear)
+    with pytest.raises(SdoAbortedError) as e:
+        write(bench, index, sub, bad)
+    assert e.value.code == 0x06090030                              # value range exceeded
+    assert (d.mode, d.rated_torque_mnm, d.cycle_period_us, d.increments, d.gear) == before
+
+
+def test_configuration_writes_take_effect():
+    bench = Bench()
+    d = bench.drive
+    for index, sub, value in [(0x6076, 0, 2500), (0x6072, 0, 1200), (0x2002, 0, 7), (0x2003, 0, 30_000),
+                              (0x1017, 0, 50), (0x1006, 0, 1000), (0x608F, 1, 2048), (0x6091, 1, 9),
+                              (0x6091, 2, 2), (0x1016, 1, (0x7F << 16) | 120)]:
+        write(bench, index, sub, value)
+    assert (d.rated_torque_mnm, d.max_torque_permille, d.rpdo_watchdog_cycles, d.sync_window_ns) == \
+        (2500, 1200, 7, 30_000_000)
+    assert (d.heartbeat_ms, d.cycle_period_us, d.increments, d.gear) == (50, 1000, 2048, (9, 2))
+    assert (d.consumer_node, d.consumer_ms) == (0x7F, 120)
+    bench.reach(OE)
+    bench.cycle(0x0F, 500)
+    assert d.torque_nm() == pytest.approx(500e-3 * 2500e-3)        # ‰ of 0x6076 [mN·m] → N·m
+
+
+def test_nmt_states_and_commands():
+    bench = Bench()
+    d = bench.drive
+    assert d.nmt_state == OPERATIONAL
+    d.on_nmt(NMT_PRE_OPERATIONAL, 0)
+    assert d.nmt_state == PRE_OPERATIONAL
+    assert d.tpdo(5, 0) is None                                    # no PDO outside OPERATIONAL
+    d.on_rpdo(0x06, 100)
+    assert d.pending is None and d.diagnostics["rejected"] == 1
+    d.on_nmt(NMT_START, 0)
+    bench.reach(OE)
+    d.on_nmt(NMT_STOP, 0)
+    assert d.nmt_state == STOPPED and bench.state() == SOD         # no operation while stopped
+    d.on_nmt(0x42, 0)                                              # not an NMT command
+    assert d.nmt_state == STOPPED and d.diagnostics["malformed"] == 1
+
+
+@pytest.mark.parametrize("command", [NMT_RESET_NODE, NMT_RESET_COMMUNICATION])
+def test_nmt_reset_restores_the_defaults_and_boots(command):
+    bench = Bench(quick_stop_option=6)
+    write(bench, 0x6076, 0, 2500)
+    bench.reach(OE)
+    bench.frames.clear()
+    bench.drive.on_nmt(command, 0)
+    d = bench.drive
+    assert bench.frames == [(0x701, bytes([BOOTUP]))]
+    assert (d.nmt_state, bench.state(), d.rated_torque_mnm, d.quick_stop_option, d.mode) == \
+        (PRE_OPERATIONAL, SOD, 1000, 2, 0)
+
+
+def test_heartbeat_on_a_lockstep_clock():
+    """0x1017 = 100 ms: over 1 s of the drive's time, serviced every ms, 10 heartbeats carrying the
+    NMT state; none with 0x1017 = 0."""
+    bench = Bench()
+    bench.drive.heartbeat_ms = 100
+    bench.frames.clear()
+    sent = sum(bench.drive.heartbeat_due(t * 1_000_000) for t in range(1000))
+    assert sent == 10 and bench.frames == [(0x701, bytes([OPERATIONAL]))] * 10
+    bench.drive.heartbeat_ms = 0
+    assert not any(bench.drive.heartbeat_due(t * 1_000_000) for t in range(1000, 2000))
+
+
+def test_fault_reaction_emcy_and_error_register():
+    """EMCY (CiA 301): the code, the error register (generic bit 0; communication bit 4 for the
+    0x8xxx codes) and the node id in the first vendor byte; the error register readable at 0x1001."""
+    bench = Bench()
+    bench.reach(OE)
+    bench.cycle(0x0F, 400)
+    bench.frames.clear()
+    bench.drive.fault(0x8250, "test: RPDO timeout", watchdog=True)
+    assert emcy(bench.frames) == [(0x8250, 0b1_0001, bytes([1, 0, 0, 0, 0]))]
+    assert read(bench, 0x1001) == 0b1_0001 and bench.drive.applied_permille == 0
+    assert bench.drive.diagnostics["watchdog_trips"] == 1
+    bench.drive.fault(0x5000, "test: again", watchdog=True)         # already in FAULT: counted, no EMCY
+    assert bench.drive.diagnostics["watchdog_trips"] == 2 and len(emcy(bench.frames)) == 1
+    other = Bench()
+    other.drive.fault(0x5000, "test: device")
+    assert emcy(other.frames)[-1][:2] == (0x5000, 0b1)              # not a communication error
+    assert other.drive.diagnostics["watchdog_trips"] == 0
+
+
+def test_saturation_limits_sets_bit_11_and_one_emcy_per_episode():
+    bench = Bench()
+    bench.reach(OE)
+    bench.frames.clear()
+    for torque in (3500, -3600, 3001):
+        sw = bench.cycle(0x0F, torque)
+        assert bench.drive.applied_permille == (3000 if torque > 0 else -3000) and sw & (1 << 11)
+    assert [c for c, _, _ in emcy(bench.frames)] == [0x8311]        # one EMCY for the episode
+    assert bench.drive.diagnostics["saturated"] == 3
+    sw = bench.cycle(0x0F, 3000)                                    # at the limit: not beyond it
+    assert bench.drive.applied_permille == 3000 and not sw & (1 << 11)
+    bench.cycle(0x0F, 3100)
+    assert [c for c, _, _ in emcy(bench.frames)] == [0x8311, 0x8311]  # a new episode
+
+
+def test_torque_outside_operation_enabled_or_cst_is_rejected():
+    bench = Bench()
+    bench.cycle(0x00, 500)
+    bench.cycle(0x00, 0)                                            # zero torque is no rejection
+    assert bench.drive.applied_permille == 0 and bench.drive.diagnostics["rejected"] == 1
+    bench.reach(OE)
+    bench.drive.node.set_data(0x6060, 0, (4).to_bytes(1, "little", signed=True))  # profile torque
+    bench.cycle(0x0F, 500)
+    assert bench.drive.applied_permille == 0 and bench.drive.diagnostics["rejected"] == 2
+
+
+def test_tpdo_carries_statusword_position_and_stamp():
+    bench = Bench()
+    bench.reach(OE)
+    data = bench.drive.tpdo(-123456, 4242)
+    assert data == struct.pack("<HiH", 0x0237, -123456, 4242)      # EDS mapping 0x6041, 0x6064, 0x2001
