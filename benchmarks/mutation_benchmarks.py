@@ -89,7 +89,8 @@ def run_module(name: str, source: Path, timeout_s: float, max_children: int) -> 
     (work / "pyproject.toml").write_text(
         (work / "pyproject.toml").read_text(encoding="utf-8").replace("[tool.mutmut]", "[tool.mutmut_unused]"),
         encoding="utf-8")
-    env = {**os.environ, "PATH": f"{Path(_sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    env = {**os.environ, "PATH": f"{Path(_sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+           "WMR_HIL_HYPOTHESIS_PROFILE": "mutation"}  # 25 examples per property (tests/conftest.py)
     mutmut = [_sys.executable, "-m", "mutmut"]
     t0 = time.monotonic()
     try:

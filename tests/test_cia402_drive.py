@@ -293,4 +293,4 @@ class DriveAgainstTheStandard(RuleBasedStateMachine):
 
 
 TestDriveAgainstTheStandard = DriveAgainstTheStandard.TestCase
-TestDriveAgainstTheStandard.settings = settings(max_examples=150, stateful_step_count=30, deadline=None)
+TestDriveAgainstTheStandard.settings = settings(settings.default, stateful_step_count=30)  # examples: the profile

@@ -159,4 +159,4 @@ class SafetyProperties(RuleBasedStateMachine):
 
 
 TestSafetyProperties = SafetyProperties.TestCase
-TestSafetyProperties.settings = settings(max_examples=200, stateful_step_count=40, deadline=None)
+TestSafetyProperties.settings = settings(settings.default, stateful_step_count=40)  # examples: the profile
