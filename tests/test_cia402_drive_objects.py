@@ -189,3 +189,53 @@ def test_tpdo_carries_statusword_position_and_stamp():
     bench.reach(OE)
     data = bench.drive.tpdo(-123456, 4242)
     assert data == struct.pack("<HiH", 0x0237, -123456, 4242)      # EDS mapping 0x6041, 0x6064, 0x2001
+
+
+def test_a_subindex_of_another_object_is_not_a_diagnostics_counter():
+    bench = Bench()
+    bench.drive.diagnostics["malformed"] = 9
+    assert read(bench, 0x608F, 1) == 4096 and read(bench, 0x6091, 1) == bench.drive.gear[0]  # EDS values
+
+
+def test_heartbeat_of_1_ms_is_sent_every_ms():
+    """The shortest producer time: one heartbeat at each 1 ms of the drive's clock, on the dot."""
+    bench = Bench()
+    bench.drive.heartbeat_ms = 1
+    assert sum(bench.drive.heartbeat_due(t * 1_000_000) for t in range(20)) == 20
+
+
+@pytest.mark.parametrize("code", [0x8130, 0x8250, 0x8311, 0x8700, 0x8FFF])
+def test_communication_codes_set_the_communication_bit(code):
+    bench = Bench()
+    bench.drive.fault(code, "test")
+    assert emcy(bench.frames)[-1][:2] == (code, 0b1_0001)
+
+
+@pytest.mark.parametrize("code", [0x1000, 0x5000, 0x7FFF, 0x9001])
+def test_other_codes_set_only_the_generic_bit(code):
+    bench = Bench()
+    bench.drive.fault(code, "test")
+    assert emcy(bench.frames)[-1][:2] == (code, 0b1)
+
+
+def test_fault_event_names_cause_code_and_state():
+    bench = Bench()
+    bench.reach(OE)
+    bench.events.clear()
+    bench.drive.fault(0x8250, "no RPDO")
+    assert bench.events == [("fault", "drive 1: no RPDO (EMCY 0x8250) in OPERATION ENABLED")]
+
+
+def test_every_rejected_rpdo_is_counted():
+    bench = Bench()
+    bench.drive.on_nmt(NMT_PRE_OPERATIONAL, 0)
+    for _ in range(3):
+        bench.drive.on_rpdo(0x0F, 0)
+    assert bench.drive.diagnostics["rejected"] == 3
+
+
+def test_velocity_actual_is_increments_per_second():
+    bench = Bench()                                  # 0x1006 = 2000 µs
+    bench.drive.tpdo(0, 0)
+    bench.drive.tpdo(100_000, 0)
+    assert bench.drive.velocity == 50_000_000        # 100 000 increments in 2 ms
