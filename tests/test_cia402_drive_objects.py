@@ -239,3 +239,39 @@ def test_velocity_actual_is_increments_per_second():
     bench.drive.tpdo(0, 0)
     bench.drive.tpdo(100_000, 0)
     assert bench.drive.velocity == 50_000_000        # 100 000 increments in 2 ms
+
+
+def test_a_sync_without_rpdo_keeps_the_last_command():
+    """Synchronous RPDO: a SYNC with no new RPDO applies nothing new and keeps the state."""
+    bench = Bench()
+    bench.reach(OE)
+    bench.cycle(0x0F, 200)
+    for _ in range(3):                                # 0x2002 = 3 periods tolerated
+        bench.now_ns += 2_000_000
+        bench.drive.on_sync(bench.now_ns)
+        assert bench.state() == OE and bench.drive.applied_permille == 200
+
+
+def test_rpdo_watchdog_counts_sync_periods_after_the_first_rpdo():
+    """0x2002 = 3: FAULT (EMCY 0x8250) at the 4th SYNC in a row without RPDO, in OPERATION
+    ENABLED; not before any RPDO was seen (a master that has not started yet)."""
+    bench = Bench()
+    for _ in range(10):                               # no RPDO ever: no watchdog
+        bench.now_ns += 2_000_000
+        bench.drive.on_sync(bench.now_ns)
+    assert bench.state() == SOD
+    bench.reach(OE)
+    bench.frames.clear()
+    for k in range(4):
+        bench.now_ns += 2_000_000
+        bench.drive.on_sync(bench.now_ns)
+        assert bench.state() == (OE if k < 3 else "FAULT")
+    assert [c for c, _, _ in emcy(bench.frames)] == [0x8250]
+    assert bench.events[-1] == ("fault", "drive 1: no RPDO for 4 SYNC periods (EMCY 0x8250) in OPERATION ENABLED")
+
+
+def test_internal_limit_clears_when_the_drive_leaves_operation_enabled():
+    bench = Bench()
+    bench.reach(OE)
+    assert bench.cycle(0x0F, 3500) & (1 << 11)
+    assert not bench.cycle(0x07, 3500) & (1 << 11)   # disable operation: no torque, no limit
