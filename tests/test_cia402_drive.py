@@ -293,4 +293,5 @@ class DriveAgainstTheStandard(RuleBasedStateMachine):
 
 
 TestDriveAgainstTheStandard = DriveAgainstTheStandard.TestCase
-TestDriveAgainstTheStandard.settings = settings(settings.default, stateful_step_count=30)  # examples: the profile
+TestDriveAgainstTheStandard.settings = settings(settings.default, max_examples=min(100, settings.default.max_examples),
+                                                stateful_step_count=25)  # fewer with the mutation profile

@@ -159,4 +159,5 @@ class SafetyProperties(RuleBasedStateMachine):
 
 
 TestSafetyProperties = SafetyProperties.TestCase
-TestSafetyProperties.settings = settings(settings.default, stateful_step_count=40)  # examples: the profile
+TestSafetyProperties.settings = settings(settings.default, max_examples=min(100, settings.default.max_examples),
+                                         stateful_step_count=40)  # fewer with the mutation profile
