@@ -86,11 +86,12 @@ PATH = {SOD: [], RTSO: [0x06], SO: [0x06, 0x07], OE: [0x06, 0x07, 0x0F], QSA: [0
 class Bench:
     """One emulated drive, NMT operational, its frames and events recorded, time in SYNCs."""
 
+    codec = codecs_from_od(load_od(1), (1,))
+
     def __init__(self, quick_stop_option: int = 6) -> None:
-        od = load_od(1)
         self.frames: list[tuple[int, bytes]] = []
         self.events: list[tuple[str, str]] = []
-        self.drive = EmulatedDrive(1, codecs_from_od(od, (1,)), canopen.Network(),
+        self.drive = EmulatedDrive(1, self.codec, canopen.Network(),
                                    lambda i, d: self.frames.append((i, bytes(d))),
                                    lambda k, t: self.events.append((k, t)))
         self.now_ns = 0
