@@ -46,7 +46,7 @@ MODULES = {
                                  "tests/test_plant_drives.py", "tests/test_codecs.py"]),
     "drive": ("plant_emulator/drive.py", ["tests/test_cia402_drive.py", "tests/test_cia402_drive_objects.py",
                                           "tests/test_cia402_master.py", "tests/test_plant_drives.py"]),
-    "safety": ("firmware_sim/safety.py", ["tests/test_safety_machine.py", "tests/test_firmware_closed_loop.py"]),
+    "safety": ("firmware_sim/safety.py", ["tests/test_safety_machine.py"]),
     # the controller's unit tests; test_closed_loop (20 s simulations, minutes per surviving mutant)
     # is left out: the score says what the fast tests catch
     "controller": ("controller/*", ["tests/test_torque_law_lyapunov.py", "tests/test_kinematics.py",
