@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import struct
 
+import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 from test_cia402_drive import OE, SOD, Bench
 
 from bus.codecs import NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_RESET_NODE, NMT_START, NMT_STOP
+from plant_emulator.drive import EmulatedDrive
 
 # CiA 301 heartbeat states
 BOOTUP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
@@ -125,6 +127,13 @@ def test_nmt_reset_restores_the_defaults_and_boots(command):
     assert bench.frames == [(0x701, bytes([BOOTUP]))]
     assert (d.nmt_state, bench.state(), d.rated_torque_mnm, d.quick_stop_option, d.mode) == \
         (PRE_OPERATIONAL, SOD, 1000, 2, 0)
+    assert read(bench, 0x6040) == 0 and d.target_permille == 0
+
+
+def test_no_heartbeat_before_the_boot_up_message():
+    frames = []
+    drive = EmulatedDrive(1, Bench.codec, canopen.Network(), lambda i, d: frames.append((i, d)), lambda k, t: None)
+    assert not drive.heartbeat_due(10**9) and frames == []      # not booted yet
 
 
 def test_heartbeat_on_a_lockstep_clock():
@@ -162,9 +171,11 @@ def test_saturation_limits_sets_bit_11_and_one_emcy_per_episode():
     bench = Bench()
     bench.reach(OE)
     bench.frames.clear()
+    bench.events.clear()
     for torque in (3500, -3600, 3001):
         sw = bench.cycle(0x0F, torque)
-        assert bench.drive.applied_permille == (3000 if torque > 0 else -3000) and sw & (1 << 11)
+        assert bench.drive.applied_permille == (3000 if torque > 0 else -3000) and sw == 0x0A37  # OE + bit 11
+    assert [k for k, _ in bench.events] == ["saturation"]
     assert [c for c, _, _ in emcy(bench.frames)] == [0x8311]        # one EMCY for the episode
     assert bench.drive.diagnostics["saturated"] == 3
     sw = bench.cycle(0x0F, 3000)                                    # at the limit: not beyond it
@@ -268,6 +279,7 @@ def test_rpdo_watchdog_counts_sync_periods_after_the_first_rpdo():
         assert bench.state() == (OE if k < 3 else "FAULT")
     assert [c for c, _, _ in emcy(bench.frames)] == [0x8250]
     assert bench.events[-1] == ("fault", "drive 1: no RPDO for 4 SYNC periods (EMCY 0x8250) in OPERATION ENABLED")
+    assert bench.drive.diagnostics["watchdog_trips"] == 1 and bench.drive.last_sync_ns == bench.now_ns
 
 
 def test_internal_limit_clears_when_the_drive_leaves_operation_enabled():
