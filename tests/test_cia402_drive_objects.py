@@ -287,3 +287,44 @@ def test_internal_limit_clears_when_the_drive_leaves_operation_enabled():
     bench.reach(OE)
     assert bench.cycle(0x0F, 3500) & (1 << 11)
     assert not bench.cycle(0x07, 3500) & (1 << 11)   # disable operation: no torque, no limit
+
+
+def test_nmt_events_are_logged():
+    bench = Bench()
+    bench.reach(OE)
+    bench.events.clear()
+    bench.drive.on_nmt(NMT_STOP, 0)
+    bench.drive.on_nmt(0x42, 0)
+    bench.drive.on_nmt(0x42, 0)
+    bench.drive.on_nmt(NMT_RESET_NODE, 0)
+    assert bench.events == [("cia402", "drive 1 NMT stopped: operation disabled"), ("nmt", "drive 1 NMT state 4"),
+                            ("bad_input", "drive 1: unknown NMT command 0x42"),
+                            ("bad_input", "drive 1: unknown NMT command 0x42"), ("nmt", "drive 1 boot-up")]
+    assert bench.drive.diagnostics["malformed"] == 2
+
+
+def test_smallest_positive_values_are_accepted():
+    bench = Bench()
+    for index, sub in [(0x6076, 0), (0x1006, 0), (0x608F, 1), (0x6091, 1), (0x6091, 2)]:
+        write(bench, index, sub, 1)
+    d = bench.drive
+    assert (d.rated_torque_mnm, d.cycle_period_us, d.increments, d.gear) == (1, 1, 1, (1, 1))
+
+
+def test_consumer_heartbeat_entry_is_node_and_time():
+    bench = Bench()
+    write(bench, 0x1016, 1, (0x05 << 16) | 250)
+    assert (bench.drive.consumer_node, bench.drive.consumer_ms) == (5, 250)
+
+
+def test_controlword_written_over_sdo_acts_at_once():
+    bench = Bench()
+    write(bench, 0x6040, 0, 0x06)
+    assert bench.state() == "READY TO SWITCH ON"
+
+
+def test_other_subindices_leave_the_gear_alone():
+    bench = Bench()
+    gear = bench.drive.gear
+    write(bench, 0x608F, 2, 3)                     # encoder motor revolutions: not the gear
+    assert bench.drive.gear == gear
