@@ -237,8 +237,9 @@ def test_quick_stop_option_codes(option):
 @pytest.mark.parametrize("option", [-1, 9, 0x7FFF])
 def test_quick_stop_option_outside_the_standard_codes_is_refused(option):
     bench = Bench(quick_stop_option=2)
-    with pytest.raises(SdoAbortedError):
+    with pytest.raises(SdoAbortedError) as e:
         bench.write_option(option)
+    assert e.value.code == 0x06090030               # value range exceeded
     bench.reach(OE)
     bench.cycle(0x02)
     assert bench.state() == SOD             # still option 2

@@ -175,7 +175,7 @@ def test_saturation_limits_sets_bit_11_and_one_emcy_per_episode():
     for torque in (3500, -3600, 3001):
         sw = bench.cycle(0x0F, torque)
         assert bench.drive.applied_permille == (3000 if torque > 0 else -3000) and sw == 0x0A37  # OE + bit 11
-    assert [k for k, _ in bench.events] == ["saturation"]
+    assert bench.events == [("saturation", "drive 1: target 3500 ‰ beyond max torque 3000 ‰")]
     assert [c for c, _, _ in emcy(bench.frames)] == [0x8311]        # one EMCY for the episode
     assert bench.drive.diagnostics["saturated"] == 3
     sw = bench.cycle(0x0F, 3000)                                    # at the limit: not beyond it
@@ -328,3 +328,11 @@ def test_other_subindices_leave_the_gear_alone():
     gear = bench.drive.gear
     write(bench, 0x608F, 2, 3)                     # encoder motor revolutions: not the gear
     assert bench.drive.gear == gear
+
+
+def test_a_new_heartbeat_time_applies_from_now():
+    bench = Bench()
+    bench.drive.heartbeat_due(0)
+    write(bench, 0x1017, 0, 10)                      # 10 ms, written at 5 ms: the next one at once
+    assert bench.drive.heartbeat_due(5_000_000) and not bench.drive.heartbeat_due(14_000_000)
+    assert bench.drive.heartbeat_due(15_000_000)
