@@ -316,7 +316,8 @@ class Firmware:
         intake = self.intake
         # supervision time: the master's clock in real time, the bench's own time in lockstep
         t = sync_ns if self.realtime else k * self.cfg.period_ns
-        self.supervisor.check(samples, intake.late_seen, intake.stale_seen, t, sync_ns, k, self.clock())
+        self.supervisor.check(samples, intake.late_seen, intake.stale_seen, t, sync_ns, k, self.clock(),
+                              intake.late_fault)
         intake.end()
 
     def _update(self, samples: dict[int, Sample], k: int) -> None:

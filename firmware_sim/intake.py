@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from bus.cia402 import SW_FAULT
+
 LATCH_WINDOW = 64      # samples per drive whose latch offsets judge whether a TPDO is late (real time)
 LATCH_MARGIN_US = 50   # a fresh sample is latched after its SYNC: at most this below the low recent offsets
 LATE_RELEARN_CYCLES = 3  # cycles in a row with a drive's only TPDO judged late → relearn its latch offsets
@@ -89,6 +91,7 @@ class SampleIntake:
         self.last_stamp: dict[int, int | None] = {n: None for n in self.nodes}
         self.fresh: dict[int, Sample] = {}
         self.late_seen: set[int] = set()    # answered this cycle, but late
+        self.late_fault: set[int] = set()   # ... and that late answer had the statusword's fault bit
         self.stale_seen: set[int] = set()   # a stale TPDO since its last fresh sample
         self._judged_late: set[int] = set()  # this cycle, by the latch-offset gate
         self._judged_late_run = {n: 0 for n in self.nodes}
@@ -116,6 +119,7 @@ class SampleIntake:
                 self._early.add(node)
                 self.counters["late_tpdo"] += 1
                 self.late_seen.add(node)
+            self._late_status(node, statusword)
             return LATE
         if node in self.fresh:
             return DUPLICATE
@@ -128,13 +132,19 @@ class SampleIntake:
             offset = gate.offset(stamp_us, self._sync_us)
             if running and gate.is_late(offset):
                 self.counters["late_tpdo"] += 1
-                self.late_seen.add(node)  # not a sample of this cycle, but the drive is alive
+                self.late_seen.add(node)  # not a sample of this cycle: predicted through
                 self._judged_late.add(node)
+                self._late_status(node, statusword)
                 return LATE
             gate.recent.append(offset)  # also while walking to enabled: judged from the start
         self.fresh[node] = Sample(statusword, position, stamp_us, arrival_ns)
         self.stale_seen.discard(node)
         return FRESH
+
+    def _late_status(self, node: int, statusword: int) -> None:
+        """A late answer is no sample, but a fault it reports is a fault all the same."""
+        if statusword & SW_FAULT:
+            self.late_fault.add(node)
 
     def end(self) -> None:
         """After the cycle's supervision: relearn a drive judged late ``LATE_RELEARN_CYCLES`` cycles
@@ -148,6 +158,7 @@ class SampleIntake:
                 self._judged_late_run[n] = 0
                 self.counters["latch_relearn"] += 1
         self.late_seen.clear()
+        self.late_fault.clear()
         self._judged_late.clear()
 
     def mark_used(self, samples: dict[int, Sample]) -> None:

@@ -138,7 +138,7 @@ class Supervisor:
             self.on_gap(gap)
 
     def check(self, fresh: dict[int, Sample], late: set[int], stale: set[int], t: int, wall_ns: int, cycle: int,
-              now_ns: int) -> None:
+              now_ns: int, late_fault: set[int] = frozenset()) -> None:
         """One cycle's supervision. ``t`` [ns]: this cycle's SYNC in supervision time; ``wall_ns``:
         its monotonic SYNC time; ``now_ns``: the monotonic clock (heartbeats)."""
         running = self.safety.mode == Mode.RUNNING
@@ -153,8 +153,11 @@ class Supervisor:
                     self.safety.fault(f"drive {n} statusword 0x{sample.statusword:04X}: fault bit set", cycle)
                 continue
             if n in late:
-                d.answered(t)  # it answered, late: predicted through, not a lost drive
+                # a late answer is not a sample: predicted through, and the loss goes on growing, so a
+                # drive that only ever answers late faults after the window like a silent one
                 cause = LATE
+                if running and n in late_fault:
+                    self.safety.fault(f"drive {n} statusword fault bit set (in a late TPDO)", cycle)
             else:
                 self.counters["missing_tpdo"] += 1
                 cause = STALE if n in stale else MISSING
@@ -162,7 +165,8 @@ class Supervisor:
                 continue
             d.predicted(t, wall_ns, cause)
             loss = d.loss_ns(t)
-            what = "stale TPDO (sample time stamp repeated)" if n in stale else "no TPDO"
+            what = {STALE: "stale TPDO (sample time stamp repeated)", LATE: "no TPDO in time (late ones only)"}.get(
+                cause, "no TPDO")
             if loss > self.tpdo_loss_ns:
                 self.safety.fault(f"drive {n}: {what} for {loss / 1e6:.1f} ms ({d.gap_cycles} cycles "
                                   f"predicted; limit {self.tpdo_loss_ns / 1e6:g} ms)", cycle)

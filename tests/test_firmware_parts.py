@@ -137,16 +137,33 @@ def test_a_loss_longer_than_the_window_faults_at_the_first_cycle_past_it():
     assert [(g.node, g.cycles_predicted, g.length_us) for g in gaps] == [(2, 21, 21_000)]
 
 
-def test_stale_and_late_gaps_say_so_and_late_answers_keep_a_drive_alive():
+def test_stale_and_late_gaps_say_so_and_late_answers_do_not_keep_a_drive_alive():
     safety, sup, gaps = _running_supervisor(loss_ms=5.0)
     _run(sup, 0, 3, NODES)
-    _run(sup, 3, 30, (2,), late=(1,))   # drive 1 answers, but always late: predicted, never a loss
+    _run(sup, 3, 4, (2,), late=(1,))    # drive 1 answers late for 4 ms: predicted through, no fault
     assert safety.mode == Mode.RUNNING
-    _run(sup, 33, 2, NODES)
-    _run(sup, 35, 6, (2,), stale=(1,))
+    _run(sup, 7, 2, NODES)
+    _run(sup, 9, 6, (2,), stale=(1,))
     assert safety.mode == Mode.FAULT and "stale TPDO" in safety.cause
     sup.close_all()
-    assert [(g.cause, g.cycles_predicted) for g in gaps] == [(GAP_LATE, 30), (GAP_STALE, 6)]
+    assert [(g.cause, g.cycles_predicted) for g in gaps] == [(GAP_LATE, 4), (GAP_STALE, 6)]
+
+
+def test_a_drive_answering_only_late_faults_after_the_window():
+    # a late TPDO answers an earlier SYNC: no sample of this cycle, so a drive whose every answer
+    # comes late has given no sample for as long as that lasts (5 ms window, 1 ms cycles: the 6th)
+    safety, sup, _ = _running_supervisor(loss_ms=5.0)
+    _run(sup, 0, 3, NODES)
+    _run(sup, 3, 30, (2,), late=(1,))
+    assert safety.mode == Mode.FAULT
+    assert safety.cause == "drive 1: no TPDO in time (late ones only) for 6.0 ms (6 cycles predicted; limit 5 ms)"
+
+
+def test_a_fault_bit_in_a_late_tpdo_faults():
+    safety, sup, _ = _running_supervisor(loss_ms=50.0)
+    _run(sup, 0, 3, NODES)
+    sup.check(_samples((2,)), {1}, set(), 3_000_000, 3_005_000, 3, now_ns=3_000_000, late_fault={1})
+    assert safety.mode == Mode.FAULT and safety.cause == "drive 1 statusword fault bit set (in a late TPDO)"
 
 
 def test_a_cycle_limit_still_applies_when_asked():

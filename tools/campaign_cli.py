@@ -42,11 +42,13 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     t0 = time.monotonic()
     on_event = Progress(len(camp.cases)) if progress and camp.cases else None
     interrupted = False
+    records: list[dict] | None = None
     try:
         records = run_cases(camp.cases, camp, out, executor, jobs, address, force, on_event)
         searches = run_searches(camp, out, executor, jobs, address, force) if camp.searches else []
     except CampaignInterruptedError as exc:
-        records, searches, interrupted = exc.records, [], True
+        # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
+        records, searches, interrupted = (exc.records if records is None else records), [], True
     wall = time.monotonic() - t0
     order = {c.case_id: i for i, c in enumerate(camp.cases)}
     records.sort(key=lambda r: order.get(r["case_id"], len(order)))

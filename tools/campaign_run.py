@@ -58,7 +58,7 @@ def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float 
             raise
         finally:
             (case_dir / "bench.pid").unlink(missing_ok=True)
-            _kill_group(proc.pid, signal.SIGKILL)  # anything of the case still in its session
+            _kill_session(proc.pid)  # anything of the case still in its session (its plant and firmware too)
     return {"exit_status": proc.returncode, "wall_s": time.monotonic() - t0, "timed_out": timed_out,
             "timeout_s": timeout_s}
 
@@ -68,6 +68,19 @@ def _kill_group(pgid: int, sig: int) -> None:
         os.killpg(pgid, sig)
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def _kill_session(sid: int) -> None:
+    """SIGKILL every process of session ``sid``: the bench's children have process groups of their
+    own (the launcher makes one each), so a kill of the bench's group alone would not reach them."""
+    _kill_group(sid, signal.SIGKILL)
+    for entry in os.listdir("/proc") if os.path.isdir("/proc") else ():
+        if entry.isdigit():
+            try:
+                if os.getsid(int(entry)) == sid:
+                    os.kill(int(entry), signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
 
 
 def stop_group(proc: subprocess.Popen, grace_s: float) -> None:

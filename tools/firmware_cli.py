@@ -73,9 +73,11 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
             with stop.escalation():
                 status = fw.run(stop)
     except StopNow as exc:
-        status = 0
-        fw.exit_reason = (f"stopped during the bring-up: {exc}" if not fw.scaling
-                          else f"stopped at once by a second {exc} (NMT stop sent)")
+        cause = fw.safety.cause  # a FAULT before the second signal stays the run's outcome
+        status = 1 if cause else 0
+        fw.exit_reason = (f"FAULT: {cause}; " if cause else "") + (
+            f"stopped during the bring-up: {exc}" if not fw.scaling
+            else f"stopped at once by a second {exc} (NMT stop sent)")
     finally:
         runlog.close()
         bus.shutdown()

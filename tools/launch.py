@@ -261,6 +261,11 @@ class Pair:
         requested meanwhile). Raises LaunchError if the plant ends before it is ready."""
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
+            # a run's folder holds this run's parts only: a part an earlier run left there would be
+            # merged as this run's where a process of this one never wrote its own
+            for old in (self.plant_part, self.firmware_part, self.out_dir / "run.mcap"):
+                if old is not None:
+                    old.unlink(missing_ok=True)
         if self.stopped_by is not None:  # asked to stop before anything started
             return
         self.plant = _popen("plant", self._plant_args)
