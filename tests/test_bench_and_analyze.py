@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from tools.analysis import WireFrame, wire_timing
 from tools.export import frames_from_log
 from tools.metrics import compute_metrics
-from tools.runfile import merge_parts, read_part, read_topics
+from tools.runfile import merge_parts, read_part, read_topics, topics_of_parts
 from tools.scenario import apply_override, scenario_from_dict
 from tools.simulation import run_simulation
 
@@ -33,6 +33,15 @@ def lockstep_run(tmp_path_factory):
             str(out / "s.json"), "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     return out, json.loads((out / "s.json").read_text()), r.stdout
+
+
+def test_topics_of_the_parts_are_those_of_the_merged_run(lockstep_run):
+    # the bench builds its summary from the parts it merged instead of reading run.mcap again
+    out, _, _ = lockstep_run
+    wanted = {"/plant/truth", "/controller/state", "/firmware/log", "/can/frames"}
+    merged, _ = read_topics(out / "run.mcap", wanted)
+    assert topics_of_parts([read_part(out / "plant.mcap"), read_part(out / "firmware.mcap")], wanted) == merged
+    assert set(merged) == wanted
 
 
 def test_bench_summary_matches_the_digital_simulation(lockstep_run):

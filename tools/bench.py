@@ -33,10 +33,10 @@ from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
-from tools.runfile import RunFileError, merge_parts, read_part, read_topics
+from tools.runfile import Part, RunFileError, merge_parts, read_part, topics_of_parts
 from tools.scenario import Scenario
 
-WANTED_TOPICS = {"/can/frames", "/firmware/cycle", "/plant/truth", "/controller/state", "/reference", "/plant/log",
+WANTED_TOPICS = {"/plant/truth", "/controller/state", "/reference", "/plant/log",
                  "/firmware/log", "/plant/injection"}
 
 
@@ -123,8 +123,9 @@ def _last_line(text: str) -> str:
     return text.splitlines()[-1] if text else ""
 
 
-def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict]:
-    """Merge the readable ``parts`` into ``out_dir/run.mcap``; returns (merge report, what was recovered)."""
+def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part]]:
+    """Merge the readable ``parts`` into ``out_dir/run.mcap``; returns (merge report, what was
+    recovered, the parts read)."""
     read, recovered = [], {}
     for p in parts:
         try:
@@ -135,14 +136,14 @@ def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict]:
         read.append(part)
         if not part.complete:
             recovered[p.name] = f"cut off ({part.error}); {len(part.messages)} messages recovered"
-    return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered
+    return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered, read
 
 
 def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
                   out_dir: Path) -> dict:
     """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
-    merge, recovered = merge_run(out_dir, [res.plant_part, res.firmware_part])
-    topics, _ = read_topics(out_dir / "run.mcap", WANTED_TOPICS) if merge else ({}, None)
+    merge, recovered, parts = merge_run(out_dir, [res.plant_part, res.firmware_part])
+    topics = topics_of_parts(parts, WANTED_TOPICS)  # the merged run's messages, without reading it again
     stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
     summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,

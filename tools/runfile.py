@@ -82,12 +82,19 @@ def merge_parts(parts: list[Part], out: str | Path) -> dict:
 def read_topics(path: str | Path, topics: set[str] | None = None) -> tuple[dict[str, list[dict]], Part]:
     """JSON messages by topic (all topics, or ``topics``), log-time ordered, and the part read."""
     part = read_part(path)
+    return topics_of_parts([part], topics), part
+
+
+def topics_of_parts(parts: list[Part], topics: set[str] | None = None) -> dict[str, list[dict]]:
+    """JSON messages by topic of ``parts`` read already (all topics, or ``topics``), log-time ordered
+    across the parts — what :func:`read_topics` gives of their merge, without reading it again."""
     out: dict[str, list[tuple[int, dict]]] = defaultdict(list)
-    for m in part.messages:
-        topic = part.channels[m.channel_id].topic
-        if topics is None or topic in topics:
-            try:
-                out[topic].append((m.log_time, json.loads(m.data)))
-            except (ValueError, UnicodeDecodeError):
-                continue  # a message that is not JSON is skipped, not fatal
-    return {t: [d for _, d in sorted(v, key=lambda e: e[0])] for t, v in out.items()}, part
+    for part in parts:
+        for m in part.messages:
+            topic = part.channels[m.channel_id].topic
+            if topics is None or topic in topics:
+                try:
+                    out[topic].append((m.log_time, json.loads(m.data)))
+                except (ValueError, UnicodeDecodeError):
+                    continue  # a message that is not JSON is skipped, not fatal
+    return {t: [d for _, d in sorted(v, key=lambda e: e[0])] for t, v in out.items()}
