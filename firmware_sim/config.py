@@ -33,9 +33,9 @@ class FirmwareConfig:
     tpdo_loss_ms: float = setting(TPDO_LOSS_MS, "a drive's samples lost for longer than this → FAULT [ms]; "
                                   "shorter gaps are predicted through and logged (docs/supervision.md: "
                                   "the default bounds the tracking error the prediction adds under the "
-                                  "paper's disturbance; in lockstep measured in bench time; at most 50: the "
-                                  "drives' 16-bit µs sample stamps wrap at 65.5 ms, so a longer gap would give "
-                                  "a wrong sample interval)", 0.1, 50.0)
+                                  "paper's disturbance; in lockstep measured in bench time; the drives' "
+                                  "16-bit µs sample stamps wrap at 65.5 ms: after a longer gap the wraps are "
+                                  "counted from the master's periods)", 0.1, 60000.0)
     missing_tpdo_limit: int = setting(0, "also FAULT after this many consecutive cycles without a fresh TPDO "
                                       "(0: off, supervision in time only)", 0, 1000)
     heartbeat_ms: int = setting(100, "master heartbeat period (0x77F) [ms]", 1, 65535)

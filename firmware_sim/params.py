@@ -63,7 +63,7 @@ class ParameterBridge:
         params += [ctl(f"CTL_L{i + 1}", "observer_gain", 1e-6, 1e6, i, locked=True) for i in range(2)]
         params += [ctl("CTL_EST_BW", "estimator_bandwidth_hz", 0.1, 1e4, locked=True)]
         params += [fw("FW_MISS_LIMIT", "missing_tpdo_limit", 0, 1000, True),
-                   fw("FW_LOSS_MS", "tpdo_loss_ms", 0.1, 50.0),
+                   fw("FW_LOSS_MS", "tpdo_loss_ms", 0.1, 60000.0),
                    fw("FW_HB_TMO_MS", "drive_heartbeat_timeout_ms", 1, 65535, True),
                    fw("FW_FAULT_HOLD", "fault_hold_cycles", 1, 100000, True),
                    fw("FW_TPDO_BUDGET", "tpdo_budget", 0.05, 0.95)]

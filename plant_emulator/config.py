@@ -77,6 +77,7 @@ class InjectionConfig:
                                   "arbitration by id", 0.0, 1e7)
     stop_tpdo_node: int = setting(0, "node id whose TPDOs stop (0: none), from stop_tpdo_time_s", 0, 127)
     stop_tpdo_time_s: float = setting(0.0, "plant time the TPDOs of stop_tpdo_node stop [s]", 0.0, 1e6)
+    stop_tpdo_duration_s: float = setting(1e9, "how long they stay stopped before they resume [s]", 0.0, 1e9)
 
     @property
     def any_frame_effect(self) -> bool:

@@ -104,6 +104,8 @@ class PlantProcess:
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
         self._fault_injected = False
         self._tpdo_stopped = False
+        inj = parts.injection
+        self._tpdo_resume_t = inj.stop_tpdo_time_s + inj.stop_tpdo_duration_s  # plant time they resume [s]
         self._tpdo_repeating = False
         self._heartbeat_stopped = False
         self._last_tpdo: dict[int, bytes] = {}
@@ -255,9 +257,12 @@ class PlantProcess:
             from bus import emcy_codes
 
             self.drives[inj.drive_fault_node].fault(emcy_codes.DEVICE_FAULT, "injected device fault")
-        if inj.stop_tpdo_node and not self._tpdo_stopped and t >= inj.stop_tpdo_time_s:
+        if inj.stop_tpdo_node and not self._tpdo_stopped and inj.stop_tpdo_time_s <= t < self._tpdo_resume_t:
             self._tpdo_stopped = True
             self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")
+        elif self._tpdo_stopped and t >= self._tpdo_resume_t:
+            self._tpdo_stopped = False
+            self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} resumes its TPDOs")
         if inj.repeat_tpdo_node and not self._tpdo_repeating and t >= inj.repeat_tpdo_time_s:
             self._tpdo_repeating = True
             self._on_injection("repeat_tpdo", None, f"drive {inj.repeat_tpdo_node} repeats its last TPDO")

@@ -69,6 +69,25 @@ def _assert_faulted(run, cause_part):
     return t_fault
 
 
+def test_a_gap_longer_than_the_sample_stamps_wrap_keeps_trajectory_time(tmp_path):
+    # the drives' sample stamps are 16-bit µs: they wrap at 65.536 ms. Drive 1 stops answering for
+    # 100 ms (plant time, lockstep: 100 cycles of 1 ms) inside a 200 ms window: predicted through,
+    # and the first sample after it must advance trajectory time by 100 ms, not by 100 − 65.536 ms
+    run = run_bench(tmp_path, "injection.stop_tpdo_node=1", "injection.stop_tpdo_time_s=0.5",
+                    "injection.stop_tpdo_duration_s=0.1", "firmware.tpdo_loss_ms=200",
+                    "firmware.lockstep_tpdo_timeout_s=0.005", duration=1.0)
+    assert run.firmware_status == 0, run.firmware_stderr
+    gaps = [g for g in run.topic(run.firmware_part, "/firmware/gap") if g["node"] == 1]
+    longest = max(gaps, key=lambda g: g["length_us"])
+    assert 95 <= longest["cycles_predicted"] <= 105
+    state = run.topic(run.firmware_part, "/controller/state")
+    t = [r["t"] for r in state]
+    steps = np.diff(t)
+    assert steps.min() > 0
+    # the jump over the gap: its cycles at 1 ms each (one cycle's sample delay either side)
+    assert steps.max() == pytest.approx((longest["cycles_predicted"] + 1) * 1e-3, abs=1.5e-3)
+
+
 def test_missing_tpdo_is_predicted_through_then_faults_after_the_loss_window(tmp_path):
     from firmware_sim.config import TPDO_LOSS_MS
 

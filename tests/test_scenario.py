@@ -71,10 +71,3 @@ def test_overrides_apply_in_toml_syntax(tmp_path):
     with pytest.raises(ScenarioError, match=r"section\.key=value"):
         load_scenario(f, ["k4=1"])
 
-
-def test_loss_window_stays_inside_the_sample_stamps_range():
-    # the drives' sample stamp (0x2001) is 16 bits of µs: it wraps at 65.536 ms, so a gap of a window
-    # plus a period longer than that would be measured modulo the wrap; the window is capped at 50 ms
-    assert scenario_from_dict({"firmware": {"tpdo_loss_ms": 50.0}}).firmware.tpdo_loss_ms == 50.0
-    with pytest.raises(ScenarioError, match=r"firmware\.tpdo_loss_ms = 65\.6 is outside"):
-        scenario_from_dict({"firmware": {"tpdo_loss_ms": 65.6}})
