@@ -291,14 +291,15 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     assert 0 < served < 0.2 * int(out.split(" of ")[1].split()[0])
 
 
-def test_firmware_live_serves_its_own_topics_alone(tmp_path):
+def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     """``wmr-hil firmware --live`` (no --out): the server in the firmware process, the firmware's topics only."""
-    import tempfile
     import uuid
 
     from tools.launch import private_channel, start_firmware, start_plant, stop
 
-    before = set(Path(tempfile.gettempdir()).glob("wmr-hil-live-*.mcap"))
+    scratch = tmp_path / "tmp"  # its own temporary directory: other runs on this host write theirs elsewhere
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
     common = [*private_channel(f"fwlive-{uuid.uuid4()}"), "--mode", "lockstep"]
     plant = start_plant(common)
     fw = None
@@ -324,7 +325,7 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path):
     assert {"/firmware/cycle", "/controller/state", "/reference", "/robot/pose", "/tf"} <= topics
     assert not topics & {"/plant/truth", "/plant/log", "/plant/injection"}
     assert {t for t, _, _ in seen["messages"]} >= {"/firmware/cycle", "/controller/state"}
-    assert set(Path(tempfile.gettempdir()).glob("wmr-hil-live-*.mcap")) == before   # the scratch log is gone
+    assert not list(scratch.glob("wmr-hil-live-*.mcap"))   # the scratch log is gone
 
 
 def test_publishing_to_a_stalled_subscriber_never_blocks():
