@@ -144,6 +144,9 @@ def test_late_tpdos_never_pair_samples_of_different_syncs(tmp_path):
     # drives latch at the same SYNC, so the two stamps of a cycle are equal
     r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
             "--set", "firmware.missing_tpdo_limit=100", "--set", "injection.jitter_tx_us=1200",
+            # pairing is what is tested here: a long loss window, so that a streak of late answers on a
+            # loaded host (no fresh sample for 20 ms) does not end the run (the window has its own tests)
+            "--set", "firmware.tpdo_loss_ms=1000",
             "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle", "/firmware/log"})

@@ -124,7 +124,7 @@ class StalledClient:
 def live_run(tmp_path_factory):
     """A lockstep bench with --live on a free port, one reading client and one stalled client."""
     out = tmp_path_factory.mktemp("live")
-    duration, rate = 6.0, 500
+    duration, rate = 10.0, 500  # long enough that a client slowed by a loaded host still sees every topic
     bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                               "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
                               "--live", "--live-port", "0", "--out", str(out), "--json", str(out / "s.json")],
