@@ -26,10 +26,6 @@ from bus.object_dictionary import (
 
 SATURATING = {TARGET_TORQUE, 0x6072, 0x6077}
 
-NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL = 0x01, 0x02, 0x80
-NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x81, 0x82
-HB_BOOTUP, HB_STOPPED, HB_OPERATIONAL, HB_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
-
 
 class Sync(NamedTuple):
     counter: int | None  # 1…overflow, None for a SYNC without counter

@@ -19,7 +19,8 @@ import canopen
 
 from bus import cob_id
 from bus.canopen_link import sdo_phase
-from bus.codecs import NMT_RESET_NODE, NMT_START
+from bus.cia301 import NMT_RESET_NODE, NMT_START
+from bus.cia402 import MODE_CYCLIC_SYNC_TORQUE
 from bus.object_dictionary import (
     CONSUMER_HEARTBEAT,
     CYCLE_PERIOD,
@@ -124,8 +125,9 @@ def bring_up(network: canopen.Network, bus, remotes: dict[int, canopen.RemoteNod
                 raise BringUpError(f"drive {node_id}: rated torque 0x6076 = {rated} mN·m")
             max_permille = min(32767, round(cfg.max_torque_nm / gear / (rated * 1e-3) * 1000))
             _write(node, MAX_TORQUE, None, max_permille, "max torque")
-            _write(node, MODES_OF_OPERATION, None, 10, "modes of operation (cyclic synchronous torque)")
-            if _read(node, MODES_DISPLAY, None, "modes of operation display") != 10:
+            _write(node, MODES_OF_OPERATION, None, MODE_CYCLIC_SYNC_TORQUE,
+                   "modes of operation (cyclic synchronous torque)")
+            if _read(node, MODES_DISPLAY, None, "modes of operation display") != MODE_CYCLIC_SYNC_TORQUE:
                 raise BringUpError(f"drive {node_id}: 0x6061 does not show mode 10 after writing 0x6060")
             _write(node, CYCLE_PERIOD, None, period_us, "communication cycle period")
             _write(node, PRODUCER_HEARTBEAT, None, cfg.drive_heartbeat_ms, "producer heartbeat time")

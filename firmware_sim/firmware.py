@@ -33,9 +33,9 @@ import canopen
 
 from bus import cia402, cob_id
 from bus.canopen_link import network_on
+from bus.cia301 import HB_BOOTUP, HB_OPERATIONAL, NMT_STOP
 from bus.cia402 import State, decode_state
 from bus.codecs import (
-    NMT_STOP,
     DecodeError,
     Emergency,
     Heartbeat,
@@ -72,8 +72,6 @@ from runlog.writer import NullLog, RunLog
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MCAP)
-HB_OPERATIONAL = 0x05
-HB_BOOTUP = 0x00
 
 
 @dataclass

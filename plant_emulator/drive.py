@@ -19,10 +19,9 @@ from collections.abc import Callable
 import canopen
 from canopen.sdo import SdoAbortedError
 
-from bus import cia402, cob_id, emcy_codes
+from bus import cia301, cia402, cob_id
 from bus.canopen_link import local_drive
-from bus.cia402 import State
-from bus.codecs import (
+from bus.cia301 import (
     HB_BOOTUP,
     HB_OPERATIONAL,
     HB_PRE_OPERATIONAL,
@@ -32,6 +31,9 @@ from bus.codecs import (
     NMT_RESET_NODE,
     NMT_START,
     NMT_STOP,
+)
+from bus.cia402 import State
+from bus.codecs import (
     FrameCodec,
     encode_emcy,
     encode_heartbeat,
@@ -231,7 +233,7 @@ class EmulatedDrive:
                 _, self.state = cia402.TRANSITION_FAULT_RESET
                 self.fault_code = 0
                 self.error_register = 0
-                self.send(cob_id.emcy(self.id), encode_emcy(emcy_codes.NO_ERROR, 0))
+                self.send(cob_id.emcy(self.id), encode_emcy(cia301.EMCY_NO_ERROR, 0))
         else:
             _, self.state = cia402.DRIVE_TRANSITIONS.get((self.state, cia402.command_of(cw)), (None, self.state))
             if self.state == State.QUICK_STOP_ACTIVE and not cia402.quick_stop_stays(self.quick_stop_option):
@@ -248,8 +250,8 @@ class EmulatedDrive:
         old = self.state
         self.state = State.FAULT
         self.fault_code = code
-        self.error_register |= emcy_codes.ERR_REG_GENERIC | (
-            emcy_codes.ERR_REG_COMMUNICATION if code & 0xF000 == 0x8000 else 0)
+        self.error_register |= cia301.ERR_REG_GENERIC | (
+            cia301.ERR_REG_COMMUNICATION if code & 0xF000 == cia301.EMCY_COMMUNICATION_CLASS else 0)
         self.applied_permille = 0
         self.send(cob_id.emcy(self.id), encode_emcy(code, self.error_register, self.id.to_bytes(1, "little")))
         self.event("fault", f"drive {self.id}: {reason} (EMCY 0x{code:04X}) in {old.value}")
@@ -276,7 +278,7 @@ class EmulatedDrive:
             self.cycles_without_rpdo += 1
             if (self.rpdo_watchdog_cycles and self.cycles_without_rpdo > self.rpdo_watchdog_cycles
                     and self.state == State.OPERATION_ENABLED):
-                self.fault(emcy_codes.RPDO_TIMEOUT,
+                self.fault(cia301.EMCY_RPDO_TIMEOUT,
                            f"no RPDO for {self.cycles_without_rpdo} SYNC periods", watchdog=True)
         self._update_torque()
 
@@ -294,7 +296,7 @@ class EmulatedDrive:
         if self.saturated:
             self.diagnostics["saturated"] += 1
             if not was:
-                self.send(cob_id.emcy(self.id), encode_emcy(emcy_codes.EXCESS_TORQUE, self.error_register))
+                self.send(cob_id.emcy(self.id), encode_emcy(cia301.EMCY_EXCESS_TORQUE, self.error_register))
                 self.event("saturation", f"drive {self.id}: target {target} ‰ beyond max torque {limit} ‰")
             target = limit if target > 0 else -limit
         self.applied_permille = target
@@ -316,11 +318,11 @@ class EmulatedDrive:
         if self.nmt_state != HB_OPERATIONAL or self.state != State.OPERATION_ENABLED:
             return
         if self.sync_window_ns and self.last_sync_ns is not None and now_ns - self.last_sync_ns > self.sync_window_ns:
-            self.fault(emcy_codes.SYNC_TIMEOUT,
+            self.fault(cia301.EMCY_SYNC_TIMEOUT,
                        f"no SYNC for {(now_ns - self.last_sync_ns) / 1e6:.1f} ms", watchdog=True)
         elif (self.consumer_ms and self.last_master_hb_ns is not None
               and now_ns - self.last_master_hb_ns > self.consumer_ms * 1_000_000):
-            self.fault(emcy_codes.HEARTBEAT_LOST,
+            self.fault(cia301.EMCY_HEARTBEAT_LOST,
                        f"master heartbeat lost for {(now_ns - self.last_master_hb_ns) / 1e6:.1f} ms",
                        watchdog=True)
 

@@ -24,6 +24,7 @@ import can
 
 from bus import cob_id
 from bus.canopen_link import deliver, network_on
+from bus.cia301 import EMCY_DEVICE_FAULT, HB_OPERATIONAL, HB_STOPPED
 from bus.cia402 import State
 from bus.codecs import (
     DecodeError,
@@ -171,7 +172,7 @@ class PlantProcess:
             self.on_sync(frame.counter, now_ns, arrival)
         elif isinstance(frame, RxPdo1):
             drive = self.drives[frame.node]
-            if drive.nmt_state == 0x05 and frame.node in self._latch_ns:
+            if drive.nmt_state == HB_OPERATIONAL and frame.node in self._latch_ns:
                 self._rpdo_basis[frame.node] = self._latch_ns[frame.node]
             drive.on_rpdo(frame.controlword, frame.target_torque)
         elif isinstance(frame, NmtCommand):
@@ -182,7 +183,7 @@ class PlantProcess:
             for drive in self.drives.values():
                 drive.on_master_heartbeat(frame.node, now_ns)
         elif isinstance(frame, SdoFrame) and frame.to_server:
-            if self.drives[frame.node].nmt_state != 0x04:  # no SDO in NMT STOPPED (CiA 301)
+            if self.drives[frame.node].nmt_state != HB_STOPPED:  # no SDO in NMT STOPPED (CiA 301)
                 deliver(self.network, msg)
         elif isinstance(frame, (TxPdo1, Emergency, SdoFrame)):
             self.counters["echo"] += 1  # frames of other nodes' roles: nothing to do for a drive
@@ -202,7 +203,7 @@ class PlantProcess:
     # ----------------------------------------------------------------- SYNC: the world moves
     def on_sync(self, counter: int | None, now_ns: int, arrival_ns: int | None = None) -> None:
         self._last_sync_ns = now_ns
-        operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
+        operational = [d for d in self.drives.values() if d.nmt_state == HB_OPERATIONAL]
         if not operational:
             return
         if not self.link.active:
@@ -252,9 +253,7 @@ class PlantProcess:
         if inj.drive_fault_node in self.drives and not self._fault_injected and t >= inj.drive_fault_time_s:
             self._fault_injected = True
             self._on_injection("drive_fault", None, f"drive {inj.drive_fault_node} at t = {t:.4f} s")
-            from bus import emcy_codes
-
-            self.drives[inj.drive_fault_node].fault(emcy_codes.DEVICE_FAULT, "injected device fault")
+            self.drives[inj.drive_fault_node].fault(EMCY_DEVICE_FAULT, "injected device fault")
         if inj.stop_tpdo_node and not self._tpdo_stopped and t >= inj.stop_tpdo_time_s:
             self._tpdo_stopped = True
             self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from bus import cia402
-from bus.codecs import NMT_START, codecs_from_od
+from bus.cia301 import NMT_START
+from bus.codecs import codecs_from_od
 from bus.object_dictionary import load_od
 from plant_emulator.drive import EmulatedDrive
 

@@ -15,7 +15,7 @@ import pytest
 from canopen.sdo import SdoAbortedError
 from test_cia402_drive import OE, SOD, Bench
 
-from bus.codecs import NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_RESET_NODE, NMT_START, NMT_STOP
+from bus.cia301 import NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_RESET_NODE, NMT_START, NMT_STOP
 from plant_emulator.drive import EmulatedDrive
 
 # CiA 301 heartbeat states

@@ -10,8 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from bus import cob_id
+from bus.cia301 import NMT_START
 from bus.codecs import (
-    NMT_START,
     DecodeError,
     Emergency,
     FrameCodec,
