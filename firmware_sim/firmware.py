@@ -50,8 +50,8 @@ from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
 from controller.model import RobotModel
 from controller.reference_config import ReferenceConfig, build_reference
+from firmware_sim.bring_up import BringUpError, DriveScaling, bring_up
 from firmware_sim.config import FirmwareConfig
-from firmware_sim.drives import BringUpError, DriveScaling, bring_up
 from firmware_sim.intake import Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge

@@ -1,4 +1,4 @@
-"""The plant process: two emulated drives, the world, the link and the MCAP part.
+"""The plant process: two emulated drives, the world, the fault-injecting wire and the MCAP part.
 
 One thread, one loop: read the bus with a bounded timeout, handle each frame, run the timers
 (heartbeats, watchdogs, injections). SYNC is the heartbeat of the world:
@@ -42,8 +42,8 @@ from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.drivetrain import MotorParameters
-from plant_emulator.link import PlantLink
 from plant_emulator.robot import InitialState, RobotParameters
+from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
 from runlog.writer import NullLog, RunLog, stamp
@@ -92,7 +92,7 @@ class PlantProcess:
         nodes = self.cfg.nodes
         self.codec = codecs_from_od(load_od(nodes[0]), nodes)
         self.network = network_on(bus)
-        self.link = PlantLink(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
+        self.wire = PlantWire(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
         self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
         self.world = World(parts.robot, parts.initial, parts.disturbance, parts.motor, self.cfg.counts_per_rev,
                            parts.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
@@ -134,7 +134,7 @@ class PlantProcess:
         self._frame_record(can_id, data, "tx", self.clock(), "sent")
 
     def _send(self, can_id: int, data: bytes) -> None:
-        self.link.send(can_id, data, self.clock())
+        self.wire.send(can_id, data, self.clock())
 
     def _event(self, kind: str, text: str) -> None:
         level = "error" if kind == "fault" else "warning" if kind in ("bad_input", "saturation") else "info"
@@ -206,8 +206,8 @@ class PlantProcess:
         operational = [d for d in self.drives.values() if d.nmt_state == HB_OPERATIONAL]
         if not operational:
             return
-        if not self.link.active:
-            self.link.active = True
+        if not self.wire.active:
+            self.wire.active = True
             self._event("plant", "first SYNC in operational: injections active")
         if self.t0_ns is not None and not self.lockstep:
             self.world.advance_to((now_ns - self.t0_ns) * 1e-9)
@@ -234,13 +234,13 @@ class PlantProcess:
             if self._tpdo_stopped and n == inj.stop_tpdo_node:
                 continue
             if self._tpdo_repeating and n == inj.repeat_tpdo_node and n in self._last_tpdo:
-                self.link.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
+                self.wire.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
                 continue
             data = self.drives[n].tpdo(count, stamp_us)
             if data is not None:
                 self._latch_ns[n] = sample_ns
                 self._last_tpdo[n] = data
-                self.link.send(self.codec.tpdo_ids[n], data, self.clock())
+                self.wire.send(self.codec.tpdo_ids[n], data, self.clock())
         self.syncs += 1
         if self.syncs % self.cfg.truth_every == 0:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
@@ -266,9 +266,9 @@ class PlantProcess:
             self._on_injection("stop_heartbeat", None, f"drive {inj.stop_heartbeat_node} stops its heartbeat")
         if inj.babble_id:
             if inj.babble_start_s <= t < inj.babble_start_s + inj.babble_duration_s:
-                self.link.start_babble(now_ns)
+                self.wire.start_babble(now_ns)
             else:
-                self.link.stop_babble()
+                self.wire.stop_babble()
 
     def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
         p = self.world.plant
@@ -296,7 +296,7 @@ class PlantProcess:
         for drive in self.drives.values():
             drive.heartbeat_due(now_ns)
             drive.check_watchdogs(now_ns)
-        for msg in self.link.pump(now_ns):
+        for msg in self.wire.pump(now_ns):
             self.handle(msg, self.clock())
 
     def _idle(self, now_ns: int) -> bool:
@@ -312,7 +312,7 @@ class PlantProcess:
         if self.runlog.pending and self._idle(self.clock()):
             self.runlog.drain(2)
             timeout_s = 0.0  # more to log: only look at the bus, do not block
-        due = self.link.next_due_ns()
+        due = self.wire.next_due_ns()
         if due is not None:
             timeout_s = max(0.0, min(timeout_s, (due - self.clock()) * 1e-9))
         try:
@@ -323,7 +323,7 @@ class PlantProcess:
             msg = None
         now = self.clock()
         while msg is not None:
-            admitted = self.link.admit(msg, now)
+            admitted = self.wire.admit(msg, now)
             if admitted is not None:
                 self.handle(admitted, now)
             try:
@@ -363,7 +363,7 @@ class PlantProcess:
                 continue
             if msg is not None:
                 now = clock()
-                admitted = self.link.admit(msg, now)
+                admitted = self.wire.admit(msg, now)
                 if admitted is not None:
                     self.handle(admitted, now)
                 self.counters["spin_rx"] += 1

@@ -197,19 +197,19 @@ def test_wire_schedule_is_exact():
     import can
 
     from plant_emulator.config import InjectionConfig
-    from plant_emulator.link import PlantLink
+    from plant_emulator.wire import PlantWire
 
     bus = can.Bus(interface="virtual", channel=f"wire-{time.monotonic_ns()}")
     sent, handled = [], []
-    link = PlantLink(bus, InjectionConfig(wire_bitrate=125000), 1, lambda *a: None,
+    wire = PlantWire(bus, InjectionConfig(wire_bitrate=125000), 1, lambda *a: None,
                      lambda can_id, data, now: sent.append((can_id, now)))
-    link.active = True
+    wire.active = True
     sync = can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False)
-    assert link.admit(sync, 0) is None                 # on the wire now, not yet received
-    link.send(0x182, bytes(8), 0)                      # queued at the same instant …
-    link.send(0x181, bytes(8), 0)
-    while (due := link.next_due_ns()) is not None:
-        handled += [(m.arbitration_id, due) for m in link.pump(due)]
+    assert wire.admit(sync, 0) is None                 # on the wire now, not yet received
+    wire.send(0x182, bytes(8), 0)                      # queued at the same instant …
+    wire.send(0x181, bytes(8), 0)
+    while (due := wire.next_due_ns()) is not None:
+        handled += [(m.arbitration_id, due) for m in wire.pump(due)]
     bus.shutdown()
     # … arbitration: 0x080, then 0x181 before 0x182; each holds the wire for its bits at 125 kbit/s
     assert handled == [(0x80, 440_000)]

@@ -36,7 +36,7 @@ class _Frame(NamedTuple):
     rx: bool  # True: towards the plant
 
 
-class PlantLink:
+class PlantWire:
     """Receive from and send to ``bus`` through the configured injections."""
 
     def __init__(self, bus: can.BusABC, cfg: InjectionConfig, seed: int,
