@@ -2,7 +2,7 @@
 
 The PDO codecs are built from the object dictionary's mapping (``bus.object_dictionary``) once
 at start-up; on the hot path an encode or decode is one ``struct`` call. Decoding never raises:
-a frame with an unknown ID or the wrong length comes back as a ``DecodeError``.
+a frame with an unknown ID or the wrong length comes back as a ``Undecodable``.
 
 Field limits: set-points (target torque, torque values) saturate at their integer range;
 counters and positions (0x6064, the 0x2001 time stamp) wrap, as drive firmware does.
@@ -71,7 +71,10 @@ class SdoFrame(NamedTuple):
     data: bytes
 
 
-class DecodeError(NamedTuple):
+class Undecodable(NamedTuple):
+    """A frame that did not decode (unknown id, wrong length): returned, not raised, so that the
+    caller counts and drops bad input on the hot path without the cost of an exception."""
+
     can_id: int
     reason: str
 
@@ -179,7 +182,7 @@ class FrameCodec:
     """Encode and classify every frame of the bench for a set of drive node ids.
 
     ``rpdo`` and ``tpdo`` are the PDO codecs (derived from the EDS). ``decode(can_id, data)``
-    returns one of the typed frames above or a ``DecodeError``; it never raises.
+    returns one of the typed frames above or a ``Undecodable``; it never raises.
     """
 
     def __init__(self, nodes: tuple[int, ...], rpdo: PdoCodec, tpdo: PdoCodec,
@@ -202,10 +205,10 @@ class FrameCodec:
         self.encode_tpdo = tpdo.encode  # (statusword, position, sample_time_us) -> bytes
 
     def decode(self, can_id: int, data: bytes | bytearray):
-        """The typed frame for (can_id, data), or a ``DecodeError``; never raises."""
+        """The typed frame for (can_id, data), or a ``Undecodable``; never raises."""
         entry = self._by_id.get(can_id)
         if entry is None:
-            return DecodeError(can_id, "unknown id")
+            return Undecodable(can_id, "unknown id")
         handler, node = entry
         return handler(can_id, node, data)
 
@@ -215,45 +218,45 @@ class FrameCodec:
             return Sync(None)
         if len(data) == 1:
             return Sync(data[0])
-        return DecodeError(can_id, f"SYNC with {len(data)} bytes")
+        return Undecodable(can_id, f"SYNC with {len(data)} bytes")
 
     @staticmethod
     def _nmt(can_id: int, node: int, data: bytes):
         if len(data) != 2:
-            return DecodeError(can_id, f"NMT with {len(data)} bytes")
+            return Undecodable(can_id, f"NMT with {len(data)} bytes")
         return NmtCommand(data[0], data[1])
 
     def _rpdo(self, can_id: int, node: int, data: bytes):
         values = self.rpdo.decode(data)
         if values is None:
-            return DecodeError(can_id, f"RPDO1 with {len(data)} bytes, expected {self.rpdo.length}")
+            return Undecodable(can_id, f"RPDO1 with {len(data)} bytes, expected {self.rpdo.length}")
         cw, torque = values
         return RxPdo1(node, cw or 0, torque)
 
     def _tpdo(self, can_id: int, node: int, data: bytes):
         values = self.tpdo.decode(data)
         if values is None:
-            return DecodeError(can_id, f"TPDO1 with {len(data)} bytes, expected {self.tpdo.length}")
+            return Undecodable(can_id, f"TPDO1 with {len(data)} bytes, expected {self.tpdo.length}")
         sw, position, stamp = values
         return TxPdo1(node, sw or 0, position, stamp)
 
     @staticmethod
     def _heartbeat(can_id: int, node: int, data: bytes):
         if len(data) != 1:
-            return DecodeError(can_id, f"heartbeat with {len(data)} bytes")
+            return Undecodable(can_id, f"heartbeat with {len(data)} bytes")
         return Heartbeat(node, data[0] & 0x7F)
 
     @staticmethod
     def _emcy(can_id: int, node: int, data: bytes):
         if len(data) != 8:
-            return DecodeError(can_id, f"EMCY with {len(data)} bytes")
+            return Undecodable(can_id, f"EMCY with {len(data)} bytes")
         code, reg, vendor = _EMCY.unpack(data)
         return Emergency(node, code, reg, bytes(vendor))
 
     @staticmethod
     def _sdo(can_id: int, node: int, data: bytes, to_server: bool):
         if len(data) != 8:
-            return DecodeError(can_id, "SDO not 8 bytes")
+            return Undecodable(can_id, "SDO not 8 bytes")
         return SdoFrame(node, to_server, bytes(data))
 
     def _sdo_rx(self, can_id: int, node: int, data: bytes):

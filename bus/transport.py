@@ -19,12 +19,14 @@ from dataclasses import dataclass
 
 import can
 
+from wmr_hil_errors import WmrHilError
+
 KINDS = ("auto", "socketcan", "udp_multicast", "virtual")
 DEFAULT_GROUP = "239.74.163.2"
 DEFAULT_PORT = 43113
 
 
-class TransportError(RuntimeError):
+class TransportError(WmrHilError, RuntimeError):
     """The requested transport cannot be opened; the message says what to do."""
 
 

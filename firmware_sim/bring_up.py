@@ -35,9 +35,10 @@ from bus.object_dictionary import (
     SYNC_WATCHDOG_US,
 )
 from firmware_sim.config import FirmwareConfig
+from wmr_hil_errors import WmrHilError
 
 
-class BringUpError(RuntimeError):
+class BringUpError(WmrHilError, RuntimeError):
     """Bring-up failed; the message names the drive, the object and the reason."""
 
 

@@ -36,11 +36,11 @@ from bus.canopen_link import network_on
 from bus.cia301 import HB_BOOTUP, HB_OPERATIONAL, NMT_STOP
 from bus.cia402 import State, decode_state
 from bus.codecs import (
-    DecodeError,
     Emergency,
     Heartbeat,
     SdoFrame,
     TxPdo1,
+    Undecodable,
     codecs_from_od,
     encode_heartbeat,
     encode_sync,
@@ -272,7 +272,7 @@ class Firmware:
                     self.supervisor.report(f"drive {frame.node} rebooted (boot-up message)")
             else:
                 self.counters["echo"] += 1  # our own heartbeat back from udp_multicast
-        elif isinstance(frame, DecodeError):
+        elif isinstance(frame, Undecodable):
             self.counters["unknown_id" if frame.reason == "unknown id" else "malformed"] += 1
         elif isinstance(frame, SdoFrame):
             pass

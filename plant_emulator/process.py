@@ -27,7 +27,6 @@ from bus.canopen_link import deliver, network_on
 from bus.cia301 import EMCY_DEVICE_FAULT, HB_OPERATIONAL, HB_STOPPED
 from bus.cia402 import State
 from bus.codecs import (
-    DecodeError,
     Emergency,
     Heartbeat,
     NmtCommand,
@@ -35,6 +34,7 @@ from bus.codecs import (
     SdoFrame,
     Sync,
     TxPdo1,
+    Undecodable,
     codecs_from_od,
 )
 from bus.object_dictionary import load_od
@@ -166,7 +166,7 @@ class PlantProcess:
         if isinstance(frame, (Sync, RxPdo1, NmtCommand, Heartbeat)) or (isinstance(frame, SdoFrame)
                                                                          and frame.to_server):
             self.last_master_ns = now_ns
-        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, DecodeError) else frame.reason)
+        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             self.on_sync(frame.counter, now_ns, arrival)
@@ -188,7 +188,7 @@ class PlantProcess:
         elif isinstance(frame, (TxPdo1, Emergency, SdoFrame)):
             self.counters["echo"] += 1  # frames of other nodes' roles: nothing to do for a drive
         else:
-            self._bad(can_id, data, now_ns, frame.reason if isinstance(frame, DecodeError) else kind)
+            self._bad(can_id, data, now_ns, frame.reason if isinstance(frame, Undecodable) else kind)
 
     def _bad(self, can_id: int, data: bytes, now_ns: int, reason: str) -> None:
         key = "unknown_id" if reason == "unknown id" else "malformed"

@@ -27,6 +27,8 @@ import struct
 import time
 from collections.abc import Callable
 
+from wmr_hil_errors import WmrHilError
+
 ENV = "WMR_HIL_LIVE"
 """Environment variable naming the tap's target, ``udp:127.0.0.1:PORT`` (read by ``RunLog``)."""
 
@@ -39,7 +41,7 @@ LOG_SCHEMAS = ("foxglove.Log", "wmr_hil/Injection")
 LOG_BURST = 20
 
 
-class LiveTapError(ValueError):
+class LiveTapError(WmrHilError, ValueError):
     """A tap target that is malformed or not on this host."""
 
 

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from bus import cob_id
 from bus.cia301 import NMT_START
 from bus.codecs import (
-    DecodeError,
     Emergency,
     FrameCodec,
     Heartbeat,
@@ -22,6 +21,7 @@ from bus.codecs import (
     SdoFrame,
     Sync,
     TxPdo1,
+    Undecodable,
     codecs_from_od,
     encode_emcy,
     encode_heartbeat,
@@ -89,7 +89,7 @@ def test_position_and_time_stamp_wrap():
 def test_decode_never_raises(can_id, data):
     """Any frame decodes (never raises) to the type the CiA 301 predefined connection set gives
     its COB-ID, when its length is that frame's (SYNC 0–1, NMT 2, heartbeat 1, EMCY/SDO 8 bytes,
-    RPDO1 4 and TPDO1 8 by the EDS mapping), else to a DecodeError."""
+    RPDO1 4 and TPDO1 8 by the EDS mapping), else to a Undecodable."""
     nodes = (1, 2)
     by_id = {0x000: (NmtCommand, {2}), 0x080: (Sync, {0, 1}), 0x77F: (Heartbeat, {1})}
     for n in nodes:
@@ -97,7 +97,7 @@ def test_decode_never_raises(can_id, data):
                   0x580 + n: (SdoFrame, {8}), 0x600 + n: (SdoFrame, {8}), 0x700 + n: (Heartbeat, {1})}
     out = CODEC.decode(can_id, data)
     kind, lengths = by_id.get(can_id, (None, set()))
-    assert type(out) is (kind if len(data) in lengths else DecodeError)
+    assert type(out) is (kind if len(data) in lengths else Undecodable)
 
 
 @pytest.mark.parametrize("can_id, data, reason", [
@@ -111,7 +111,7 @@ def test_decode_never_raises(can_id, data):
     (0x203, b"\x00" * 4, "unknown id"),  # node 3 is not on this bench
 ])
 def test_malformed_frames_are_typed_errors(can_id, data, reason):
-    assert CODEC.decode(can_id, data) == DecodeError(can_id, reason)
+    assert CODEC.decode(can_id, data) == Undecodable(can_id, reason)
 
 
 def test_other_mapping_order_gives_other_codec(tmp_path):

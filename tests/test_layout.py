@@ -6,13 +6,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = {"controller", "bus", "plant_emulator", "firmware_sim", "runlog", "tools"}
+PACKAGES = {"controller", "bus", "plant_emulator", "firmware_sim", "runlog", "tools", "wmr_hil_errors"}
+ERRORS = {"wmr_hil_errors"}  # the exception tree's root: importable from everywhere, imports nothing
 ALLOWED = {
-    "controller": set(),
-    "bus": set(),
-    "runlog": set(),
-    "plant_emulator": {"bus", "runlog"},
-    "firmware_sim": {"controller", "bus", "runlog"},
+    "wmr_hil_errors": set(),
+    "controller": ERRORS,
+    "bus": ERRORS,
+    "runlog": ERRORS,
+    "plant_emulator": {"bus", "runlog"} | ERRORS,
+    "firmware_sim": {"controller", "bus", "runlog"} | ERRORS,
     "tools": PACKAGES,
 }
 

@@ -35,12 +35,13 @@ from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
 from tools.runfile import Part, RunFileError, merge_parts, read_part, topics_of_parts
 from tools.scenario import Scenario
+from wmr_hil_errors import WmrHilError
 
 WANTED_TOPICS = {"/plant/truth", "/controller/state", "/reference", "/plant/log",
                  "/firmware/log", "/plant/injection"}
 
 
-class BenchError(RuntimeError):
+class BenchError(WmrHilError, RuntimeError):
     pass
 
 

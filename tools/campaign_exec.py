@@ -22,13 +22,14 @@ from pathlib import Path
 
 from tools.campaign_file import Campaign, CaseSpec
 from tools.campaign_run import case_timeout, completed_run, finish_case, run_bench
+from wmr_hil_errors import WmrHilError
 
 RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
 
 OnEvent = Callable[[str, CaseSpec, dict | None], None]  # ("start" | "done", case, record)
 
 
-class CampaignInterruptedError(Exception):
+class CampaignInterruptedError(WmrHilError):
     """Ctrl-C during a campaign: the finished cases are kept, the records so far are attached."""
 
     def __init__(self, records: list[dict]):

@@ -19,12 +19,13 @@ from pathlib import Path
 from typing import Any
 
 from tools.scenario import Scenario, ScenarioError, apply_override, load_scenario, scenario_from_dict
+from wmr_hil_errors import WmrHilError
 
 EXPECTS = ("complete", "fault")
 MODES = ("lockstep", "realtime")
 
 
-class CampaignError(ValueError):
+class CampaignError(WmrHilError, ValueError):
     """A campaign file that cannot be run; the message names the key."""
 
 

@@ -32,6 +32,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from wmr_hil_errors import WmrHilError
+
 EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
 CAN_ERR_FLAG = 0x20000000
 BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
@@ -64,7 +66,7 @@ class FrameBatch:
                           [(where[r], d) for r, d in self.events if r in where])
 
 
-class LogReadError(ValueError):
+class LogReadError(WmrHilError, ValueError):
     """A file that is no readable CAN log; one line."""
 
 

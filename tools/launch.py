@@ -41,6 +41,7 @@ from bus.transport import channel_for_run, socketcan_problem
 from tools.lifetime import PARENT_ENV, STOP_SIGNALS
 from tools.pair_protocol import PROGRESS, READY, SUMMARY, parse_line, summary_of
 from tools.runfile import read_topics
+from wmr_hil_errors import WmrHilError
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = (sys.executable, "-m", "tools.cli")
@@ -51,7 +52,7 @@ __all__ = ["CLI", "ESCALATE_GRACE_S", "LaunchError", "Pair", "PairResult", "Pair
            "resolve_transport", "run_pair", "start_firmware", "start_plant", "stop", "summary_of"]
 
 
-class LaunchError(RuntimeError):
+class LaunchError(WmrHilError, RuntimeError):
     """A process did not start or did not say what it was expected to say."""
 
 

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from runlog.live_tap import ANNOUNCE, ENV, HEADER, RATE_HZ, RateLimiter, burst_of
+from wmr_hil_errors import WmrHilError
 
 INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
 DEFAULT_PORT = 8765
@@ -32,7 +33,7 @@ BACKLOG = 256
 """Messages queued per client before the oldest is dropped (foxglove-sdk's default is 1024)."""
 
 
-class LiveError(ValueError):
+class LiveError(WmrHilError, ValueError):
     """The live view cannot start (missing package, refused address, port in use): a one-line error."""
 
 

@@ -15,8 +15,10 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from wmr_hil_errors import WmrHilError
 
-class RunFileError(ValueError):
+
+class RunFileError(WmrHilError, ValueError):
     """A file that is not a readable MCAP run; the message says what is wrong in one line."""
 
 

@@ -22,11 +22,12 @@ from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import DisturbanceConfig
 from plant_emulator.drivetrain import MotorParameters
 from plant_emulator.robot import InitialState, RobotParameters
+from wmr_hil_errors import WmrHilError
 
 MODES = ("continuous", "digital")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(WmrHilError, ValueError):
     """A scenario that cannot be run; the message names the field and the allowed values."""
 
 

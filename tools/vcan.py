@@ -6,8 +6,10 @@ import os
 import shutil
 import subprocess
 
+from wmr_hil_errors import WmrHilError
 
-class VcanError(RuntimeError):
+
+class VcanError(WmrHilError, RuntimeError):
     """One line: what is missing and the command that fixes it."""
 
 
