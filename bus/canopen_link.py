@@ -36,6 +36,15 @@ def local_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_PA
     return node
 
 
+def without_nmt_slave(node: canopen.LocalNode) -> canopen.LocalNode:
+    """``node`` without canopen's NMT slave write hook: its NmtSlave would start a heartbeat thread
+    of its own on a 0x1017 write, while the emulated drive runs NMT and its heartbeat on the
+    process's loop. canopen 2.4 has ``add_write_callback`` but no public remove, so this is the one
+    place that touches ``LocalNode._write_callbacks``."""
+    node._write_callbacks.remove(node.nmt.on_write)
+    return node
+
+
 def remote_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_PATH) -> canopen.RemoteNode:
     """A drive seen from the master: canopen's SDO client for its object dictionary."""
     node = canopen.RemoteNode(node_id, load_od(node_id, eds))

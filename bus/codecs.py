@@ -127,6 +127,10 @@ class PdoCodec:
             packed.append(v)
         lines.append(f"    return _pack({', '.join(packed)})")
         namespace = {"_pack": self.struct.pack}
+        # Generated source, compiled once per mapping: the encoder is straight-line code with the
+        # limits as constants, about 20x faster than canopen's PDO API per control cycle (README,
+        # benchmarks/bus_benchmarks.py: 4.3 vs 85 µs) and tested byte-identical to it
+        # (tests/test_codecs.py). The source is built only from the OD mapping, never from input.
         exec("\n".join(lines), namespace)
         encode = namespace["encode"]
         encode.__doc__ = "Bytes of the PDO for values of ``fields``; saturates set-points, wraps the rest."
@@ -140,7 +144,7 @@ class PdoCodec:
                f"    {', '.join(names)}, = _unpack(data)\n"
                f"    return ({values},)\n")
         namespace = {"_unpack": self.struct.unpack}
-        exec(src, namespace)
+        exec(src, namespace)  # generated for speed and tested like the encoder above
         decode = namespace["decode"]
         decode.__doc__ = "Values of ``fields`` (None where unmapped), or None if the length is wrong."
         return decode

@@ -20,7 +20,7 @@ import canopen
 from canopen.sdo import SdoAbortedError
 
 from bus import cia301, cia402, cob_id
-from bus.canopen_link import local_drive
+from bus.canopen_link import local_drive, without_nmt_slave
 from bus.cia301 import (
     HB_BOOTUP,
     HB_OPERATIONAL,
@@ -74,10 +74,7 @@ class EmulatedDrive:
         self.codec = codec
         self.send = send
         self.event = event
-        self.node = local_drive(network, node_id)
-        # canopen's NmtSlave would start its own heartbeat thread on a 0x1017 write; NMT and the
-        # heartbeat are this class's job (they run on the process's own loop)
-        self.node._write_callbacks.remove(self.node.nmt.on_write)
+        self.node = without_nmt_slave(local_drive(network, node_id))  # NMT and heartbeat are ours
         self.node.add_read_callback(self._on_sdo_read)
         self.node.add_write_callback(self._on_sdo_write)
         self.diagnostics = {"malformed": 0, "rejected": 0, "watchdog_trips": 0, "saturated": 0}

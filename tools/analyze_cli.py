@@ -128,11 +128,11 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
 
 def plot_timing(rt, out_dir: str) -> list[Path]:
     """Histograms of wake latency and compute time (from the streaming histograms' bins)."""
-    from tools.plots import _pyplot, _save
+    from tools.plots import pyplot, save_figure
 
     if not rt.cycles:
         return []
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -142,7 +142,7 @@ def plot_timing(rt, out_dir: str) -> list[Path]:
         edges = hist["edges"]
         ax.stairs(hist["counts"], edges, fill=True, color=color)
         ax.set(xlabel=f"{label} [µs]", ylabel="cycles", title=label, yscale="log")
-    return [_save(fig, out / "timing_histograms.png")]
+    return [save_figure(fig, out / "timing_histograms.png")]
 
 
 STAT_KEYS = ("sync_period_us", "sync_jitter_us", "wake_latency_us", "compute_us", "cycle_time_us",

@@ -10,7 +10,8 @@ from tools.metrics import total_disturbance
 from tools.simulation import SimulationResult
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (files only, no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,7 +22,7 @@ def _pyplot():
 
 def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> list[Path]:
     """Write fig3_trajectory.png … fig6_disturbance.png into ``out_dir``; returns the paths."""
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t = res["t"]
@@ -34,7 +35,7 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
     ax.plot(res["x"][0], res["y"][0], "C0o")
     ax.set(xlabel="X [m]", ylabel="Y [m]", title="Fig. 3 trajectory" + title, aspect="equal")
     ax.legend()
-    paths.append(_save(fig, out / "fig3_trajectory.png"))
+    paths.append(save_figure(fig, out / "fig3_trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for name, lab in (("e1", "e1 [m]"), ("e2", "e2 [m]"), ("e3", "e3 [rad]")):
@@ -42,7 +43,7 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
     ax.set(xlabel="t [s]", ylabel="posture error", title="Fig. 4 posture errors" + title)
     ax.legend()
     ax.grid(True)
-    paths.append(_save(fig, out / "fig4_posture_error.png"))
+    paths.append(save_figure(fig, out / "fig4_posture_error.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for name in ("k1", "k2", "k3"):
@@ -50,7 +51,7 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
     ax.set(xlabel="t [s]", ylabel="gain", title="Fig. 5 control gains" + title)
     ax.legend()
     ax.grid(True)
-    paths.append(_save(fig, out / "fig5_gains.png"))
+    paths.append(save_figure(fig, out / "fig5_gains.png"))
 
     total = total_disturbance(res)
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -64,11 +65,12 @@ def plot_run(res: SimulationResult, out_dir: str | Path, label: str = "") -> lis
         ax.grid(True)
     axes[0].set_title("Fig. 6 disturbance and its estimate" + title)
     axes[1].set_xlabel("t [s]")
-    paths.append(_save(fig, out / "fig6_disturbance.png"))
+    paths.append(save_figure(fig, out / "fig6_disturbance.png"))
     return paths
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (PNG, 110 dpi) and free it; returns ``path``."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     fig.clf()

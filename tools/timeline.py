@@ -35,12 +35,12 @@ def write_timeline(rows_by_iface: dict[str, list[dict]], out_dir: str | Path, wi
     """``out_dir/timeline.parquet`` and ``out_dir/timeline.png``; returns both paths."""
     import pyarrow.parquet as pq
 
-    from tools.plots import _pyplot, _save
+    from tools.plots import pyplot, save_figure
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     pq.write_table(table(rows_by_iface), out / "timeline.parquet")
-    plt = _pyplot()
+    plt = pyplot()
     extra = any("gaps" in r for rs in rows_by_iface.values() for r in rs)
     panels = [*PLOTTED, ("events", "EMCY / NMT events")] + ([("gaps", "predicted gaps")] if extra else [])
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 1.7 * len(panels)), sharex=True)
@@ -58,4 +58,4 @@ def write_timeline(rows_by_iface: dict[str, list[dict]], out_dir: str | Path, wi
     axes[0].legend(fontsize=7, loc="upper right")
     axes[0].set_title(f"timeline, {window_s:g} s windows")
     axes[-1].set_xlabel("t since the log's first frame [s]")
-    return [out / "timeline.parquet", _save(fig, out / "timeline.png")]
+    return [out / "timeline.parquet", save_figure(fig, out / "timeline.png")]
