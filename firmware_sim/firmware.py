@@ -56,9 +56,10 @@ from firmware_sim.intake import Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
 from firmware_sim.realtime import gc_off_hot_path, gc_restore, request_realtime
-from firmware_sim.records import cycle_msg, frame_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
+from firmware_sim.records import cycle_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
 from firmware_sim.safety import Mode, SafetyMachine
 from firmware_sim.supervisor import Gap, Supervisor
+from runlog.records import can_frame_record
 from runlog.schemas import (
     CAN_FRAME,
     CONTROLLER_STATE,
@@ -226,12 +227,13 @@ class Firmware:
 
     # ----------------------------------------------------------------- read
     def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
-        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, frame_msg, can_id, data, direction, t_ns, kind)
+        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, can_frame_record, can_id, data, direction, t_ns, kind,
+                                "firmware")
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
         self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
         t = self.clock()
-        self.runlog.write_later(self._ch["frames"], t, t, frame_msg, can_id, data, "tx", t, kind)
+        self.runlog.write_later(self._ch["frames"], t, t, can_frame_record, can_id, data, "tx", t, kind, "firmware")
         return t
 
     def _collect(self, deadline_ns: int, running: bool) -> dict[int, Sample]:

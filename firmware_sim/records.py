@@ -1,17 +1,11 @@
 """The firmware's log records, built at drain time (``RunLog.write_later``) from the values the
-cycle captured: CAN frames, controller state, reference, Foxglove poses, cycle timing, gaps."""
+cycle captured: controller state, reference, Foxglove poses, cycle timing, gaps."""
 
 from __future__ import annotations
 
 import math
 
 from runlog.writer import stamp
-
-
-def frame_msg(can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> dict:
-    return {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
-            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
-            "direction": direction, "source": "firmware", "kind": kind}
 
 
 def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:

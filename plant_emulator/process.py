@@ -45,8 +45,9 @@ from plant_emulator.drivetrain import MotorParameters
 from plant_emulator.robot import InitialState, RobotParameters
 from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
+from runlog.records import can_frame_record
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
-from runlog.writer import NullLog, RunLog, stamp
+from runlog.writer import NullLog, RunLog
 
 log = logging.getLogger("wmr_hil.plant")
 
@@ -124,10 +125,8 @@ class PlantProcess:
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
-        self.runlog.write(self._ch_frames, now_ns, now_ns, {
-            "header": {"stamp": stamp(now_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
-            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
-            "direction": direction, "source": "plant", "kind": kind})
+        self.runlog.write(self._ch_frames, now_ns, now_ns,
+                          can_frame_record(can_id, data, direction, now_ns, kind, "plant"))
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
