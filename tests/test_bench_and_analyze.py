@@ -11,10 +11,10 @@ import can
 import pytest
 from mcap.reader import make_reader
 
+from runlog.reader import merge_parts, read_part, read_topics, topics_of_parts
 from tools.analysis import WireFrame, wire_timing
 from tools.export import frames_from_log
 from tools.metrics import compute_metrics
-from tools.runfile import merge_parts, read_part, read_topics, topics_of_parts
 from tools.scenario import apply_override, scenario_from_dict
 from tools.simulation import run_simulation
 

@@ -25,9 +25,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from runlog.reader import read_topics
 from tools.campaign_file import CampaignError, load_campaign, parse_campaign
 from tools.campaign_paths import check_metric_path, numeric_leaves
-from tools.runfile import read_topics
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "tools.cli"]

@@ -24,7 +24,7 @@ import pytest
 
 from runlog import schemas
 from runlog.live_tap import LOG_BURST, LiveTap, LiveTapError, loopback_target
-from tools.runfile import read_part
+from runlog.reader import read_part
 
 fg = pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
 websockets = pytest.importorskip("websockets")

@@ -8,9 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from runlog.reader import RunFileError, read_topics
 from tools.canlog import CanLogReader, LogReadError
 from tools.histogram import ERROR_US
-from tools.runfile import RunFileError, read_topics
 from tools.timeline import worst_windows
 from tools.wire_stream import WireAnalysis
 

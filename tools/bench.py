@@ -28,12 +28,12 @@ import uuid
 from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
+from runlog.reader import Part, RunFileError, merge_parts, read_part, topics_of_parts
 from tools.analysis import run_timing_of_file
 from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
 from tools.metrics import compute_metrics
 from tools.run_result import result_from_topics
-from tools.runfile import Part, RunFileError, merge_parts, read_part, topics_of_parts
 from tools.scenario import Scenario
 from wmr_hil_errors import WmrHilError
 

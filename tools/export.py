@@ -7,7 +7,7 @@ from pathlib import Path
 
 import can
 
-from tools.runfile import read_topics
+from runlog.reader import read_topics
 
 FORMATS = {"candump": ".log", "asc": ".asc", "blf": ".blf"}
 

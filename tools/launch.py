@@ -38,9 +38,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bus.transport import channel_for_run, socketcan_problem
+from runlog.reader import read_topics
 from tools.lifetime import PARENT_ENV, STOP_SIGNALS
 from tools.pair_protocol import PROGRESS, READY, SUMMARY, parse_line, summary_of
-from tools.runfile import read_topics
 from wmr_hil_errors import WmrHilError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -6,7 +6,7 @@ once and its records are walked with one ``struct.unpack_from`` each: a message 
 caller did not ask for costs that and a counter increment, nothing more; the rest are returned as
 raw ``bytes`` for the caller to decode. Memory: one decompressed chunk at a time (the writers use
 32 kB–1 MB chunks). A cut-off or damaged file is read up to its last whole record and says so
-(``complete``, ``error``), as :func:`tools.runfile.read_part` does.
+(``complete``, ``error``), as :func:`runlog.reader.read_part` does.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class McapStream:
     topics), ``metadata`` (name → dict), ``complete``, ``error``."""
 
     def __init__(self, path: str | Path, topics: set[str]) -> None:
-        from tools.runfile import RunFileError
+        from runlog.reader import RunFileError
 
         self.path = Path(path)
         if not self.path.exists():

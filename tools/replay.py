@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 
 from runlog.live_tap import RATE_HZ, RateLimiter, burst_of
+from runlog.reader import read_part
 from tools.live import DEFAULT_PORT, LiveServer
-from tools.runfile import read_part
 
 
 class _FirstSubscriber:

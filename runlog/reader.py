@@ -1,4 +1,4 @@
-"""Reading MCAP parts and runs back; merging the processes' parts into one ``run.mcap``.
+"""Reading MCAP parts and runs back (the writer is ``runlog.writer``); merging the parts into one ``run.mcap``.
 
 Parts are read sequentially (``StreamReader``), so a part whose writer was killed is read up to
 its last complete record — with chunked writing, its last complete chunk — and says so.
