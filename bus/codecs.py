@@ -2,7 +2,7 @@
 
 The PDO codecs are built from the object dictionary's mapping (``bus.object_dictionary``) once
 at start-up; on the hot path an encode or decode is one ``struct`` call. Decoding never raises:
-a frame with an unknown ID or the wrong length comes back as a ``DecodeError``.
+a frame with an unknown ID or the wrong length comes back as a ``Undecodable``.
 
 Field limits: set-points (target torque, torque values) saturate at their integer range;
 counters and positions (0x6064, the 0x2001 time stamp) wrap, as drive firmware does.
@@ -25,10 +25,6 @@ from bus.object_dictionary import (
 )
 
 SATURATING = {TARGET_TORQUE, 0x6072, 0x6077}
-
-NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL = 0x01, 0x02, 0x80
-NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x81, 0x82
-HB_BOOTUP, HB_STOPPED, HB_OPERATIONAL, HB_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 
 
 class Sync(NamedTuple):
@@ -75,7 +71,10 @@ class SdoFrame(NamedTuple):
     data: bytes
 
 
-class DecodeError(NamedTuple):
+class Undecodable(NamedTuple):
+    """A frame that did not decode (unknown id, wrong length): returned, not raised, so that the
+    caller counts and drops bad input on the hot path without the cost of an exception."""
+
     can_id: int
     reason: str
 
@@ -128,6 +127,10 @@ class PdoCodec:
             packed.append(v)
         lines.append(f"    return _pack({', '.join(packed)})")
         namespace = {"_pack": self.struct.pack}
+        # Generated source, compiled once per mapping: the encoder is straight-line code with the
+        # limits as constants, about 20x faster than canopen's PDO API per control cycle (README,
+        # benchmarks/bus_benchmarks.py: 4.3 vs 85 µs) and tested byte-identical to it
+        # (tests/test_codecs.py). The source is built only from the OD mapping, never from input.
         exec("\n".join(lines), namespace)
         encode = namespace["encode"]
         encode.__doc__ = "Bytes of the PDO for values of ``fields``; saturates set-points, wraps the rest."
@@ -141,7 +144,7 @@ class PdoCodec:
                f"    {', '.join(names)}, = _unpack(data)\n"
                f"    return ({values},)\n")
         namespace = {"_unpack": self.struct.unpack}
-        exec(src, namespace)
+        exec(src, namespace)  # generated for speed and tested like the encoder above
         decode = namespace["decode"]
         decode.__doc__ = "Values of ``fields`` (None where unmapped), or None if the length is wrong."
         return decode
@@ -183,7 +186,7 @@ class FrameCodec:
     """Encode and classify every frame of the bench for a set of drive node ids.
 
     ``rpdo`` and ``tpdo`` are the PDO codecs (derived from the EDS). ``decode(can_id, data)``
-    returns one of the typed frames above or a ``DecodeError``; it never raises.
+    returns one of the typed frames above or a ``Undecodable``; it never raises.
     """
 
     def __init__(self, nodes: tuple[int, ...], rpdo: PdoCodec, tpdo: PdoCodec,
@@ -206,10 +209,10 @@ class FrameCodec:
         self.encode_tpdo = tpdo.encode  # (statusword, position, sample_time_us) -> bytes
 
     def decode(self, can_id: int, data: bytes | bytearray):
-        """The typed frame for (can_id, data), or a ``DecodeError``; never raises."""
+        """The typed frame for (can_id, data), or a ``Undecodable``; never raises."""
         entry = self._by_id.get(can_id)
         if entry is None:
-            return DecodeError(can_id, "unknown id")
+            return Undecodable(can_id, "unknown id")
         handler, node = entry
         return handler(can_id, node, data)
 
@@ -219,45 +222,45 @@ class FrameCodec:
             return Sync(None)
         if len(data) == 1:
             return Sync(data[0])
-        return DecodeError(can_id, f"SYNC with {len(data)} bytes")
+        return Undecodable(can_id, f"SYNC with {len(data)} bytes")
 
     @staticmethod
     def _nmt(can_id: int, node: int, data: bytes):
         if len(data) != 2:
-            return DecodeError(can_id, f"NMT with {len(data)} bytes")
+            return Undecodable(can_id, f"NMT with {len(data)} bytes")
         return NmtCommand(data[0], data[1])
 
     def _rpdo(self, can_id: int, node: int, data: bytes):
         values = self.rpdo.decode(data)
         if values is None:
-            return DecodeError(can_id, f"RPDO1 with {len(data)} bytes, expected {self.rpdo.length}")
+            return Undecodable(can_id, f"RPDO1 with {len(data)} bytes, expected {self.rpdo.length}")
         cw, torque = values
         return RxPdo1(node, cw or 0, torque)
 
     def _tpdo(self, can_id: int, node: int, data: bytes):
         values = self.tpdo.decode(data)
         if values is None:
-            return DecodeError(can_id, f"TPDO1 with {len(data)} bytes, expected {self.tpdo.length}")
+            return Undecodable(can_id, f"TPDO1 with {len(data)} bytes, expected {self.tpdo.length}")
         sw, position, stamp = values
         return TxPdo1(node, sw or 0, position, stamp)
 
     @staticmethod
     def _heartbeat(can_id: int, node: int, data: bytes):
         if len(data) != 1:
-            return DecodeError(can_id, f"heartbeat with {len(data)} bytes")
+            return Undecodable(can_id, f"heartbeat with {len(data)} bytes")
         return Heartbeat(node, data[0] & 0x7F)
 
     @staticmethod
     def _emcy(can_id: int, node: int, data: bytes):
         if len(data) != 8:
-            return DecodeError(can_id, f"EMCY with {len(data)} bytes")
+            return Undecodable(can_id, f"EMCY with {len(data)} bytes")
         code, reg, vendor = _EMCY.unpack(data)
         return Emergency(node, code, reg, bytes(vendor))
 
     @staticmethod
     def _sdo(can_id: int, node: int, data: bytes, to_server: bool):
         if len(data) != 8:
-            return DecodeError(can_id, "SDO not 8 bytes")
+            return Undecodable(can_id, "SDO not 8 bytes")
         return SdoFrame(node, to_server, bytes(data))
 
     def _sdo_rx(self, can_id: int, node: int, data: bytes):

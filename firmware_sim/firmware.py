@@ -33,14 +33,14 @@ import canopen
 
 from bus import cia402, cob_id
 from bus.canopen_link import network_on
+from bus.cia301 import HB_BOOTUP, HB_OPERATIONAL, NMT_STOP
 from bus.cia402 import State, decode_state
 from bus.codecs import (
-    NMT_STOP,
-    DecodeError,
     Emergency,
     Heartbeat,
     SdoFrame,
     TxPdo1,
+    Undecodable,
     codecs_from_od,
     encode_heartbeat,
     encode_sync,
@@ -50,15 +50,16 @@ from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
 from controller.model import RobotModel
 from controller.reference_config import ReferenceConfig, build_reference
+from firmware_sim.bring_up import BringUpError, DriveScaling, bring_up
 from firmware_sim.config import FirmwareConfig
-from firmware_sim.drives import BringUpError, DriveScaling, bring_up
 from firmware_sim.intake import Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
 from firmware_sim.realtime import gc_off_hot_path, gc_restore, request_realtime
-from firmware_sim.records import cycle_msg, frame_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
+from firmware_sim.records import cycle_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
 from firmware_sim.safety import Mode, SafetyMachine
 from firmware_sim.supervisor import Gap, Supervisor
+from runlog.records import can_frame_record
 from runlog.schemas import (
     CAN_FRAME,
     CONTROLLER_STATE,
@@ -72,8 +73,6 @@ from runlog.writer import NullLog, RunLog
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MCAP)
-HB_OPERATIONAL = 0x05
-HB_BOOTUP = 0x00
 
 
 @dataclass
@@ -229,12 +228,13 @@ class Firmware:
 
     # ----------------------------------------------------------------- read
     def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
-        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, frame_msg, can_id, data, direction, t_ns, kind)
+        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, can_frame_record, can_id, data, direction, t_ns, kind,
+                                "firmware")
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
         self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
         t = self.clock()
-        self.runlog.write_later(self._ch["frames"], t, t, frame_msg, can_id, data, "tx", t, kind)
+        self.runlog.write_later(self._ch["frames"], t, t, can_frame_record, can_id, data, "tx", t, kind, "firmware")
         return t
 
     def _collect(self, deadline_ns: int, running: bool) -> dict[int, Sample]:
@@ -275,7 +275,7 @@ class Firmware:
                     self.supervisor.report(f"drive {frame.node} rebooted (boot-up message)")
             else:
                 self.counters["echo"] += 1  # our own heartbeat back from udp_multicast
-        elif isinstance(frame, DecodeError):
+        elif isinstance(frame, Undecodable):
             self.counters["unknown_id" if frame.reason == "unknown id" else "malformed"] += 1
         elif isinstance(frame, SdoFrame):
             pass

@@ -1,4 +1,4 @@
-"""The plant process: two emulated drives, the world, the link and the MCAP part.
+"""The plant process: two emulated drives, the world, the fault-injecting wire and the MCAP part.
 
 One thread, one loop: read the bus with a bounded timeout, handle each frame, run the timers
 (heartbeats, watchdogs, injections). SYNC is the heartbeat of the world:
@@ -24,9 +24,9 @@ import can
 
 from bus import cob_id
 from bus.canopen_link import deliver, network_on
+from bus.cia301 import EMCY_DEVICE_FAULT, HB_OPERATIONAL, HB_STOPPED
 from bus.cia402 import State
 from bus.codecs import (
-    DecodeError,
     Emergency,
     Heartbeat,
     NmtCommand,
@@ -34,6 +34,7 @@ from bus.codecs import (
     SdoFrame,
     Sync,
     TxPdo1,
+    Undecodable,
     codecs_from_od,
 )
 from bus.object_dictionary import load_od
@@ -41,11 +42,12 @@ from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.drivetrain import MotorParameters
-from plant_emulator.link import PlantLink
 from plant_emulator.robot import InitialState, RobotParameters
+from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
+from runlog.records import can_frame_record
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
-from runlog.writer import NullLog, RunLog, stamp
+from runlog.writer import NullLog, RunLog
 
 log = logging.getLogger("wmr_hil.plant")
 
@@ -91,7 +93,7 @@ class PlantProcess:
         nodes = self.cfg.nodes
         self.codec = codecs_from_od(load_od(nodes[0]), nodes)
         self.network = network_on(bus)
-        self.link = PlantLink(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
+        self.wire = PlantWire(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
         self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
         self.world = World(parts.robot, parts.initial, parts.disturbance, parts.motor, self.cfg.counts_per_rev,
                            parts.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
@@ -125,17 +127,15 @@ class PlantProcess:
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
-        self.runlog.write(self._ch_frames, now_ns, now_ns, {
-            "header": {"stamp": stamp(now_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
-            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
-            "direction": direction, "source": "plant", "kind": kind})
+        self.runlog.write(self._ch_frames, now_ns, now_ns,
+                          can_frame_record(can_id, data, direction, now_ns, kind, "plant"))
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
         self._frame_record(can_id, data, "tx", self.clock(), "sent")
 
     def _send(self, can_id: int, data: bytes) -> None:
-        self.link.send(can_id, data, self.clock())
+        self.wire.send(can_id, data, self.clock())
 
     def _event(self, kind: str, text: str) -> None:
         level = "error" if kind == "fault" else "warning" if kind in ("bad_input", "saturation") else "info"
@@ -167,13 +167,13 @@ class PlantProcess:
         if isinstance(frame, (Sync, RxPdo1, NmtCommand, Heartbeat)) or (isinstance(frame, SdoFrame)
                                                                          and frame.to_server):
             self.last_master_ns = now_ns
-        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, DecodeError) else frame.reason)
+        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             self.on_sync(frame.counter, now_ns, arrival)
         elif isinstance(frame, RxPdo1):
             drive = self.drives[frame.node]
-            if drive.nmt_state == 0x05 and frame.node in self._latch_ns:
+            if drive.nmt_state == HB_OPERATIONAL and frame.node in self._latch_ns:
                 self._rpdo_basis[frame.node] = self._latch_ns[frame.node]
             drive.on_rpdo(frame.controlword, frame.target_torque)
         elif isinstance(frame, NmtCommand):
@@ -184,12 +184,12 @@ class PlantProcess:
             for drive in self.drives.values():
                 drive.on_master_heartbeat(frame.node, now_ns)
         elif isinstance(frame, SdoFrame) and frame.to_server:
-            if self.drives[frame.node].nmt_state != 0x04:  # no SDO in NMT STOPPED (CiA 301)
+            if self.drives[frame.node].nmt_state != HB_STOPPED:  # no SDO in NMT STOPPED (CiA 301)
                 deliver(self.network, msg)
         elif isinstance(frame, (TxPdo1, Emergency, SdoFrame)):
             self.counters["echo"] += 1  # frames of other nodes' roles: nothing to do for a drive
         else:
-            self._bad(can_id, data, now_ns, frame.reason if isinstance(frame, DecodeError) else kind)
+            self._bad(can_id, data, now_ns, frame.reason if isinstance(frame, Undecodable) else kind)
 
     def _bad(self, can_id: int, data: bytes, now_ns: int, reason: str) -> None:
         key = "unknown_id" if reason == "unknown id" else "malformed"
@@ -204,11 +204,11 @@ class PlantProcess:
     # ----------------------------------------------------------------- SYNC: the world moves
     def on_sync(self, counter: int | None, now_ns: int, arrival_ns: int | None = None) -> None:
         self._last_sync_ns = now_ns
-        operational = [d for d in self.drives.values() if d.nmt_state == 0x05]
+        operational = [d for d in self.drives.values() if d.nmt_state == HB_OPERATIONAL]
         if not operational:
             return
-        if not self.link.active:
-            self.link.active = True
+        if not self.wire.active:
+            self.wire.active = True
             self._event("plant", "first SYNC in operational: injections active")
         if self.t0_ns is not None and not self.lockstep:
             self.world.advance_to((now_ns - self.t0_ns) * 1e-9)
@@ -235,13 +235,13 @@ class PlantProcess:
             if self._tpdo_stopped and n == inj.stop_tpdo_node:
                 continue
             if self._tpdo_repeating and n == inj.repeat_tpdo_node and n in self._last_tpdo:
-                self.link.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
+                self.wire.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
                 continue
             data = self.drives[n].tpdo(count, stamp_us)
             if data is not None:
                 self._latch_ns[n] = sample_ns
                 self._last_tpdo[n] = data
-                self.link.send(self.codec.tpdo_ids[n], data, self.clock())
+                self.wire.send(self.codec.tpdo_ids[n], data, self.clock())
         self.syncs += 1
         if self.syncs % self.cfg.truth_every == 0:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
@@ -254,9 +254,7 @@ class PlantProcess:
         if inj.drive_fault_node in self.drives and not self._fault_injected and t >= inj.drive_fault_time_s:
             self._fault_injected = True
             self._on_injection("drive_fault", None, f"drive {inj.drive_fault_node} at t = {t:.4f} s")
-            from bus import emcy_codes
-
-            self.drives[inj.drive_fault_node].fault(emcy_codes.DEVICE_FAULT, "injected device fault")
+            self.drives[inj.drive_fault_node].fault(EMCY_DEVICE_FAULT, "injected device fault")
         if inj.stop_tpdo_node and not self._tpdo_stopped and inj.stop_tpdo_time_s <= t < self._tpdo_resume_t:
             self._tpdo_stopped = True
             self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")
@@ -272,9 +270,9 @@ class PlantProcess:
             self._on_injection("stop_heartbeat", None, f"drive {inj.stop_heartbeat_node} stops its heartbeat")
         if inj.babble_id:
             if inj.babble_start_s <= t < inj.babble_start_s + inj.babble_duration_s:
-                self.link.start_babble(now_ns)
+                self.wire.start_babble(now_ns)
             else:
-                self.link.stop_babble()
+                self.wire.stop_babble()
 
     def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
         p = self.world.plant
@@ -302,7 +300,7 @@ class PlantProcess:
         for drive in self.drives.values():
             drive.heartbeat_due(now_ns)
             drive.check_watchdogs(now_ns)
-        for msg in self.link.pump(now_ns):
+        for msg in self.wire.pump(now_ns):
             self.handle(msg, self.clock())
 
     def _idle(self, now_ns: int) -> bool:
@@ -318,7 +316,7 @@ class PlantProcess:
         if self.runlog.pending and self._idle(self.clock()):
             self.runlog.drain(2)
             timeout_s = 0.0  # more to log: only look at the bus, do not block
-        due = self.link.next_due_ns()
+        due = self.wire.next_due_ns()
         if due is not None:
             timeout_s = max(0.0, min(timeout_s, (due - self.clock()) * 1e-9))
         try:
@@ -329,7 +327,7 @@ class PlantProcess:
             msg = None
         now = self.clock()
         while msg is not None:
-            admitted = self.link.admit(msg, now)
+            admitted = self.wire.admit(msg, now)
             if admitted is not None:
                 self.handle(admitted, now)
             try:
@@ -369,7 +367,7 @@ class PlantProcess:
                 continue
             if msg is not None:
                 now = clock()
-                admitted = self.link.admit(msg, now)
+                admitted = self.wire.admit(msg, now)
                 if admitted is not None:
                     self.handle(admitted, now)
                 self.counters["spin_rx"] += 1

@@ -1,4 +1,4 @@
-"""Reading MCAP parts and runs back; merging the processes' parts into one ``run.mcap``.
+"""Reading MCAP parts and runs back (the writer is ``runlog.writer``); merging the parts into one ``run.mcap``.
 
 Parts are read sequentially (``StreamReader``), so a part whose writer was killed is read up to
 its last complete record — with chunked writing, its last complete chunk — and says so.
@@ -15,8 +15,10 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from wmr_hil_errors import WmrHilError
 
-class RunFileError(ValueError):
+
+class RunFileError(WmrHilError, ValueError):
     """A file that is not a readable MCAP run; the message says what is wrong in one line."""
 
 
