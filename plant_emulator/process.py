@@ -14,7 +14,6 @@ One thread, one loop: read the bus with a bounded timeout, handle each frame, ru
 
 from __future__ import annotations
 
-import gc
 import logging
 import time
 from collections.abc import Callable
@@ -52,17 +51,6 @@ from runlog.writer import NullLog, RunLog
 log = logging.getLogger("wmr_hil.plant")
 
 
-def gc_off_hot_path() -> None:
-    """Collect once, freeze what survives (start-up objects) and stop automatic collection for the
-    real-time loop (as the firmware does)."""
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-
-
-def gc_restore() -> None:
-    gc.enable()
-    gc.unfreeze()
 TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
 
 
@@ -393,24 +381,18 @@ class PlantProcess:
         end = None if max_wall_s is None else start + int(max_wall_s * 1e9)
         quiet_ns = None if not no_master_s else int(no_master_s * 1e9)
         realtime = not self.lockstep
-        if realtime:
-            gc_off_hot_path()
-        try:
-            while self.running and not should_stop():
-                if realtime:
-                    self._spin_for_sync()
-                    self.step(self._timeout())
-                else:
-                    self.step(TIMER_PERIOD_S)
-                now = self.clock()
-                if end is not None and now >= end:
-                    return "wall-time limit reached"
-                if quiet_ns is not None and now - self.last_master_ns >= quiet_ns:
-                    return f"no master on the bus for {no_master_s:g} s"
-            return "stopped"
-        finally:
+        while self.running and not should_stop():
             if realtime:
-                gc_restore()
+                self._spin_for_sync()
+                self.step(self._timeout())
+            else:
+                self.step(TIMER_PERIOD_S)
+            now = self.clock()
+            if end is not None and now >= end:
+                return "wall-time limit reached"
+            if quiet_ns is not None and now - self.last_master_ns >= quiet_ns:
+                return f"no master on the bus for {no_master_s:g} s"
+        return "stopped"
 
     def summary(self) -> dict:
         return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters, "realtime": self.granted,

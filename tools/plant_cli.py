@@ -87,7 +87,16 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     say_ready()
     try:
         with stop.escalation():
-            ended = proc.run(stop, args.max_wall, no_master or None)
+            if sc.plant.mode == "realtime":  # the garbage collector off the hot path, as in the firmware
+                from firmware_sim.realtime import gc_off_hot_path, gc_restore
+
+                gc_off_hot_path()
+                try:
+                    ended = proc.run(stop, args.max_wall, no_master or None)
+                finally:
+                    gc_restore()
+            else:
+                ended = proc.run(stop, args.max_wall, no_master or None)
     except StopNow as exc:
         ended = f"stopped at once by a second {exc}"
     finally:
