@@ -43,6 +43,7 @@ class InjectionConfig:
     in operational (bring-up over SDO is left alone) and is logged when it acts.
 
     rx = frames the plant receives (SYNC, RPDO, heartbeat from the master); tx = frames it sends.
+    Each is carried out by ``plant_emulator/injection.py``.
     """
 
     latency_rx_us: float = setting(0.0, "fixed delay added to every received frame [µs]", 0.0, 1e6)

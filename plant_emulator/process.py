@@ -1,7 +1,8 @@
-"""The plant process: two emulated drives, the world, the fault-injecting wire and the MCAP part.
+"""The plant process: two emulated drives, the world, the wire and the MCAP part.
 
 One thread, one loop: read the bus with a bounded timeout, handle each frame, run the timers
-(heartbeats, watchdogs, injections). SYNC is the heartbeat of the world:
+(heartbeats, watchdogs, the wire's queues); at each SYNC the timed injections act
+(every injection: ``plant_emulator/injection.py``). SYNC is the heartbeat of the world:
 
 * lockstep: at SYNC k the drives latch the encoders at physics time t_k, apply the torque of
   the RPDO received before SYNC k, send TPDO1; then physics advances exactly one communication
@@ -23,7 +24,7 @@ import can
 
 from bus import cob_id
 from bus.canopen_link import deliver, network_on
-from bus.cia301 import EMCY_DEVICE_FAULT, HB_OPERATIONAL, HB_STOPPED
+from bus.cia301 import HB_OPERATIONAL, HB_STOPPED
 from bus.cia402 import State
 from bus.codecs import (
     Emergency,
@@ -41,6 +42,7 @@ from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.drivetrain import MotorParameters
+from plant_emulator.injection import TimedEffects
 from plant_emulator.robot import InitialState, RobotParameters
 from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
@@ -83,6 +85,7 @@ class PlantProcess:
         self.network = network_on(bus)
         self.wire = PlantWire(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
         self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
+        self.injections = TimedEffects(parts.injection, self.drives, self.wire.babbler, self._on_injection)
         self.world = World(parts.robot, parts.initial, parts.disturbance, parts.motor, self.cfg.counts_per_rev,
                            parts.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
         self.gear = parts.motor.gear_ratio
@@ -92,13 +95,6 @@ class PlantProcess:
         self.granted: dict[str, str] = {}  # real-time requests (set by the launcher), for the summary
         self._latch_ns: dict[int, int] = {}     # drive → time of the last latch sent in a TPDO
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
-        self._fault_injected = False
-        self._tpdo_stopped = False
-        inj = parts.injection
-        self._tpdo_resume_t = inj.stop_tpdo_time_s + inj.stop_tpdo_duration_s  # plant time they resume [s]
-        self._tpdo_repeating = False
-        self._heartbeat_stopped = False
-        self._last_tpdo: dict[int, bytes] = {}
         self._ch_frames = self.runlog.channel("/can/frames", CAN_FRAME)
         self._ch_truth = self.runlog.channel("/plant/truth", PLANT_TRUTH)
         self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
@@ -200,7 +196,7 @@ class PlantProcess:
             self._event("plant", "first SYNC in operational: injections active")
         if self.t0_ns is not None and not self.lockstep:
             self.world.advance_to((now_ns - self.t0_ns) * 1e-9)
-        self._inject_at(self.world.t, now_ns)
+        self.injections.at(self.world.t, now_ns)
         latency = []
         for n, drive in self.drives.items():
             applied_from = self._rpdo_basis.pop(n, None) if drive.pending is not None else None
@@ -218,17 +214,18 @@ class PlantProcess:
         stamp_us = (round(self.world.t * 1e6) if self.lockstep else sample_ns // 1000) & 0xFFFF
         right, left = (self.drives[n] for n in self.cfg.nodes)
         self.world.command(right.torque_nm() * self.gear, left.torque_nm() * self.gear)
-        inj = self.parts.injection
+        inj = self.injections
         for n, count in zip(self.cfg.nodes, counts):
-            if self._tpdo_stopped and n == inj.stop_tpdo_node:
+            if inj.tpdo_stopped(n):
                 continue
-            if self._tpdo_repeating and n == inj.repeat_tpdo_node and n in self._last_tpdo:
-                self.wire.send(self.codec.tpdo_ids[n], self._last_tpdo[n], self.clock())
+            stale = inj.stale_tpdo(n)
+            if stale is not None:
+                self.wire.send(self.codec.tpdo_ids[n], stale, self.clock())
                 continue
             data = self.drives[n].tpdo(count, stamp_us)
             if data is not None:
                 self._latch_ns[n] = sample_ns
-                self._last_tpdo[n] = data
+                inj.tpdo_sent(n, data)
                 self.wire.send(self.codec.tpdo_ids[n], data, self.clock())
         self.syncs += 1
         if self.syncs % self.cfg.truth_every == 0:
@@ -236,31 +233,6 @@ class PlantProcess:
                             arrival_ns if arrival_ns is not None else now_ns)
         if self.lockstep and self.t0_ns is not None:
             self.world.advance(right.cycle_period_us * 1e-6)
-
-    def _inject_at(self, t: float, now_ns: int) -> None:
-        inj = self.parts.injection
-        if inj.drive_fault_node in self.drives and not self._fault_injected and t >= inj.drive_fault_time_s:
-            self._fault_injected = True
-            self._on_injection("drive_fault", None, f"drive {inj.drive_fault_node} at t = {t:.4f} s")
-            self.drives[inj.drive_fault_node].fault(EMCY_DEVICE_FAULT, "injected device fault")
-        if inj.stop_tpdo_node and not self._tpdo_stopped and inj.stop_tpdo_time_s <= t < self._tpdo_resume_t:
-            self._tpdo_stopped = True
-            self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} stops its TPDOs")
-        elif self._tpdo_stopped and t >= self._tpdo_resume_t:
-            self._tpdo_stopped = False
-            self._on_injection("stop_tpdo", None, f"drive {inj.stop_tpdo_node} resumes its TPDOs")
-        if inj.repeat_tpdo_node and not self._tpdo_repeating and t >= inj.repeat_tpdo_time_s:
-            self._tpdo_repeating = True
-            self._on_injection("repeat_tpdo", None, f"drive {inj.repeat_tpdo_node} repeats its last TPDO")
-        if inj.stop_heartbeat_node in self.drives and not self._heartbeat_stopped and t >= inj.stop_heartbeat_time_s:
-            self._heartbeat_stopped = True
-            self.drives[inj.stop_heartbeat_node].heartbeat_ms = 0
-            self._on_injection("stop_heartbeat", None, f"drive {inj.stop_heartbeat_node} stops its heartbeat")
-        if inj.babble_id:
-            if inj.babble_start_s <= t < inj.babble_start_s + inj.babble_duration_s:
-                self.wire.start_babble(now_ns)
-            else:
-                self.wire.stop_babble()
 
     def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
         p = self.world.plant
