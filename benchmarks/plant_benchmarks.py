@@ -35,7 +35,7 @@ from bus.transport import channel_for_run, open_udp_multicast
 from plant_emulator.process import PlantProcess
 from runlog.writer import NullLog, RunLog
 from tools.launch import start_plant
-from tools.plant_cli import plant_parts
+from tools.plant_cli import plant_setup
 from tools.scenario import Scenario
 
 TORQUE_PERMILLE = 50  # a small torque on both wheels in the timed steps: the robot moves
@@ -53,7 +53,7 @@ def bench_lockstep(n: int = 5000, logging: bool = False) -> dict:
     master = can.Bus(interface="virtual", channel=channel)
     tmp = tempfile.mkdtemp()
     runlog = RunLog(Path(tmp) / "p.mcap", "plant") if logging else NullLog()
-    proc = PlantProcess(plant_parts(Scenario()), bus, runlog)
+    proc = PlantProcess(plant_setup(Scenario()), bus, runlog)
     proc.boot()
     for d in proc.drives.values():
         d.nmt_state = 0x05

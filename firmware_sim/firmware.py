@@ -76,7 +76,9 @@ GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MC
 
 
 @dataclass
-class FirmwareParts:
+class FirmwareSetup:
+    """Everything the firmware process is built from (validated configuration objects)."""
+
     firmware: FirmwareConfig
     controller: ControllerConfig
     model: RobotModel
@@ -87,13 +89,13 @@ class FirmwareParts:
 class Firmware:
     """The CANopen master and controller on ``bus``."""
 
-    def __init__(self, parts: FirmwareParts, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
+    def __init__(self, setup: FirmwareSetup, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
                  clock: Callable[[], int] = time.monotonic_ns,
                  progress: Callable[[float, str], None] | None = None) -> None:
         self.progress = progress
         self._next_progress_ns = 0
-        self.parts = parts
-        self.cfg = cfg = parts.firmware
+        self.setup = setup
+        self.cfg = cfg = setup.firmware
         self.bus = bus
         self.clock = clock
         self.runlog = runlog or NullLog()
@@ -127,14 +129,14 @@ class Firmware:
         self._t_us = 0  # trajectory time of the last fresh sample in whole µs (the drives' stamps), exact
         self._measured_cycle = 0  # the cycle of the last fresh sample used
         self.step: DigitalControlStep | None = None
-        self.traj = build_reference(parts.reference)
+        self.traj = build_reference(setup.reference)
         self.armed = not cfg.require_arm
         self._start_requested = not cfg.require_arm
         self._restart_pose: tuple[float, float, float] | None = None
         self._last_out = None
         self.mav: MavlinkLink | None = None
         self._next_mav_ns = 0
-        self.params = ParameterBridge(lambda: self.parts.controller, self._set_controller_cfg,
+        self.params = ParameterBridge(lambda: self.setup.controller, self._set_controller_cfg,
                                       lambda: self.step.controller if self.step else None,
                                       lambda: self.cfg, self._set_firmware_cfg)
         if cfg.mavlink:
@@ -150,7 +152,7 @@ class Firmware:
 
     # ----------------------------------------------------------------- configuration in force
     def _set_controller_cfg(self, cfg: ControllerConfig) -> None:
-        self.parts.controller = cfg
+        self.setup.controller = cfg
 
     def _set_firmware_cfg(self, cfg: FirmwareConfig) -> None:
         self.cfg = cfg
@@ -177,11 +179,11 @@ class Firmware:
 
     # ----------------------------------------------------------------- MAVLink: state, commands
     def _vehicle_state(self) -> VehicleState:
-        x, y, th, v, w = self.step.state if self.step else (*self.parts.initial_pose, 0.0, 0.0)
+        x, y, th, v, w = self.step.state if self.step else (*self.setup.initial_pose, 0.0, 0.0)
         out = self._last_out
         return VehicleState(self.safety.mode.value, self.armed, (x, y, th), (v, w),
                             (out.e1, out.e2, out.e3) if out else (0.0, 0.0, 0.0),
-                            (out.k1, out.k2, out.k3) if out else tuple(self.parts.controller.k_initial),
+                            (out.k1, out.k2, out.k3) if out else tuple(self.setup.controller.k_initial),
                             (out.f1, out.f2) if out else (0.0, 0.0), self.safety.cause)
 
     def _command(self, command: int, param1: float) -> int:
@@ -351,10 +353,10 @@ class Firmware:
     def _start_running(self, samples: dict[int, Sample], cycle: int) -> None:
         """The first sample with both drives enabled is trajectory time 0."""
         right, left = self.nodes
-        c = self.parts.controller
+        c = self.setup.controller
         # synchronous RPDOs: a torque sent in cycle k is applied at SYNC k+1
-        self.step = DigitalControlStep(c, self.parts.model, self.traj, self.scaling[right].counts_per_wheel_rev,
-                                       1.0 / self.cfg.rate_hz, self._restart_pose or self.parts.initial_pose,
+        self.step = DigitalControlStep(c, self.setup.model, self.traj, self.scaling[right].counts_per_wheel_rev,
+                                       1.0 / self.cfg.rate_hz, self._restart_pose or self.setup.initial_pose,
                                        (samples[right].position, samples[left].position),
                                        (self.scaling[right].polarity, self.scaling[left].polarity), delay_samples=1)
         self.t_traj = 0.0

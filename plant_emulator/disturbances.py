@@ -121,12 +121,12 @@ class StepPush:
 class Sum:
     """The sum of several disturbances."""
 
-    def __init__(self, parts: Sequence[Disturbance]) -> None:
-        self.parts = list(parts)
+    def __init__(self, components: Sequence[Disturbance]) -> None:
+        self.components = list(components)
 
     def value(self, t: float) -> tuple[float, float]:
         f = m = 0.0
-        for p in self.parts:
+        for p in self.components:
             a, b = p.value(t)
             f += a
             m += b
@@ -134,7 +134,7 @@ class Sum:
 
     def table(self, times: np.ndarray) -> np.ndarray:
         out = np.zeros((len(times), 2))
-        for p in self.parts:
+        for p in self.components:
             out += p.table(times)
         return out
 
@@ -158,10 +158,10 @@ class DisturbanceConfig:
                            "frequency Hz, phase rad]")
 
 
-def build_disturbance(parts: Sequence[DisturbanceConfig], duration: float) -> Disturbance:
+def build_disturbance(components: Sequence[DisturbanceConfig], duration: float) -> Disturbance:
     """The scenario's total disturbance δ(t) from its components."""
     models: list[Disturbance] = []
-    for p in parts:
+    for p in components:
         if p.kind == "paper":
             models.append(PaperDisturbance())
         elif p.kind == "constant":

@@ -57,7 +57,7 @@ TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this oft
 
 
 @dataclass
-class PlantParts:
+class PlantSetup:
     """Everything the plant process is built from (validated configuration objects)."""
 
     plant: PlantConfig
@@ -72,10 +72,10 @@ class PlantParts:
 class PlantProcess:
     """The world behind two CiA 402 drives, on ``bus``."""
 
-    def __init__(self, parts: PlantParts, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
+    def __init__(self, setup: PlantSetup, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
                  clock: Callable[[], int] = time.monotonic_ns) -> None:
-        self.parts = parts
-        self.cfg = parts.plant
+        self.setup = setup
+        self.cfg = setup.plant
         self.bus = bus
         self.clock = clock
         self.runlog = runlog or NullLog()
@@ -83,12 +83,12 @@ class PlantProcess:
         nodes = self.cfg.nodes
         self.codec = codecs_from_od(load_od(nodes[0]), nodes)
         self.network = network_on(bus)
-        self.wire = PlantWire(bus, parts.injection, self.cfg.seed, self._on_injection, self._on_sent)
+        self.wire = PlantWire(bus, setup.injection, self.cfg.seed, self._on_injection, self._on_sent)
         self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
-        self.injections = TimedEffects(parts.injection, self.drives, self.wire.babbler, self._on_injection)
-        self.world = World(parts.robot, parts.initial, parts.disturbance, parts.motor, self.cfg.counts_per_rev,
-                           parts.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
-        self.gear = parts.motor.gear_ratio
+        self.injections = TimedEffects(setup.injection, self.drives, self.wire.babbler, self._on_injection)
+        self.world = World(setup.robot, setup.initial, setup.disturbance, setup.motor, self.cfg.counts_per_rev,
+                           setup.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
+        self.gear = setup.motor.gear_ratio
         self.t0_ns: int | None = None  # monotonic time of physics t = 0 (first SYNC in operational)
         self.syncs = 0
         self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0, "spin_rx": 0}
@@ -100,8 +100,8 @@ class PlantProcess:
         self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
         self._own_ids = {self.codec.tpdo_ids[n] for n in nodes} | {cob_id.heartbeat(n) for n in nodes} | {
             cob_id.emcy(n) for n in nodes} | {cob_id.sdo_tx(n) for n in nodes}
-        if parts.injection.babble_id:
-            self._own_ids.add(parts.injection.babble_id)
+        if setup.injection.babble_id:
+            self._own_ids.add(setup.injection.babble_id)
         self.running = True
         self._last_sync_ns: int | None = None
         self.last_master_ns: int | None = None  # a master's last frame (SYNC, NMT, SDO request, RPDO, heartbeat)
@@ -240,11 +240,11 @@ class PlantProcess:
         phi = p.wheel_angles()
         applied = self.world.applied_torques()
         i_r, i_l = dt.currents()
-        resistance = self.parts.motor.winding_resistance
+        resistance = self.setup.motor.winding_resistance
         self.runlog.write(self._ch_truth, self.clock(), sample_ns, {
             "motor_current_a": [i_r, i_l], "copper_loss_w": (i_r * i_r + i_l * i_l) * resistance,
             "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
-            "omega": p.omega, "delta": list(self.parts.disturbance.value(p.t)),
+            "omega": p.omega, "delta": list(self.setup.disturbance.value(p.t)),
             "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),
             "wheel_angle": list(phi), "sample_time_ns": sample_ns, "sync_arrival_ns": arrival_ns,
             "actuation_latency_us": latency_us,

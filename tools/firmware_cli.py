@@ -15,7 +15,7 @@ import sys
 from dataclasses import replace
 
 from bus.transport import open_bus
-from firmware_sim.firmware import Firmware, FirmwareParts
+from firmware_sim.firmware import Firmware, FirmwareSetup
 from runlog.writer import NullLog, RunLog
 from tools.lifetime import PARENT_GONE, StopFlag, StopNow
 from tools.pair_protocol import say_progress, say_summary
@@ -23,8 +23,8 @@ from tools.plant_cli import transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
 
 
-def firmware_parts(sc: Scenario) -> FirmwareParts:
-    return FirmwareParts(sc.firmware, sc.controller, sc.model, sc.reference, sc.initial.pose)
+def firmware_setup(sc: Scenario) -> FirmwareSetup:
+    return FirmwareSetup(sc.firmware, sc.controller, sc.model, sc.reference, sc.initial.pose)
 
 
 def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
@@ -58,7 +58,7 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
         RunLog(args.out, "firmware") if args.out else NullLog())
     progress = say_progress if args.progress else None
-    fw = Firmware(firmware_parts(sc), bus, runlog, progress=progress)
+    fw = Firmware(firmware_setup(sc), bus, runlog, progress=progress)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
     print(f"firmware: {desc}, mode {sc.firmware.mode}, {sc.firmware.rate_hz:g} Hz, drives {sc.firmware.nodes}",

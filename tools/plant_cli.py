@@ -16,20 +16,20 @@ from dataclasses import replace
 
 from bus.transport import TransportConfig, channel_for_run, open_bus
 from plant_emulator.disturbances import build_disturbance
-from plant_emulator.process import PlantParts, PlantProcess
+from plant_emulator.process import PlantProcess, PlantSetup
 from runlog.writer import NullLog, RunLog
 from tools.lifetime import StopFlag, StopNow
 from tools.pair_protocol import say_ready, say_summary
 from tools.scenario import Scenario
 
-__all__ = ["NO_MASTER_TIMEOUT_S", "StopFlag", "add_transport_args", "no_master_timeout", "plant_parts", "run_plant",
+__all__ = ["NO_MASTER_TIMEOUT_S", "StopFlag", "add_transport_args", "no_master_timeout", "plant_setup", "run_plant",
            "transport_from_args"]
 NO_MASTER_TIMEOUT_S = 10.0
 
 
-def plant_parts(sc: Scenario) -> PlantParts:
+def plant_setup(sc: Scenario) -> PlantSetup:
     """The plant's configuration objects from a scenario."""
-    return PlantParts(sc.plant, sc.injection, sc.robot, sc.initial, sc.motor,
+    return PlantSetup(sc.plant, sc.injection, sc.robot, sc.initial, sc.motor,
                       build_disturbance(sc.disturbance, sc.simulation.duration + 60.0),
                       sc.simulation.integrator_step)
 
@@ -77,7 +77,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
         granted = request_realtime(prio, p.cpu, p.lock_memory, role="plant")
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "plant") if args.out else NullLog()
-    proc = PlantProcess(plant_parts(sc), bus, runlog)
+    proc = PlantProcess(plant_setup(sc), bus, runlog)
     proc.granted = granted
     if granted:
         runlog.metadata("plant_realtime", granted)

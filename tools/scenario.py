@@ -161,7 +161,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     meta = data.get("scenario", {})
     if not isinstance(meta, dict) or set(meta) - {"name", "description"}:
         raise ScenarioError("[scenario] may hold only name and description")
-    parts = {key: build(cls, data.get(key, {}), key) for key, cls in SECTIONS.items()}
+    sections = {key: build(cls, data.get(key, {}), key) for key, cls in SECTIONS.items()}
     raw = data.get("disturbance", [{"kind": "paper"}])
     if isinstance(raw, dict):
         raw = [raw]
@@ -170,9 +170,9 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     dist = tuple(build(DisturbanceConfig, d, f"disturbance[{i}]") for i, d in enumerate(raw))
     for i, d in enumerate(dist):
         _check_disturbance(d, f"disturbance[{i}]")
-    _check_reference(parts["reference"])
+    _check_reference(sections["reference"])
     return Scenario(name=str(meta.get("name", "paper")), description=str(meta.get("description", "")),
-                    disturbance=dist, **parts)
+                    disturbance=dist, **sections)
 
 
 def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:

@@ -58,7 +58,7 @@ def run_simulation(scenario: Scenario, gaps: tuple[tuple[float, float], ...] = (
     return SimulationResult(scenario, data, time.perf_counter() - start)
 
 
-def _parts(scenario: Scenario, delay_samples: int = 0):
+def _build(scenario: Scenario, delay_samples: int = 0):
     sim = scenario.simulation
     ref = build_reference(scenario.reference)
     dist = build_disturbance(scenario.disturbance, sim.duration + 1.0)
@@ -75,7 +75,7 @@ def _row(t, plant, r, out, delta, tau_cmd, tau):
 
 
 def _run_continuous(scenario: Scenario) -> list[tuple]:
-    sim, ref, dist, plant, ctrl = _parts(scenario)
+    sim, ref, dist, plant, ctrl = _build(scenario)
     h = sim.integrator_step
     n = round(sim.duration / h)
     ctrl.start(plant.v, plant.omega)
@@ -101,7 +101,7 @@ def _run_digital(scenario: Scenario, gaps: tuple[tuple[float, float], ...] = ())
     # the controller knows the actuation pipeline in whole samples (as the firmware knows that
     # its RPDOs are synchronous); a fractional remainder stays unmodelled
     delay_samples = int(scenario.simulation.actuation_delay / period + 1e-9)
-    sim, ref, dist, plant, _ = _parts(scenario)
+    sim, ref, dist, plant, _ = _build(scenario)
     n = round(sim.duration * sim.sample_rate)
     enc = IncrementalEncoder(sim.counts_per_rev)
     phi_r, phi_l = plant.wheel_angles()
