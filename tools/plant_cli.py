@@ -15,6 +15,7 @@ import sys
 from dataclasses import replace
 
 from bus.transport import TransportConfig, channel_for_run, open_bus
+from host_realtime import gc_off_hot_path, gc_restore, request_realtime
 from plant_emulator.disturbances import build_disturbance
 from plant_emulator.process import PlantProcess, PlantSetup
 from runlog.writer import NullLog, RunLog
@@ -70,8 +71,6 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     if sc.plant.mode == "realtime":
         # the emulated drives stand for drive firmware, which is real-time: same requests as the firmware
         # (by default one priority step below it, another CPU), reported, never fatal
-        from firmware_sim.realtime import request_realtime
-
         p = sc.plant
         prio = max(0, sc.firmware.rt_priority - 1) if p.rt_priority < 0 else p.rt_priority
         granted = request_realtime(prio, p.cpu, p.lock_memory, role="plant")
@@ -88,8 +87,6 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     try:
         with stop.escalation():
             if sc.plant.mode == "realtime":  # the garbage collector off the hot path, as in the firmware
-                from firmware_sim.realtime import gc_off_hot_path, gc_restore
-
                 gc_off_hot_path()
                 try:
                     ended = proc.run(stop, args.max_wall, no_master or None)

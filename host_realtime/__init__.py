@@ -1,5 +1,11 @@
-"""What a real-time Linux process asks for: SCHED_FIFO, a CPU of its own, locked memory, and no
-garbage collector on the hot path. Each request is reported as granted or refused, never fatal."""
+"""What a real-time Linux process asks of its host: SCHED_FIFO, a CPU of its own, locked memory,
+and no garbage collector on the hot path. Each request is reported as granted or refused, never fatal.
+
+Both processes ask: the firmware (``firmware_sim/firmware.py``) and the plant, whose emulated drives
+stand for drive firmware (``tools/plant_cli.py``). It is a package of its own, importing nothing of
+the project, because the plant may not import the firmware and the processes may not import
+``tools/``; ``tests/test_layout.py`` lets the plant, the firmware and the tools import it.
+"""
 
 from __future__ import annotations
 
