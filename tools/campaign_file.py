@@ -12,13 +12,12 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from tools.scenario import Scenario, ScenarioError, apply_override, load_scenario, scenario_from_dict
+from tools.scenario import Scenario, ScenarioError, apply_override, load_scenario, read_toml, scenario_from_dict
 from wmr_hil_errors import WmrHilError
 
 EXPECTS = ("complete", "fault")
@@ -359,10 +358,4 @@ def expand(camp: Campaign) -> list[CaseSpec]:
 
 def load_campaign(path: str | Path) -> Campaign:
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CampaignError(f"cannot read {p}: {exc.strerror or exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise CampaignError(f"{p} is not valid TOML: {exc}") from None
-    return parse_campaign(doc, p.parent)
+    return parse_campaign(read_toml(p, CampaignError), p.parent)

@@ -175,15 +175,21 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
                     disturbance=dist, **sections)
 
 
-def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """Read, override (``section.key=value`` in TOML syntax) and validate a scenario file."""
+def read_toml(path: str | Path, error: type[Exception], what: str = "") -> dict[str, Any]:
+    """The TOML document at ``path``; a file that cannot be read or is not TOML raises ``error``
+    with a one-line message (``what``: the kind of file it names, e.g. "scenario")."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise ScenarioError(f"cannot read scenario {p}: {exc.strerror or exc}") from None
+        raise error(f"cannot read {what + ' ' if what else ''}{p}: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p} is not valid TOML: {exc}") from None
+        raise error(f"{p} is not valid TOML: {exc}") from None
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override (``section.key=value`` in TOML syntax) and validate a scenario file."""
+    data = read_toml(path, ScenarioError, "scenario")
     for item in overrides:
         apply_override(data, item)
     return scenario_from_dict(data)
