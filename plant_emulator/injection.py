@@ -14,7 +14,8 @@ the first SYNC in operational (bring-up over SDO is left alone) and are each rep
   heartbeat, and the babbler's window.
 
 The wire-time emulation at a bit rate (``InjectionConfig.wire_bitrate``) is not a fault: it is the
-wire itself, in ``plant_emulator/wire.py``.
+wire itself, in ``plant_emulator/wire.py``. The one fault not injected here is the firmware's test
+hook ``firmware.nan_test_time_s`` (a NaN inside the control cycle, ``firmware_sim/firmware.py``).
 """
 
 from __future__ import annotations
