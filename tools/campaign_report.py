@@ -41,6 +41,19 @@ def _grid(camp, rows: list[dict]):
     return rk, rv, ck, cv, cells
 
 
+def _finish_grid(fig, ax, rk, rv, ck, cv, title: str, path: Path) -> Path:
+    """Label a plot over the grid (rows: the first axis, columns: the second), title it and save it as ``path``."""
+    ax.set_yticks(range(len(rv)), [_label(v) for v in rv])
+    ax.set_xticks(range(len(cv)), [_label(v) for v in cv])
+    ax.set_ylabel(rk)
+    ax.set_xlabel(ck)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def verdict_matrix(camp, rows: list[dict], path: Path) -> Path:
     rk, rv, ck, cv, cells = _grid(camp, rows)
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(cv), 1.2 + 0.6 * len(rv)))
@@ -51,15 +64,7 @@ def verdict_matrix(camp, rows: list[dict], path: Path) -> Path:
     for (i, j), rs in cells.items():
         n = {v: sum(r["verdict"] == v for r in rs) for v in RANK}
         ax.text(j, i, f"{n['pass']}/{n['fail']}/{n['error']}", ha="center", va="center", fontsize=9)
-    ax.set_yticks(range(len(rv)), [_label(v) for v in rv])
-    ax.set_xticks(range(len(cv)), [_label(v) for v in cv])
-    ax.set_ylabel(rk)
-    ax.set_xlabel(ck)
-    ax.set_title("verdicts (pass/fail/error per cell)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _finish_grid(fig, ax, rk, rv, ck, cv, "verdicts (pass/fail/error per cell)", path)
 
 
 def heat_map(camp, rows: list[dict], metric: str, path: Path) -> Path | None:
@@ -81,15 +86,7 @@ def heat_map(camp, rows: list[dict], metric: str, path: Path) -> Path | None:
             if not math.isnan(v):
                 ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="w", fontsize=9)
     fig.colorbar(im, ax=ax)
-    ax.set_yticks(range(len(rv)), [_label(v) for v in rv])
-    ax.set_xticks(range(len(cv)), [_label(v) for v in cv])
-    ax.set_ylabel(rk)
-    ax.set_xlabel(ck)
-    ax.set_title(f"{metric} (mean over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _finish_grid(fig, ax, rk, rv, ck, cv, f"{metric} (mean over seeds)", path)
 
 
 def distribution(camp, rows: list[dict], metric: str, path: Path) -> Path | None:
