@@ -27,8 +27,19 @@ import time
 import uuid
 from pathlib import Path
 
+import orjson
+
 from bus.bus_time import bus_load, cyclic_schedule
-from runlog.reader import Part, RunFileError, merge_parts, read_part, topics_of_parts
+from runlog.reader import (
+    Part,
+    RunFileError,
+    copy_merge,
+    indexed_topics,
+    merge_parts,
+    read_part,
+    read_topics,
+    topics_of_parts,
+)
 from tools.analysis import run_timing_of_file
 from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
@@ -124,9 +135,15 @@ def _last_line(text: str) -> str:
     return text.splitlines()[-1] if text else ""
 
 
-def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part]]:
+def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part] | None]:
     """Merge the readable ``parts`` into ``out_dir/run.mcap``; returns (merge report, what was
-    recovered, the parts read)."""
+    recovered, the parts read — None when they were closed properly and merged by copying their
+    chunks, without reading a message: ``runlog.reader.copy_merge``)."""
+    present = [p for p in parts if p is not None and p.exists()]
+    if present and len(present) == len([p for p in parts if p is not None]):
+        merge = copy_merge(present, out_dir / "run.mcap")
+        if merge is not None:
+            return merge, {}, None
     read, recovered = [], {}
     for p in parts:
         try:
@@ -140,11 +157,34 @@ def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part]]
     return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered, read
 
 
+def run_topics(run: Path, topics: set[str]) -> dict[str, list[dict]]:
+    """JSON messages of ``topics`` in ``run`` (a merged, indexed run), log-time ordered per topic:
+    only their chunks are decompressed and only their messages decoded (``indexed_topics``)."""
+    raw = indexed_topics(run, topics)
+    if raw is None:
+        return read_topics(run, topics)[0]
+    out = {}
+    for topic, datas in raw.items():
+        try:  # the topic's messages as one JSON array: one call instead of one per message
+            out[topic] = orjson.loads(b"[" + b",".join(datas) + b"]")
+        except orjson.JSONDecodeError:
+            recs = []
+            for data in datas:
+                try:
+                    recs.append(orjson.loads(data))
+                except orjson.JSONDecodeError:
+                    continue  # a message that is not JSON is skipped, not fatal (as topics_of_parts does)
+            out[topic] = recs
+    return out
+
+
 def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
                   out_dir: Path) -> dict:
     """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
     merge, recovered, parts = merge_run(out_dir, [res.plant_part, res.firmware_part])
-    topics = topics_of_parts(parts, WANTED_TOPICS)  # the merged run's messages, without reading it again
+    # the merged run's messages: from the parts read already, or from the run's chunks of these topics
+    topics = topics_of_parts(parts, WANTED_TOPICS) if parts is not None else run_topics(out_dir / "run.mcap",
+                                                                                         WANTED_TOPICS)
     stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
     summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,

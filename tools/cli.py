@@ -199,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     fw.add_argument("--duration", type=float, help="trajectory time [s]")
     fw.add_argument("--out", help="MCAP part to write")
     fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
+    fw.add_argument("--wait-go", action="store_true",
+                    help="wait for a 'go' line on standard input before the bring-up (for the launcher)")
     add_transport_args(fw)
     from tools.live import add_live_args
 

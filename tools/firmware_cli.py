@@ -18,7 +18,7 @@ from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareParts
 from runlog.writer import NullLog, RunLog
 from tools.lifetime import PARENT_GONE, StopFlag, StopNow
-from tools.pair_protocol import say_progress, say_summary
+from tools.pair_protocol import say_progress, say_summary, wait_for_go
 from tools.plant_cli import transport_from_args
 from tools.scenario import Scenario, ScenarioError, build
 
@@ -54,6 +54,8 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     from tools.live import start_firmware_live
 
     live = start_firmware_live(args)  # None without --live; else the server in this process, fed by the tap
+    # the launcher's go: the plant is ready (the bus is opened after it: no frame of its start is left queued)
+    go = wait_for_go() if getattr(args, "wait_go", False) else True
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
         RunLog(args.out, "firmware") if args.out else NullLog())
@@ -67,6 +69,8 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     try:
         if stop.signal == PARENT_GONE:  # orphaned before the bring-up: no one to run for, no drive touched
             status, fw.exit_reason = 0, "parent exited before the bring-up"
+        elif not go:  # the plant did not start, or a stop came first: no drive touched
+            status, fw.exit_reason = 0, "no go from the launcher: ended before the bring-up"
         else:
             # a stop asked for before or during the bring-up is honoured right after it: the drives
             # end configured and NMT-stopped, in a known state

@@ -40,7 +40,7 @@ from pathlib import Path
 from bus.transport import channel_for_run, socketcan_problem
 from runlog.reader import read_topics
 from tools.lifetime import PARENT_ENV, STOP_SIGNALS
-from tools.pair_protocol import PROGRESS, READY, SUMMARY, parse_line, summary_of
+from tools.pair_protocol import GO, PROGRESS, READY, SUMMARY, parse_line, summary_of
 from wmr_hil_errors import WmrHilError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -132,13 +132,13 @@ class _Lines:
         return "\n".join(self.err).strip()
 
 
-def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
+def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None) -> subprocess.Popen:
     """``wmr-hil COMMAND ARGS``: stop signals blocked until the child's handlers are in, own process group."""
     env = {**os.environ, PARENT_ENV: str(os.getpid())}
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
-        return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True,
-                                env=env, process_group=0)
+        return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdin=stdin, stdout=subprocess.PIPE, stderr=stderr,
+                                text=True, env=env, process_group=0)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
@@ -188,7 +188,7 @@ class PairResult:
     plant_stderr: str
     plant_part: Path | None
     firmware_part: Path | None
-    wall_time_s: float = 0.0            # firmware start to firmware end
+    wall_time_s: float = 0.0            # the firmware's go (bring-up) to its end
     stopped_by: str | None = None       # what asked for the stop (a signal's name), None if it ran out
     escalated: bool = False             # a second stop request: stopped at once
     plant_died: bool = False            # the plant ended before the firmware (the firmware was stopped)
@@ -258,8 +258,10 @@ class Pair:
 
     # ------------------------------------------------------------ start
     def start(self) -> None:
-        """Start the plant, wait for its ``ready``, then start the firmware (unless a stop was
-        requested meanwhile). Raises LaunchError if the plant ends before it is ready."""
+        """Start the plant and the firmware at once (their Python start-ups overlap); the firmware
+        waits (``--wait-go``) until the plant said ``ready``, then it is told ``go`` and brings the
+        drives up — unless a stop was requested meanwhile, when it is told nothing and ends. Raises
+        LaunchError if the plant ends before it is ready."""
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             # a run's folder holds this run's parts only: a part an earlier run left there would be
@@ -271,20 +273,34 @@ class Pair:
             return
         self.plant = _popen("plant", self._plant_args)
         self._plant_lines = _Lines(self.plant)
+        self.firmware = _popen("firmware", [*self._fw_args, "--wait-go"], stdin=subprocess.PIPE)
+        self._fw_lines = _Lines(self.firmware, self.progress)
         while not self._plant_lines.ready.wait(0.1):
             pass
         if not self._plant_lines.got_ready and self.stopped_by is None:
+            self._no_go()
             self.plant.wait()
             self._plant_lines.join()
             raise LaunchError(f"plant did not start (exit {self.plant.returncode}): {self._plant_lines.stderr}")
         self._fw_phase = True  # from here a stop request is for the firmware (the plant waits for it)
         if self.stopped_by is not None:
+            self._no_go()
             return
         self._t_fw_start = time.monotonic()
-        self.firmware = _popen("firmware", self._fw_args)
-        self._fw_lines = _Lines(self.firmware, self.progress)
-        if self.stopped_by is not None:  # requested while the firmware was being started
+        try:
+            self.firmware.stdin.write(GO + "\n")
+            self.firmware.stdin.close()
+        except (BrokenPipeError, OSError, ValueError):  # the firmware ended already: wait() sees its status
+            pass
+        if self.stopped_by is not None:  # requested while the firmware was being told to go
             self._term_firmware()
+
+    def _no_go(self) -> None:
+        """End the waiting firmware without a bring-up: the end of its standard input instead of ``go``."""
+        try:
+            self.firmware.stdin.close()
+        except (BrokenPipeError, OSError, ValueError):
+            pass
 
     # ------------------------------------------------------------ while it runs
     def wait(self, timeout: float | None = None) -> bool:
@@ -313,10 +329,10 @@ class Pair:
         Only sends signals and sets flags: safe in a signal handler."""
         if self.stopped_by is None:
             self.stopped_by = reason
+            if not self._fw_phase and self.plant is not None:
+                self._term_plant()  # still starting: no drive was enabled
             if self.firmware is not None:
                 self._term_firmware()
-            elif not self._fw_phase and self.plant is not None:
-                self._term_plant()  # still starting: no drive was enabled
             return
         if not self.escalated:
             self.escalated = True

@@ -2,8 +2,10 @@
 
 Each process writes whole lines on its standard output, flushed at once:
 
-* ``ready`` — the plant: its bus is open and its drives booted; the launcher starts the
-  firmware only after this line.
+* ``ready`` — the plant: its bus is open and its drives booted; the firmware's bring-up starts
+  only after this line (the launcher starts the firmware beside the plant with ``--wait-go``, so
+  both start up at once, and writes ``go`` on the firmware's standard input once the plant is ready;
+  end of input instead of ``go``: the firmware ends without a bring-up).
 * ``progress T MODE`` — the firmware with ``--progress``: trajectory time ``T`` [s] and the
   firmware's safety mode, about every 0.25 s of wall time.
 * ``summary JSON`` — both, once, at their end: the process's own summary document.
@@ -18,6 +20,7 @@ import sys
 from typing import Any
 
 READY = "ready"
+GO = "go"
 PROGRESS = "progress"
 SUMMARY = "summary"
 
@@ -25,6 +28,17 @@ SUMMARY = "summary"
 def say_ready(out=None) -> None:
     """The plant is on the bus (its drives booted)."""
     print(READY, file=out or sys.stdout, flush=True)
+
+
+def wait_for_go(inp=None) -> bool:
+    """The firmware with ``--wait-go``: block until the launcher's ``go`` line (True) or the end of
+    standard input (False: the plant did not start, or the launcher stopped or died)."""
+    while True:
+        line = (inp or sys.stdin).readline()
+        if not line:
+            return False
+        if line.strip() == GO:
+            return True
 
 
 def say_progress(t: float, mode: str, out=None) -> None:
