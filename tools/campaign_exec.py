@@ -1,8 +1,9 @@
 """Executors of campaign cases: a local pool, or Ray tasks on a cluster.
 
-``local``: a pool of ``jobs`` worker threads, each waiting on one ``wmr-hil bench`` subprocess (the
-work is in the subprocesses; a thread per running case is all the parent needs, and Ctrl-C reaches
-the main thread, which stops every running case's process group).
+``local``: a pool of ``jobs`` threads, each feeding its case worker process (``tools.campaign_worker``,
+which runs ``wmr-hil bench`` cases one after another without a Python start-up each; the work is in
+the workers; a thread per running case is all the parent needs, and Ctrl-C reaches the main thread,
+which stops every running case's process group).
 ``ray``: each case is one Ray task (one CPU, SPREAD over the nodes) that runs the bench in a
 temporary folder on the node it lands on (the bus is host-local, so a case never spans nodes) and
 returns the bytes of that folder, written into ``DIR/cases/<id>/`` by the driver — the same on one
@@ -21,7 +22,7 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from tools.campaign_file import Campaign, CaseSpec
-from tools.campaign_run import case_timeout, completed_run, finish_case, run_bench
+from tools.campaign_run import case_timeout, close_workers, completed_run, finish_case, run_bench
 from wmr_hil_errors import WmrHilError
 
 RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
@@ -88,6 +89,8 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
         raise CampaignInterruptedError(records) from None
+    finally:
+        close_workers()
     pool.shutdown()
     return records
 

@@ -1,20 +1,23 @@
-"""Running campaign cases: one ``wmr-hil bench`` subprocess per case, its verdict, resume.
+"""Running campaign cases: ``wmr-hil bench`` in a case worker process, its verdict, resume.
 
-Each case runs in its own session (``start_new_session``) so that a case past its wall timeout is
-stopped as a whole: SIGTERM to the group (the bench stops its two processes cleanly), a grace
-period, then SIGKILL to the group. Every bench derives its own run id, hence its own multicast group
-and port, so parallel cases never hear each other. A case folder is complete when ``case.json``
-records a run that left a ``summary.json``; verdicts are judged again on every run of the campaign,
-so changed criteria apply to cases already run.
+Each thread running cases has its worker (``tools.campaign_worker``), in its own session
+(``start_new_session``), so that a case past its wall timeout is stopped as a whole: SIGTERM to the
+group (the bench stops its two processes cleanly), a grace period, then SIGKILL to the group.
+Every bench derives its own run id, hence its own multicast group and port, so parallel cases
+never hear each other. A case folder is complete when ``case.json`` records a run that left a
+``summary.json``; verdicts are judged again on every run of the campaign, so changed criteria
+apply to cases already run.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -26,40 +29,120 @@ GRACE_S = 5.0
 LOG_TAIL_LINES = 20
 
 
-def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float = GRACE_S, stop=None) -> dict:
-    """Run ``wmr-hil bench ARGS --out case_dir`` to its end, its timeout or ``stop`` (a threading.Event).
+class _Worker:
+    """A ``tools.campaign_worker`` process of this thread: cases run in it one after another."""
 
-    The bench's output goes to ``case_dir/bench.log``; its pid to ``case_dir/bench.pid`` while it runs.
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.campaign_worker"], cwd=ROOT, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True,
+                                     bufsize=0)
+        self._buf = b""
+
+    def send(self, argv: list[str], log: Path) -> bool:
+        try:
+            self.proc.stdin.write((json.dumps({"argv": argv, "log": str(log)}) + "\n").encode())
+            return True
+        except OSError:  # it ended (a signal between cases): the caller starts another
+            return False
+
+    def answer(self, wait_s: float) -> dict | None:
+        """The case's answer line if it came within ``wait_s``, else None."""
+        if b"\n" not in self._buf:
+            ready, _, _ = select.select([self.proc.stdout], [], [], wait_s)
+            if ready:
+                chunk = os.read(self.proc.stdout.fileno(), 65536)
+                self._buf += chunk
+        if b"\n" not in self._buf:
+            return None
+        line, self._buf = self._buf.split(b"\n", 1)
+        return json.loads(line)
+
+    def close(self) -> None:
+        for s in (self.proc.stdin, self.proc.stdout):
+            try:
+                s.close()
+            except OSError:
+                pass
+        try:
+            self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            _kill_session(self.proc.pid)
+            self.proc.wait()
+
+
+_local = threading.local()
+_workers: set[_Worker] = set()
+_workers_lock = threading.Lock()
+
+
+def _worker() -> _Worker:
+    w = getattr(_local, "worker", None)
+    if w is None or w.proc.poll() is not None:
+        w = _local.worker = _Worker()
+        with _workers_lock:
+            _workers.add(w)
+    return w
+
+
+def _drop_worker(w: _Worker) -> None:
+    _kill_session(w.proc.pid)  # anything of the case still in its session (its plant and firmware too)
+    w.close()
+    with _workers_lock:
+        _workers.discard(w)
+    if getattr(_local, "worker", None) is w:
+        _local.worker = None
+
+
+def close_workers() -> None:
+    """End every case worker (the end of a campaign): each ends at the end of its input."""
+    with _workers_lock:
+        workers = list(_workers)
+        _workers.clear()
+    for w in workers:
+        w.close()
+
+
+def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float = GRACE_S, stop=None) -> dict:
+    """Run ``wmr-hil bench ARGS --out case_dir`` to its end, its timeout or ``stop`` (a threading.Event),
+    in this thread's case worker (``tools.campaign_worker``: one Python start-up for all its cases).
+
+    The bench's output goes to ``case_dir/bench.log``; the worker's pid to ``case_dir/bench.pid``
+    while the case runs. A timeout or ``stop`` is SIGTERM to the worker's process group — the
+    bench's clean stop — then SIGKILL after the grace period; that worker is not used again.
     """
     case_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("summary.json", "case.json"):
         (case_dir / stale).unlink(missing_ok=True)
-    cmd = [sys.executable, "-m", "tools.cli", "bench", *args, "--out", str(case_dir)]
+    argv = ["bench", *args, "--out", str(case_dir)]
     t0 = time.monotonic()
-    timed_out = False
-    with open(case_dir / "bench.log", "wb") as log:
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
-        (case_dir / "bench.pid").write_text(str(proc.pid))
-        try:
-            while proc.poll() is None:
-                if time.monotonic() - t0 > timeout_s:
-                    timed_out = True
-                    stop_group(proc, grace_s)
-                elif stop is not None and stop.is_set():
-                    stop_group(proc, 2.0)
-                else:
-                    try:
-                        proc.wait(0.1)
-                    except subprocess.TimeoutExpired:
-                        pass
-        except BaseException:  # Ctrl-C or a cancelled worker: never leave a bench behind
-            stop_group(proc, 2.0)
-            raise
-        finally:
-            (case_dir / "bench.pid").unlink(missing_ok=True)
-            _kill_session(proc.pid)  # anything of the case still in its session (its plant and firmware too)
-    return {"exit_status": proc.returncode, "wall_s": time.monotonic() - t0, "timed_out": timed_out,
+    w = _worker()
+    if not w.send(argv, case_dir / "bench.log"):
+        _drop_worker(w)
+        w = _worker()
+        w.send(argv, case_dir / "bench.log")
+    (case_dir / "bench.pid").write_text(str(w.proc.pid))
+    timed_out, status, done = False, None, False
+    try:
+        while not done:
+            ans = w.answer(0.1)
+            if ans is not None:
+                status, done = ans["exit_status"], True
+            elif w.proc.poll() is not None:  # the worker died with the case (killed, crashed)
+                status, done = w.proc.returncode, True
+            elif time.monotonic() - t0 > timeout_s:
+                timed_out = True
+                stop_group(w.proc, grace_s)
+            elif stop is not None and stop.is_set():
+                stop_group(w.proc, 2.0)
+    except BaseException:  # Ctrl-C or a cancelled worker thread: never leave a bench behind
+        stop_group(w.proc, 2.0)
+        _drop_worker(w)
+        raise
+    finally:
+        (case_dir / "bench.pid").unlink(missing_ok=True)
+    if timed_out or w.proc.poll() is not None or (stop is not None and stop.is_set()):
+        _drop_worker(w)
+    return {"exit_status": status, "wall_s": time.monotonic() - t0, "timed_out": timed_out,
             "timeout_s": timeout_s}
 
 

@@ -1,0 +1,124 @@
+"""Merging the parts of a run: the chunk-copying merge of closed parts (``runlog.reader.copy_merge``)
+against mcap's own reader, and the re-encoding path that a cut-off part still takes.
+
+The parts are written in process by the project's part writer with the producers' names of a
+real run ("plant", "firmware"), with log times interleaved between them, so that every chunk of
+one part overlaps chunks of the other in time."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from runlog.reader import copy_merge, indexed_topics, merge_parts, read_part, read_topics
+from runlog.schemas import REFERENCE
+from runlog.writer import ID_BASE, RunLog
+from tools.bench import merge_run
+
+ROOT = Path(__file__).resolve().parent.parent
+N = 3000
+
+
+def _write_part(path: Path, producer: str, offset: int) -> list[tuple[str, int, dict]]:
+    """A part with two topics, messages at log times offset, offset + 2, …; what was written."""
+    log = RunLog(path, producer, chunk_size=4096)
+    ref = log.channel(f"/{producer}/ref", REFERENCE)
+    written = []
+    for i in range(N):
+        t = offset + 2 * i
+        msg = {"t": t, "x": float(i), "y": 0.0, "theta": 0.0, "v": 1.0, "omega": 0.5}
+        log.write(ref, t, t, msg)
+        written.append((f"/{producer}/ref", t, msg))
+        if i % 500 == 0:
+            log.log(t, "info", f"{producer} at {i}", topic=f"/{producer}/log")
+        log.drain(8)
+    log.metadata(producer, {"rate_hz": 500})
+    log.close()
+    return written
+
+
+def _two_parts(tmp_path: Path):
+    plant, firmware = tmp_path / "plant.mcap", tmp_path / "firmware.mcap"
+    written = _write_part(plant, "plant", 0) + _write_part(firmware, "firmware", 1)
+    return plant, firmware, written
+
+
+def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as fh:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages(log_time_order=True)]
+
+
+def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_path):
+    plant, firmware, written = _two_parts(tmp_path)
+    info = copy_merge([plant, firmware], tmp_path / "run.mcap")
+    assert info is not None and info["messages"] == 2 * N + 2 * (N // 500)
+    got = _mcap_messages(tmp_path / "run.mcap")
+    refs = [(topic, t) for topic, t, _ in got if topic.endswith("/ref")]
+    assert refs == sorted(((topic, t) for topic, t, _ in written), key=lambda e: e[1])  # 0, 1, 2, … alternate parts
+    assert [json.loads(d) for topic, _, d in got if topic == "/plant/ref"] == [m for tp, _, m in written
+                                                                                if tp == "/plant/ref"]
+    with open(tmp_path / "run.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        s = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert meta == {"plant": {"rate_hz": "500"}, "firmware": {"rate_hz": "500"}}
+    assert s.statistics.message_count == info["messages"] and s.statistics.chunk_count == len(s.chunk_indexes)
+    assert {c.topic for c in s.channels.values()} == {"/plant/ref", "/plant/log", "/firmware/ref", "/firmware/log"}
+    assert min(c.id for c in s.channels.values() if c.topic.startswith("/firmware")) > ID_BASE["firmware"]
+    starts = [ci.message_start_time for ci in s.chunk_indexes]
+    assert starts == sorted(starts)        # chunks in the order of their first message …
+    assert any(a.message_end_time > b.message_start_time for a, b in zip(s.chunk_indexes, s.chunk_indexes[1:]))
+    # … and overlapping in time: each compressed chunk is the part's own, byte for byte
+    plant_bytes, run_bytes = plant.read_bytes(), (tmp_path / "run.mcap").read_bytes()
+    with open(plant, "rb") as fh:
+        ci = make_reader(fh).get_summary().chunk_indexes[3]
+    assert plant_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] in run_bytes
+
+
+def test_copy_merge_reads_back_as_the_re_encoding_merge(tmp_path):
+    plant, firmware, _ = _two_parts(tmp_path)
+    copy_merge([plant, firmware], tmp_path / "copied.mcap")
+    merge_parts([read_part(plant), read_part(firmware)], tmp_path / "encoded.mcap")
+    assert _mcap_messages(tmp_path / "copied.mcap") == _mcap_messages(tmp_path / "encoded.mcap")
+    topics = {"/plant/ref", "/firmware/log"}
+    assert read_topics(tmp_path / "copied.mcap", topics)[0] == read_topics(tmp_path / "encoded.mcap", topics)[0]
+    raw = indexed_topics(tmp_path / "copied.mcap", topics)
+    assert {t: [json.loads(d) for d in ds] for t, ds in raw.items()} == read_topics(tmp_path / "encoded.mcap",
+                                                                                    topics)[0]
+    back = read_part(tmp_path / "copied.mcap")       # the project's sequential reader: the file is whole
+    assert back.complete and len(back.messages) == 2 * N + 2 * (N // 500)
+
+
+def test_parts_sharing_ids_or_cut_off_take_the_re_encoding_path(tmp_path):
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    _write_part(a, "plant", 0)
+    _write_part(b, "plant", 1)                     # same producer: the same ids
+    assert copy_merge([a, b], tmp_path / "run.mcap") is None
+    script = ("import os, signal, sys\n"
+              "from runlog.writer import RunLog\n"
+              "from runlog.schemas import REFERENCE\n"
+              "log = RunLog(sys.argv[1], 'firmware', chunk_size=4096)\n"
+              "cid = log.channel('/reference', REFERENCE)\n"
+              "for i in range(5000):\n"
+              "    log.write(cid, 2 * i + 1, 0, {'t': i, 'x': 0.0, 'y': 0.0, 'theta': 0.0, 'v': 1.0, 'omega': 1.0})\n"
+              "    log.drain(8)\n"
+              "os.kill(os.getpid(), signal.SIGKILL)\n")
+    killed = tmp_path / "firmware.mcap"
+    r = subprocess.run([sys.executable, "-c", script, str(killed)], cwd=ROOT, timeout=60)
+    assert r.returncode == -signal.SIGKILL
+    plant = tmp_path / "plant.mcap"
+    _write_part(plant, "plant", 0)
+    assert copy_merge([plant, killed], tmp_path / "run.mcap") is None
+    merge, recovered, parts = merge_run(tmp_path, [plant, killed])
+    assert parts is not None and "firmware.mcap" in recovered and "cut off" in recovered["firmware.mcap"]
+    kept = len(read_part(killed).messages)
+    assert 4000 < kept < 5000 and merge["messages"] == N + N // 500 + kept
+    times = [t for _, t, _ in _mcap_messages(tmp_path / "run.mcap")]
+    assert times == sorted(times)
+    os.remove(tmp_path / "run.mcap")
+    merge, recovered, parts = merge_run(tmp_path, [plant, tmp_path / "firmware_never_written.mcap"])
+    assert parts is not None and "no such file" in recovered["firmware_never_written.mcap"]
