@@ -12,10 +12,13 @@ import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from tools.campaign_exec import RAY_HINT, CampaignInterruptedError, Progress, ray_available, run_cases
-from tools.campaign_file import Campaign, load_campaign, project_version
-from tools.campaign_outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
+if TYPE_CHECKING:
+    from tools.campaign_file import Campaign
+
+# the campaign's modules are imported when a campaign runs, not when the command line is built (every
+# ``wmr-hil`` process builds it: the plant and the firmware of each case too)
 
 
 def add_campaign_parser(sub) -> None:
@@ -35,6 +38,9 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
                  address: str | None = None, force: bool = False, progress: bool = True,
                  report: bool = True) -> dict:
     """Run every case and search of ``camp`` into ``out``; the campaign.json document."""
+    from tools.campaign_exec import CampaignInterruptedError, Progress, run_cases
+    from tools.campaign_file import project_version
+    from tools.campaign_outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
     from tools.campaign_search import run_searches
 
     out.mkdir(parents=True, exist_ok=True)
@@ -87,6 +93,9 @@ def final_line(doc: dict) -> str:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
+    from tools.campaign_exec import RAY_HINT, ray_available
+    from tools.campaign_file import load_campaign
+
     camp = load_campaign(args.file)
     if args.executor == "ray" and not ray_available():
         print(f"wmr-hil campaign: {RAY_HINT}", file=sys.stderr)

@@ -154,6 +154,15 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("realtime", "lockstep"))
 
 
+def _later(module: str, name: str):
+    """``module.name(args)``, ``module`` imported only when the command runs."""
+    def run(args: argparse.Namespace) -> int:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(args)
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -235,8 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_campaign_parser(sub)
 
-    from tools.analyze_cli import cmd_analyze, cmd_export, cmd_plot
-
+    # the analysis and replay modules (pyarrow, …) are imported when their command runs, not by every process
+    cmd_analyze, cmd_export, cmd_plot = (_later("tools.analyze_cli", n) for n in ("cmd_analyze", "cmd_export",
+                                                                                "cmd_plot"))
     a = sub.add_parser("analyze", help="timing/jitter/latency/quantisation/bus-load report of a run or a CAN log")
     a.add_argument("run", nargs="?", help="RUN.mcap, or a candump .log / .asc / .blf of any CiA 402 bus")
     a.add_argument("--channel", help="the interface to report (a log with several: can0, ch1, …)")
@@ -249,8 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--baseline", choices=("cyclictest",), help="run cyclictest with the run's period beside it")
     a.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus load [bit/s]")
     a.set_defaults(func=cmd_analyze)
-    from tools.replay import cmd_replay
-
+    cmd_replay = _later("tools.replay", "cmd_replay")
     rp = sub.add_parser("replay", help="serve a recorded run.mcap to Foxglove as if live")
     rp.add_argument("run", help="RUN.mcap")
     rp.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice as fast as recorded)")
