@@ -1,12 +1,12 @@
 """``wmr-hil campaign`` end to end: verdicts, JUnit read back, tables, resume, errors, bad input.
 
-One small lockstep campaign (0.5 s of trajectory per case, two at a time) is run once for the
+One small lockstep campaign (0.25 s of trajectory per case, two at a time) is run once for the
 module: a grid over the firmware's torque limit, an expected drive fault, a case that fails its
 criterion, a case whose bench this test kills (crash → error), and a case past its wall timeout.
 The expected verdicts follow from the physics, not from a run: a wheel torque limit (0x6072) of
 3 or 4 N·m bounds max|τ| below the criterion's 5 N·m, while the unlimited (10 N·m) controller asks
-for more than 5 N·m in the first half second of the paper scenario (its initial posture error
-saturates the torque; the test checks that from the run's own logged torques).
+for more than 5 N·m in the first quarter second of the paper scenario (its initial posture error
+saturates the torque within 0.2 s; the test checks that from the run's own logged torques).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ HEAD = """
 [campaign]
 name = "small"
 mode = "lockstep"
-duration = 0.5
+duration = 0.25
 """
 GRID = """
 [[axis]]
@@ -46,7 +46,7 @@ values = [3.0, 4.0]
 FAULT = """
 [[case]]
 name = "drive fault"
-set = { "injection.drive_fault_node" = 1, "injection.drive_fault_time_s" = 0.3 }
+set = { "injection.drive_fault_node" = 1, "injection.drive_fault_time_s" = 0.1 }
 expect = "fault"
 """
 FAILS = """
@@ -266,7 +266,7 @@ def test_case_id_is_the_resolved_scenario():
     # the same scenario reached another way (an explicit case setting what the grid point sets) has the same id
     b = parse_campaign(tomllib.loads(HEAD + '[[case]]\nname = "x"\nset = { "firmware.max_torque_nm" = 4.0 }\n'))
     assert b.cases[0].case_id == a.cases[1].case_id != a.cases[0].case_id
-    c = parse_campaign(tomllib.loads(HEAD.replace("0.5", "0.6") + GRID))
+    c = parse_campaign(tomllib.loads(HEAD.replace("0.25", "0.3") + GRID))
     assert c.cases[1].case_id != a.cases[1].case_id
 
 
@@ -308,3 +308,24 @@ def test_ray_executor_without_ray_says_how_to_install(tmp_path):
 def test_shipped_campaigns_are_valid(name):
     camp = load_campaign(ROOT / "scenarios" / "campaigns" / f"{name}.toml")
     assert camp.cases and len({c.case_id for c in camp.cases}) == len(camp.cases)
+
+
+def test_parallel_realtime_cases_get_a_cpu_each():
+    """Without pinning, every real-time case's firmware takes the last CPU (firmware.cpu = -2) and the
+    firmwares of cases side by side preempt each other (both SCHED_FIFO at one priority)."""
+    import tomllib
+
+    from tools.campaign_exec import cpu_args
+
+    cpus = sorted(os.sched_getaffinity(0))
+    rt = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID))
+    if len(cpus) >= 2:
+        pinned = [cpu_args(rt.cases[0], rt, slot, 2) for slot in (0, 1)]
+        assert pinned == [["--set", f"firmware.cpu={c}", "--set", f"plant.cpu={c}"] for c in cpus[:2]]
+    assert cpu_args(rt.cases[0], rt, 0, 1) == []                      # one at a time: the scenario's own choice
+    assert cpu_args(rt.cases[0], rt, 0, len(cpus) + 1) == []          # more slots than CPUs: not pinned
+    lock = parse_campaign(tomllib.loads(HEAD + GRID))
+    assert cpu_args(lock.cases[0], lock, 0, 2) == []                  # lockstep has no deadlines
+    own = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID.replace(
+        "[[axis]]", '[[case]]\nname = "own cpu"\nset = { "firmware.cpu" = 0 }\n\n[[axis]]')))
+    assert cpu_args(next(c for c in own.cases if c.name == "own cpu"), own, 1, 2) == []

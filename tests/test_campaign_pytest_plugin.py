@@ -16,20 +16,20 @@ import pytest
 
 ACCEPTANCE = '''
 def test_torque_limit_holds(hil):
-    s = hil("firmware.max_torque_nm=3.0", duration=0.5)
+    s = hil("firmware.max_torque_nm=3.0", duration=0.25)
     assert not s.faulted
     assert s["metrics"]["max_abs_torque_nm"] <= 3.0 + 1e-3
     assert (s.dir / "run.mcap").exists()
 
 
 def test_drive_fault_trips(hil):
-    s = hil("injection.drive_fault_node=2", "injection.drive_fault_time_s=0.2", duration=0.5)
+    s = hil("injection.drive_fault_node=2", "injection.drive_fault_time_s=0.1", duration=0.25)
     assert s.faulted
     assert "drive 2" in s["firmware"]["cause"]
 
 
 def test_bad_key(hil):
-    hil("firmware.no_such_key=1", duration=0.5)
+    hil("firmware.no_such_key=1", duration=0.25)
 '''
 
 

@@ -21,7 +21,7 @@ from tools.campaign_file import parse_campaign  # noqa: E402
 CAMPAIGN = """
 [campaign]
 name = "ray-two-nodes"
-duration = 0.5
+duration = 0.25
 
 [[axis]]
 key = "firmware.max_torque_nm"

@@ -1,7 +1,7 @@
 """``[[search]]`` brackets a boundary known independently of the search.
 
 The key is the firmware's wheel torque limit (0x6072), the criterion max|τ| ≤ 5.5 N·m. In the first
-half second of the paper scenario the unlimited controller asks for more than 7 N·m (its initial
+quarter second of the paper scenario the unlimited controller asks for more than 7 N·m (its initial
 posture error), so the applied torque saturates at the limit: the criterion holds for every limit
 ≤ 5.5 and fails above, and the largest limit where it holds is 5.5 by the physics of saturation.
 The bracket must contain 5.5, and direct ``wmr-hil bench`` runs at its two ends (outside the
@@ -25,7 +25,7 @@ BOUNDARY = 5.5
 CAMPAIGN = f"""
 [campaign]
 name = "torque-budget"
-duration = 0.5
+duration = 0.25
 
 [[criterion]]
 metric = "metrics.max_abs_torque_nm"
@@ -40,7 +40,7 @@ tolerance = 2.0
 
 
 def _direct(limit: float, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--duration", "0.5",
+    return subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--duration", "0.25",
                              "--transport", "udp_multicast", "--quiet", "--out", str(out),
                              "--set", f"firmware.max_torque_nm={limit!r}"], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)

@@ -12,6 +12,7 @@ machine and on a real cluster.
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import sys
@@ -60,16 +61,35 @@ class _Registry:
         self.procs: set = set()
 
 
+def cpu_args(spec: CaseSpec, camp: Campaign, slot: int, jobs: int) -> list[str]:
+    """Real-time cases side by side: the case of pool slot ``slot`` has its plant and firmware pinned
+    to a CPU of its own (the firmware's SCHED_FIFO priority is above the plant's, so on one CPU it
+    waits for the drives' answers while they run). Without this every case's firmware takes the
+    last CPU (``firmware.cpu`` = -2) and the firmwares of parallel cases preempt each other. Nothing
+    when one case runs at a time, with more slots than CPUs, or when the case chooses its CPUs."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if camp.mode != "realtime" or jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
+        return []
+    if spec.scenario.firmware.cpu != -2 or spec.scenario.plant.cpu != -2:
+        return []
+    return ["--set", f"firmware.cpu={cpus[slot]}", "--set", f"plant.cpu={cpus[slot]}"]
+
+
 def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
               on_event: OnEvent) -> list[dict]:
     records, todo = _resumable(specs, camp, cases_dir, force, on_event)
     stop = threading.Event()
+    slots, next_slot, slot_lock = threading.local(), iter(range(jobs)), threading.Lock()
 
     def one(spec: CaseSpec) -> dict | None:
         if stop.is_set():
             return None
+        if not hasattr(slots, "k"):
+            with slot_lock:
+                slots.k = next(next_slot)
         on_event("start", spec, None)
-        run = run_bench(spec.bench_args(camp), cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
+        args = spec.bench_args(camp) + cpu_args(spec, camp, slots.k, jobs)
+        run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
         if stop.is_set():
             return None  # interrupted: not judged, not complete; the next run does it again
         return finish_case(spec, camp, run, cases_dir / spec.case_id)
@@ -169,8 +189,6 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
 def run_cases(specs: list[CaseSpec], camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
               address: str | None = None, force: bool = False, on_event: OnEvent | None = None) -> list[dict]:
     """Run (or resume) ``specs``; their records in the order they finished."""
-    import os
-
     cases_dir = out / "cases"
     cases_dir.mkdir(parents=True, exist_ok=True)
     ev = on_event or (lambda *_: None)
