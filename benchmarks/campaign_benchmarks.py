@@ -9,6 +9,13 @@ overhead between them (process starts, bring-up, merge, analysis). Targets on th
 ``--jobs 2`` ≥ 1.6x one after another; per-case overhead ≤ 1 s.
 
     python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--json FILE]
+
+``--stages N``: instead, N lockstep cases of ``--duration`` s run one after another through the
+bench's own ``run`` in this process, each stage of the per-case overhead timed apart: the pair's
+start (plant and firmware Python start-ups, the plant's ``ready``), the firmware's bring-up and end
+(its wall time less the control loop's), the pair's stop, the merge, the summary's topics, the
+tracking metrics and the timing analysis; plus one ``wmr-hil bench`` process's own start-up
+(``import tools.bench``), which the campaign's case workers pay once per job slot.
 """
 
 from __future__ import annotations
@@ -57,13 +64,64 @@ def _figures(doc: dict, out: Path) -> dict:
             "not_passed": [f"{r['verdict']}: {r['message']}" for r in doc["cases"] if r["verdict"] != "pass"]}
 
 
+def stages(cases: int, duration: float) -> dict:
+    """The per-stage breakdown of the per-case overhead (module docstring), medians over ``cases``."""
+    import subprocess
+    import sys
+
+    import tools.bench as bench
+    import tools.launch as launch
+    from tools.scenario import scenario_from_dict
+
+    timed: dict[str, list[float]] = {}
+
+    def wrap(owner, name: str, key: str) -> None:
+        f = getattr(owner, name)
+
+        def timed_call(*a, **kw):
+            t = time.monotonic()
+            try:
+                return f(*a, **kw)
+            finally:
+                timed.setdefault(key, []).append(time.monotonic() - t)
+        setattr(owner, name, timed_call)
+
+    for owner, name, key in ((launch.Pair, "start", "pair_start_s"), (launch.Pair, "stop", "pair_stop_s"),
+                             (bench, "merge_run", "merge_s"), (bench, "run_topics", "topics_s"),
+                             (bench, "topics_of_parts", "topics_s"), (bench, "compute_metrics", "metrics_s"),
+                             (bench, "run_timing_of_file", "timing_s")):
+        if hasattr(owner, name):
+            wrap(owner, name, key)
+    sc = scenario_from_dict({})
+    for _ in range(cases):
+        with tempfile.TemporaryDirectory(prefix="campaign-stages-") as tmp:
+            t0 = time.monotonic()
+            s = bench.run(sc, [], "lockstep", "udp_multicast", None, "vcan0", 500, duration, Path(tmp), 1e6,
+                          show_progress=False)
+            total = time.monotonic() - t0
+        loop = s["timing"]["cycles"] * s["timing"]["cycle_time_us"]["mean"] * 1e-6
+        timed.setdefault("loop_s", []).append(loop)
+        timed.setdefault("bringup_and_end_s", []).append(s["wall_time_s"] - loop)
+        timed.setdefault("overhead_in_process_s", []).append(total - loop)
+        t0 = time.monotonic()
+        subprocess.run([sys.executable, "-c", "import tools.bench"], check=True)
+        timed.setdefault("bench_process_start_s", []).append(time.monotonic() - t0)
+    return {k: statistics.median(v) for k, v in timed.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--stages", type=int, metavar="N", help="the per-stage breakdown of N cases instead")
     ap.add_argument("--cases", type=int, default=16)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--json")
     args = ap.parse_args()
+    if args.stages:
+        load = os.getloadavg()
+        emit({"duration_s": args.duration, "cases": args.stages, "load_avg_at_start": load,
+              "median": stages(args.stages, args.duration), "load_avg_at_end": os.getloadavg()}, args.json)
+        return
     camp = _campaign(args.cases, args.duration)
     executors = [("sequential", "local", 1), ("jobs2", "local", 2)]
     if ray_available():
