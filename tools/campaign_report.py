@@ -1,8 +1,9 @@
 """``report.html`` of a campaign with PNG plots: the verdict matrix over the grid axes, heat maps of
 chosen metrics (mean over seeds), their distributions across seeds, the searches and every case.
 
-Grids of more than two axes are shown over the first two, the other axes folded in (a cell's
-verdict is its worst case; its metric the mean of its cases).
+Grids of more than two axes are shown over the first two, the other axes folded in (a cell is
+coloured by the share of its cases that passed, from orange (none) to green (all), red when one
+could not run; its metric is the mean of its cases).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from matplotlib.colors import ListedColormap
+from matplotlib.colors import LinearSegmentedColormap
 
 COLOURS = {"pass": "#4caf50", "fail": "#ff9800", "error": "#e53935"}
 RANK = {"pass": 0, "fail": 1, "error": 2}
@@ -57,10 +58,13 @@ def _finish_grid(fig, ax, rk, rv, ck, cv, title: str, path: Path) -> Path:
 def verdict_matrix(camp, rows: list[dict], path: Path) -> Path:
     rk, rv, ck, cv, cells = _grid(camp, rows)
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(cv), 1.2 + 0.6 * len(rv)))
-    data = [[RANK[max((r["verdict"] for r in cells.get((i, j), [])), key=RANK.get, default="pass")]
-             if (i, j) in cells else math.nan for j in range(len(cv))] for i in range(len(rv))]
-    ax.imshow(data, cmap=ListedColormap([COLOURS["pass"], COLOURS["fail"], COLOURS["error"]]), vmin=0, vmax=2,
-              aspect="auto")
+    def share(rs: list[dict]) -> float:  # passed / all; below the scale (red) when a case could not run
+        return -1.0 if any(r["verdict"] == "error" for r in rs) else sum(r["verdict"] == "pass" for r in rs) / len(rs)
+
+    data = [[share(cells[(i, j)]) if (i, j) in cells else math.nan for j in range(len(cv))] for i in range(len(rv))]
+    cmap = LinearSegmentedColormap.from_list("verdicts", [COLOURS["fail"], COLOURS["pass"]])
+    cmap.set_under(COLOURS["error"])
+    ax.imshow(data, cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto")
     for (i, j), rs in cells.items():
         n = {v: sum(r["verdict"] == v for r in rs) for v in RANK}
         ax.text(j, i, f"{n['pass']}/{n['fail']}/{n['error']}", ha="center", va="center", fontsize=9)
