@@ -1,8 +1,9 @@
 """Executors of campaign cases: a local pool, or Ray tasks on a cluster.
 
-``local``: a pool of ``jobs`` worker threads, each waiting on one ``wmr-hil bench`` subprocess (the
-work is in the subprocesses; a thread per running case is all the parent needs, and Ctrl-C reaches
-the main thread, which stops every running case's process group).
+``local``: a pool of ``jobs`` threads, each feeding its case worker process (``tools.campaign_worker``,
+which runs ``wmr-hil bench`` cases one after another without a Python start-up each; the work is in
+the workers; a thread per running case is all the parent needs, and Ctrl-C reaches the main thread,
+which stops every running case's process group).
 ``ray``: each case is one Ray task (one CPU, SPREAD over the nodes) that runs the bench in a
 temporary folder on the node it lands on (the bus is host-local, so a case never spans nodes) and
 returns the bytes of that folder, written into ``DIR/cases/<id>/`` by the driver — the same on one
@@ -11,6 +12,7 @@ machine and on a real cluster.
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import sys
@@ -21,7 +23,7 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from tools.campaign_file import Campaign, CaseSpec
-from tools.campaign_run import case_timeout, completed_run, finish_case, run_bench
+from tools.campaign_run import case_timeout, close_workers, completed_run, finish_case, run_bench
 from wmr_hil_errors import WmrHilError
 
 RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
@@ -59,16 +61,35 @@ class _Registry:
         self.procs: set = set()
 
 
+def cpu_args(spec: CaseSpec, camp: Campaign, slot: int, jobs: int) -> list[str]:
+    """Real-time cases side by side: the case of pool slot ``slot`` has its plant and firmware pinned
+    to a CPU of its own (the firmware's SCHED_FIFO priority is above the plant's, so on one CPU it
+    waits for the drives' answers while they run). Without this every case's firmware takes the
+    last CPU (``firmware.cpu`` = -2) and the firmwares of parallel cases preempt each other. Nothing
+    when one case runs at a time, with more slots than CPUs, or when the case chooses its CPUs."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if camp.mode != "realtime" or jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
+        return []
+    if spec.scenario.firmware.cpu != -2 or spec.scenario.plant.cpu != -2:
+        return []
+    return ["--set", f"firmware.cpu={cpus[slot]}", "--set", f"plant.cpu={cpus[slot]}"]
+
+
 def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
               on_event: OnEvent) -> list[dict]:
     records, todo = _resumable(specs, camp, cases_dir, force, on_event)
     stop = threading.Event()
+    slots, next_slot, slot_lock = threading.local(), iter(range(jobs)), threading.Lock()
 
     def one(spec: CaseSpec) -> dict | None:
         if stop.is_set():
             return None
+        if not hasattr(slots, "k"):
+            with slot_lock:
+                slots.k = next(next_slot)
         on_event("start", spec, None)
-        run = run_bench(spec.bench_args(camp), cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
+        args = spec.bench_args(camp) + cpu_args(spec, camp, slots.k, jobs)
+        run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
         if stop.is_set():
             return None  # interrupted: not judged, not complete; the next run does it again
         return finish_case(spec, camp, run, cases_dir / spec.case_id)
@@ -88,6 +109,8 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
         raise CampaignInterruptedError(records) from None
+    finally:
+        close_workers()
     pool.shutdown()
     return records
 
@@ -166,8 +189,6 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
 def run_cases(specs: list[CaseSpec], camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
               address: str | None = None, force: bool = False, on_event: OnEvent | None = None) -> list[dict]:
     """Run (or resume) ``specs``; their records in the order they finished."""
-    import os
-
     cases_dir = out / "cases"
     cases_dir.mkdir(parents=True, exist_ok=True)
     ev = on_event or (lambda *_: None)
