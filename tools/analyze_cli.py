@@ -76,7 +76,7 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
             raise ValueError(str(exc)) from None
         doc = {"source": str(p), "kind": "can log", "format": CanLogReader(p).format, "timing": timing}
     else:
-        from tools.run_stream import read_run
+        from tools.run_stream import METRICS_TOPICS, read_run
 
         run = read_run(p, bitrate, window_s=window_s, t_from_s=t_from, t_to_s=t_to, metrics=True,
                        period_from_metadata=True)
@@ -93,21 +93,13 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
         missing = [t for t in expected if t not in run.counts]
         if missing:
             doc["missing_topics"] = missing
-        if run.metrics_topics is None:
-            doc["metrics"] = {"skipped": run.metrics_skipped}
-        else:
-            try:
-                from tools.metrics import compute_metrics
-                from tools.run_result import result_from_topics
+        doc["metrics"] = run.metrics   # over the whole run, streamed
+        if plots and "error" not in run.metrics:   # the time-series figures need the series: read whole
+            from tools.plots import plot_run
+            from tools.run_result import result_from_topics
 
-                res = result_from_topics(run.metrics_topics)
-                doc["metrics"] = compute_metrics(res)
-                if plots:
-                    from tools.plots import plot_run
-
-                    doc["plots"] = [str(x) for x in plot_run(res, plots, p.stem)]
-            except ValueError as exc:
-                doc["metrics"] = {"error": str(exc)}
+            topics, _ = read_topics(p, set(METRICS_TOPICS))
+            doc["plots"] = [str(x) for x in plot_run(result_from_topics(topics), plots, p.stem)]
         if plots:
             doc.setdefault("plots", []).extend(str(x) for x in plot_timing(rt, plots))
     doc["timeline"] = {"window_s": window_s, "windows": sum(len(r) for r in rows.values()),

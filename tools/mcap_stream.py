@@ -1,24 +1,38 @@
-"""Reading an MCAP file chunk by chunk, handing out only the messages of the topics asked for.
+"""Reading MCAP files chunk by chunk, handing out only the messages of the topics asked for, in
+time order across chunks (and across files) rather than file order.
 
 The ``mcap`` package's readers build a ``Message`` object (and, with ``iter_messages``, a
 channel and schema lookup) for every message of every topic. Here each chunk is decompressed
 once and its records are walked with one ``struct.unpack_from`` each: a message of a topic the
 caller did not ask for costs that and a counter increment, nothing more; the rest are returned as
 raw ``bytes`` for the caller to decode. Memory: one decompressed chunk at a time (the writers use
-32 kB–1 MB chunks). A cut-off or damaged file is read up to its last whole record and says so
-(``complete``, ``error``), as :func:`runlog.reader.read_part` does.
+32 kB–1 MB chunks).
+
+Order: a file with a summary is read in the order of its chunk indexes' ``message_start_time``,
+and a chunk whose message indexes name none of the wanted channels is not read at all. So a file
+whose chunks were copied verbatim from two processes' logs (chunks overlapping in time, each
+process's own chunks in its own time order) is handed out with the two processes interleaved
+chunk by chunk; each topic stays in its writer's order. Several files (the two part files of a
+run) are merged the same way (:class:`McapFiles`). A file without a summary (cut off) is read
+in file order, up to its last whole record, and says so (``complete``, ``error``), as
+:func:`runlog.reader.read_part` does.
 """
 
 from __future__ import annotations
 
+import heapq
 import struct
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 MAGIC = b"\x89MCAP0\r\n"
-OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_METADATA, OP_FOOTER = 0x04, 0x05, 0x06, 0x0C, 0x02
+OP_FOOTER, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x02, 0x04, 0x05, 0x06
+OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQ")   # opcode, length, channel id, sequence, log time
+
+Batch = dict[str, list[tuple[int, bytes]]]
 
 
 def _string(buf: bytes, pos: int) -> tuple[str, int]:
@@ -36,12 +50,22 @@ def _str_map(buf: bytes, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+@dataclass(frozen=True)
+class _Chunk:
+    """Where a chunk record is (``offset`` of its opcode), its first log time, the channel ids its
+    message indexes name (None: not known, read it)."""
+    start_ns: int
+    offset: int
+    channels: frozenset[int] | None
+
+
 class McapStream:
     """``for topic_batches in McapStream(path, topics)``: per chunk, ``{topic: [(log_time, data), …]}``
-    of the wanted topics, in file order. After iteration: ``counts`` (messages per topic, all
-    topics), ``metadata`` (name → dict), ``complete``, ``error``."""
+    of the wanted topics, chunks in time order (see the module's docstring). After iteration:
+    ``counts`` (messages per topic, all topics), ``metadata`` (name → dict), ``complete``, ``error``.
+    ``file_order``: read in file order even where a summary is there."""
 
-    def __init__(self, path: str | Path, topics: set[str]) -> None:
+    def __init__(self, path: str | Path, topics: set[str], file_order: bool = False) -> None:
         from runlog.reader import RunFileError
 
         self.path = Path(path)
@@ -51,17 +75,21 @@ class McapStream:
             if fh.read(8) != MAGIC:
                 raise RunFileError(f"{self.path}: not an MCAP file (bad magic)")
         self.topics = topics
+        self.file_order = file_order
         self.channels: dict[int, str] = {}
         self.wanted: dict[int, str] = {}
         self._counts: dict[int, int] = {}
+        self._stat_counts: dict[int, int] | None = None
         self.metadata: dict[str, dict[str, str]] = {}
         self.complete = False
         self.error: str | None = None
+        self.chunks_skipped = 0
 
     @property
     def counts(self) -> dict[str, int]:
+        src = self._stat_counts if self._stat_counts is not None else self._counts
         out: dict[str, int] = {}
-        for cid, n in self._counts.items():
+        for cid, n in src.items():
             topic = self.channels.get(cid)
             if topic is not None:
                 out[topic] = out.get(topic, 0) + n
@@ -74,7 +102,86 @@ class McapStream:
         if topic in self.topics:
             self.wanted[cid] = topic
 
-    def __iter__(self) -> Iterator[dict[str, list[tuple[int, bytes]]]]:
+    def __iter__(self) -> Iterator[Batch]:
+        plan = None if self.file_order else self.plan()
+        if plan is None:
+            yield from self._sequential()
+            return
+        with open(self.path, "rb") as fh:
+            for ch in plan:
+                out = self.read_chunk(fh, ch)
+                if out:
+                    yield out
+
+    # ------------------------------------------------------------------ summary
+    def plan(self) -> list[_Chunk] | None:
+        """The chunks to read in time order, from the summary (channels and metadata read too);
+        None if the file has no usable summary (then it is read in file order)."""
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(0, 2)
+                size = fh.tell()
+                if size < 8 + 29 + 8:
+                    return None
+                fh.seek(size - 37)
+                tail = fh.read(37)
+                if tail[-8:] != MAGIC or tail[0] != OP_FOOTER:
+                    return None
+                summary_start = struct.unpack_from("<Q", tail, 9)[0]
+                if not 8 <= summary_start < size - 37:
+                    return None
+                fh.seek(summary_start)
+                summary = fh.read(size - 37 - summary_start)
+                chunks, meta_at = self._summary(summary)
+                if not chunks:
+                    return None
+                for off in meta_at:
+                    fh.seek(off)
+                    op, length = _REC.unpack(fh.read(9))
+                    body = fh.read(length)
+                    if op == OP_METADATA:
+                        name, pos = _string(body, 0)
+                        self.metadata[name], _ = _str_map(body, pos)
+        except (OSError, struct.error, ValueError):
+            self.channels, self.wanted, self.metadata, self._stat_counts = {}, {}, {}, None
+            return None
+        self.complete = True
+        chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        return chunks
+
+    def _summary(self, buf: bytes) -> tuple[list[_Chunk], list[int]]:
+        chunks, meta_at = [], []
+        pos, end = 0, len(buf)
+        while pos + 9 <= end:
+            op, length = _REC.unpack_from(buf, pos)
+            body = pos + 9
+            if op == OP_CHANNEL:
+                self._channel(buf, body)
+            elif op == OP_CHUNK_INDEX:
+                start, _end, offset, _length, n = struct.unpack_from("<QQQQI", buf, body)
+                ids = frozenset(struct.unpack_from("<H", buf, body + 36 + 10 * i)[0] for i in range(n // 10))
+                chunks.append(_Chunk(start, offset, ids))
+            elif op == OP_METADATA_INDEX:
+                meta_at.append(struct.unpack_from("<Q", buf, body)[0])
+            elif op == OP_STATISTICS:
+                n = struct.unpack_from("<I", buf, body + 42)[0]
+                self._stat_counts = dict(struct.unpack_from("<HQ", buf, body + 46 + 10 * i) for i in range(n // 10))
+            pos = body + length
+        return chunks, meta_at
+
+    def read_chunk(self, fh, ch: _Chunk) -> Batch:
+        """The wanted messages of one chunk (nothing read if its indexes name no wanted channel)."""
+        if ch.channels is not None and self._stat_counts is not None and self.wanted.keys().isdisjoint(ch.channels):
+            self.chunks_skipped += 1
+            return {}
+        fh.seek(ch.offset)
+        op, length = _REC.unpack(fh.read(9))
+        if op != OP_CHUNK:
+            raise ValueError(f"{self.path}: no chunk at offset {ch.offset}")
+        return self._chunk(fh.read(length))
+
+    # --------------------------------------------------------------- file order
+    def _sequential(self) -> Iterator[Batch]:
         with open(self.path, "rb") as fh:
             fh.seek(8)
             try:
@@ -109,7 +216,7 @@ class McapStream:
             except (EOFError, struct.error, ValueError) as exc:
                 self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
-    def _chunk(self, body: bytes) -> dict[str, list[tuple[int, bytes]]]:
+    def _chunk(self, body: bytes) -> Batch:
         _start, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
         compression, pos = _string(body, 28)
         n = struct.unpack_from("<Q", body, pos)[0]
@@ -128,8 +235,8 @@ class McapStream:
             raise ValueError(f"unknown chunk compression {compression!r}")
         return self._records(data)
 
-    def _records(self, data: bytes) -> dict[str, list[tuple[int, bytes]]]:
-        out: dict[str, list[tuple[int, bytes]]] = {}
+    def _records(self, data: bytes) -> Batch:
+        out: Batch = {}
         wanted, counts = self.wanted, self._counts
         unpack, rec_unpack = _MSG_HEAD.unpack_from, _REC.unpack_from
         pos, end = 0, len(data)
@@ -148,3 +255,58 @@ class McapStream:
                 self._channel(data, pos + 9)
             pos += 9 + length
         return out
+
+
+class McapFiles:
+    """Several MCAP files (a run's part files, or one merged file) read as one: chunks of all files
+    merged by their first log time (a file without a summary: in its file order). Per chunk the
+    wanted messages by topic, as :class:`McapStream`; after iteration ``counts`` summed,
+    ``metadata`` joined, ``complete`` (all files), ``error`` (the first)."""
+
+    def __init__(self, paths: list[str | Path], topics: set[str]) -> None:
+        self.streams = [McapStream(p, topics) for p in paths]
+
+    def __iter__(self) -> Iterator[Batch]:
+        if len(self.streams) == 1:
+            yield from self.streams[0]
+            return
+        sources = [self._source(i, s) for i, s in enumerate(self.streams)]
+        for _start, _i, out in heapq.merge(*sources, key=lambda x: (x[0], x[1])):
+            if out:
+                yield out
+
+    @staticmethod
+    def _source(i: int, s: McapStream) -> Iterator[tuple[int, int, Batch]]:
+        plan = s.plan()
+        if plan is None:   # no summary: file order, each batch keyed by its first log time
+            for out in s._sequential():
+                first = min((items[0][0] for items in out.values() if items), default=0)
+                yield first, i, out
+            return
+        with open(s.path, "rb") as fh:
+            for ch in plan:
+                yield ch.start_ns, i, s.read_chunk(fh, ch)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for s in self.streams:
+            for k, v in s.counts.items():
+                out[k] = out.get(k, 0) + v
+        return out
+
+    @property
+    def metadata(self) -> dict[str, dict[str, str]]:
+        out: dict[str, dict[str, str]] = {}
+        for s in self.streams:
+            for k, v in s.metadata.items():
+                out.setdefault(k, {}).update(v)
+        return out
+
+    @property
+    def complete(self) -> bool:
+        return all(s.complete for s in self.streams)
+
+    @property
+    def error(self) -> str | None:
+        return next((s.error for s in self.streams if s.error), None)

@@ -4,6 +4,8 @@ so that a bench run has the same metrics and figures as ``wmr-hil simulate``."""
 from __future__ import annotations
 
 import bisect
+import collections
+import math
 
 import numpy as np
 
@@ -68,3 +70,134 @@ def _trajectory_to_physics_offset(truth_t: list[float], state_t: list[float], pr
     candidates = [t - state_t[0] for t in truth_t[start:start + 20]]
     return max(candidates, key=lambda o: (sum(_nearest(truth_t, t + o) is not None for t in first), -o),
                default=0.0)
+
+
+class TrackingJoin:
+    """:func:`result_from_topics` in bounded memory: records added topic by topic in blocks (each
+    topic in its writer's order; the topics may run ahead of one another by a few chunks), rows
+    handed to ``sink`` (an (n, len(COLUMNS)) array per call) in controller-sample order, the same
+    rows ``result_from_topics`` makes. A controller sample is joined once the plant truth has gone
+    past its time by more than ``MATCH_S`` and the reference has reached it; what is older than the
+    oldest waiting sample is dropped. ``keep`` bounds what waits (a run with a topic missing)."""
+
+    def __init__(self, sink, probe: int = 50, keep: int = 200_000, block: int = 4096) -> None:
+        self.sink = sink
+        self.probe, self.keep, self.block = probe, keep, block
+        self.truth: dict[float, dict] = {}
+        self.truth_t: list[float] = []          # sorted distinct physics times still kept
+        self.truth_max = -math.inf
+        self.first_truth: list[float] = []      # the first 20 distinct physics times >= 0 (the offset's candidates)
+        self.refs: dict[int, tuple[float, float, float]] = {}
+        self.ref_max = -math.inf
+        self.states: collections.deque[dict] = collections.deque()
+        self.first_states: list[float] = []
+        self.offset: float | None = None
+        self.last_t: float | None = None        # the last controller sample joined
+        self.seen = {"/plant/truth": 0, "/controller/state": 0, "/reference": 0}
+        self.rows: list[tuple] = []
+        self.n_rows = 0
+
+    def add(self, topic: str, records: list[dict]) -> None:
+        if not records:
+            return
+        self.seen[topic] += len(records)
+        if topic == "/plant/truth":
+            for r in records:
+                t = r["t"]
+                if t not in self.truth:
+                    bisect.insort(self.truth_t, t) if self.truth_t and t < self.truth_t[-1] else self.truth_t.append(t)
+                    if t >= 0.0 and len(self.first_truth) < 20:
+                        bisect.insort(self.first_truth, t)
+                self.truth[t] = r
+                if t > self.truth_max:
+                    self.truth_max = t
+        elif topic == "/reference":
+            for r in records:
+                self.refs[round(r["t"] * 1e6)] = (r["x"], r["y"], r["theta"])
+                self.ref_max = max(self.ref_max, r["t"])
+        else:
+            self.states.extend(records)
+            if len(self.first_states) < self.probe:
+                self.first_states.extend(s["t"] for s in records[:self.probe - len(self.first_states)])
+        self._resolve(final=False)
+
+    def _offset_ready(self, final: bool) -> bool:
+        if self.offset is not None:
+            return True
+        if not final and (len(self.first_states) < self.probe or len(self.first_truth) < 20):
+            return False
+        if not self.first_states or not self.first_truth:
+            if final:
+                self.offset = 0.0
+            return final
+        s0 = self.first_states[0]
+        cands = [t - s0 for t in self.first_truth]
+        if not final and self.truth_max <= self.first_states[-1] + max(cands) + MATCH_S:
+            return False
+        self.offset = max(cands, key=lambda o: (sum(_nearest(self.truth_t, t + o) is not None
+                                                    for t in self.first_states), -o), default=0.0)
+        return True
+
+    def _resolve(self, final: bool) -> None:
+        if not self._offset_ready(final):
+            if len(self.states) > self.keep:   # a run without truth: nothing will ever join
+                self.states.popleft()
+            if len(self.truth_t) > self.keep:  # nor without controller samples
+                self._evict(-math.inf, -math.inf)
+            return
+        off, states = self.offset, self.states
+        while states:
+            s = states[0]
+            target = s["t"] + off
+            if not final and len(states) <= self.keep and (self.truth_max <= target + MATCH_S
+                                                           or self.ref_max < s["t"]):
+                break
+            states.popleft()
+            self.last_t = s["t"]
+            self._row(s, target)
+        if states:
+            self._evict(states[0]["t"], states[0]["t"] + off)
+        elif self.last_t is not None:
+            self._evict(self.last_t, self.last_t + off)
+        if final or len(self.rows) >= self.block:
+            self._flush()
+
+    def _row(self, s: dict, target: float) -> None:
+        rf = self.refs.get(round(s["t"] * 1e6))
+        t_best = _nearest(self.truth_t, target)
+        if rf is None or t_best is None:
+            return
+        tr = self.truth[t_best]
+        e1, e2, e3 = posture_error(rf[0], rf[1], rf[2], tr["x"], tr["y"], tr["theta"])
+        v_c, w_c = s["v_c"]
+        self.rows.append((s["t"], tr["x"], tr["y"], tr["theta"], tr["v"], tr["omega"], rf[0], rf[1], rf[2],
+                          e1, e2, e3, *s["k"], v_c, w_c, *s["f_hat"], *tr["delta"], *s["tau"], *s["tau_q"],
+                          *s["velocity"]))
+
+    def _evict(self, state_t: float, truth_t: float) -> None:
+        """Drop references before ``state_t`` and physics times more than MATCH_S before ``truth_t``."""
+        cut = bisect.bisect_left(self.truth_t, truth_t - MATCH_S)
+        if cut > 1024 or len(self.truth_t) > self.keep:
+            cut = max(cut, len(self.truth_t) - self.keep)
+            for t in self.truth_t[:cut]:
+                del self.truth[t]
+            del self.truth_t[:cut]
+        if len(self.refs) > 2048:
+            lo = round(state_t * 1e6)
+            self.refs = {k: v for k, v in self.refs.items() if k >= lo}
+
+    def _flush(self) -> None:
+        if self.rows:
+            data = np.array(self.rows, dtype=float)
+            self.n_rows += len(data)
+            self.rows = []
+            self.sink(data)
+
+    def finish(self) -> None:
+        """Join what waits; raises ValueError as ``result_from_topics`` does (a topic missing, no row)."""
+        for needed in ("/plant/truth", "/controller/state", "/reference"):
+            if not self.seen[needed]:
+                raise ValueError(f"the run has no {needed} messages: cannot compute tracking metrics")
+        self._resolve(final=True)
+        if not self.n_rows:
+            raise ValueError("no controller sample of the run matches a plant truth record")

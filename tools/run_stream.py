@@ -1,27 +1,27 @@
-"""A run's MCAP read once, chunk by chunk, into the streaming timing accumulator; the few records
-the tracking metrics need are kept (slimmed to the fields ``result_from_topics`` reads) while the
-run is short enough.
+"""A run's MCAP (one merged file, or the two part files) read once, chunk by chunk in time order
+(:mod:`tools.mcap_stream`), into the streaming timing accumulator and, if asked, the streaming
+tracking metrics (:class:`tools.run_result.TrackingJoin` → :class:`tools.metrics.MetricsStream`):
+the whole run in bounded memory, however long.
 
 Only the topics the report needs are JSON-decoded (orjson); the others are skipped by channel id
-inside each decompressed chunk (:mod:`tools.mcap_stream`).
+inside each decompressed chunk, and a chunk whose message indexes name none of them is not read.
+:func:`post_run` is the bench's own post-run analysis (timing + metrics + the few small topics its
+summary lists) on the same code path as ``wmr-hil analyze``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import orjson
 
 from tools.analysis import RUN_TOPICS, RunTiming
-from tools.mcap_stream import McapStream
+from tools.mcap_stream import McapFiles
 
 METRICS_TOPICS = ("/controller/state", "/plant/truth", "/reference")
-METRICS_MAX_SAMPLES = 30_000   # controller samples kept for the tracking metrics (30 s at 1 kHz: ~60 MB)
-_SLIM = {"/controller/state": ("t", "v_c", "k", "f_hat", "tau", "tau_q", "velocity"),
-         "/plant/truth": ("t", "x", "y", "theta", "v", "omega", "delta"),
-         "/reference": ("t", "x", "y", "theta")}
-
+SUMMARY_TOPICS = ("/plant/log", "/firmware/log", "/plant/injection")   # small topics the bench's summary lists
 
 _FIRMWARE_COPY = b'"source":"firmware"'   # as the run logger (orjson) writes it; others are decoded and filtered
 
@@ -34,8 +34,8 @@ class RunRead:
     metadata: dict[str, dict[str, str]]
     complete: bool
     error: str | None
-    metrics_topics: dict[str, list[dict]] | None = field(default=None)
-    metrics_skipped: str | None = None
+    metrics: dict | None = None                 # compute_metrics' dict, or {"error": why}
+    topics: dict[str, list[dict]] = field(default_factory=dict)   # the ``keep_topics`` records
 
     def meta(self) -> dict[str, str]:
         """Metadata flattened as ``name.key``, as the writers' ``metadata`` calls name them."""
@@ -47,18 +47,45 @@ def lockstep_period(meta: dict[str, str]) -> float | None:
     return 1.0 / rate if meta.get("firmware.mode") == "lockstep" and rate else None
 
 
-def read_run(path: str | Path, bitrate: float = 1e6, lockstep_period_s: float | None = None,
+def _decode(items: list[tuple[int, bytes]], topic: str) -> list[dict]:
+    datas = [d for _, d in items]
+    if topic == "/can/frames":   # the firmware's copy of each frame is not analysed: not decoded
+        datas = [d for d in datas if _FIRMWARE_COPY not in d]
+    try:   # the chunk's messages as one JSON array: one call instead of one per message
+        return orjson.loads(b"[" + b",".join(datas) + b"]")
+    except orjson.JSONDecodeError:
+        recs = []
+        for data in datas:
+            try:
+                recs.append(orjson.loads(data))
+            except orjson.JSONDecodeError:
+                continue   # a message that is not JSON is skipped, not fatal
+        return recs
+
+
+def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lockstep_period_s: float | None = None,
              window_s: float = 1.0, t_from_s: float | None = None, t_to_s: float | None = None,
-             metrics: bool = False, period_from_metadata: bool = False) -> RunRead:
-    """Stream ``path`` into a :class:`RunTiming`. ``period_from_metadata``: take the lockstep period
-    from the run's metadata (``firmware.mode``/``rate_hz``) instead of ``lockstep_period_s``.
-    ``metrics``: also keep the records ``result_from_topics`` needs, up to ``METRICS_MAX_SAMPLES``."""
-    wanted = set(RUN_TOPICS) | (set(METRICS_TOPICS) if metrics else set())
-    stream = McapStream(path, wanted)
+             metrics: bool = False, period_from_metadata: bool = False, scenario=None,
+             keep_topics: Sequence[str] = ()) -> RunRead:
+    """Stream ``path`` (a file, or a list of part files read as one) into a :class:`RunTiming`.
+    ``period_from_metadata``: take the lockstep period from the run's metadata
+    (``firmware.mode``/``rate_hz``) instead of ``lockstep_period_s``. ``metrics``: also the tracking
+    metrics over the whole run (``scenario``'s nominal model for F = M̄ V̇_c + δ; default: the
+    paper's). ``keep_topics``: topics whose records are returned whole (small ones only)."""
+    from tools.metrics import MetricsStream
+    from tools.run_result import TrackingJoin
+    from tools.scenario import Scenario
+
+    paths = [path] if isinstance(path, (str, Path)) else list(path)
+    wanted = set(RUN_TOPICS) | (set(METRICS_TOPICS) if metrics else set()) | set(keep_topics)
+    stream = McapFiles(paths, wanted)
     timing: RunTiming | None = None
-    kept: dict[str, list[dict]] | None = {t: [] for t in METRICS_TOPICS} if metrics else None
-    skipped = None
-    loads = orjson.loads
+    join = acc = None
+    if metrics:
+        model = (scenario or Scenario()).model
+        acc = MetricsStream(model.mass, model.inertia)
+        join = TrackingJoin(acc.add)
+    kept: dict[str, list[dict]] = {t: [] for t in keep_topics}
     for chunk in stream:
         if timing is None:
             period = lockstep_period_s
@@ -66,29 +93,39 @@ def read_run(path: str | Path, bitrate: float = 1e6, lockstep_period_s: float | 
                 period = lockstep_period({f"{n}.{k}": v for n, d in stream.metadata.items() for k, v in d.items()})
             timing = RunTiming(bitrate, period, window_s, t_from_s, t_to_s)
         for topic, items in chunk.items():
-            datas = [d for _, d in items]
-            if topic == "/can/frames":   # the firmware's copy of each frame is not analysed: not decoded
-                datas = [d for d in datas if _FIRMWARE_COPY not in d]
-            try:   # the chunk's messages as one JSON array: one call instead of one per message
-                recs = loads(b"[" + b",".join(datas) + b"]")
-            except orjson.JSONDecodeError:
-                recs = []
-                for data in datas:
-                    try:
-                        recs.append(loads(data))
-                    except orjson.JSONDecodeError:
-                        continue   # a message that is not JSON is skipped, not fatal
-            if topic in _SLIM and kept is not None:
-                keys = _SLIM[topic]
-                kept[topic].extend({k: r[k] for k in keys if k in r} for r in recs)
-                if len(kept["/controller/state"]) > METRICS_MAX_SAMPLES:
-                    skipped = (f"tracking metrics skipped: more than {METRICS_MAX_SAMPLES} controller samples "
-                               "(kept in bounded memory only up to that; the bench computes them at the end of a run)")
-                    kept = None
-                    stream.wanted = {c: t for c, t in stream.wanted.items() if t in RUN_TOPICS}
+            recs = _decode(items, topic)
+            if join is not None and topic in METRICS_TOPICS:
+                join.add(topic, recs)
+            if topic in kept:
+                kept[topic].extend(recs)
             if topic in RUN_TOPICS:
                 timing.add(topic, recs)
     if timing is None:
         timing = RunTiming(bitrate, lockstep_period_s, window_s, t_from_s, t_to_s)
     timing.finish()
-    return RunRead(Path(path), timing, stream.counts, stream.metadata, stream.complete, stream.error, kept, skipped)
+    result = None
+    if join is not None:
+        try:
+            join.finish()
+            result = acc.finish()
+        except ValueError as exc:
+            result = {"error": str(exc)}
+    return RunRead(Path(paths[0]) if paths else Path(), timing, stream.counts, stream.metadata, stream.complete,
+                   stream.error, result, kept)
+
+
+def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
+             lockstep_period_s: float | None = None) -> tuple[dict, dict, dict[str, list[dict]]]:
+    """The bench's post-run analysis of a run's MCAP files (its two part files, or one merged
+    ``run.mcap``): ``(timing, metrics, topics)`` — the ``timing`` object, the tracking metrics
+    (``compute_metrics``' dict, or ``{"error": why}``) and the records of :data:`SUMMARY_TOPICS`.
+    Files that do not exist are left out (no readable part: an empty timing report)."""
+    from tools.analysis import run_timing
+
+    existing = [Path(p) for p in paths if Path(p).exists()]
+    if not existing:
+        return (run_timing({}, bitrate, lockstep_period_s),
+                {"error": "the run has no /plant/truth messages: cannot compute tracking metrics"},
+                {t: [] for t in SUMMARY_TOPICS})
+    run = read_run(existing, bitrate, lockstep_period_s, metrics=True, scenario=scenario, keep_topics=SUMMARY_TOPICS)
+    return run.timing.report(), run.metrics, run.topics

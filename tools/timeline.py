@@ -24,7 +24,7 @@ def worst_windows(rows_by_iface: dict[str, list[dict]], n: int = 3) -> list[dict
     """The windows with the largest SYNC jitter p99 (ties: most late + missing TPDOs)."""
     flat = [{"interface": name, **r} for name, rs in rows_by_iface.items() for r in rs
             if r.get("sync_jitter_p99_us") is not None]
-    flat.sort(key=lambda r: (r["sync_jitter_p99_us"], r.get("late_tpdos", 0) + r.get("missing_tpdos", 0)),
+    flat.sort(key=lambda r: (r["sync_jitter_p99_us"], (r.get("late_tpdos") or 0) + (r.get("missing_tpdos") or 0)),
               reverse=True)
     keys = ("interface", "t_s", "sync_period_max_us", "sync_jitter_p99_us", "late_tpdos", "missing_tpdos",
             "emcy", "nmt", "gaps")

@@ -18,6 +18,7 @@ from tools.canlog import ERR, EXT, FD, RTR, FrameBatch
 from tools.histogram import StreamHistogram
 
 LATE_FRACTION = 0.6          # a TPDO later than this part of the SYNC period is late (firmware.tpdo_budget)
+LOCKSTEP_LATE = "lockstep: not applicable"   # late_tpdos_basis of a lockstep run (late_tpdos is null)
 LOAD_WINDOW_NS = 100_000_000  # the bus-load maximum is taken over 0.1 s windows (as before)
 MAX_EVENTS = 1000             # EMCY / NMT / boot-up events listed in the report (all are counted)
 _BITS = np.array([[frame_bits(n, ext) for n in range(9)] for ext in (False, True)], np.int64)
@@ -375,7 +376,9 @@ class WireAccumulator:
             "sync_jitter_us": jitter,
             "tpdo_response_us": {str(n): h.stats() for n, h in sorted(self.response.items())},
             "rpdo_to_next_sync_us": {str(n): h.stats() for n, h in sorted(self.rpdo_next.items())},
-            "late_tpdos": self.timeline.late_total,
+            # lockstep: the plant answers when it is told, the wall-clock SYNC period is no deadline
+            "late_tpdos": None if self.sync_period_s else self.timeline.late_total,
+            "late_tpdos_basis": LOCKSTEP_LATE if self.sync_period_s else "real time",
             "late_tpdo_rule": f"response > {LATE_FRACTION} x the window's SYNC period p50",
             "missing_tpdos": self.timeline.missing_total,
             "bus_load": load,
@@ -387,7 +390,8 @@ class WireAccumulator:
         }
 
     def timeline_rows(self, bitrate: float) -> list[dict]:
-        return [{**r, "bus_load": r["bus_load"] / bitrate} for r in self.timeline.rows]
+        late = {"late_tpdos": None} if self.sync_period_s else {}
+        return [{**r, "bus_load": r["bus_load"] / bitrate, **late} for r in self.timeline.rows]
 
 
 class WireAnalysis:
