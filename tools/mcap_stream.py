@@ -26,6 +26,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x02, 0x04, 0x05, 0x06
 OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
@@ -50,13 +52,27 @@ def _str_map(buf: bytes, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+def _slices(data: bytes, buf: np.ndarray, entries: np.ndarray) -> list[tuple[int, bytes]]:
+    """(log time, message data) of the message records at ``entries[:, 1]`` (message index
+    entries: log time, offset) of the decompressed chunk ``data`` (``buf``: its uint8 view)."""
+    offset = entries[:, 1]
+    lengths = np.zeros(len(offset), np.int64)
+    for i in range(8):
+        lengths |= buf[offset + 1 + i].astype(np.int64) << (8 * i)
+    return [(t, data[a:b]) for t, a, b in zip(entries[:, 0].tolist(), (offset + 31).tolist(),
+                                             (offset + 9 + lengths).tolist())]
+
+
 @dataclass(frozen=True)
 class _Chunk:
-    """Where a chunk record is (``offset`` of its opcode), its first log time, the channel ids its
-    message indexes name (None: not known, read it)."""
+    """Where a chunk record is (``offset`` of its opcode, ``length`` of the record), its first log
+    time, the offsets of its message index records by channel id (they follow the chunk, in
+    ``index_length`` bytes)."""
     start_ns: int
     offset: int
-    channels: frozenset[int] | None
+    length: int
+    index: dict[int, int]
+    index_length: int
 
 
 class McapStream:
@@ -65,7 +81,7 @@ class McapStream:
     ``counts`` (messages per topic, all topics), ``metadata`` (name → dict), ``complete``, ``error``.
     ``file_order``: read in file order even where a summary is there."""
 
-    def __init__(self, path: str | Path, topics: set[str], file_order: bool = False) -> None:
+    def __init__(self, path: str | Path, topics: set[str], file_order: bool = False, keep_channel=None) -> None:
         from runlog.reader import RunFileError
 
         self.path = Path(path)
@@ -84,6 +100,8 @@ class McapStream:
         self.complete = False
         self.error: str | None = None
         self.chunks_skipped = 0
+        self.keep_channel = keep_channel   # (topic, first message) -> False: the channel is not wanted after all
+        self._judged: set[int] = set()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -158,9 +176,10 @@ class McapStream:
             if op == OP_CHANNEL:
                 self._channel(buf, body)
             elif op == OP_CHUNK_INDEX:
-                start, _end, offset, _length, n = struct.unpack_from("<QQQQI", buf, body)
-                ids = frozenset(struct.unpack_from("<H", buf, body + 36 + 10 * i)[0] for i in range(n // 10))
-                chunks.append(_Chunk(start, offset, ids))
+                start, _end, offset, clen, n = struct.unpack_from("<QQQQI", buf, body)
+                index = dict(struct.unpack_from("<HQ", buf, body + 36 + 10 * i) for i in range(n // 10))
+                ilen = struct.unpack_from("<Q", buf, body + 36 + n)[0]
+                chunks.append(_Chunk(start, offset, clen, index, ilen))
             elif op == OP_METADATA_INDEX:
                 meta_at.append(struct.unpack_from("<Q", buf, body)[0])
             elif op == OP_STATISTICS:
@@ -170,15 +189,43 @@ class McapStream:
         return chunks, meta_at
 
     def read_chunk(self, fh, ch: _Chunk) -> Batch:
-        """The wanted messages of one chunk (nothing read if its indexes name no wanted channel)."""
-        if ch.channels is not None and self._stat_counts is not None and self.wanted.keys().isdisjoint(ch.channels):
+        """The wanted messages of one chunk, found through its message indexes (the other records
+        are not walked); nothing is read if its indexes name no wanted channel."""
+        cids = [c for c in ch.index if c in self.wanted]
+        if not cids and self._stat_counts is not None:
             self.chunks_skipped += 1
             return {}
         fh.seek(ch.offset)
-        op, length = _REC.unpack(fh.read(9))
-        if op != OP_CHUNK:
-            raise ValueError(f"{self.path}: no chunk at offset {ch.offset}")
-        return self._chunk(fh.read(length))
+        raw = fh.read(ch.length + ch.index_length)
+        op, length = _REC.unpack_from(raw, 0)
+        if op != OP_CHUNK or len(raw) < ch.length + ch.index_length:
+            raise ValueError(f"{self.path}: no whole chunk at offset {ch.offset}")
+        if self._stat_counts is None or not ch.index_length:   # no statistics / indexes: walk every record
+            return self._chunk(raw[9:9 + length])
+        data = self._payload(raw[9:9 + length])
+        buf = np.frombuffer(data, np.uint8)
+        by_topic: dict[str, list[np.ndarray]] = {}
+        for cid in cids:
+            pos = ch.index[cid] - ch.offset
+            n = struct.unpack_from("<I", raw, pos + 11)[0]
+            entries = np.frombuffer(raw, "<u8", n // 8, pos + 15).reshape(-1, 2).astype(np.int64)
+            if not len(entries):
+                continue
+            topic = self.wanted[cid]
+            if self.keep_channel is not None and cid not in self._judged:
+                self._judged.add(cid)
+                first = _slices(data, buf, entries[:1])[0][1]
+                if not self.keep_channel(topic, first):
+                    del self.wanted[cid]
+                    continue
+            by_topic.setdefault(topic, []).append(entries)
+        out: Batch = {}
+        for topic, parts in by_topic.items():
+            entries = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            if len(parts) > 1:   # two channels of one topic in one chunk: in file order
+                entries = entries[np.argsort(entries[:, 1], kind="stable")]
+            out[topic] = _slices(data, buf, entries)
+        return out
 
     # --------------------------------------------------------------- file order
     def _sequential(self) -> Iterator[Batch]:
@@ -217,6 +264,10 @@ class McapStream:
                 self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
     def _chunk(self, body: bytes) -> Batch:
+        return self._records(self._payload(body))
+
+    def _payload(self, body: bytes) -> bytes:
+        """A chunk record's body decompressed."""
         _start, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
         compression, pos = _string(body, 28)
         n = struct.unpack_from("<Q", body, pos)[0]
@@ -233,7 +284,7 @@ class McapStream:
             data = lz4.frame.decompress(data)
         elif compression:
             raise ValueError(f"unknown chunk compression {compression!r}")
-        return self._records(data)
+        return data
 
     def _records(self, data: bytes) -> Batch:
         out: Batch = {}
@@ -263,8 +314,8 @@ class McapFiles:
     wanted messages by topic, as :class:`McapStream`; after iteration ``counts`` summed,
     ``metadata`` joined, ``complete`` (all files), ``error`` (the first)."""
 
-    def __init__(self, paths: list[str | Path], topics: set[str]) -> None:
-        self.streams = [McapStream(p, topics) for p in paths]
+    def __init__(self, paths: list[str | Path], topics: set[str], keep_channel=None) -> None:
+        self.streams = [McapStream(p, topics, keep_channel=keep_channel) for p in paths]
 
     def __iter__(self) -> Iterator[Batch]:
         if len(self.streams) == 1:

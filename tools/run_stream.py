@@ -24,6 +24,13 @@ METRICS_TOPICS = ("/controller/state", "/plant/truth", "/reference")
 SUMMARY_TOPICS = ("/plant/log", "/firmware/log", "/plant/injection")   # small topics the bench's summary lists
 
 _FIRMWARE_COPY = b'"source":"firmware"'   # as the run logger (orjson) writes it; others are decoded and filtered
+FEED_BLOCK = 16_384   # messages gathered before they are decoded and fed (memory: a few MB)
+
+
+def _plant_frames(topic: str, first: bytes) -> bool:
+    """A ``/can/frames`` channel whose first message is the firmware's copy is the firmware's
+    (each process logs through its own channel): not read at all."""
+    return topic != "/can/frames" or _FIRMWARE_COPY not in first
 
 
 @dataclass
@@ -78,7 +85,7 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
 
     paths = [path] if isinstance(path, (str, Path)) else list(path)
     wanted = set(RUN_TOPICS) | (set(METRICS_TOPICS) if metrics else set()) | set(keep_topics)
-    stream = McapFiles(paths, wanted)
+    stream = McapFiles(paths, wanted, keep_channel=_plant_frames)
     timing: RunTiming | None = None
     join = acc = None
     if metrics:
@@ -86,13 +93,11 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
         acc = MetricsStream(model.mass, model.inertia)
         join = TrackingJoin(acc.add)
     kept: dict[str, list[dict]] = {t: [] for t in keep_topics}
-    for chunk in stream:
-        if timing is None:
-            period = lockstep_period_s
-            if period_from_metadata:
-                period = lockstep_period({f"{n}.{k}": v for n, d in stream.metadata.items() for k, v in d.items()})
-            timing = RunTiming(bitrate, period, window_s, t_from_s, t_to_s)
-        for topic, items in chunk.items():
+    pending: dict[str, list[tuple[int, bytes]]] = {}
+    n_pending = 0
+
+    def feed() -> None:
+        for topic, items in pending.items():
             recs = _decode(items, topic)
             if join is not None and topic in METRICS_TOPICS:
                 join.add(topic, recs)
@@ -100,6 +105,22 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
                 kept[topic].extend(recs)
             if topic in RUN_TOPICS:
                 timing.add(topic, recs)
+        pending.clear()
+
+    for chunk in stream:   # gathered over chunks (small ones: 32 kB), decoded and fed in blocks
+        if timing is None:
+            period = lockstep_period_s
+            if period_from_metadata:
+                period = lockstep_period({f"{n}.{k}": v for n, d in stream.metadata.items() for k, v in d.items()})
+            timing = RunTiming(bitrate, period, window_s, t_from_s, t_to_s)
+        for topic, items in chunk.items():
+            pending.setdefault(topic, []).extend(items)
+            n_pending += len(items)
+        if n_pending >= FEED_BLOCK:
+            feed()
+            n_pending = 0
+    if pending:
+        feed()
     if timing is None:
         timing = RunTiming(bitrate, lockstep_period_s, window_s, t_from_s, t_to_s)
     timing.finish()
