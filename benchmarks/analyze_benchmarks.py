@@ -11,6 +11,12 @@ Files (generated under /tmp/wmr_analyze_bench, reused when present, never commit
   copy of the first of its topic in ``--template RUN.mcap`` (a real bench run) with its times moved.
 
     python benchmarks/analyze_benchmarks.py --template out/paper/run.mcap [--rounds 2] [--only candump]
+    python benchmarks/analyze_benchmarks.py --only mcap --runs out/r60 out/r300   # real bench runs, no synthetic
+
+Real runs: ``wmr-hil bench --mode lockstep --rate 1000 --duration 60 --out out/r60`` (and 300): their
+run.mcap against the mcap reader (ABBA), and ``tools.run_stream.post_run`` on the merged file and on
+the two part files. Besides wall time each measurement gives its process's CPU time (``cpu_s``;
+``median_cpu_ratio``): on a machine shared with other work, the fairer of the two ratios.
 """
 
 from __future__ import annotations
@@ -50,6 +56,11 @@ elif kind == "python-can":
     n = 0
     for _ in can.LogReader(path):
         n += 1
+elif kind == "post-run":
+    from tools.run_stream import post_run
+    t1 = time.perf_counter()
+    timing, metrics, _ = post_run(path.split(","), lockstep_period_s=float(sys.argv[3]) if len(sys.argv) > 3 else None)
+    n = timing["frames"]
 elif kind == "mcap":
     from mcap.reader import make_reader
     t1 = time.perf_counter()
@@ -58,16 +69,17 @@ elif kind == "mcap":
         for _ in make_reader(fh).iter_messages():
             n += 1
 t2 = time.perf_counter()
-print(t2 - t0, t2 - t1, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, n)
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(t2 - t0, t2 - t1, ru.ru_maxrss / 1024, n, ru.ru_utime + ru.ru_stime)
 """
 
 
-def measure(kind: str, path: Path) -> dict:
-    r = subprocess.run([sys.executable, "-c", CHILD, kind, str(path)], cwd=ROOT, capture_output=True, text=True,
-                       check=True)
-    wall, work, rss, n = r.stdout.split()
+def measure(kind: str, path: Path | str, *extra: str) -> dict:
+    r = subprocess.run([sys.executable, "-c", CHILD, kind, str(path), *extra], cwd=ROOT, capture_output=True,
+                       text=True, check=True)
+    wall, work, rss, n, cpu = r.stdout.split()
     return {"wall_s": float(wall), "after_imports_s": float(work), "peak_rss_mb": float(rss), "items": int(n),
-            "load": os.getloadavg()[0]}
+            "cpu_s": float(cpu), "load": os.getloadavg()[0]}
 
 
 def abba(path: Path, reference: str, rounds: int) -> dict:
@@ -78,10 +90,12 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
             runs[kind].append(measure(kind, path))
             print(f"  {path.name} {kind}: {runs[kind][-1]}", file=sys.stderr, flush=True)
     ratios = [r["wall_s"] / a["wall_s"] for a, r in zip(runs["analyze"], runs[reference])]
+    cpu = [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["analyze"], runs[reference])]
     work = [r["after_imports_s"] / a["after_imports_s"] for a, r in zip(runs["analyze"], runs[reference])]
     return {"file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
             f"{reference}_time_over_analyze_time": ratios, "median_ratio": statistics.median(ratios),
             "after_imports_ratios": work, "median_after_imports_ratio": statistics.median(work),
+            "cpu_ratios": cpu, "median_cpu_ratio": statistics.median(cpu),
             "analyze_peak_rss_mb": max(r["peak_rss_mb"] for r in runs["analyze"]),
             f"{reference}_peak_rss_mb": max(r["peak_rss_mb"] for r in runs[reference])}
 
@@ -166,12 +180,35 @@ def synth_run(seconds: int, template: Path) -> Path:
     return path
 
 
+def post_run_figures(run_dir: Path, rounds: int) -> dict:
+    """The bench's own post-run analysis (timing + metrics + summary topics) of a real run, on the
+    merged run.mcap and on the two part files."""
+    from tools.mcap_stream import McapStream
+    from tools.run_stream import lockstep_period
+
+    head = McapStream(run_dir / "run.mcap", set())
+    head.plan()   # the summary: metadata
+    p = lockstep_period({f"{n}.{k}": v for n, d in head.metadata.items() for k, v in d.items()})
+    period = [str(p)] if p else []
+    out: dict = {"run": str(run_dir), "kind": "post-run", "lockstep_period_s": p, "merged": [], "parts": []}
+    for _ in range(rounds):
+        out["merged"].append(measure("post-run", run_dir / "run.mcap", *period))
+        out["parts"].append(measure("post-run", f"{run_dir / 'plant.mcap'},{run_dir / 'firmware.mcap'}", *period))
+        print(f"  {run_dir.name} post-run: {out['merged'][-1]} / parts {out['parts'][-1]}", file=sys.stderr,
+              flush=True)
+    for k in ("merged", "parts"):
+        out[f"{k}_median_after_imports_s"] = statistics.median(r["after_imports_s"] for r in out[k])
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=2, help="A B rounds (alternating order)")
     ap.add_argument("--template", help="a bench run.mcap whose messages the synthetic runs copy")
     ap.add_argument("--only", choices=("candump", "asc", "blf", "mcap"), action="append")
     ap.add_argument("--lines", type=int, action="append", help="candump sizes (default 1.5 M and 6 M lines)")
+    ap.add_argument("--runs", nargs="+", default=[], help="bench run directories (run.mcap, plant.mcap, firmware.mcap"
+                    ", summary.json): analyze vs mcap on run.mcap, and the bench's post-run analysis (post_run)")
     ap.add_argument("--json")
     args = ap.parse_args()
     DIR.mkdir(exist_ok=True)
@@ -184,11 +221,14 @@ def main() -> None:
     for suffix in (".asc", ".blf"):
         if suffix[1:] in only:
             report["results"].append(abba(python_can_log(suffix), "python-can", args.rounds))
-    if "mcap" in only:
+    if "mcap" in only and (args.template or not args.runs):
         if not args.template:
             ap.error("--template RUN.mcap is needed for the MCAP runs (a bench run: wmr-hil bench --rate 1000)")
         for seconds in (60, 300):
             report["results"].append(abba(synth_run(seconds, Path(args.template)), "mcap", args.rounds))
+    for d in map(Path, args.runs):
+        report["results"].append(abba(d / "run.mcap", "mcap", args.rounds))
+        report["results"].append(post_run_figures(d, args.rounds))
     report["uptime_load_end"] = os.getloadavg()
     report["wall_s"] = time.time() - t_start
     emit(report, args.json)

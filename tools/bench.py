@@ -29,11 +29,9 @@ from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
 from runlog.reader import Part, RunFileError, merge_parts, read_part, topics_of_parts
-from tools.analysis import run_timing_of_file
 from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
-from tools.metrics import compute_metrics
-from tools.run_result import result_from_topics
+from tools.run_stream import post_run
 from tools.scenario import Scenario
 from wmr_hil_errors import WmrHilError
 
@@ -154,12 +152,9 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
                                **res.plant},
                      "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
                      "escalated": res.escalated, "plant_died": res.plant_died}
-    try:
-        summary["metrics"] = compute_metrics(result_from_topics(topics, scenario))
-    except ValueError as exc:
-        summary["metrics"] = {"error": str(exc)}
     fw_rate = rate or scenario.firmware.rate_hz
-    timing = run_timing_of_file(out_dir / "run.mcap", bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
+    timing, summary["metrics"], _ = post_run([out_dir / "run.mcap"], scenario, bitrate,
+                                             1.0 / fw_rate if mode == "lockstep" else None)
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
