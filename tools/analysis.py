@@ -182,6 +182,37 @@ class RunTiming:
         if len(t) >= FRAME_BLOCK:
             self._flush_frames()
 
+    def add_frame_table(self, tb) -> None:
+        """``/can/frames`` records as a pyarrow table (:data:`tools.run_stream.FRAME_SCHEMA`): the
+        same as :meth:`add_frames`, column by column."""
+        import pyarrow.compute as pc
+
+        if self.source is not None:
+            tb = tb.filter(pc.fill_null(pc.equal(tb["source"], self.source), False))
+        if not tb.num_rows:
+            return
+        self._flush_frames()
+        hdr = tb["header"].combine_chunks()
+        stamp = hdr.field("stamp")
+
+        def col(arr, fill):
+            return pc.fill_null(arr, fill).to_numpy(zero_copy_only=False)
+
+        t = col(stamp.field("sec"), 0).astype(np.int64) * 1_000_000_000 + col(stamp.field("nsec"), 0).astype(np.int64)
+        flags = [col(tb[name].combine_chunks(), False) for name in ("is_extended", "is_error", "is_rtr")]
+        kind = (EXT * flags[0] | ERR * flags[1] | RTR * flags[2]).astype(np.uint8)
+        names = pc.dictionary_encode(pc.fill_null(pc.if_else(pc.equal(hdr.field("frame_id"), ""), None,
+                                                             hdr.field("frame_id")), "can0"))
+        for name in names.dictionary.to_pylist():
+            if name not in self.iface_names:
+                self.iface_names.append(name)
+        local = np.asarray([self.iface_names.index(n) for n in names.dictionary.to_pylist()], np.int16)
+        iface = local[names.indices.to_numpy(zero_copy_only=False)]
+        if self.wire.origin is None:
+            self.wire.origin = int(t[0])   # windows and --from/--to count from the first frame
+        self.wire.add(FrameBatch(t, col(tb["id"].combine_chunks(), 0).astype(np.uint32),
+                                 col(tb["dlc"].combine_chunks(), 0).astype(np.int16), kind, iface))
+
     def _flush_frames(self) -> None:
         t, ids, dlc, kind, iface = self._frames
         if t:

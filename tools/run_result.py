@@ -80,9 +80,9 @@ class TrackingJoin:
     past its time by more than ``MATCH_S`` and the reference has reached it; what is older than the
     oldest waiting sample is dropped. ``keep`` bounds what waits (a run with a topic missing)."""
 
-    def __init__(self, sink, probe: int = 50, keep: int = 200_000, block: int = 4096) -> None:
+    def __init__(self, sink, probe: int = 50, keep: int = 200_000) -> None:
         self.sink = sink
-        self.probe, self.keep, self.block = probe, keep, block
+        self.probe, self.keep = probe, keep
         self.truth: dict[float, dict] = {}
         self.truth_t: list[float] = []          # sorted distinct physics times still kept
         self.truth_max = -math.inf
@@ -94,7 +94,6 @@ class TrackingJoin:
         self.offset: float | None = None
         self.last_t: float | None = None        # the last controller sample joined
         self.seen = {"/plant/truth": 0, "/controller/state": 0, "/reference": 0}
-        self.rows: list[tuple] = []
         self.n_rows = 0
 
     def add(self, topic: str, records: list[dict]) -> None:
@@ -146,33 +145,53 @@ class TrackingJoin:
                 self._evict(-math.inf, -math.inf)
             return
         off, states = self.offset, self.states
+        ready = []
         while states:
             s = states[0]
-            target = s["t"] + off
-            if not final and len(states) <= self.keep and (self.truth_max <= target + MATCH_S
+            if not final and len(states) <= self.keep and (self.truth_max <= s["t"] + off + MATCH_S
                                                            or self.ref_max < s["t"]):
                 break
-            states.popleft()
-            self.last_t = s["t"]
-            self._row(s, target)
+            ready.append(states.popleft())
+        if ready:
+            self.last_t = ready[-1]["t"]
+            self._rows(ready)
         if states:
             self._evict(states[0]["t"], states[0]["t"] + off)
         elif self.last_t is not None:
             self._evict(self.last_t, self.last_t + off)
-        if final or len(self.rows) >= self.block:
-            self._flush()
 
-    def _row(self, s: dict, target: float) -> None:
-        rf = self.refs.get(round(s["t"] * 1e6))
-        t_best = _nearest(self.truth_t, target)
-        if rf is None or t_best is None:
+    def _rows(self, states: list[dict]) -> None:
+        """The rows of ``states`` (``result_from_topics``' join, vectorised): the nearest physics
+        time within MATCH_S of each sample's time + offset, the reference at the sample's time."""
+        tt = np.asarray(self.truth_t)
+        if not len(tt):
             return
-        tr = self.truth[t_best]
-        e1, e2, e3 = posture_error(rf[0], rf[1], rf[2], tr["x"], tr["y"], tr["theta"])
-        v_c, w_c = s["v_c"]
-        self.rows.append((s["t"], tr["x"], tr["y"], tr["theta"], tr["v"], tr["omega"], rf[0], rf[1], rf[2],
-                          e1, e2, e3, *s["k"], v_c, w_c, *s["f_hat"], *tr["delta"], *s["tau"], *s["tau_q"],
-                          *s["velocity"]))
+        st = np.array([s["t"] for s in states])
+        target = st + self.offset
+        i = np.searchsorted(tt, target, "left")
+        lo, hi = np.clip(i - 1, 0, len(tt) - 1), np.clip(i, 0, len(tt) - 1)
+        d_lo = np.where(i >= 1, np.abs(tt[lo] - target), np.inf)
+        d_hi = np.where(i < len(tt), np.abs(tt[hi] - target), np.inf)
+        best = np.where(d_lo <= d_hi, lo, hi)   # on a tie the earlier, as min() over [t[i-1], t[i]]
+        near = np.minimum(d_lo, d_hi) <= MATCH_S
+        refs = self.refs
+        rf = [refs.get(round(t * 1e6)) for t in st.tolist()]
+        keep = [k for k, (ok, r) in enumerate(zip(near.tolist(), rf)) if ok and r is not None]
+        if not keep:
+            return
+        tr = [self.truth[t] for t in tt[best[keep]].tolist()]
+        sel = [states[k] for k in keep]
+        ref = np.array([rf[k] for k in keep])
+        pose = np.array([(r["x"], r["y"], r["theta"], r["v"], r["omega"], *r["delta"]) for r in tr])
+        ctl = np.array([(*s["k"], *s["v_c"], *s["f_hat"], *s["tau"], *s["tau_q"], *s["velocity"]) for s in sel])
+        dx, dy = ref[:, 0] - pose[:, 0], ref[:, 1] - pose[:, 1]
+        c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        e3 = np.fmod(ref[:, 2] - pose[:, 2] + math.pi, 2 * math.pi)   # controller.posture.wrap_angle
+        e3 = np.where(e3 <= 0.0, e3 + 2 * math.pi, e3) - math.pi
+        e = np.column_stack((c * dx + sn * dy, -sn * dx + c * dy, e3))
+        data = np.column_stack((st[keep], pose[:, :5], ref, e, ctl[:, :7], pose[:, 5:7], ctl[:, 7:]))
+        self.n_rows += len(data)
+        self.sink(data)
 
     def _evict(self, state_t: float, truth_t: float) -> None:
         """Drop references before ``state_t`` and physics times more than MATCH_S before ``truth_t``."""
@@ -185,13 +204,6 @@ class TrackingJoin:
         if len(self.refs) > 2048:
             lo = round(state_t * 1e6)
             self.refs = {k: v for k, v in self.refs.items() if k >= lo}
-
-    def _flush(self) -> None:
-        if self.rows:
-            data = np.array(self.rows, dtype=float)
-            self.n_rows += len(data)
-            self.rows = []
-            self.sink(data)
 
     def finish(self) -> None:
         """Join what waits; raises ValueError as ``result_from_topics`` does (a topic missing, no row)."""

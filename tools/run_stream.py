@@ -54,6 +54,33 @@ def lockstep_period(meta: dict[str, str]) -> float | None:
     return 1.0 / rate if meta.get("firmware.mode") == "lockstep" and rate else None
 
 
+def _frame_schema():
+    import pyarrow as pa
+
+    return pa.schema([("header", pa.struct([("stamp", pa.struct([("sec", pa.int64()), ("nsec", pa.int64())])),
+                                            ("frame_id", pa.string())])),
+                      ("id", pa.int64()), ("dlc", pa.int64()), ("is_rtr", pa.bool_()), ("is_extended", pa.bool_()),
+                      ("is_error", pa.bool_()), ("source", pa.string())])
+
+
+def _frame_table(items: list[tuple[int, bytes]]):
+    """``/can/frames`` messages parsed by pyarrow's JSON reader into the columns the timing needs
+    (C++, no Python object per frame); None if the block is not one JSON object per message."""
+    import pyarrow as pa
+    import pyarrow.json as pj
+
+    buf = b"\n".join([d for _, d in items])
+    if buf.count(b"\n") != len(items) - 1:   # a message with a newline inside: not one line each
+        return None
+    try:
+        return pj.read_json(pa.py_buffer(buf),
+                            read_options=pj.ReadOptions(use_threads=False, block_size=1 << 26),
+                            parse_options=pj.ParseOptions(explicit_schema=_frame_schema(),
+                                                          unexpected_field_behavior="ignore"))
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+
+
 def _decode(items: list[tuple[int, bytes]], topic: str) -> list[dict]:
     datas = [d for _, d in items]
     if topic == "/can/frames":   # the firmware's copy of each frame is not analysed: not decoded
@@ -98,6 +125,11 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
 
     def feed() -> None:
         for topic, items in pending.items():
+            if topic == "/can/frames" and topic not in kept:
+                tb = _frame_table(items)
+                if tb is not None:
+                    timing.add_frame_table(tb)
+                    continue
             recs = _decode(items, topic)
             if join is not None and topic in METRICS_TOPICS:
                 join.add(topic, recs)
