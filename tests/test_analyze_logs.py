@@ -150,3 +150,65 @@ def test_timeline_and_compare_show_the_bad_stretch(logs, bus, tmp_path):
     assert rows["missing_tpdos"] == {"figure": "missing_tpdos", "a": 0, "b": bus.missing, "diff": bus.missing}
     assert rows["sync_jitter_us.max"]["diff"] > 100                      # 400 µs of jitter against 40
     assert rows["frames"]["diff"] == len(bus.t_us) - rows["frames"]["a"]
+
+
+def _mixed_messages(n: int = 2000, seed: int = 1) -> list:
+    """Random classic, extended-id, remote, CAN FD and error frames on two channels."""
+    import random
+
+    import can
+
+    rng = random.Random(seed)
+    out, t = [], 1000.0
+
+    def payload(k):
+        return bytes(rng.randrange(256) for _ in range(k))
+    for _ in range(n):
+        t += rng.uniform(1e-4, 2e-3)
+        kind, ch = rng.random(), rng.choice([0, 1])
+        if kind < 0.7:
+            m = can.Message(timestamp=t, arbitration_id=rng.choice([0x80, 0x181, 0x182, 0x201, 0x702, 0x0]),
+                            is_extended_id=False, data=payload(rng.randrange(9)), channel=ch)
+        elif kind < 0.8:
+            m = can.Message(timestamp=t, arbitration_id=rng.randrange(1 << 29), is_extended_id=True,
+                            data=payload(rng.randrange(9)), channel=ch)
+        elif kind < 0.88:
+            m = can.Message(timestamp=t, arbitration_id=rng.randrange(0x800), is_extended_id=False,
+                            is_remote_frame=True, dlc=rng.randrange(9), channel=ch)
+        elif kind < 0.95:
+            m = can.Message(timestamp=t, arbitration_id=rng.randrange(0x800), is_extended_id=False, is_fd=True,
+                            bitrate_switch=True, data=payload(rng.choice([12, 16, 24, 32, 48, 64])), channel=ch)
+        else:
+            m = can.Message(timestamp=t, is_error_frame=True, arbitration_id=0, channel=ch)
+        out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_frames_agree_with_python_cans_reader(tmp_path, suffix):
+    # python-can writes the log and reads it back; the vectorised reader (small blocks, so that
+    # blocks, layouts and the RE2 path for FD lines all take part) gives the same frames
+    import can
+
+    from tools.canlog import ERR, EXT, FD, RTR, CanLogReader
+
+    path = tmp_path / f"mixed{suffix}"
+    writer = {".asc": can.ASCWriter, ".blf": can.BLFWriter, ".log": can.CanutilsLogWriter}[suffix](str(path))
+    for m in _mixed_messages():
+        writer.on_message_received(m)
+    writer.stop()
+    ref = list(can.LogReader(str(path)))
+    reader = CanLogReader(path, block_bytes=1 << 14)
+    got = [(int(b.t_ns[i]), int(b.can_id[i]), int(b.dlc[i]), int(b.kind[i]), reader.interfaces[b.iface[i]])
+           for b in reader for i in range(len(b))]
+    assert reader.unreadable_lines == 0 and len(got) == len(ref) == 2000
+    t0_ref, t0_got = round(ref[0].timestamp * 1e9), got[0][0]
+    for m, (t_ns, cid, dlc, kind, _iface) in zip(ref, got):
+        assert abs((t_ns - t0_got) - (round(m.timestamp * 1e9) - t0_ref)) <= 1000   # µs text, 10 µs BLF units
+        if m.is_error_frame:
+            assert kind & ERR
+            continue
+        assert kind == EXT * m.is_extended_id | RTR * m.is_remote_frame | FD * m.is_fd
+        assert (cid, dlc) == (m.arbitration_id, m.dlc)
+    pairs = {(m.channel, g[4]) for m, g in zip(ref, got) if not m.is_error_frame}   # one name per channel
+    assert len(pairs) == len({c for c, _ in pairs}) == len({n for _, n in pairs}) == 2
