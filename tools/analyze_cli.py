@@ -151,7 +151,8 @@ def _print_wire(t: dict, indent: str = "  ") -> None:
         if st:
             print(f"{indent}TPDO response node {node:3s}    p50 {st['p50']:9.1f}  p99 {st['p99']:9.1f}")
     if t.get("late_tpdos") or t.get("missing_tpdos"):
-        print(f"{indent}late TPDOs {t['late_tpdos']}  missing TPDOs {t['missing_tpdos']}")
+        late = "n/a (lockstep)" if t["late_tpdos"] is None else t["late_tpdos"]
+        print(f"{indent}late TPDOs {late}  missing TPDOs {t['missing_tpdos']}")
     bl = t.get("bus_load", {})
     if bl.get("mean") is not None:
         print(f"{indent}bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %, "
@@ -203,13 +204,14 @@ def cmd_analyze(args) -> int:
     worst = doc["timeline"]["worst"]
     if worst and worst[0].get("sync_jitter_p99_us"):
         w = worst[0]
+        late = "" if w.get("late_tpdos") is None else f"{w['late_tpdos']} late / "   # None: lockstep
         print(f"  worst {doc['timeline']['window_s']:g} s window: t = {w['t_s']:.0f} s ({w['interface']}), "
               f"SYNC jitter p99 {w['sync_jitter_p99_us']:.1f} µs, period max {w['sync_period_max_us']:.1f} µs, "
-              f"{w['late_tpdos']} late / {w['missing_tpdos']} missing TPDOs")
+              f"{late}{w['missing_tpdos']} missing TPDOs")
     if doc.get("missing_topics"):
         print(f"  missing: {', '.join(doc['missing_topics'])}")
-    if "skipped" in doc.get("metrics", {}):
-        print(f"  {doc['metrics']['skipped']}")
+    if "error" in doc.get("metrics", {}):
+        print(f"  metrics: {doc['metrics']['error']}")
     if "baseline" in doc:
         print(f"  baseline: {doc['baseline']}")
     if args.json:
