@@ -282,14 +282,25 @@ class RunTiming:
         if not states:
             return
         self.states += len(states)
-        for s in states:
-            for a, b in zip(s["tau"], s["tau_q"]):
-                q = abs(a - b)
-                self.q_sq += q * q
-                self.q_n += 1
-                self.q_max = max(self.q_max, q)
+        try:   # one array per field: the usual, well-formed records
+            q = np.abs(np.array([s["tau"] for s in states], float) - np.array([s["tau_q"] for s in states], float))
+            e = np.array([s["e"] for s in states], float)
+            if q.ndim != 2 or e.ndim != 2:
+                raise ValueError("ragged")
+            self.q_sq += float(np.sum(q * q))
+            self.q_n += q.size
+            self.q_max = max(self.q_max, float(q.max()) if q.size else 0.0)
+            norms = np.sqrt(np.sum(e * e, axis=1))
+        except ValueError:
+            for s in states:
+                for a, b in zip(s["tau"], s["tau_q"]):
+                    qq = abs(a - b)
+                    self.q_sq += qq * qq
+                    self.q_n += 1
+                    self.q_max = max(self.q_max, qq)
+            norms = [math.sqrt(sum(x * x for x in s["e"])) for s in states]
         base = self._enorm.n
-        self._enorm.extend([math.sqrt(sum(x * x for x in s["e"])) for s in states])
+        self._enorm.extend(norms)
         self._matched.extend(np.zeros(len(states), bool))
         by_t, wait = self._truth_by_t, self._state_wait
         for i, s in enumerate(states):

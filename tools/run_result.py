@@ -111,9 +111,10 @@ class TrackingJoin:
                 if t > self.truth_max:
                     self.truth_max = t
         elif topic == "/reference":
+            refs = self.refs
             for r in records:
-                self.refs[round(r["t"] * 1e6)] = (r["x"], r["y"], r["theta"])
-                self.ref_max = max(self.ref_max, r["t"])
+                refs[round(r["t"] * 1e6)] = (r["x"], r["y"], r["theta"])
+            self.ref_max = max(self.ref_max, max(r["t"] for r in records))
         else:
             self.states.extend(records)
             if len(self.first_states) < self.probe:
