@@ -204,3 +204,18 @@ def test_late_tpdos_are_judged_in_real_time_only():
     assert ls["late_tpdos"] is None and ls["late_tpdos_basis"] == LOCKSTEP_LATE == "lockstep: not applicable"
     assert all(r["late_tpdos"] is None for r in ls_rows)
     assert ls["missing_tpdos"] == rt["missing_tpdos"] == bus.missing   # missing answers are missing in both
+
+
+def test_a_damaged_chunk_ends_the_read_there_and_says_so(run_files, tmp_path):
+    d, _ = run_files
+    whole = McapStream(d / "ordered.mcap", set())
+    chunks = whole.plan()
+    data = bytearray((d / "ordered.mcap").read_bytes())
+    mid = chunks[len(chunks) // 2].offset
+    data[mid + 60:mid + 300] = bytes(240)            # inside the compressed records of a middle chunk
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(data))
+    run = read_run(bad)
+    assert run.complete is False and run.error
+    frames = run.timing.report()["frames"]
+    assert 0 < frames < read_run(d / "ordered.mcap").timing.report()["frames"]

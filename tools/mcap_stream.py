@@ -127,7 +127,9 @@ class McapStream:
             return
         with open(self.path, "rb") as fh:
             for ch in plan:
-                out = self.read_chunk(fh, ch)
+                out = self.read_chunk_or_stop(fh, ch)
+                if out is None:
+                    return
                 if out:
                     yield out
 
@@ -187,6 +189,15 @@ class McapStream:
                 self._stat_counts = dict(struct.unpack_from("<HQ", buf, body + 46 + 10 * i) for i in range(n // 10))
             pos = body + length
         return chunks, meta_at
+
+    def read_chunk_or_stop(self, fh, ch: _Chunk) -> Batch | None:
+        """:meth:`read_chunk`, or None (``complete`` False, ``error`` set) for a damaged chunk."""
+        try:
+            return self.read_chunk(fh, ch)
+        except Exception as exc:   # zstd/lz4/struct errors of a damaged chunk: read up to it, say so
+            self.complete = False
+            self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            return None
 
     def read_chunk(self, fh, ch: _Chunk) -> Batch:
         """The wanted messages of one chunk, found through its message indexes (the other records
@@ -336,7 +347,10 @@ class McapFiles:
             return
         with open(s.path, "rb") as fh:
             for ch in plan:
-                yield ch.start_ns, i, s.read_chunk(fh, ch)
+                out = s.read_chunk_or_stop(fh, ch)
+                if out is None:
+                    return
+                yield ch.start_ns, i, out
 
     @property
     def counts(self) -> dict[str, int]:
