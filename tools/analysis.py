@@ -182,6 +182,37 @@ class RunTiming:
         if len(t) >= FRAME_BLOCK:
             self._flush_frames()
 
+    def add_frame_table(self, tb) -> None:
+        """``/can/frames`` records as a pyarrow table (:data:`tools.run_stream.FRAME_SCHEMA`): the
+        same as :meth:`add_frames`, column by column."""
+        import pyarrow.compute as pc
+
+        if self.source is not None:
+            tb = tb.filter(pc.fill_null(pc.equal(tb["source"], self.source), False))
+        if not tb.num_rows:
+            return
+        self._flush_frames()
+        hdr = tb["header"].combine_chunks()
+        stamp = hdr.field("stamp")
+
+        def col(arr, fill):
+            return pc.fill_null(arr, fill).to_numpy(zero_copy_only=False)
+
+        t = col(stamp.field("sec"), 0).astype(np.int64) * 1_000_000_000 + col(stamp.field("nsec"), 0).astype(np.int64)
+        flags = [col(tb[name].combine_chunks(), False) for name in ("is_extended", "is_error", "is_rtr")]
+        kind = (EXT * flags[0] | ERR * flags[1] | RTR * flags[2]).astype(np.uint8)
+        names = pc.dictionary_encode(pc.fill_null(pc.if_else(pc.equal(hdr.field("frame_id"), ""), None,
+                                                             hdr.field("frame_id")), "can0"))
+        for name in names.dictionary.to_pylist():
+            if name not in self.iface_names:
+                self.iface_names.append(name)
+        local = np.asarray([self.iface_names.index(n) for n in names.dictionary.to_pylist()], np.int16)
+        iface = local[names.indices.to_numpy(zero_copy_only=False)]
+        if self.wire.origin is None:
+            self.wire.origin = int(t[0])   # windows and --from/--to count from the first frame
+        self.wire.add(FrameBatch(t, col(tb["id"].combine_chunks(), 0).astype(np.uint32),
+                                 col(tb["dlc"].combine_chunks(), 0).astype(np.int16), kind, iface))
+
     def _flush_frames(self) -> None:
         t, ids, dlc, kind, iface = self._frames
         if t:
@@ -251,14 +282,25 @@ class RunTiming:
         if not states:
             return
         self.states += len(states)
-        for s in states:
-            for a, b in zip(s["tau"], s["tau_q"]):
-                q = abs(a - b)
-                self.q_sq += q * q
-                self.q_n += 1
-                self.q_max = max(self.q_max, q)
+        try:   # one array per field: the usual, well-formed records
+            q = np.abs(np.array([s["tau"] for s in states], float) - np.array([s["tau_q"] for s in states], float))
+            e = np.array([s["e"] for s in states], float)
+            if q.ndim != 2 or e.ndim != 2:
+                raise ValueError("ragged")
+            self.q_sq += float(np.sum(q * q))
+            self.q_n += q.size
+            self.q_max = max(self.q_max, float(q.max()) if q.size else 0.0)
+            norms = np.sqrt(np.sum(e * e, axis=1))
+        except ValueError:
+            for s in states:
+                for a, b in zip(s["tau"], s["tau_q"]):
+                    qq = abs(a - b)
+                    self.q_sq += qq * qq
+                    self.q_n += 1
+                    self.q_max = max(self.q_max, qq)
+            norms = [math.sqrt(sum(x * x for x in s["e"])) for s in states]
         base = self._enorm.n
-        self._enorm.extend([math.sqrt(sum(x * x for x in s["e"])) for s in states])
+        self._enorm.extend(norms)
         self._matched.extend(np.zeros(len(states), bool))
         by_t, wait = self._truth_by_t, self._state_wait
         for i, s in enumerate(states):

@@ -76,7 +76,7 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
             raise ValueError(str(exc)) from None
         doc = {"source": str(p), "kind": "can log", "format": CanLogReader(p).format, "timing": timing}
     else:
-        from tools.run_stream import read_run
+        from tools.run_stream import METRICS_TOPICS, read_run
 
         run = read_run(p, bitrate, window_s=window_s, t_from_s=t_from, t_to_s=t_to, metrics=True,
                        period_from_metadata=True)
@@ -93,21 +93,13 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
         missing = [t for t in expected if t not in run.counts]
         if missing:
             doc["missing_topics"] = missing
-        if run.metrics_topics is None:
-            doc["metrics"] = {"skipped": run.metrics_skipped}
-        else:
-            try:
-                from tools.metrics import compute_metrics
-                from tools.run_result import result_from_topics
+        doc["metrics"] = run.metrics   # over the whole run, streamed
+        if plots and "error" not in run.metrics:   # the time-series figures need the series: read whole
+            from tools.plots import plot_run
+            from tools.run_result import result_from_topics
 
-                res = result_from_topics(run.metrics_topics)
-                doc["metrics"] = compute_metrics(res)
-                if plots:
-                    from tools.plots import plot_run
-
-                    doc["plots"] = [str(x) for x in plot_run(res, plots, p.stem)]
-            except ValueError as exc:
-                doc["metrics"] = {"error": str(exc)}
+            topics, _ = read_topics(p, set(METRICS_TOPICS))
+            doc["plots"] = [str(x) for x in plot_run(result_from_topics(topics), plots, p.stem)]
         if plots:
             doc.setdefault("plots", []).extend(str(x) for x in plot_timing(rt, plots))
     doc["timeline"] = {"window_s": window_s, "windows": sum(len(r) for r in rows.values()),
@@ -159,7 +151,8 @@ def _print_wire(t: dict, indent: str = "  ") -> None:
         if st:
             print(f"{indent}TPDO response node {node:3s}    p50 {st['p50']:9.1f}  p99 {st['p99']:9.1f}")
     if t.get("late_tpdos") or t.get("missing_tpdos"):
-        print(f"{indent}late TPDOs {t['late_tpdos']}  missing TPDOs {t['missing_tpdos']}")
+        late = "n/a (lockstep)" if t["late_tpdos"] is None else t["late_tpdos"]
+        print(f"{indent}late TPDOs {late}  missing TPDOs {t['missing_tpdos']}")
     bl = t.get("bus_load", {})
     if bl.get("mean") is not None:
         print(f"{indent}bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %, "
@@ -211,13 +204,14 @@ def cmd_analyze(args) -> int:
     worst = doc["timeline"]["worst"]
     if worst and worst[0].get("sync_jitter_p99_us"):
         w = worst[0]
+        late = "" if w.get("late_tpdos") is None else f"{w['late_tpdos']} late / "   # None: lockstep
         print(f"  worst {doc['timeline']['window_s']:g} s window: t = {w['t_s']:.0f} s ({w['interface']}), "
               f"SYNC jitter p99 {w['sync_jitter_p99_us']:.1f} µs, period max {w['sync_period_max_us']:.1f} µs, "
-              f"{w['late_tpdos']} late / {w['missing_tpdos']} missing TPDOs")
+              f"{late}{w['missing_tpdos']} missing TPDOs")
     if doc.get("missing_topics"):
         print(f"  missing: {', '.join(doc['missing_topics'])}")
-    if "skipped" in doc.get("metrics", {}):
-        print(f"  {doc['metrics']['skipped']}")
+    if "error" in doc.get("metrics", {}):
+        print(f"  metrics: {doc['metrics']['error']}")
     if "baseline" in doc:
         print(f"  baseline: {doc['baseline']}")
     if args.json:

@@ -27,29 +27,13 @@ import time
 import uuid
 from pathlib import Path
 
-import orjson
-
 from bus.bus_time import bus_load, cyclic_schedule
-from runlog.reader import (
-    Part,
-    RunFileError,
-    copy_merge,
-    indexed_topics,
-    merge_parts,
-    read_part,
-    read_topics,
-    topics_of_parts,
-)
-from tools.analysis import run_timing_of_file
+from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
 from tools.launch import LaunchError, Pair, PairResult
 from tools.lifetime import STOP_SIGNALS
-from tools.metrics import compute_metrics
-from tools.run_result import result_from_topics
+from tools.run_stream import post_run
 from tools.scenario import Scenario
 from wmr_hil_errors import WmrHilError
-
-WANTED_TOPICS = {"/plant/truth", "/controller/state", "/reference", "/plant/log",
-                 "/firmware/log", "/plant/injection"}
 
 
 class BenchError(WmrHilError, RuntimeError):
@@ -157,34 +141,10 @@ def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part] 
     return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered, read
 
 
-def run_topics(run: Path, topics: set[str]) -> dict[str, list[dict]]:
-    """JSON messages of ``topics`` in ``run`` (a merged, indexed run), log-time ordered per topic:
-    only their chunks are decompressed and only their messages decoded (``indexed_topics``)."""
-    raw = indexed_topics(run, topics)
-    if raw is None:
-        return read_topics(run, topics)[0]
-    out = {}
-    for topic, datas in raw.items():
-        try:  # the topic's messages as one JSON array: one call instead of one per message
-            out[topic] = orjson.loads(b"[" + b",".join(datas) + b"]")
-        except orjson.JSONDecodeError:
-            recs = []
-            for data in datas:
-                try:
-                    recs.append(orjson.loads(data))
-                except orjson.JSONDecodeError:
-                    continue  # a message that is not JSON is skipped, not fatal (as topics_of_parts does)
-            out[topic] = recs
-    return out
-
-
 def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
                   out_dir: Path) -> dict:
     """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
-    merge, recovered, parts = merge_run(out_dir, [res.plant_part, res.firmware_part])
-    # the merged run's messages: from the parts read already, or from the run's chunks of these topics
-    topics = topics_of_parts(parts, WANTED_TOPICS) if parts is not None else run_topics(out_dir / "run.mcap",
-                                                                                         WANTED_TOPICS)
+    merge, recovered, _ = merge_run(out_dir, [res.plant_part, res.firmware_part])
     stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
     summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
                      "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
@@ -194,12 +154,10 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
                                **res.plant},
                      "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
                      "escalated": res.escalated, "plant_died": res.plant_died}
-    try:
-        summary["metrics"] = compute_metrics(result_from_topics(topics, scenario))
-    except ValueError as exc:
-        summary["metrics"] = {"error": str(exc)}
     fw_rate = rate or scenario.firmware.rate_hz
-    timing = run_timing_of_file(out_dir / "run.mcap", bitrate, 1.0 / fw_rate if mode == "lockstep" else None)
+    # one streamed read of the merged run: timing, tracking metrics and the log/injection records
+    timing, summary["metrics"], topics = post_run([out_dir / "run.mcap"], scenario, bitrate,
+                                             1.0 / fw_rate if mode == "lockstep" else None)
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
