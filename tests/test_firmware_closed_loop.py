@@ -3,10 +3,12 @@ lockstep agrees with the in-process digital simulation; every fault path ends in
 torque on the wire; SIGTERM leaves both drives disabled."""
 
 import functools
+import threading
 
 import numpy as np
 import pytest
 
+from tools.launch import Pair
 from tools.launch import run_pair as run_bench
 from tools.metrics import compute_metrics
 from tools.scenario import apply_override, scenario_from_dict
@@ -151,7 +153,15 @@ def test_nan_in_the_control_path(tmp_path):
 
 
 def test_sigterm_leaves_both_drives_disabled(tmp_path):
-    run = run_bench(tmp_path, duration=60.0, stop_after=2.0)
+    # stopped once the firmware reports 0.5 s of trajectory (an event, not a wall-clock wait: a slow
+    # bring-up on a loaded host would otherwise stop it before the drives were ever enabled)
+    running = threading.Event()
+    with Pair(tmp_path, duration=60.0, rate=1000.0,
+              progress=lambda t, mode: running.set() if t >= 0.5 else None) as pair:
+        assert running.wait(120.0), "the firmware never reported 0.5 s of trajectory"
+        pair.request_stop("test")
+        assert pair.wait(120.0)
+    run = pair.result
     assert run.firmware_status == 0, run.firmware_stderr
     assert "stopped by signal" in run.firmware_stderr
     assert run.firmware["drives"] == {"1": "SWITCH ON DISABLED", "2": "SWITCH ON DISABLED"}
