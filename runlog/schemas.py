@@ -22,6 +22,13 @@ def _int(desc: str) -> dict:
     return {"type": "integer", "description": desc}
 
 
+def _nullable(kind: str, desc: str = "") -> dict:
+    """A ``kind`` that may be null. Said in the description, not as ``"type": [kind, "null"]``:
+    Foxglove's and Lichtblick's JSON-schema readers take one type name per field and reject the
+    whole topic otherwise."""
+    return {"type": kind, "description": (desc + " " if desc else "") + "(null when absent)"}
+
+
 def _arr(desc: str, n: int) -> dict:
     return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n, "description": desc}
 
@@ -39,7 +46,7 @@ CAN_FRAME = _obj("can_msgs/Frame", "A CAN frame as ROS can_msgs/Frame, plus wher
 
 PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "t": _num("plant time since the first SYNC [s]"),
-    "sync_counter": {"type": ["integer", "null"]},
+    "sync_counter": _nullable("integer"),
     "x": _num("X [m]"), "y": _num("Y [m]"), "theta": _num("θ [rad], unwrapped"),
     "v": _num("v [m/s]"), "omega": _num("ω [rad/s]"),
     "delta": _arr("disturbance δ(t) [N, N·m]", 2),
@@ -52,26 +59,25 @@ PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "sample_time_ns": _int("monotonic time of the encoder latch [ns]"),
     "sync_arrival_ns": _int("monotonic time the SYNC arrived (kernel receive time stamp where the "
                             "transport has one) [ns]"),
-    "actuation_latency_us": {"type": ["number", "null"],
-                             "description": "from the sample the applied torque was computed from to its "
-                                            "application [µs]"},
+    "actuation_latency_us": _nullable("number", "from the sample the applied torque was computed from to "
+                                                          "its application [µs]"),
     "drive_states": {"type": "array", "items": {"type": "string"}},
 })
 
 INJECTION = _obj("wmr_hil/Injection", "A fault or effect the plant injected", {
-    "kind": {"type": "string"}, "can_id": {"type": ["integer", "null"]}, "detail": {"type": "string"},
+    "kind": {"type": "string"}, "can_id": _nullable("integer"), "detail": {"type": "string"},
     "t": _num("plant time [s]"),
 })
 
 FIRMWARE_CYCLE = _obj("wmr_hil/FirmwareCycle", "Timing of one control cycle (monotonic ns)", {
     "cycle": _int("cycle index"), "deadline_ns": _int("scheduled wake"), "wake_ns": _int("actual wake"),
-    "sync_sent_ns": _int(""), "tpdo_rx_ns": {"type": "array", "items": {"type": ["integer", "null"]}},
-    "tpdo_stamp_us": {"type": "array", "items": {"type": ["integer", "null"]},
+    "sync_sent_ns": _int(""), "tpdo_rx_ns": {"type": "array", "items": _nullable("integer")},
+    "tpdo_stamp_us": {"type": "array", "items": _nullable("integer"),
                       "description": "sample time stamp 0x2001 of each drive's TPDO used (µs, mod 2^16)"},
     "rpdo_sent_ns": _int(""), "compute_ns": _int("estimate + control + quantise"),
     "wake_latency_ns": _int("wake − deadline"), "miss": {"type": "boolean"},
     "missing_tpdo": {"type": "array", "items": {"type": "integer"}},
-    "sample_age_us": {"type": ["number", "null"], "description": "RPDO sent − drive's latch time [µs]"},
+    "sample_age_us": _nullable("number", "RPDO sent − drive's latch time [µs]"),
 })
 
 FIRMWARE_GAP = _obj("wmr_hil/FirmwareGap", "Cycles one drive's samples were predicted through", {
