@@ -13,11 +13,8 @@ noise floor). Target: the ratios inside that spread.
 from __future__ import annotations
 
 import argparse
-import asyncio
-import json
 import os
 import tempfile
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -27,38 +24,7 @@ from report import ab_rounds, emit
 from runlog.live_tap import ENV
 from tools.launch import private_channel, start_firmware, start_plant, summary_of
 from tools.launch import stop as stop_process
-
-
-async def _client(url: str, stop: threading.Event, counts: dict) -> None:
-    """A foxglove.sdk.v1 client that subscribes to every channel as it is advertised and reads all."""
-    import websockets
-
-    for _ in range(50):
-        try:
-            ws = await websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None)
-            break
-        except OSError:
-            await asyncio.sleep(0.1)
-    else:
-        return
-    async with ws:
-        n_subs = 0
-        while not stop.is_set():
-            try:
-                m = await asyncio.wait_for(ws.recv(), 0.2)
-            except TimeoutError:
-                continue
-            except websockets.ConnectionClosed:
-                return
-            if isinstance(m, str):
-                d = json.loads(m)
-                if d["op"] == "advertise":
-                    subs = [{"id": n_subs + i + 1, "channelId": c["id"]} for i, c in enumerate(d["channels"])]
-                    n_subs += len(subs)
-                    counts["channels"] = n_subs
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            else:
-                counts["messages"] = counts.get("messages", 0) + 1
+from tools.live_client import Watcher
 
 
 def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
@@ -66,15 +32,13 @@ def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
     common = [*private_channel(f"live-bench-{uuid.uuid4()}"), "--mode", "realtime"]
     server = None
     counts: dict = {}
-    stop = threading.Event()
     client = None
     if live:
         from tools.live import BenchLive
 
         server = BenchLive("127.0.0.1", 0)
         os.environ.update(server.receiver.env)
-        client = threading.Thread(target=lambda: asyncio.run(_client(server.server.url, stop, counts)), daemon=True)
-        client.start()
+        client = Watcher(server.server.url, keep=False).start()  # subscribes to every channel, reads all
     try:
         plant = start_plant([*common, "--out", str(tmp / "plant.mcap")])
         fw = start_firmware([*common, "--rate", str(rate), "--duration", str(seconds), "--out", str(tmp / "fw.mcap")])
@@ -86,9 +50,9 @@ def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
                 stop_process(fw, 5)
     finally:
         os.environ.pop(ENV, None)
-        stop.set()
         if client is not None:
-            client.join(2)
+            seen = client.stop(2)
+            counts = {"channels": len(seen.get("channels", {})), "messages": seen.get("count", 0)}
         served = server.stop() if server is not None else {}
         for p in tmp.iterdir():
             p.unlink()

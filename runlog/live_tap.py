@@ -15,6 +15,11 @@ Datagrams (``struct`` big-endian): ``A`` announce = kind ``c``, pid ``I``, chann
 then JSON ``{"topic", "schema_name", "schema"}``; ``D`` data = kind, pid, channel id, log time
 ``q`` [ns], then the message's JSON bytes. Every channel is announced when first used and again
 every ``announce_s`` seconds, so a server that starts late still learns the schemas.
+
+Bus load: the tap also counts *every* CAN frame it is offered (before decimation) per
+``COUNT_WINDOW_NS`` of log time, by data length and id format, and sends each closed window as one
+``wmr_hil/FrameCounts`` message on ``COUNTS_TOPIC`` (10 per second). The live server turns the
+counts into wire bits and a load (tools/live.py: bus/bus_time.py is not the run log's to import).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import os
+import re
 import socket
 import struct
 import time
@@ -39,6 +45,64 @@ RATE_HZ = 50.0
 LOG_SCHEMAS = ("foxglove.Log", "wmr_hil/Injection")
 """Event topics: a burst of up to ``LOG_BURST`` passes at once (then ``RATE_HZ`` on average)."""
 LOG_BURST = 20
+
+
+COUNT_WINDOW_NS = 100_000_000
+"""Window of the frame counts [ns of log time] (the 0.1 s of the analyser's bus-load maximum)."""
+COUNTS_TOPIC = "/can/frame_counts"
+COUNTS_CHANNEL = 0xFFFF
+"""The tap's own channel id for the counts (the writer's ids count up from 0 or 1)."""
+FRAME_COUNTS = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "wmr_hil/FrameCounts",
+                "description": "CAN frames a process saw in one window of log time", "type": "object",
+                "properties": {"window_start_ns": {"type": "integer", "description": "window start, log time [ns]"},
+                               "window_s": {"type": "number", "description": "window length [s]"},
+                               "source": {"type": "string", "description": "the logging process"},
+                               "standard": {"type": "array", "items": {"type": "integer"}, "minItems": 9,
+                                            "description": "11-bit data frames by data length 0..8 (RTR as 0)"},
+                               "extended": {"type": "array", "items": {"type": "integer"}, "minItems": 9,
+                                            "description": "29-bit frames by data length 0..8 (RTR as 0)"},
+                               "errors": {"type": "integer", "description": "error frames"}},
+                "required": ["window_start_ns", "window_s", "source", "standard", "extended", "errors"]}
+_DLC = re.compile(rb'"dlc":\s*(\d+)')
+_TRUE = {k: re.compile(rb'"' + k.encode() + rb'":\s*true') for k in ("is_error", "is_extended", "is_rtr")}
+_SOURCE = re.compile(rb'"source":\s*"([a-z_]+)"')
+
+
+class FrameCounter:
+    """Counts of the CAN frames (``runlog.schemas.CAN_FRAME`` JSON) per window of log time."""
+
+    def __init__(self, window_ns: int = COUNT_WINDOW_NS) -> None:
+        self.window_ns = window_ns
+        self.source = "unknown"
+        self._win: int | None = None
+        self._reset()
+
+    def _reset(self) -> None:
+        self._counts = [[0] * 9, [0] * 9]
+        self._errors = 0
+
+    def add(self, log_ns: int, data: bytes) -> tuple[int, bytes] | None:
+        """Count one frame; when it opens a new window, the closed one as (its start [ns], counts JSON)."""
+        win = log_ns // self.window_ns
+        closed = None
+        if win != self._win:
+            if self._win is None:
+                m = _SOURCE.search(data)
+                self.source = m[1].decode() if m else self.source
+            else:
+                start = self._win * self.window_ns
+                closed = (start, json.dumps({
+                    "window_start_ns": start, "window_s": self.window_ns / 1e9, "source": self.source, "standard": self._counts[0],
+                    "extended": self._counts[1], "errors": self._errors}).encode())
+            self._win = win
+            self._reset()
+        if _TRUE["is_error"].search(data):
+            self._errors += 1
+        else:
+            m = _DLC.search(data)
+            dlc = 0 if (m is None or _TRUE["is_rtr"].search(data)) else min(int(m[1]), 8)
+            self._counts[1 if _TRUE["is_extended"].search(data) else 0][dlc] += 1
+        return closed
 
 
 class LiveTapError(WmrHilError, ValueError):
@@ -128,6 +192,8 @@ class LiveTap:
         self._next_ns: dict[int, int] = {}
         self._period_ns = round(1e9 / rate_hz)
         self._announced: dict[int, int] = {}
+        self._frames_cid: int | None = None
+        self._counter = FrameCounter()
         self.offered = 0
         self.kept = 0
 
@@ -145,10 +211,15 @@ class LiveTap:
         self._channels[channel_id] = (topic, name, json.dumps(schema).encode())
         self._bursts[channel_id] = burst_of(name)
         self._next_ns[channel_id] = -(1 << 62)
+        if name == "can_msgs/Frame":
+            self._frames_cid = channel_id
+            self._channels[COUNTS_CHANNEL] = (COUNTS_TOPIC, FRAME_COUNTS["title"], json.dumps(FRAME_COUNTS).encode())
 
     def offer(self, channel_id: int, log_ns: int, data: bytes) -> bool:
         """Keep ``data`` (an encoded JSON message) if its topic's bucket allows; True if kept."""
         self.offered += 1
+        if channel_id == self._frames_cid and (closed := self._counter.add(log_ns, data)) is not None:
+            self._deliver(COUNTS_CHANNEL, self._clock(), *closed)
         now = self._clock()
         nxt = self._next_ns.get(channel_id)
         if nxt is None or now < nxt:  # the common case at 1 kHz: one compare, nothing else
@@ -159,16 +230,19 @@ class LiveTap:
         elif not self._limit.keep(channel_id, burst):
             return False
         self.kept += 1
+        self._deliver(channel_id, now, log_ns, data)
+        return True
+
+    def _deliver(self, channel_id: int, now: int, log_ns: int, data: bytes) -> None:
         topic, name, schema = self._channels[channel_id]
         if not self._udp:
             self._sink(topic, name, schema, log_ns, data)
-            return True
+            return
         if now - self._announced.get(channel_id, -self._announce_ns) >= self._announce_ns:
             self._announced[channel_id] = now
             self._sink.send(ANNOUNCE.pack(b"A", self._pid, channel_id)
                             + json.dumps({"topic": topic, "schema_name": name, "schema": schema.decode()}).encode())
         self._sink.send(HEADER.pack(b"D", self._pid, channel_id, log_ns) + data)
-        return True
 
     @property
     def dropped(self) -> int:

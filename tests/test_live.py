@@ -1,14 +1,15 @@
 """The live view: a Foxglove WebSocket client watching a lockstep bench, the loopback-only bind,
 a viewer that never reads, the tap's decimation and its refusals.
 
-The client speaks Foxglove's WebSocket protocol (subprotocol ``foxglove.sdk.v1``, the renamed
-``foxglove.websocket.v1``: JSON ``serverInfo``/``advertise``/``subscribe``, binary message data
-``0x01 | u32 subscription | u64 log time | payload``) with the ``websockets`` package.
+The reading client (tools/live_client.py) speaks Foxglove's WebSocket protocol — JSON
+``serverInfo``/``advertise``/``subscribe``, binary message data ``0x01 | u32 subscription | u64 log
+time | payload`` — under ``foxglove.websocket.v1`` (what Foxglove Studio 1.x and Lichtblick offer)
+through the bench's ``--live-legacy-port`` relay; the stalled one under ``foxglove.sdk.v1`` (the
+name foxglove-sdk's server accepts) straight to the server.
 """
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import json
 import os
@@ -25,45 +26,22 @@ import pytest
 from runlog import schemas
 from runlog.live_tap import LOG_BURST, LiveTap, LiveTapError, loopback_target
 from runlog.reader import read_part
+from tools.live_client import LEGACY, SDK, Watcher
 
 fg = pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
 websockets = pytest.importorskip("websockets")
 
 ROOT = Path(__file__).resolve().parent.parent
-SUBPROTOCOL = "foxglove.sdk.v1"
+SUBPROTOCOL = SDK
 SCHEMAS = {s["title"]: s for s in vars(schemas).values() if isinstance(s, dict) and "title" in s}
+from tools.live import BUS_LOAD, BUS_LOAD_TOPIC  # noqa: E402 — after the skip when foxglove-sdk is absent
+
+SCHEMAS[BUS_LOAD["title"]] = BUS_LOAD
 EXPECTED = {"/firmware/cycle": "wmr_hil/FirmwareCycle", "/controller/state": "wmr_hil/ControllerState",
             "/reference": "wmr_hil/Reference", "/plant/truth": "wmr_hil/PlantTruth", "/can/frames": "can_msgs/Frame",
             "/robot/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
             "/tf": "foxglove.FrameTransform", "/firmware/log": "foxglove.Log", "/plant/log": "foxglove.Log"}
 RATE = 50.0
-
-
-async def _watch(url: str, stop: threading.Event, out: dict) -> None:
-    """Subscribe to every advertised channel; record channels and (topic, receive time, payload)."""
-    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
-        out["subprotocol"] = ws.subprotocol
-        chans, subs = out.setdefault("channels", {}), {}
-        msgs = out.setdefault("messages", [])
-        while not stop.is_set():
-            try:
-                m = await asyncio.wait_for(ws.recv(), 0.2)
-            except TimeoutError:
-                continue
-            except websockets.ConnectionClosed:
-                return
-            if isinstance(m, str):
-                d = json.loads(m)
-                if d["op"] == "advertise":
-                    new = []
-                    for c in d["channels"]:
-                        chans[c["id"]] = c
-                        subs[len(subs) + 1] = c["topic"]
-                        new.append({"id": len(subs), "channelId": c["id"]})
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-            elif m[0] == 0x01:
-                sub, _log_ns = struct.unpack_from("<IQ", m, 1)
-                msgs.append((subs[sub], time.monotonic(), m[13:]))
 
 
 class StalledClient:
@@ -127,31 +105,30 @@ def live_run(tmp_path_factory):
     duration, rate = 10.0, 500  # long enough that a client slowed by a loaded host still sees every topic
     bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                               "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
-                              "--live", "--live-port", "0", "--out", str(out), "--json", str(out / "s.json")],
+                              "--live", "--live-port", "0", "--live-legacy-port", "0", "--out", str(out),
+                              "--json", str(out / "s.json")],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = bench.stdout.readline()
     assert line.startswith("live: "), line + bench.stderr.read()
     url = line.split()[4]
     host, port = url[len("ws://"):].rsplit(":", 1)
-    seen: dict = {}
-    stop = threading.Event()
-    watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, stop, seen)), daemon=True)
-    watcher.start()
+    legacy_line = bench.stdout.readline()
+    assert legacy_line.startswith("live: foxglove.websocket.v1"), legacy_line + bench.stderr.read()
+    watcher = Watcher(legacy_line.split()[-1], subprotocol=LEGACY).start()
     stalled = StalledClient(host, int(port))
     try:
         rest, err = bench.communicate(timeout=180)
     finally:
-        stop.set()
-        watcher.join(5)
+        seen = watcher.stop()
         stalled.close()
     assert bench.returncode == 0, err
     return {"seen": seen, "summary": json.loads((out / "s.json").read_text()), "out": out, "stalled": stalled,
-            "duration": duration, "rate": rate, "stdout": line + rest}
+            "duration": duration, "rate": rate, "stdout": line + legacy_line + rest}
 
 
 def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
     seen = live_run["seen"]
-    assert seen["subprotocol"] == SUBPROTOCOL
+    assert seen["subprotocol"] == LEGACY, seen.get("error")
     chans = {c["topic"]: c for c in seen["channels"].values()}
     assert set(EXPECTED) <= set(chans)
     part = read_part(live_run["out"] / "run.mcap")
@@ -159,7 +136,8 @@ def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
     for topic, c in chans.items():
         assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
         assert json.loads(c["schema"]) == SCHEMAS[c["schemaName"]], topic
-        assert topic in recorded, f"{topic} served live but absent from run.mcap"
+        # the bus load is the live view's own (the recorded run has every frame: wmr-hil analyze)
+        assert topic in recorded or topic == BUS_LOAD_TOPIC, f"{topic} served live but absent from run.mcap"
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name
     got = {t for t, _, _ in seen["messages"]}
@@ -167,6 +145,80 @@ def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
     for topic, _, payload in seen["messages"]:  # each payload carries its schema's required fields
         msg = json.loads(payload)
         assert set(SCHEMAS[EXPECTED.get(topic, chans[topic]["schemaName"])]["required"]) <= set(msg), topic
+
+
+def test_bus_load_is_live_and_counts_every_frame_the_plant_logged(live_run):
+    """Each live /can/bus_load window holds the wire bits of exactly the plant's frames that run.mcap
+    has in that window of log time (bus_time.frame_bits of each recorded frame)."""
+    from bus.bus_time import frame_bits
+
+    loads = [json.loads(p) for t, _, p in live_run["seen"]["messages"] if t == BUS_LOAD_TOPIC]
+    assert len(loads) >= 5
+    part = read_part(live_run["out"] / "run.mcap")
+    frames = [(m.log_time, json.loads(m.data)) for m in part.messages
+              if part.channels[m.channel_id].topic == "/can/frames"]
+    frames = [(t, f) for t, f in frames if f["source"] == "plant"]
+    for load in loads:
+        assert load["source"] == "plant" and load["bitrate"] == 1e6
+        lo, hi = load["window_start_ns"], load["window_start_ns"] + round(load["window_s"] * 1e9)
+        inside = [f for t, f in frames if lo <= t < hi]
+        bits = sum(frame_bits(0 if f["is_rtr"] else f["dlc"], f["is_extended"]) for f in inside if not f["is_error"])
+        assert (load["frames"], load["bits"]) == (len(inside), bits)
+        assert load["load_percent"] == pytest.approx(100 * bits / (load["window_s"] * 1e6))
+
+
+def test_the_sdk_server_refuses_the_old_subprotocol_and_the_relay_serves_it():
+    """foxglove-sdk answers ``foxglove.websocket.v1`` with HTTP 400; the relay accepts it and passes
+    the server's own messages through (its serverInfo, its advertisement)."""
+    from tools.live import LegacyRelay, LiveServer
+
+    srv = LiveServer("127.0.0.1", 0)
+    relay = LegacyRelay(srv.url, "127.0.0.1", 0)
+    try:
+        srv.channel("/x", "wmr_hil/Reference", json.dumps(schemas.REFERENCE).encode())
+
+        async def first_messages(url, proto):
+            async with websockets.connect(url, subprotocols=[proto]) as ws:
+                return ws.subprotocol, [json.loads(await ws.recv()) for _ in range(2)]
+
+        import asyncio
+
+        with pytest.raises(websockets.InvalidStatus, match="400"):
+            asyncio.run(first_messages(srv.url, LEGACY))
+        proto, msgs = asyncio.run(first_messages(relay.url, LEGACY))
+        assert proto == LEGACY
+        assert [m["op"] for m in msgs] == ["serverInfo", "advertise"] and msgs[1]["channels"][0]["topic"] == "/x"
+        assert relay.viewers == 1
+    finally:
+        relay.stop()
+        srv.stop()
+    with pytest.raises(Exception, match="not loopback"):
+        LegacyRelay(srv.url, "0.0.0.0", 0)
+
+
+def test_tap_counts_every_frame_per_window_before_decimating():
+    """2.5 windows of frames at 4 kHz: each closed window's counts, by data length and id format."""
+    from runlog.live_tap import COUNT_WINDOW_NS, COUNTS_TOPIC
+    from runlog.records import can_frame_record
+
+    now = [0]
+    got = []
+    tap = LiveTap(lambda topic, name, schema, log_ns, data: got.append((topic, log_ns, data)), clock=lambda: now[0])
+    tap.channel(3, "/can/frames", schemas.CAN_FRAME)
+    sent = {}
+    for i in range(1000):   # 0.25 s: windows 0 and 1 close, window 2 stays open
+        now[0] = t = i * 250_000
+        dlc = i % 9
+        rec = can_frame_record(0x181 + i % 2, bytes(dlc), "rx", t, "TPDO1", "plant")
+        tap.offer(3, t, json.dumps(rec).encode())
+        sent.setdefault(t // COUNT_WINDOW_NS, [0] * 9)[dlc] += 1
+    counts = [(log_ns, json.loads(d)) for topic, log_ns, d in got if topic == COUNTS_TOPIC]
+    assert [c["window_start_ns"] for _, c in counts] == [0, COUNT_WINDOW_NS]
+    for log_ns, c in counts:
+        assert c["standard"] == sent[log_ns // COUNT_WINDOW_NS] and c["extended"] == [0] * 9 and c["errors"] == 0
+        assert c["source"] == "plant"
+    # the frames themselves were still thinned to 50 Hz
+    assert len([g for g in got if g[0] == "/can/frames"]) <= 0.25 * RATE + 1
 
 
 def test_every_topic_is_decimated_to_50_hz(live_run):
@@ -271,15 +323,11 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     line = proc.stdout.readline()
     assert line.startswith("replay: "), line + proc.stderr.read()
     url = line.split(" on ")[1].split(",")[0]
-    seen: dict = {}
-    stop = threading.Event()
-    watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, stop, seen)), daemon=True)
-    watcher.start()
+    watcher = Watcher(url).start()
     try:
         out, err = proc.communicate(timeout=60)
     finally:
-        stop.set()
-        watcher.join(5)
+        seen = watcher.stop()
     assert proc.returncode == 0, err
     chans = {c["topic"]: c for c in seen["channels"].values()}
     assert set(EXPECTED) <= set(chans)
@@ -303,20 +351,15 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     common = [*private_channel(f"fwlive-{uuid.uuid4()}"), "--mode", "lockstep"]
     plant = start_plant(common)
     fw = None
-    seen: dict = {}
-    halt = threading.Event()
+    watcher = None
     try:
         fw = start_firmware([*common, "--rate", "500", "--duration", "4", "--live", "--live-port", "0"])
         line = fw.stdout.readline()
         assert line.startswith("live: "), line
-        url = line.split()[4]
-        watcher = threading.Thread(target=lambda: asyncio.run(_watch(url, halt, seen)), daemon=True)
-        watcher.start()
+        watcher = Watcher(line.split()[4]).start()
         _, err = fw.communicate(timeout=120)
-        halt.set()
-        watcher.join(5)
     finally:
-        halt.set()
+        seen = watcher.stop() if watcher is not None else {}
         stop(plant)
         if fw is not None and fw.poll() is None:
             stop(fw, 5)

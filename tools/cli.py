@@ -255,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--wait", type=float, default=30.0, help="seconds to wait for a viewer before playing")
     rp.add_argument("--live-port", type=int, default=8765, help="port of the live view (default 8765)")
     rp.add_argument("--live-host", help="bind to this address instead of 127.0.0.1 (explicit opt-in)")
+    rp.add_argument("--live-legacy-port", type=int, metavar="PORT", help="also serve foxglove.websocket.v1 here")
+    rp.add_argument("--bitrate", type=float, default=1e6, help="bit rate for the bus load [bit/s]")
     rp.set_defaults(func=cmd_replay)
 
     pt = sub.add_parser("plot", help="the paper's Figs. 3-6 from a run")

@@ -27,6 +27,7 @@ import tarfile
 import tempfile
 import threading
 from pathlib import Path
+from typing import ClassVar
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs" / "foxglove"
@@ -71,7 +72,7 @@ def ensure_npm(cache: Path) -> Path:
 class _Handler(http.server.SimpleHTTPRequestHandler):
     """Static files by URL prefix, with single ``Range: bytes=a-b`` requests answered 206."""
 
-    routes: dict[str, Path] = {}
+    routes: ClassVar[dict[str, Path]] = {}
 
     def translate_path(self, path: str) -> str:
         path = path.split("?", 1)[0]
@@ -89,7 +90,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         size = os.path.getsize(path)
         start = int(m[1]) if m[1] else max(0, size - int(m[2] or 0))
         end = min(int(m[2]), size - 1) if (m[1] and m[2]) else size - 1
-        f = open(path, "rb")  # noqa: SIM115 — closed by the base class after copyfile
+        f = open(path, "rb")
         f.seek(start)
         self.send_response(206)
         self.send_header("Content-Type", self.guess_type(path))
@@ -132,7 +133,7 @@ def end_time(mcap: Path) -> str:
 
     with open(mcap, "rb") as f:
         ns = make_reader(f).get_summary().statistics.message_end_time - 1_000_000
-    t = dt.datetime.fromtimestamp(ns // 1_000_000_000, dt.timezone.utc)
+    t = dt.datetime.fromtimestamp(ns // 1_000_000_000, dt.UTC)
     return t.strftime("%Y-%m-%dT%H:%M:%S") + f".{ns % 1_000_000_000:09d}Z"
 
 

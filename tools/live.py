@@ -11,10 +11,24 @@ The server runs on foxglove-sdk's own native threads; publishing is a copy into 
 queue (``message_backlog_size`` messages; the oldest is dropped when a client does not read),
 so a stalled viewer never blocks the loop. The server binds 127.0.0.1 unless another host is
 named explicitly (``--live-host``).
+
+Old viewers: foxglove-sdk's server accepts the WebSocket subprotocol ``foxglove.sdk.v1`` only
+(every release from 0.x to 0.30 has one name, no option; it is ``foxglove.websocket.v1`` renamed,
+the messages unchanged). Foxglove Studio 1.x and Lichtblick before its 2025 support of the new name
+offer ``foxglove.websocket.v1`` alone and get HTTP 400. ``--live-legacy-port`` starts
+``LegacyRelay``: a loopback WebSocket server that accepts either name and relays each viewer's
+frames, both ways and unchanged, over its own ``foxglove.sdk.v1`` connection to the server. A slow
+viewer stalls only its relay, whose upstream queue in the server then drops the oldest.
+
+Bus load, live: each tap counts every CAN frame it sees per 0.1 s window (runlog/live_tap.py);
+``BusLoadRelay`` turns the counts into wire bits (bus/bus_time.py) and a load at the bench's
+``--bitrate`` on ``/can/bus_load`` (the plant's view in a bench, the firmware's own with
+``firmware --live``), 10 messages a second.
 """
 
 from __future__ import annotations
 
+import asyncio
 import ipaddress
 import json
 import socket
@@ -24,13 +38,59 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from runlog.live_tap import ANNOUNCE, ENV, HEADER, RATE_HZ, RateLimiter, burst_of
+from bus.bus_time import frame_bits
+from runlog.live_tap import ANNOUNCE, COUNTS_TOPIC, ENV, FRAME_COUNTS, HEADER, RATE_HZ, RateLimiter, burst_of
 from wmr_hil_errors import WmrHilError
 
 INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
 DEFAULT_PORT = 8765
 BACKLOG = 256
 """Messages queued per client before the oldest is dropped (foxglove-sdk's default is 1024)."""
+
+
+BUS_LOAD_TOPIC = "/can/bus_load"
+BUS_LOAD = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "wmr_hil/BusLoad",
+            "description": "CAN bus load in one window of log time, from the frames one process saw",
+            "type": "object", "properties": {
+                "window_start_ns": {"type": "integer", "description": "window start, log time [ns]"},
+                "window_s": {"type": "number", "description": "window length [s]"},
+                "source": {"type": "string", "description": "the process whose frames were counted"},
+                "frames": {"type": "integer", "description": "frames in the window (error frames included)"},
+                "bits": {"type": "integer", "description": "wire bits of its data frames, intermission "
+                                                           "included, no stuff bits (bus/bus_time.frame_bits)"},
+                "bitrate": {"type": "number", "description": "bit rate [bit/s]"},
+                "load_percent": {"type": "number", "description": "bits / (window × bitrate) [%]"}},
+            "required": ["window_start_ns", "window_s", "source", "frames", "bits", "bitrate", "load_percent"]}
+_BUS_LOAD_JSON = json.dumps(BUS_LOAD).encode()
+
+
+def bus_load_of(counts: dict, bitrate: float) -> dict:
+    """A ``wmr_hil/BusLoad`` message from a tap's ``wmr_hil/FrameCounts`` one."""
+    bits = sum(n * frame_bits(dlc, ext) for ext, key in ((False, "standard"), (True, "extended"))
+               for dlc, n in enumerate(counts[key]))
+    frames = sum(counts["standard"]) + sum(counts["extended"]) + counts["errors"]
+    return {"window_start_ns": counts["window_start_ns"], "window_s": counts["window_s"], "source": counts["source"], "frames": frames, "bits": bits,
+            "bitrate": bitrate, "load_percent": 100.0 * bits / (counts["window_s"] * bitrate)}
+
+
+class BusLoadRelay:
+    """A publish sink in front of another: ``FrameCounts`` messages become ``BusLoad`` ones on
+    ``BUS_LOAD_TOPIC`` (only ``source``'s when one is named); everything else passes unchanged."""
+
+    def __init__(self, publish: Callable[[str, str, bytes, int, bytes], None], bitrate: float = 1e6,
+                 source: str | None = None) -> None:
+        if not bitrate > 0:
+            raise LiveError(f"live view: bit rate {bitrate} must be > 0")
+        self._publish, self.bitrate, self.source = publish, bitrate, source
+
+    def __call__(self, topic: str, schema_name: str, schema_json: bytes, log_ns: int, data: bytes) -> None:
+        if topic != COUNTS_TOPIC:
+            self._publish(topic, schema_name, schema_json, log_ns, data)
+            return
+        counts = json.loads(data)
+        if self.source is None or counts.get("source") == self.source:
+            self._publish(BUS_LOAD_TOPIC, BUS_LOAD["title"], _BUS_LOAD_JSON, log_ns,
+                          json.dumps(bus_load_of(counts, self.bitrate)).encode())
 
 
 class LiveError(WmrHilError, ValueError):
@@ -100,6 +160,78 @@ class LiveServer:
         self._server.stop()
 
 
+SDK_SUBPROTOCOL = "foxglove.sdk.v1"
+LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
+
+
+class LegacyRelay:
+    """``foxglove.websocket.v1`` (and ``foxglove.sdk.v1``) on ``host:port``, relayed to ``upstream``
+    (a ``foxglove.sdk.v1`` server's ws:// URL) one connection per viewer, in an asyncio thread."""
+
+    def __init__(self, upstream: str, host: str = "127.0.0.1", port: int = 0, allow_remote: bool = False) -> None:
+        check_bind(host, allow_remote)
+        try:
+            from websockets.asyncio.server import serve
+        except ImportError:
+            raise LiveError(INSTALL_HINT) from None
+        self.upstream, self.host = upstream, host
+        self.relayed = self.viewers = 0
+        self._loop = asyncio.new_event_loop()
+        started = threading.Event()
+        failed: list[BaseException] = []
+
+        async def start():
+            try:
+                self._server = await serve(self._viewer, host, port, subprotocols=[LEGACY_SUBPROTOCOL, SDK_SUBPROTOCOL],
+                                           max_size=None, compression=None)
+                self.port = self._server.sockets[0].getsockname()[1]
+            except OSError as exc:
+                failed.append(exc)
+            started.set()
+
+        def run():
+            self._loop.run_until_complete(start())
+            if not failed:
+                self._loop.run_forever()
+
+        self._thread = threading.Thread(target=run, name="live-legacy-relay", daemon=True)
+        self._thread.start()
+        started.wait(10)
+        if failed or not started.is_set():
+            raise LiveError(f"live view: cannot serve the legacy relay on {host}:{port}: "
+                            f"{failed[0] if failed else 'timed out'}")
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    async def _viewer(self, down) -> None:
+        from websockets.asyncio.client import connect
+
+        self.viewers += 1
+        async with connect(self.upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None, compression=None) as up:
+            async def pump(src, dst):
+                async for frame in src:
+                    await dst.send(frame)
+                    self.relayed += 1
+
+            tasks = [asyncio.ensure_future(pump(up, down)), asyncio.ensure_future(pump(down, up))]
+            _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for t in pending:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)  # a viewer gone: its relay ends, nothing else
+
+    def stop(self) -> None:
+        async def close():
+            self._server.close()
+            await self._server.wait_closed()
+
+        if self._loop.is_running():
+            asyncio.run_coroutine_threadsafe(close(), self._loop).result(5)
+            self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(5)
+
+
 class TapReceiver:
     """Reads the live taps' datagrams on 127.0.0.1 in a thread and republishes them, ≤ ``rate_hz`` per topic."""
 
@@ -143,7 +275,8 @@ class TapReceiver:
         if ch is None:
             self.unknown += 1
             return
-        if not self._limit.keep(ch[0], burst_of(ch[1])):
+        # frame counts are 10 a second per process by construction; both processes' share a topic
+        if ch[1] != FRAME_COUNTS["title"] and not self._limit.keep(ch[0], burst_of(ch[1])):
             self.decimated += 1
             return
         try:
@@ -170,9 +303,11 @@ class TapReceiver:
 class BenchLive:
     """Server + receiver for ``wmr-hil bench --live``: start before the processes, stop after."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
+                 bitrate: float = 1e6) -> None:
         self.server = LiveServer(host, port, allow_remote)
-        self.receiver = TapReceiver(self.server.publish)
+        self.receiver = TapReceiver(BusLoadRelay(self.server.publish, bitrate, source="plant"))
+        self.legacy: LegacyRelay | None = None
 
     def stop(self) -> dict:
         """Stop both; returns counts for the summary."""
@@ -181,11 +316,14 @@ class BenchLive:
         if os.environ.get(ENV) == self.receiver.env[ENV]:
             del os.environ[ENV]
         self.receiver.stop()
+        if self.legacy is not None:
+            self.legacy.stop()
         self.server.stop()
         r = self.receiver
         return {"url": self.server.url, "received": r.received, "published": self.server.published,
                 "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed,
-                "publish_errors": r.publish_errors}
+                "publish_errors": r.publish_errors,
+                **({"legacy_url": self.legacy.url, "legacy_viewers": self.legacy.viewers} if self.legacy else {})}
 
 
 def add_live_args(p) -> None:
@@ -193,6 +331,20 @@ def add_live_args(p) -> None:
     p.add_argument("--live", action="store_true", help="serve the run to Foxglove while it runs (ws://127.0.0.1:8765)")
     p.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="port of the live view (default 8765)")
     p.add_argument("--live-host", help="bind the live view to this address instead of 127.0.0.1 (explicit opt-in)")
+    p.add_argument("--live-legacy-port", type=int, metavar="PORT",
+                   help="also serve viewers that speak foxglove.websocket.v1 only (Foxglove Studio 1.x, older "
+                        "Lichtblick) on this port, relayed (0: a free port)")
+
+
+def start_legacy(args, server: LiveServer) -> LegacyRelay | None:
+    """The relay ``--live-legacy-port`` asks for (bound as the server is), or None."""
+    port = getattr(args, "live_legacy_port", None)
+    if port is None:
+        return None
+    host, _, allow = live_bind(args)
+    relay = LegacyRelay(server.url.replace("0.0.0.0", "127.0.0.1"), host, port, allow)
+    print(f"live: foxglove.websocket.v1 (Foxglove Studio 1.x, Lichtblick) on {relay.url}", flush=True)
+    return relay
 
 
 def live_bind(args) -> tuple[str, int, bool]:
@@ -204,15 +356,19 @@ def live_bind(args) -> tuple[str, int, bool]:
 class FirmwareLive:
     """``wmr-hil firmware --live``: the server in the firmware process, fed by its tap in idle time."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
+                 bitrate: float = 1e6) -> None:
         from runlog.live_tap import LiveTap
 
         self.server = LiveServer(host, port, allow_remote, name="wmr-hil firmware")
-        self.tap = LiveTap(self.server.publish)
+        self.tap = LiveTap(BusLoadRelay(self.server.publish, bitrate))
+        self.legacy: LegacyRelay | None = None
         # the tap sees what the MCAP writer encodes: without --out the writer logs to a scratch file
         self.scratch = Path(tempfile.mkstemp(prefix="wmr-hil-live-", suffix=".mcap")[1])
 
     def stop(self, keep: bool = False) -> dict:
+        if self.legacy is not None:
+            self.legacy.stop()
         self.server.stop()
         if not keep:
             self.scratch.unlink(missing_ok=True)
@@ -227,9 +383,10 @@ def start_bench_live(args):
     if not getattr(args, "live", False):
         return None
     host, port, allow = live_bind(args)
-    live = BenchLive(host, port, allow)
+    live = BenchLive(host, port, allow, getattr(args, "bitrate", 1e6))
     os.environ.update(live.receiver.env)
     print(f"live: Foxglove WebSocket on {live.server.url} (open connection → Foxglove WebSocket)", flush=True)
+    live.legacy = start_legacy(args, live.server)
     return live
 
 
@@ -238,6 +395,7 @@ def start_firmware_live(args):
     if not getattr(args, "live", False):
         return None
     host, port, allow = live_bind(args)
-    live = FirmwareLive(host, port, allow)
+    live = FirmwareLive(host, port, allow, getattr(args, "bitrate", None) or 1e6)
     print(f"live: Foxglove WebSocket on {live.server.url} (the firmware's own topics)", flush=True)
+    live.legacy = start_legacy(args, live.server)
     return live

@@ -4,17 +4,20 @@ The channels are the file's (same topics, same JSON Schemas), so the layout that
 bench (docs/foxglove/) shows a run from CI as if it were running. Messages are played in log-time
 order at ``speed`` times their recorded pace, each topic thinned to ``RATE_HZ`` of *playback*
 time as the live taps do; the first subscription starts the clock (or ``--wait`` seconds pass).
+The bus load is published as the live bench does (``/can/bus_load``, from the plant's frames per
+0.1 s of log time), counted here from every frame of the file.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from pathlib import Path
 
-from runlog.live_tap import RATE_HZ, RateLimiter, burst_of
+from runlog.live_tap import _SOURCE, COUNTS_TOPIC, FRAME_COUNTS, RATE_HZ, FrameCounter, RateLimiter, burst_of
 from runlog.reader import read_part
-from tools.live import DEFAULT_PORT, LiveServer
+from tools.live import _BUS_LOAD_JSON, BUS_LOAD, BUS_LOAD_TOPIC, DEFAULT_PORT, BusLoadRelay, LegacyRelay, LiveServer
 
 
 class _FirstSubscriber:
@@ -37,7 +40,8 @@ class _FirstSubscriber:
 
 
 def replay(path: str | Path, speed: float = 1.0, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
-           allow_remote: bool = False, wait_s: float = 30.0, rate_hz: float = RATE_HZ, announce=print) -> dict:
+           allow_remote: bool = False, wait_s: float = 30.0, rate_hz: float = RATE_HZ, announce=print,
+           bitrate: float = 1e6, legacy_port: int | None = None) -> dict:
     """Play ``path`` once; returns counts. ``speed`` > 0 (2 = twice as fast as recorded)."""
     if not speed > 0:
         raise ValueError(f"--speed {speed}: must be > 0")
@@ -46,7 +50,10 @@ def replay(path: str | Path, speed: float = 1.0, host: str = "127.0.0.1", port: 
         raise ValueError(f"{path}: no messages to replay")
     first = _FirstSubscriber()
     server = LiveServer(host, port, allow_remote, name=f"wmr-hil replay {Path(path).name}", listener=first)
+    legacy = None
     try:
+        if legacy_port is not None:
+            legacy = LegacyRelay(server.url.replace("0.0.0.0", "127.0.0.1"), host, legacy_port, allow_remote)
         channels = {}
         for cid, ch in part.channels.items():
             schema = part.schemas.get(ch.schema_id)
@@ -54,7 +61,12 @@ def replay(path: str | Path, speed: float = 1.0, host: str = "127.0.0.1", port: 
                 continue
             channels[cid] = (ch.topic, schema.name, schema.data)
             server.channel(ch.topic, schema.name, schema.data)  # advertised before the clock starts
-        announce(f"replay: {path} on {server.url}, {len(part.messages)} messages at {speed:g}x", flush=True)
+        server.channel(BUS_LOAD_TOPIC, BUS_LOAD["title"], _BUS_LOAD_JSON)
+        relay = BusLoadRelay(server.publish, bitrate, source="plant")
+        counters: dict[bytes, FrameCounter] = {}
+        counts_schema = json.dumps(FRAME_COUNTS).encode()
+        announce(f"replay: {path} on {server.url}, {len(part.messages)} messages at {speed:g}x"
+                 + (f" (foxglove.websocket.v1 on {legacy.url})" if legacy else ""), flush=True)
         first.event.wait(wait_s)
         msgs = sorted(part.messages, key=lambda m: m.log_time)
         log0 = msgs[0].log_time
@@ -67,16 +79,26 @@ def replay(path: str | Path, speed: float = 1.0, host: str = "127.0.0.1", port: 
             if ch is None:
                 continue
             play_ns[0] = int((m.log_time - log0) / speed)
-            if not limit.keep(ch[0], burst_of(ch[1])):
+            closed = None
+            if ch[1] == "can_msgs/Frame":
+                src = _SOURCE.search(m.data)
+                closed = counters.setdefault(src[1] if src else b"", FrameCounter()).add(m.log_time, m.data)
+            keep = limit.keep(ch[0], burst_of(ch[1]))
+            if not keep and closed is None:
                 continue
             ahead = t0 + play_ns[0] - time.monotonic_ns()
             if ahead > 0:
                 time.sleep(ahead / 1e9)
-            server.publish(*ch, m.log_time, m.data)
-            served += 1
+            if closed is not None:
+                relay(COUNTS_TOPIC, FRAME_COUNTS["title"], counts_schema, *closed)
+            if keep:
+                server.publish(*ch, m.log_time, m.data)
+                served += 1
         return {"messages": len(msgs), "served": served, "subscribed": first.event.is_set(),
                 "wall_s": (time.monotonic_ns() - t0) / 1e9, "url": server.url}
     finally:
+        if legacy is not None:
+            legacy.stop()
         server.stop()
 
 
@@ -84,7 +106,8 @@ def cmd_replay(args) -> int:
     from tools.live import live_bind
 
     host, port, allow = live_bind(args)
-    out = replay(args.run, args.speed, host, port, allow, args.wait)
+    out = replay(args.run, args.speed, host, port, allow, args.wait, bitrate=getattr(args, "bitrate", 1e6),
+                 legacy_port=getattr(args, "live_legacy_port", None))
     print(f"replay: served {out['served']} of {out['messages']} messages in {out['wall_s']:.1f} s"
           + ("" if out["subscribed"] else " (no viewer subscribed)"))
     return 0
