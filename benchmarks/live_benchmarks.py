@@ -92,8 +92,19 @@ def tap_cost(n: int = 200_000) -> dict:
     for _ in range(n):
         orjson.dumps(msg)
     encode_us = (time.perf_counter() - t0) / n * 1e6
+    from runlog.records import can_frame_record
+    from runlog.schemas import CAN_FRAME
+
+    frame = orjson.dumps(can_frame_record(0x181, bytes(8), "rx", 10**12, "TPDO1", "plant"))
+    tap.channel(2, "/can/frames", CAN_FRAME)   # every frame is counted for the bus load, then decimated
+    t0 = time.perf_counter()
+    for i in range(n):
+        now[0] = i * 250_000   # 4 kHz of frames
+        tap.offer(2, now[0], frame)
+    frame_us = (time.perf_counter() - t0) / n * 1e6
     rx.close()
-    return {"offer_us_per_message": offer_us, "orjson_encode_us_per_message": encode_us, "kept": tap.kept,
+    return {"offer_us_per_message": offer_us, "frame_offer_us_per_message": frame_us,
+            "orjson_encode_us_per_message": encode_us, "kept": tap.kept,
             "sent": tap._sink.sent, "dropped": tap.dropped, "messages": n}
 
 

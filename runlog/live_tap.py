@@ -63,8 +63,9 @@ FRAME_COUNTS = {"$schema": "https://json-schema.org/draft/2020-12/schema", "titl
                                             "description": "29-bit frames by data length 0..8 (RTR as 0)"},
                                "errors": {"type": "integer", "description": "error frames"}},
                 "required": ["window_start_ns", "window_s", "source", "standard", "extended", "errors"]}
-_DLC = re.compile(rb'"dlc":\s*(\d+)')
-_TRUE = {k: re.compile(rb'"' + k.encode() + rb'":\s*true') for k in ("is_error", "is_extended", "is_rtr")}
+_FLAGS = re.compile(rb'"is_rtr":\s*(t|f)[a-z]*,\s*"is_extended":\s*(t|f)[a-z]*,\s*"is_error":\s*(t|f)[a-z]*,'
+                    rb'\s*"dlc":\s*(\d+)')
+"""The frame's flags and data length in runlog.records' key order: one search per frame."""
 _SOURCE = re.compile(rb'"source":\s*"([a-z_]+)"')
 
 
@@ -92,16 +93,15 @@ class FrameCounter:
             else:
                 start = self._win * self.window_ns
                 closed = (start, json.dumps({
-                    "window_start_ns": start, "window_s": self.window_ns / 1e9, "source": self.source, "standard": self._counts[0],
-                    "extended": self._counts[1], "errors": self._errors}).encode())
+                    "window_start_ns": start, "window_s": self.window_ns / 1e9, "source": self.source,
+                    "standard": self._counts[0], "extended": self._counts[1], "errors": self._errors}).encode())
             self._win = win
             self._reset()
-        if _TRUE["is_error"].search(data):
+        m = _FLAGS.search(data)
+        if m is None or m[3] == b"t":   # an error frame (or one this reader cannot parse: counted as such)
             self._errors += 1
         else:
-            m = _DLC.search(data)
-            dlc = 0 if (m is None or _TRUE["is_rtr"].search(data)) else min(int(m[1]), 8)
-            self._counts[1 if _TRUE["is_extended"].search(data) else 0][dlc] += 1
+            self._counts[m[2] == b"t"][0 if m[1] == b"t" else min(int(m[4]), 8)] += 1
         return closed
 
 

@@ -9,8 +9,12 @@ bundle), ``react``/``react-dom`` 17 and ``puppeteer-core``. It records a 20 s be
 and the run over HTTP (with range requests, which Foxglove's remote-file source reads MCAP by) on
 127.0.0.1 only, opens the run seeked to its end in headless chromium and screenshots each tab.
 
-``--live ws://127.0.0.1:PORT`` opens a live server instead (``wmr-hil bench --live`` with
-``--live-legacy-port``; Studio 1.48 speaks ``foxglove.websocket.v1``).
+``--live-bench SECONDS`` instead opens the viewer on a ``foxglove-websocket`` connection first, then
+starts ``wmr-hil bench --live --live-legacy-port PORT`` (lockstep: the browser's load on a small
+host does not fault the run) which the viewer connects to — Studio 1.48 speaks
+``foxglove.websocket.v1``, which the bench's relay serves — and shoots as the run ends
+(``screenshot-live*.png``).
+``--live ws://127.0.0.1:PORT`` opens a live server already running.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import http.server
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import tarfile
@@ -103,12 +108,9 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
     def copyfile(self, source, outputfile):
         if self._left is None:
             return super().copyfile(source, outputfile)
-        try:
-            while self._left > 0 and (buf := source.read(min(self._left, 1 << 16))):
-                outputfile.write(buf)
-                self._left -= len(buf)
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # the viewer cancels range reads it no longer needs
+        while self._left > 0 and (buf := source.read(min(self._left, 1 << 16))):
+            outputfile.write(buf)
+            self._left -= len(buf)
 
     def end_headers(self):
         self.send_header("Accept-Ranges", "bytes")
@@ -118,11 +120,17 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         pass
 
 
+class _Server(http.server.ThreadingHTTPServer):
+    def handle_error(self, request, client_address):
+        if not isinstance(sys.exc_info()[1], ConnectionError):  # the viewer cancels reads it no longer needs
+            super().handle_error(request, client_address)
+
+
 def serve(routes: dict[str, Path]) -> http.server.ThreadingHTTPServer:
     """An HTTP server on 127.0.0.1 (a free port) in a daemon thread."""
     handler = type("Handler", (_Handler,), {"routes": routes})
     handler.extensions_map = {**_Handler.extensions_map, ".wasm": "application/wasm", ".js": "text/javascript"}
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server = _Server(("127.0.0.1", 0), handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     return server
 
@@ -148,8 +156,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mcap", type=Path, help="a recorded run.mcap (default: record a bench run)")
     ap.add_argument("--duration", type=float, default=20.0, help="trajectory time of the recorded run [s]")
     ap.add_argument("--live", metavar="WS_URL", help="open this live server (ws://127.0.0.1:PORT) instead")
+    ap.add_argument("--live-bench", type=float, metavar="SECONDS",
+                    help="run a bench with --live for SECONDS (trajectory time) and shoot the viewer watching it")
+    ap.add_argument("--live-tab", type=int, choices=(0, 1), default=1,
+                    help="the tab a live shot shows: 0 the paper's figures, 1 timing (default)")
     ap.add_argument("--out", type=Path, default=DOCS / "screenshot.png",
-                    help="first tab's PNG; the second tab's gets a -timing suffix")
+                    help="the PNG (a recorded run's timing tab with --both: the same name + -timing)")
+    ap.add_argument("--both", action="store_true", help="a recorded run: the timing tab too")
     ap.add_argument("--wait", type=float, default=30.0, help="seconds to let the viewer load before the shots")
     args = ap.parse_args(argv)
     chromium = ensure_chromium()
@@ -157,6 +170,14 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="wmr-hil-shot-") as tmp:
         routes = {"/assets/": cache / "studio-base" / "assets", "/react/": cache / "node_modules" / "react",
                   "/react-dom/": cache / "node_modules" / "react-dom", "/layout.json": DOCS / "wmr-hil.json"}
+        bench = None
+        if args.live_bench:
+            with socket.socket() as probe:   # a free port for the relay, known before the viewer opens
+                probe.bind(("127.0.0.1", 0))
+                legacy_port = probe.getsockname()[1]
+            args.live = f"ws://127.0.0.1:{legacy_port}"
+            if args.out == DOCS / "screenshot.png":
+                args.out = DOCS / "screenshot-live.png"
         if args.live:
             if not re.match(r"wss?://(127\.0\.0\.1|localhost)[:/]", args.live):
                 ap.error("--live: a loopback address only")
@@ -171,11 +192,38 @@ def main(argv: list[str] | None = None) -> int:
             query = f"ds=remote-file&ds.url={base}/run.mcap&time={end_time(mcap)}"
         second = args.out.with_name(args.out.stem + "-timing" + args.out.suffix)
         env = {**os.environ, "CHROMIUM": chromium, "PUPPETEER_CORE": str(cache / "node_modules" / "puppeteer-core")}
+        # a recorded run: the paper's tab (and the timing tab with --both); a live one: the tab --live-tab
+        # names, open while the run streams
+        shots = ([str(args.out)] + ([f"{second}={TABS[1]}"] if args.both else []) if not args.live
+                 else [f"{args.out}={TABS[args.live_tab]}"])
+        cmd = ["node", str(DOCS / "viewer" / "shot.js"), f"{base}/index.html?{query}", str(int(args.wait * 1000)),
+               *shots]
         try:
-            p = subprocess.run(["node", str(DOCS / "viewer" / "shot.js"), f"{base}/index.html?{query}",
-                                str(int(args.wait * 1000)), str(args.out), f"{second}={TABS[1]}"], env=env)
+            if not args.live_bench:
+                p = subprocess.run(cmd, env=env)
+            else:
+                p = subprocess.Popen(cmd, env={**env, "SHOT_TRIGGER": "1"}, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+                for line in p.stdout:   # the page loaded and connecting (it retries every 3 s)
+                    print(line, end="")
+                    if line.strip() == "ready":
+                        break
+                bench = subprocess.Popen(
+                    [sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--rate", "500", "--duration",
+                     str(args.live_bench), "--quiet", "--live", "--live-port", "0", "--live-legacy-port",
+                     str(legacy_port), "--out", str(Path(tmp) / "live")], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                for line in bench.stdout:   # "run: …" once the run is over (the viewer keeps what it was sent)
+                    if line.startswith("run: "):
+                        break
+                p.stdin.write("shoot\n")
+                p.stdin.flush()
+                for line in p.stdout:
+                    print(line, end="")
+                p.wait()
         finally:
             server.shutdown()
+            if bench is not None:
+                bench.communicate(timeout=120)   # the rest of its output; it stops its server itself
     return p.returncode
 
 

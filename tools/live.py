@@ -69,7 +69,8 @@ def bus_load_of(counts: dict, bitrate: float) -> dict:
     bits = sum(n * frame_bits(dlc, ext) for ext, key in ((False, "standard"), (True, "extended"))
                for dlc, n in enumerate(counts[key]))
     frames = sum(counts["standard"]) + sum(counts["extended"]) + counts["errors"]
-    return {"window_start_ns": counts["window_start_ns"], "window_s": counts["window_s"], "source": counts["source"], "frames": frames, "bits": bits,
+    return {"window_start_ns": counts["window_start_ns"], "window_s": counts["window_s"], "source": counts["source"],
+            "frames": frames, "bits": bits,
             "bitrate": bitrate, "load_percent": 100.0 * bits / (counts["window_s"] * bitrate)}
 
 

@@ -91,8 +91,8 @@ PLOTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         ("k1", "/controller/state.k[0]"), ("k2", "/controller/state.k[1]"),
         ("k3", "/controller/state.k[2]")]),
     "fig6": ("Fig. 6 observer F̂ against the true disturbance δ [N, N·m]", [
-        ("F̂1", "/controller/state.f_hat[0]"), ("δ1", "/plant/truth.delta[0]"),
-        ("F̂2", "/controller/state.f_hat[1]"), ("δ2", "/plant/truth.delta[1]")]),
+        ("δ1", "/plant/truth.delta[0]"), ("δ2", "/plant/truth.delta[1]"),   # first: drawn over the noisier F̂
+        ("F̂1", "/controller/state.f_hat[0]"), ("F̂2", "/controller/state.f_hat[1]")]),
     "torque": ("Wheel torques: commanded, quantised, applied [N·m]", [
         ("τR", "/controller/state.tau[0]"), ("τR quantised", "/controller/state.tau_q[0]"),
         ("τL", "/controller/state.tau[1]"), ("τL quantised", "/controller/state.tau_q[1]"),
