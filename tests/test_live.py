@@ -353,7 +353,8 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     fw = None
     watcher = None
     try:
-        fw = start_firmware([*common, "--rate", "500", "--duration", "4", "--live", "--live-port", "0"])
+        # 6 s: a watcher that a loaded host connects late still sees both topics' messages
+        fw = start_firmware([*common, "--rate", "500", "--duration", "6", "--live", "--live-port", "0"])
         line = fw.stdout.readline()
         assert line.startswith("live: "), line
         watcher = Watcher(line.split()[4]).start()
@@ -364,10 +365,12 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
         if fw is not None and fw.poll() is None:
             stop(fw, 5)
     assert fw.returncode == 0, err
+    assert "channels" in seen, seen.get("error")
     topics = {c["topic"] for c in seen["channels"].values()}
     assert {"/firmware/cycle", "/controller/state", "/reference", "/robot/pose", "/tf"} <= topics
     assert not topics & {"/plant/truth", "/plant/log", "/plant/injection"}
-    assert {t for t, _, _ in seen["messages"]} >= {"/firmware/cycle", "/controller/state"}
+    got = {t for t, _, _ in seen["messages"]}
+    assert got >= {"/firmware/cycle", "/controller/state"}, (got, err[-2000:])
     assert not list(scratch.glob("wmr-hil-live-*.mcap"))   # the scratch log is gone
 
 
