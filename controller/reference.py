@@ -116,7 +116,8 @@ def _spline_second_derivatives(knots: Sequence[float], values: Sequence[float],
             a[i, (i - 1) % m] += hp
             a[i, i] += 2 * (hp + hn)
             a[i, (i + 1) % m] += hn
-            rhs[i] = 6 * ((values[i + 1] - values[i]) / hn - (values[i] - values[i - 1]) / hp)
+            # the point before waypoint 0 is waypoint n−2 (values[n−1] is waypoint 0 again)
+            rhs[i] = 6 * ((values[i + 1] - values[i]) / hn - (values[i] - values[(i - 1) % m]) / hp)
         sol = list(np.linalg.solve(a, rhs))
         return [*sol, sol[0]]
     a[0, 0] = a[-1, -1] = 1.0
