@@ -45,13 +45,16 @@ MODULES = {
     "cia402": ("bus/cia402.py", ["tests/test_cia402_drive.py", "tests/test_cia402_master.py",
                                  "tests/test_plant_drives.py", "tests/test_codecs.py"]),
     "drive": ("plant_emulator/drive.py", ["tests/test_cia402_drive.py", "tests/test_cia402_drive_objects.py",
-                                          "tests/test_cia402_master.py", "tests/test_plant_drives.py"]),
+                                          "tests/test_cia402_master.py", "tests/test_plant_drives.py",
+                                          "tests/test_drive_watchdogs.py"]),
     "safety": ("firmware_sim/safety.py", ["tests/test_safety_machine.py"]),
     # the controller's unit tests; test_closed_loop (20 s simulations, minutes per surviving mutant)
-    # is left out: the score says what the fast tests catch
+    # is left out: the score says what the fast tests catch (test_controller_step runs short loops)
     "controller": ("controller/*", ["tests/test_torque_law_lyapunov.py", "tests/test_kinematics.py",
                                     "tests/test_observer.py", "tests/test_gain_tuner.py",
-                                    "tests/test_estimation.py", "tests/test_reference.py"]),
+                                    "tests/test_estimation.py", "tests/test_reference.py",
+                                    "tests/test_digital_step.py", "tests/test_controller_step.py",
+                                    "tests/test_controller_units.py"]),
 }
 SOURCE_PACKAGES = ["bus", "controller", "plant_emulator", "firmware_sim", "runlog", "tools"]
 
@@ -80,6 +83,23 @@ def _setup_cfg(target: str, tests: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _per_file(listing: str) -> dict[str, dict]:
+    """Killed (incl. timeout) / all but skipped, per source file, from ``mutmut results --all true``
+    (lines ``    package.module.x_function__mutmut_N: status``)."""
+    files: dict[str, dict] = {}
+    for line in listing.splitlines():
+        name, _, status = line.strip().rpartition(": ")
+        if "__mutmut_" not in name or status == "skipped":
+            continue
+        module = name.rsplit(".", 1)[0]
+        entry = files.setdefault(module, {"killed": 0, "total": 0})
+        entry["total"] += 1
+        entry["killed"] += status in ("killed", "timeout")
+    for entry in files.values():
+        entry["score_percent"] = round(entry["killed"] / entry["total"] * 100, 1)
+    return dict(sorted(files.items()))
+
+
 def run_module(name: str, source: Path, timeout_s: float, max_children: int) -> dict:
     target, tests = MODULES[name]
     work = Path(tempfile.mkdtemp(prefix=f"mutmut-{name}-"))
@@ -103,7 +123,8 @@ def run_module(name: str, source: Path, timeout_s: float, max_children: int) -> 
     subprocess.run([*mutmut, "export-cicd-stats"], cwd=work, env=env, capture_output=True, text=True)
     stats_file = work / "mutants" / "mutmut-cicd-stats.json"
     stats = json.loads(stats_file.read_text()) if stats_file.exists() else {}
-    listing = subprocess.run([*mutmut, "results"], cwd=work, env=env, capture_output=True, text=True).stdout
+    listing = subprocess.run([*mutmut, "results", "--all", "true"], cwd=work, env=env, capture_output=True,
+                             text=True).stdout
     survivors = [line.split(":")[0].strip() for line in listing.splitlines() if line.strip().endswith("survived")]
     no_tests = [line.split(":")[0].strip() for line in listing.splitlines() if line.strip().endswith("no tests")]
     if "could not find any test case" in tail:  # mutmut stops: no selected test calls the module
@@ -112,7 +133,8 @@ def run_module(name: str, source: Path, timeout_s: float, max_children: int) -> 
     tested = stats.get("total", 0) - stats.get("skipped", 0)
     score = (stats.get("killed", 0) + stats.get("timeout", 0)) / tested * 100 if tested else 0.0
     return {"module": name, "target": target, "tests": tests, "finished": finished, "elapsed_s": round(elapsed, 1),
-            "score_percent": round(score, 1), **stats, "survivors": survivors, "no_tests_mutants": no_tests,
+            "score_percent": round(score, 1), **stats, "per_file": _per_file(listing),
+            "survivors": survivors, "no_tests_mutants": no_tests,
             "scratch": str(work), "log_tail": "" if finished else tail, "load": os.getloadavg()}
 
 
