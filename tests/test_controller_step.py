@@ -13,9 +13,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.config import ControllerConfig
-from controller.digital_step import DigitalControlStep
+from controller.digital_step import CountUnwrapper, DigitalControlStep
 from controller.model import RobotModel
 from controller.reference import Circle, ReferenceSample
+from controller.state_estimation import EncoderStateEstimator
 from controller.tracking_controller import TrackingController
 
 MODEL = RobotModel(mass=1.3, inertia=2.2, wheel_radius=0.12, half_track=0.28)
@@ -229,8 +230,19 @@ def test_retune_takes_the_tunables_and_keeps_the_state():
         ctrl.retune(ControllerConfig(k_min=(1.0, 9.0, 1.0), k_max=(5.0, 5.0, 5.0)))
 
 
+def test_defaults_apply_at_once_and_predict_nothing_before_the_first_step():
+    ctrl = TrackingController(CFG, MODEL)
+    assert ctrl.predicted_acceleration() == (0.0, 0.0)   # nothing applied, nothing estimated yet
+    ctrl.start(0.0, 0.0)
+    out = ctrl.compute(REF0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ctrl.advance(out, 0.7, -0.2, T)
+    # no actuation delay by default: the torque just sent is the one held over the sample
+    a = (B_BAR @ np.array([0.7, -0.2]) - np.array([out.f1, out.f2])) / M_BAR
+    assert ctrl.predicted_acceleration() == pytest.approx(tuple(a), rel=1e-12)
+
+
 def test_bad_settings_are_refused():
-    with pytest.raises(ValueError, match="actuation_delay_samples"):
+    with pytest.raises(ValueError, match=r"^actuation_delay_samples must be >= 0$"):
         TrackingController(CFG, MODEL, actuation_delay_samples=-1)
     with pytest.raises(ValueError, match=r"controller.k_min\[2\] = 6.0 exceeds controller.k_max\[2\] = 5.0"):
         TrackingController(ControllerConfig(k_min=(1.0, 1.0, 6.0), k_max=(5.0, 5.0, 5.0)), MODEL)
@@ -291,3 +303,86 @@ def test_digital_step_wires_estimator_controller_and_period():
     f = observer_next((0.0, 0.0), B_BAR @ np.array([0.5, 0.5]), (0.0, 0.0), state[3:], CFG.observer_gain,
                       period)
     assert (out1.f1, out1.f2) == pytest.approx(tuple(f), rel=1e-9)
+
+
+def test_digital_step_defaults_unwrap_each_wheel_and_delay_one_sample():
+    step = DigitalControlStep(CFG, MODEL, Circle(1.0, 1.0), 4096, 1e-3, (0.0, 0.0, 0.0), (100, -50))
+    assert step.counts(101, -48) == (101, -48)     # signs (1, 1); each wheel from its own start
+    out0 = step.control(step.state)
+    step.advance(out0, 0.5, 0.5)
+    # CiA 402 synchronous RPDO (the default one-sample delay): nothing applied over the first sample
+    assert step.controller.predicted_acceleration() == (0.0, 0.0)
+    out1 = step.control(step.state)
+    step.advance(out1, -0.2, 0.1)
+    a = (B_BAR @ np.array([0.5, 0.5]) - np.array([out1.f1, out1.f2])) / M_BAR
+    assert step.controller.predicted_acceleration() == pytest.approx(tuple(a), rel=1e-12)
+
+
+def test_digital_step_starts_the_estimator_at_the_signed_counts_and_at_rest():
+    step = DigitalControlStep(CFG, MODEL, Circle(1.0, 1.0), 4096, 1e-3, (0.5, 0.2, 0.1), (100, 200),
+                              signs=(1, -1))
+    x, y, th, v, w = step.measure(100, -200, 1e-3, 1e-3)   # the start counts again: no motion
+    assert (x, y, th, v, w) == (0.5, 0.2, 0.1, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("feedforward", [True, False])
+def test_digital_step_feeds_the_predicted_acceleration_to_the_estimator(feedforward):
+    cfg = ControllerConfig(**{**CFG.__dict__, "estimator_feedforward": feedforward})
+    step = DigitalControlStep(cfg, MODEL, Circle(1.0, 1.0), 4096, 1e-3, (0.0, 0.0, 0.0), (0, 0), delay_samples=0)
+    step.advance(step.control(step.state), 0.8, 0.3)
+    accel = step.controller.predicted_acceleration()
+    assert accel != (0.0, 0.0)
+    # the same estimator fed by hand: the model's wheel accelerations (v̇ ± B ω̇)/R, or none
+    ref = EncoderStateEstimator(MODEL, 4096, cfg.velocity_estimator, cfg.estimator_bandwidth_hz, (0.0, 0.0, 0.0))
+    expected = ref.update(3, 1, 1e-3, accel if feedforward else (0.0, 0.0))
+    assert step.measure(3, 1, 1e-3, 1e-3) == pytest.approx(expected, rel=1e-12)
+
+
+def test_digital_step_late_sample_and_prediction():
+    period = 1e-3
+    step = DigitalControlStep(CFG, MODEL, Circle(1.0, 1.0), 4096, period, (0.0, 0.0, 0.0), (0, 0), delay_samples=0)
+    step.advance(step.control(step.state), 0.5, 0.5)
+    step.measure(5, 5, period, period)
+    prev = step.control(step.state)
+    step.advance(prev, 0.5, 0.5)
+    v_before = step.state[3:]
+    state = step.measure(12, 12, 2.5e-3, 1.5e-3)    # 1.5 ms late: the observer uses 1.5 ms
+    out = step.control(state)
+    f = observer_next((prev.f1, prev.f2), B_BAR @ np.array([0.5, 0.5]), v_before, state[3:], CFG.observer_gain, 1.5e-3)
+    assert (out.f1, out.f2) == pytest.approx(tuple(f), rel=1e-9)
+    assert out.v_r == step.trajectory.sample(2.5e-3).v and step.t == 2.5e-3
+    step.advance(out, 0.4, -0.4)
+    a, b = step.controller.predicted_acceleration()
+    _, _, _, v, w = step.state
+    step.predict()
+    *_, v2, w2 = step.predict()                     # two periods with no sample
+    assert step.predicted == 2 and step.t == pytest.approx(2.5e-3 + 2 * period)
+    assert (v2, w2) == pytest.approx((v + 2 * a * period, w + 2 * b * period), rel=1e-12)
+
+
+def test_count_unwrapper_across_the_32_bit_wrap():
+    u = CountUnwrapper(2**31 - 2)
+    assert u.update(-2**31) == 2**31        # +2 counts through the wrap
+    assert u.update(2**31 - 1) == 2**31 - 1  # and back by one
+    assert u.update(-2**31 + 5) == 2**31 + 5
+
+
+def test_one_non_finite_channel_is_enough_to_drop_the_prediction():
+    ctrl = TrackingController(CFG, MODEL)
+    ctrl.start(0.0, 0.0)
+    out = ctrl.compute(REF0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ctrl.advance(out._replace(f1=math.inf), 0.1, 0.1, T)  # force channel infinite, moment finite
+    assert ctrl.predicted_acceleration() == (0.0, 0.0)
+
+
+def test_a_zero_interval_keeps_the_virtual_velocity_rate():
+    cfg = ControllerConfig(**{**CFG.__dict__, "observer_input": "eta"})
+    ctrl = TrackingController(cfg, MODEL)
+    ctrl.start(0.0, 0.0)
+    out0 = ctrl.compute(REF0, 0.0, 0.1, 0.2, 0.4, -0.3)
+    ctrl.advance(out0, 0.7, -0.2, T)
+    out1 = ctrl.compute(REF1, 0.002, 0.1, 0.201, 0.41, -0.28)
+    ctrl.advance(out1, 0.7, -0.2, T)
+    before = ctrl.predicted_acceleration()
+    ctrl.advance(out1, 0.7, -0.2, 0.0)     # no time passed: V̇_c cannot be measured, it is kept
+    assert ctrl.predicted_acceleration() == pytest.approx(before, rel=1e-12)

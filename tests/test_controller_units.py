@@ -16,6 +16,7 @@ from controller.model import RobotModel
 from controller.observer import DisturbanceObserver
 from controller.posture import posture_error, wrap_angle
 from controller.quantisation import quantise
+from controller.reference import Lemniscate, StraightLine
 from controller.reference_config import ReferenceConfig, build_reference
 from controller.settings import setting
 from controller.state_estimation import EncoderStateEstimator
@@ -199,3 +200,50 @@ def test_kinematic_lyapunov_and_wrapping_edges():
     assert wrap_angle(3 * math.pi) == pytest.approx(math.pi)
     assert wrap_angle(-3.0) == pytest.approx(-3.0) and wrap_angle(2 * math.pi - 0.5) == pytest.approx(-0.5)
     assert posture_error(1.0, 1.0, 0.0, 0.0, 0.0, 2 * math.pi)[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_defaults_of_the_small_constructors():
+    r = StraightLine(0.5).sample(2.0)                 # from the origin along +X
+    assert (r.x, r.y, r.theta) == (1.0, 0.0, 0.0)
+    r = Lemniscate(2.0, 0.3).sample(0.0)              # centred at the origin
+    assert (r.x, r.y) == (0.0, 0.0)
+    fd = make_estimator("finite_difference", N, 7.0)
+    assert fd.rate == 0.0 and fd.update(3, 1e-3) == pytest.approx(3 * K / 1e-3)  # from count 0
+    loop = make_estimator("tracking_loop", N, 7.0)
+    assert loop.rate == 0.0 and loop.angle == pytest.approx(0.5 * K)
+    assert FiniteDifference(N).rate == 0.0
+    est = EncoderStateEstimator(RobotModel(), N, "tracking_loop", 30.0, (0.0, 0.0, 0.0))
+    assert est.feedforward  # the model's acceleration is fed forward unless switched off
+
+
+def test_a_zero_interval_after_running_changes_nothing():
+    loop = TrackingLoop(N, 25.0)
+    rate = loop.update(4, 1e-3)
+    assert loop.update(9, 0.0) == rate
+    obs = DisturbanceObserver((50.0, 50.0), (1.0, 2.0))
+    obs.advance(0.0, 0.0, 1.0, 1.0, 0.01)
+    obs.set_interval(0.0)
+    assert obs.dt == 0.01
+
+
+def test_wheel_order_in_the_state_estimator():
+    # right wheel 8 counts, left 2: v from the sum, ω from the difference (right minus left)
+    est = EncoderStateEstimator(RobotModel(), N, "finite_difference", 30.0, (0.0, 0.0, 0.0), counts=(0, 0))
+    _, _, th, v, w = est.update(8, 2, 1e-3)
+    assert w > 0 and th > 0 and v == pytest.approx(0.05 * 10 * K / 1e-3)
+
+
+def test_tracking_loop_defaults_and_a_one_second_sample():
+    loop = TrackingLoop(N, 0.5)
+    assert loop.rate == 0.0 and loop.angle == pytest.approx(0.5 * K)   # count 0, at rest
+    z = math.exp(-2 * math.pi * 0.5 * 1.0)
+    err = 10 * K                               # 10 counts on after 1 s, nothing predicted
+    assert loop.update(10, 1.0) == pytest.approx((1 - z) ** 2 / 1.0 * err, rel=1e-12)
+    assert loop.angle == pytest.approx(0.5 * K + (1 - z * z) * err, rel=1e-12)
+
+
+def test_printed_law_with_the_boundary_layer():
+    model = RobotModel()
+    tr, tl = torque_printed(model, 0.02, -0.01, 0.0, 0.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.05)
+    u1, u2 = -3.0 * 0.02 - math.tanh(0.4), -3.0 * -0.01 - math.tanh(-0.2)
+    assert (tr, tl) == pytest.approx((0.05 * (u1 + u2 / 0.3), 0.05 * (u1 - u2 / 0.3)))

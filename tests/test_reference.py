@@ -67,10 +67,12 @@ def test_open_spline_stops_at_the_end():
 
 
 def test_spline_refuses_too_few_or_repeated_points():
-    with pytest.raises(ValueError, match="at least 3"):
+    with pytest.raises(ValueError, match=r"^a waypoint spline needs at least 3 waypoints$"):
         WaypointSpline([(0, 0), (1, 1)], 1.0)
-    with pytest.raises(ValueError, match="differ"):
+    with pytest.raises(ValueError, match=r"^consecutive waypoints must differ$"):
         WaypointSpline([(0, 0), (0, 0), (1, 1)], 1.0, closed=False)
+    short = WaypointSpline([(0, 0), (0.3, 0), (0.3, 0.2)], 1.0, closed=False)  # chords under 1 m are fine
+    assert short.duration == pytest.approx(0.5)
 
 
 # --- reference trajectories ---------------------------------------------------------------
@@ -126,6 +128,7 @@ def test_open_spline_holds_before_and_after():
     assert (end.x, end.y) == PTS[-1]
     assert end.theta == pytest.approx(heading, abs=1e-6)
     assert (end.v, end.omega, end.v_dot, end.omega_dot) == (0.0, 0.0, 0.0, 0.0)
+    assert s.sample(s.duration).v == 0.0  # the hold starts at the last knot itself
 
 
 def test_closed_spline_already_closed_is_not_doubled():
