@@ -44,9 +44,12 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = {
     "cia402": ("bus/cia402.py", ["tests/test_cia402_drive.py", "tests/test_cia402_master.py",
                                  "tests/test_plant_drives.py", "tests/test_codecs.py"]),
+    # test_plant_drives runs the drives in a plant process (it kills no drive mutant in process) and,
+    # on a loaded host, its wall-clock SYNC timing can trip the drives' watchdog, which fails
+    # mutmut's first (stats) run of all tests: left out
     "drive": ("plant_emulator/drive.py", ["tests/test_cia402_drive.py", "tests/test_cia402_drive_objects.py",
-                                          "tests/test_cia402_master.py", "tests/test_plant_drives.py",
-                                          "tests/test_drive_watchdogs.py"]),
+                                          "tests/test_cia402_master.py", "tests/test_drive_watchdogs.py",
+                                          "tests/test_drive_reset.py"]),
     "safety": ("firmware_sim/safety.py", ["tests/test_safety_machine.py"]),
     # the controller's unit tests; test_closed_loop (20 s simulations, minutes per surviving mutant)
     # is left out: the score says what the fast tests catch (test_controller_step runs short loops)
