@@ -386,3 +386,12 @@ def test_a_zero_interval_keeps_the_virtual_velocity_rate():
     before = ctrl.predicted_acceleration()
     ctrl.advance(out1, 0.7, -0.2, 0.0)     # no time passed: V̇_c cannot be measured, it is kept
     assert ctrl.predicted_acceleration() == pytest.approx(before, rel=1e-12)
+
+
+def test_each_wheel_unwraps_from_its_own_start_position():
+    # the two wheels start at opposite ends of the 32-bit range: an unwrapper that took the other
+    # wheel's start (or the other wheel's counter) would see a jump of about 2³² and wrap wrongly
+    step = DigitalControlStep(CFG, MODEL, Circle(1.0, 1.0), 4096, 1e-3, (0.0, 0.0, 0.0),
+                              (2**31 - 10, -2**31 + 10))
+    assert step.counts(2**31 - 5, -2**31 + 12) == (2**31 - 5, -2**31 + 12)
+    assert step.counts(-2**31 + 3, 2**31 - 1) == (2**31 + 3, -2**31 - 1)   # both through the wrap
