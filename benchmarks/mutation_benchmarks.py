@@ -17,6 +17,8 @@ and runs only the tests that call the mutated function — fast enough for a 2-c
 ``--source`` is the tree whose code *and* tests are measured (default: this checkout); for a
 "before" figure pass a ``git worktree`` / ``git archive`` of the older commit. CPU-heavy: run
 one module at a time in the background (``nice``), note ``uptime``'s load next to the figure.
+The per-file score is in ``per_file``; the figures measured and the survivors judged equivalent
+(with why) are in ``benchmarks/mutation_notes.md``.
 """
 
 from __future__ import annotations
