@@ -292,7 +292,7 @@ def test_digital_step_wires_estimator_controller_and_period():
     step = DigitalControlStep(CFG, MODEL, ref, 4096, period, (0.1, 0.0, 0.0), (0, 0), delay_samples=0)
     out = step.control(step.state)
     assert (out.f1, out.f2) == (0.0, 0.0) and step.reference() == ref.sample(0.0)
-    step.advance(out, 0.5, 0.5, )
+    step.advance(out, 0.5, 0.5)
     # 10 counts per wheel in 1 ms: the finite part of the estimate moves forward, pose by odometry
     state = step.measure(10, 10, period, period)
     ds = MODEL.wheel_radius * 10 * 2 * math.pi / 4096

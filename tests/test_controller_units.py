@@ -70,7 +70,7 @@ def test_quantise_clips_then_rounds():
 # --- observer ----------------------------------------------------------------------------------
 
 def test_observer_channels_have_their_own_pole():
-    # L = (30, 80), M̄ = (1.5, 4): poles 20 and 20 … chosen unequal: 20 1/s and 16 1/s
+    # L = (30, 64), M̄ = (1.5, 4): unequal poles L/M̄ = 20 and 16 1/s
     obs = DisturbanceObserver((30.0, 64.0), (1.5, 4.0))
     obs.reset(0.2, -0.1, 1.0, -2.0)
     assert obs.estimate(5.0, 5.0) == (1.0, -2.0)  # no interval yet: the reset's F̂
