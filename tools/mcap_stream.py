@@ -125,13 +125,18 @@ class McapStream:
         if plan is None:
             yield from self._sequential()
             return
+        for _, out in self.chunk_batches(plan):
+            if out:
+                yield out
+
+    def chunk_batches(self, plan: list[_Chunk]) -> Iterator[tuple[int, Batch]]:
+        """``(chunk start [ns], its batch)`` for each chunk of ``plan`` in turn, until one is unreadable."""
         with open(self.path, "rb") as fh:
             for ch in plan:
                 out = self.read_chunk_or_stop(fh, ch)
                 if out is None:
                     return
-                if out:
-                    yield out
+                yield ch.start_ns, out
 
     # ------------------------------------------------------------------ summary
     def plan(self) -> list[_Chunk] | None:
@@ -345,12 +350,8 @@ class McapFiles:
                 first = min((items[0][0] for items in out.values() if items), default=0)
                 yield first, i, out
             return
-        with open(s.path, "rb") as fh:
-            for ch in plan:
-                out = s.read_chunk_or_stop(fh, ch)
-                if out is None:
-                    return
-                yield ch.start_ns, i, out
+        for start_ns, out in s.chunk_batches(plan):
+            yield start_ns, i, out
 
     @property
     def counts(self) -> dict[str, int]:
