@@ -24,7 +24,7 @@ simulate: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2   # two workers: many tests wait on processes, not the CPU
 
 bench-deps:
 	command -v cyclictest >/dev/null || (apt-get update -q && apt-get install -y -q rt-tests)
