@@ -3,12 +3,15 @@
 Parts are read sequentially (``StreamReader``), so a part whose writer was killed is read up to
 its last complete record — with chunked writing, its last complete chunk — and says so.
 
-Merging (``merge_files``): parts that were closed properly and whose schema and channel ids do not
-collide (each producer numbers them from its own base, ``runlog.writer.ID_BASE``) are merged by
-copying every compressed chunk with its message indexes byte for byte and writing a new summary
-(schemas, channels, statistics, chunk and metadata indexes, with the new offsets) — no message is
-decoded. The merged file's chunks are in the order of their first message's log time; the chunks of
-the two parts overlap in time (each chunk is in log-time order within itself), as MCAP allows:
+Merging (``copy_merge``): parts that were closed properly are merged chunk by chunk under a new
+summary (schemas, channels, statistics, chunk and metadata indexes, with the new offsets) — no
+message is decoded. Every writer numbers its schemas and channels from 1, so the ids of a later
+part that an earlier one took are renumbered: its chunks are decompressed, the id fields of their
+schema, channel and message records (and of the message indexes) are rewritten in place — every
+record keeps its length, so every offset in the message indexes stays valid — and recompressed.
+A part whose ids are all free is copied byte for byte. The merged file's chunks are in the order
+of their first message's log time; the chunks of the two parts overlap in time (each chunk is in
+log-time order within itself), as MCAP allows:
 readers in log-time order use the chunk indexes (mcap's ``make_reader(...).iter_messages()``),
 readers in file order see each part's messages in its own order. A part that is cut off or damaged
 is read record by record and everything is re-encoded in log-time order (``merge_parts``).
@@ -24,6 +27,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
@@ -147,16 +151,118 @@ def _closed_part(path: Path) -> _Closed | None:
     return _Closed(path, data, summary)
 
 
+def _free_ids(ids: list[int], taken: set[int]) -> dict[int, int]:
+    """Old → new id for ``ids``: kept where free, else the next id above every id taken (u16)."""
+    out = {}
+    for i in sorted(ids):
+        new = i if i not in taken else max(taken) + 1
+        if new > 0xFFFF:
+            raise RunFileError("more than 65535 schemas or channels in the parts of one run")
+        out[i] = new
+        taken.add(new)
+    return out
+
+
+def _renumber_records(raw: bytearray, start: int, end: int, schemas: dict[int, int],
+                      channels: dict[int, int]) -> None:
+    """Rewrite the ids of the schema, channel and message records in ``raw[start:end]`` in place."""
+    i = start
+    while i < end:
+        op, length = raw[i], struct.unpack_from("<Q", raw, i + 1)[0]
+        c = i + 9
+        if op in (Opcode.SCHEMA, Opcode.MESSAGE):
+            old = struct.unpack_from("<H", raw, c)[0]
+            struct.pack_into("<H", raw, c, (schemas if op == Opcode.SCHEMA else channels).get(old, old))
+        elif op == Opcode.CHANNEL:
+            cid, sid = struct.unpack_from("<HH", raw, c)
+            struct.pack_into("<HH", raw, c, channels.get(cid, cid), schemas.get(sid, sid))
+        i = c + length
+
+
+_U64_BYTES = np.arange(1, 9)                           # a record's length: the 8 bytes after its opcode
+_U64_SHIFTS = 8 * np.arange(8, dtype=np.uint64)
+
+
+def _renumber_chunk_records(raw: bytearray, message_offsets: np.ndarray, schemas: dict[int, int],
+                            channels: dict[int, int]) -> None:
+    """Rewrite the ids in a chunk's uncompressed records: the message records, whose offsets the
+    message indexes give, at once with numpy; the stretches between them (schema and channel
+    records) record by record."""
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    off = np.sort(message_offsets.astype(np.int64))
+    if not len(off):
+        _renumber_records(raw, 0, len(raw), schemas, channels)
+        return
+    lengths = (buf[off[:, None] + _U64_BYTES].astype(np.uint64) << _U64_SHIFTS).sum(1)
+    table = np.arange(0x10000, dtype=np.uint16)
+    for old, new in channels.items():
+        table[old] = new
+    cid = buf[off + 9].astype(np.uint16) | (buf[off + 10].astype(np.uint16) << 8)
+    new_cid = table[cid]
+    buf[off + 9] = new_cid & 0xFF
+    buf[off + 10] = new_cid >> 8
+    ends = off + 9 + lengths.astype(np.int64)
+    nexts = np.append(off[1:], len(raw))
+    if off[0] > 0:
+        _renumber_records(raw, 0, int(off[0]), schemas, channels)
+    for k in np.flatnonzero(ends != nexts):
+        _renumber_records(raw, int(ends[k]), int(nexts[k]), schemas, channels)
+
+
+def _renumbered_chunk(block: bytes, ci: ChunkIndex, schemas: dict[int, int], channels: dict[int, int],
+                      zstd: tuple) -> tuple[bytes, int, int]:
+    """A chunk record with its message indexes (``block``), its schema and channel ids rewritten;
+    returns the new block, the new chunk record's length and its compressed size. ``zstd``: a
+    (compressor, decompressor) pair, made once per merge.
+
+    Record lengths do not change, so the (log time, offset) pairs of the message indexes — offsets
+    into the uncompressed records — stay valid; only the compressed size changes."""
+    pos = 9
+    start_t, end_t, _, crc = _CHUNK_HEAD.unpack_from(block, pos)
+    pos += _CHUNK_HEAD.size
+    (n,) = struct.unpack_from("<I", block, pos)
+    compression = block[pos + 4:pos + 4 + n]
+    pos += 4 + n
+    (size,) = struct.unpack_from("<Q", block, pos)
+    payload = block[pos + 8:pos + 8 + size]
+    if compression not in (b"zstd", b""):
+        raise RunFileError(f"chunk compressed with {compression.decode(errors='replace')!r}: cannot renumber")
+    raw = bytearray(zstd[1].decompress(payload, max_output_size=ci.uncompressed_size)
+                    if compression == b"zstd" else payload)
+    indexes = bytearray(block[ci.chunk_length:])
+    offsets, j = [], 0
+    while j < len(indexes):   # message index records: opcode, length, channel id, (log time, offset) pairs
+        length = struct.unpack_from("<Q", indexes, j + 1)[0]
+        old, nbytes = struct.unpack_from("<HI", indexes, j + 9)
+        struct.pack_into("<H", indexes, j + 9, channels.get(old, old))
+        offsets.append(np.frombuffer(indexes, dtype="<u8", count=nbytes // 8, offset=j + 15)[1::2])
+        j += 9 + length
+    _renumber_chunk_records(raw, np.concatenate(offsets) if offsets else np.zeros(0, np.uint64), schemas, channels)
+    packed = zstd[0].compress(bytes(raw)) if compression == b"zstd" else bytes(raw)
+    content = (_CHUNK_HEAD.pack(start_t, end_t, len(raw), zlib.crc32(raw) if crc else 0)
+               + struct.pack("<I", n) + compression + struct.pack("<Q", len(packed)) + packed)
+    chunk = struct.pack("<BQ", Opcode.CHUNK, len(content)) + content
+    return chunk + bytes(indexes), len(chunk), len(packed)
+
+
 def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
     """Merge closed parts without decoding a message (module docstring); None when some part is not
-    closed properly or two parts share a schema or channel id (then ``merge_parts`` must do it)."""
+    closed properly (then ``merge_parts`` must do it)."""
     closed = [_closed_part(Path(p)) for p in paths]
     if any(c is None for c in closed):
         return None
-    schema_ids = [sid for c in closed for sid in c.summary.schemas]
-    channel_ids = [cid for c in closed for cid in c.summary.channels]
-    if len(set(schema_ids)) != len(schema_ids) or len(set(channel_ids)) != len(channel_ids):
-        return None
+    taken_s: set[int] = set()
+    taken_c: set[int] = set()
+    maps: list = [None] * len(closed)
+    # the part with the most messages keeps its ids (copied byte for byte); the others are renumbered
+    for k in sorted(range(len(closed)), key=lambda k: -closed[k].summary.statistics.message_count):
+        c = closed[k]
+        maps[k] = (_free_ids(list(c.summary.schemas), taken_s), _free_ids(list(c.summary.channels), taken_c))
+    import zstandard
+
+    # level 1: a renumbered chunk is compressed again on the bench's critical path (about 2x faster
+    # than mcap's default level 3, a few per cent larger)
+    zstd = (zstandard.ZstdCompressor(level=1), zstandard.ZstdDecompressor())
     body = RecordBuilder()
     Header(profile="wmr-hil", library="wmr-hil merge").write(body)
     head = MAGIC + body.end()
@@ -166,15 +272,21 @@ def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
     chunk_indexes = []
     for _, k, ci in blocks:
         start, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
-        pieces.append(closed[k].data[start:end])
-        delta = pos - start
+        block, chunk_length, compressed = closed[k].data[start:end], ci.chunk_length, ci.compressed_size
+        schemas, channels = maps[k]
+        renumber = any(o != n for o, n in schemas.items()) or any(o != n for o, n in channels.items())
+        if renumber:
+            block, chunk_length, compressed = _renumbered_chunk(block, ci, schemas, channels, zstd)
+        pieces.append(block)
+        index_at = pos + chunk_length - (start + ci.chunk_length)   # where this chunk's message indexes move
         chunk_indexes.append(ChunkIndex(
             message_start_time=ci.message_start_time, message_end_time=ci.message_end_time,
-            chunk_start_offset=pos, chunk_length=ci.chunk_length,
-            message_index_offsets={cid: off + delta for cid, off in ci.message_index_offsets.items()},
+            chunk_start_offset=pos, chunk_length=chunk_length,
+            message_index_offsets={channels.get(cid, cid): off + index_at
+                                   for cid, off in ci.message_index_offsets.items()},
             message_index_length=ci.message_index_length, compression=ci.compression,
-            compressed_size=ci.compressed_size, uncompressed_size=ci.uncompressed_size))
-        pos = end + delta
+            compressed_size=compressed, uncompressed_size=ci.uncompressed_size))
+        pos += len(block)
     metadata_indexes = []
     for c in closed:
         for mi in c.summary.metadata_indexes:
@@ -189,8 +301,8 @@ def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
     stats = [c.summary.statistics for c in closed]
     with_messages = [s for s in stats if s.message_count]
     counts: dict[int, int] = {}
-    for st in stats:
-        counts.update(st.channel_message_counts)
+    for st, (_, channels) in zip(stats, maps):
+        counts.update({channels.get(cid, cid): n for cid, n in st.channel_message_counts.items()})
     merged_stats = Statistics(
         message_count=sum(s.message_count for s in stats), schema_count=sum(s.schema_count for s in stats),
         channel_count=sum(s.channel_count for s in stats), attachment_count=0,
@@ -199,8 +311,11 @@ def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
         message_end_time=max((s.message_end_time for s in with_messages), default=0),
         channel_message_counts=counts)
     summary, offsets = RecordBuilder(), []
-    groups = [(Opcode.SCHEMA, [s for c in closed for s in c.summary.schemas.values()]),
-              (Opcode.CHANNEL, [ch for c in closed for ch in c.summary.channels.values()]),
+    groups = [(Opcode.SCHEMA, [Schema(id=sm[s.id], name=s.name, encoding=s.encoding, data=s.data)
+                               for c, (sm, _) in zip(closed, maps) for s in c.summary.schemas.values()]),
+              (Opcode.CHANNEL, [Channel(id=cm[ch.id], schema_id=sm.get(ch.schema_id, ch.schema_id), topic=ch.topic,
+                                        message_encoding=ch.message_encoding, metadata=ch.metadata)
+                                for c, (sm, cm) in zip(closed, maps) for ch in c.summary.channels.values()]),
               (Opcode.STATISTICS, [merged_stats]), (Opcode.CHUNK_INDEX, chunk_indexes),
               (Opcode.METADATA_INDEX, metadata_indexes)]
     for opcode, records in groups:
@@ -226,53 +341,7 @@ def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
                       for c, s in zip(closed, stats)}}
 
 
-_MSG_INDEX = struct.Struct("<HI")        # message index: channel id, byte length of its (log time, offset) pairs
 _CHUNK_HEAD = struct.Struct("<QQQI")     # chunk: start time, end time, uncompressed size, uncompressed crc
-
-
-def indexed_topics(path: str | Path, topics: set[str]) -> dict[str, list[bytes]] | None:
-    """The raw JSON of every message of ``topics`` in a closed, indexed MCAP file, log-time ordered
-    per topic; None when the file has no summary or message indexes (read it with ``read_topics``).
-
-    Only the chunks holding those topics are decompressed, and only their messages are sliced out,
-    found through the message indexes — the other topics' messages are never walked."""
-    try:
-        data = Path(path).read_bytes()
-        summary = SeekingReader(io.BytesIO(data)).get_summary()
-    except Exception:
-        return None
-    if summary is None or not summary.chunk_indexes:
-        return None
-    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
-    found: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
-    for ci in summary.chunk_indexes:
-        cids = [cid for cid in ci.message_index_offsets if cid in wanted]
-        if not cids:
-            continue
-        if ci.compression not in ("zstd", ""):
-            return None
-        pos = ci.chunk_start_offset + 9 + _CHUNK_HEAD.size
-        n = struct.unpack_from("<I", data, pos)[0]
-        pos += 4 + n  # the compression's name
-        size = struct.unpack_from("<Q", data, pos)[0]
-        raw = data[pos + 8:pos + 8 + size]
-        if ci.compression == "zstd":
-            import zstandard
-
-            raw = zstandard.ZstdDecompressor().decompress(raw, max_output_size=ci.uncompressed_size)
-        for cid in cids:
-            at = ci.message_index_offsets[cid] + 9
-            _, nbytes = _MSG_INDEX.unpack_from(data, at)
-            start = at + _MSG_INDEX.size
-            out = found[wanted[cid]]
-            for log_time, off in struct.iter_unpack("<QQ", data[start:start + nbytes]):
-                length = struct.unpack_from("<Q", raw, off + 1)[0]
-                out.append((log_time, raw[off + 31:off + 9 + length]))
-    result = {}
-    for topic, items in found.items():
-        items.sort(key=lambda e: e[0])
-        result[topic] = [d for _, d in items]
-    return result
 
 
 def read_topics(path: str | Path, topics: set[str] | None = None) -> tuple[dict[str, list[dict]], Part]:

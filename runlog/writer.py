@@ -21,18 +21,12 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, Writer
 
 from runlog.live_tap import LiveTap
 from runlog.schemas import LEVELS
 
 PROFILE = "wmr-hil"
-# schema and channel ids of each producer's part start above its base, so that the parts of one run
-# never share an id and ``runlog.reader.merge_parts`` can copy their compressed chunks as they are
-ID_BASE = {"plant": 0, "firmware": 0x4000}
-
-
 class _RawFile:
     """Unbuffered file for the MCAP writer: each write reaches the OS at once."""
 
@@ -84,52 +78,15 @@ def _as_json_type(obj: Any) -> Any:
 _ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
 
-class _IdWriter(Writer):
-    """mcap's ``Writer`` numbering schemas and channels from ``id_base + 1`` (mcap numbers them from 1).
-
-    It reaches into the Writer's registries (name-mangled attributes of mcap 1.x); where they are
-    not there (another mcap), ids start at 1 as mcap's own and the merge takes its re-encoding path.
-    """
-
-    def __init__(self, output, id_base: int = 0, **kwargs) -> None:
-        super().__init__(output, **kwargs)
-        self._id_base = id_base if hasattr(self, "_Writer__channels") and hasattr(self, "_Writer__schemas") else 0
-
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
-        if not self._id_base:
-            return super().register_channel(topic, message_encoding, schema_id, metadata or {})
-        channels = self._Writer__channels
-        channel = Channel(id=self._id_base + len(channels) + 1, topic=topic, message_encoding=message_encoding,
-                          schema_id=schema_id, metadata=metadata or {})
-        channels[channel.id] = channel
-        self._Writer__statistics.channel_count += 1
-        self._Writer__chunk_builder.add_channel(channel)
-        self._Writer__maybe_finalize_chunk()
-        return channel.id
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        if not self._id_base:
-            return super().register_schema(name, encoding, data)
-        schemas = self._Writer__schemas
-        schema = Schema(id=self._id_base + len(schemas) + 1, data=data, encoding=encoding, name=name)
-        schemas[schema.id] = schema
-        self._Writer__statistics.schema_count += 1
-        self._Writer__chunk_builder.add_schema(schema)
-        self._Writer__maybe_finalize_chunk()
-        return schema.id
-
-
 class RunLog:
-    """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message.
-    Schema and channel ids start above ``ID_BASE[producer]`` (0 for a producer not named there)."""
+    """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
 
     def __init__(self, path: str | Path, producer: str, chunk_size: int = 32 * 1024,
                  max_pending: int = 20000, tap: LiveTap | None = None) -> None:
         self.path = Path(path)
         self.producer = producer
         self._file = _RawFile(self.path)
-        self._writer = _IdWriter(self._file, ID_BASE.get(producer, 0), chunk_size=chunk_size,
-                                 compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=f"wmr-hil {producer}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from runlog.reader import copy_merge, indexed_topics, merge_parts, read_part, read_topics
+from runlog.reader import copy_merge, merge_parts, read_part, read_topics
 from runlog.schemas import REFERENCE
-from runlog.writer import ID_BASE, RunLog
+from runlog.writer import RunLog
 from tools.bench import merge_run
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,8 +59,8 @@ def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_pa
     got = _mcap_messages(tmp_path / "run.mcap")
     refs = [(topic, t) for topic, t, _ in got if topic.endswith("/ref")]
     assert refs == sorted(((topic, t) for topic, t, _ in written), key=lambda e: e[1])  # 0, 1, 2, … alternate parts
-    assert [json.loads(d) for topic, _, d in got if topic == "/plant/ref"] == [m for tp, _, m in written
-                                                                                if tp == "/plant/ref"]
+    for ref in ("/plant/ref", "/firmware/ref"):   # each message under its own part's (renumbered) channel
+        assert [json.loads(d) for topic, _, d in got if topic == ref] == [m for tp, _, m in written if tp == ref]
     with open(tmp_path / "run.mcap", "rb") as fh:
         reader = make_reader(fh)
         s = reader.get_summary()
@@ -68,15 +68,22 @@ def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_pa
     assert meta == {"plant": {"rate_hz": "500"}, "firmware": {"rate_hz": "500"}}
     assert s.statistics.message_count == info["messages"] and s.statistics.chunk_count == len(s.chunk_indexes)
     assert {c.topic for c in s.channels.values()} == {"/plant/ref", "/plant/log", "/firmware/ref", "/firmware/log"}
-    assert min(c.id for c in s.channels.values() if c.topic.startswith("/firmware")) > ID_BASE["firmware"]
+    assert len(s.channels) == 4 and len(s.schemas) == len({c.schema_id for c in s.channels.values()})
     starts = [ci.message_start_time for ci in s.chunk_indexes]
     assert starts == sorted(starts)        # chunks in the order of their first message …
     assert any(a.message_end_time > b.message_start_time for a, b in zip(s.chunk_indexes, s.chunk_indexes[1:]))
-    # … and overlapping in time: each compressed chunk is the part's own, byte for byte
-    plant_bytes, run_bytes = plant.read_bytes(), (tmp_path / "run.mcap").read_bytes()
+    # … and overlapping in time: the first part's compressed chunks are its own, byte for byte (its ids
+    # are free); the second part numbered its ids from 1 as well, so its chunks were renumbered
+    plant_bytes, firmware_bytes = plant.read_bytes(), firmware.read_bytes()
+    run_bytes = (tmp_path / "run.mcap").read_bytes()
     with open(plant, "rb") as fh:
         ci = make_reader(fh).get_summary().chunk_indexes[3]
     assert plant_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] in run_bytes
+    with open(firmware, "rb") as fh:
+        fs = make_reader(fh).get_summary()
+    assert {c.id for c in fs.channels.values()} & {c.id for c in s.channels.values() if c.topic.startswith("/plant")}
+    ci = fs.chunk_indexes[3]
+    assert firmware_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] not in run_bytes
 
 
 def test_copy_merge_reads_back_as_the_re_encoding_merge(tmp_path):
@@ -86,18 +93,11 @@ def test_copy_merge_reads_back_as_the_re_encoding_merge(tmp_path):
     assert _mcap_messages(tmp_path / "copied.mcap") == _mcap_messages(tmp_path / "encoded.mcap")
     topics = {"/plant/ref", "/firmware/log"}
     assert read_topics(tmp_path / "copied.mcap", topics)[0] == read_topics(tmp_path / "encoded.mcap", topics)[0]
-    raw = indexed_topics(tmp_path / "copied.mcap", topics)
-    assert {t: [json.loads(d) for d in ds] for t, ds in raw.items()} == read_topics(tmp_path / "encoded.mcap",
-                                                                                    topics)[0]
     back = read_part(tmp_path / "copied.mcap")       # the project's sequential reader: the file is whole
     assert back.complete and len(back.messages) == 2 * N + 2 * (N // 500)
 
 
-def test_parts_sharing_ids_or_cut_off_take_the_re_encoding_path(tmp_path):
-    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
-    _write_part(a, "plant", 0)
-    _write_part(b, "plant", 1)                     # same producer: the same ids
-    assert copy_merge([a, b], tmp_path / "run.mcap") is None
+def test_a_cut_off_part_takes_the_re_encoding_path(tmp_path):
     script = ("import os, signal, sys\n"
               "from runlog.writer import RunLog\n"
               "from runlog.schemas import REFERENCE\n"
