@@ -54,6 +54,7 @@ log = logging.getLogger("wmr_hil.plant")
 
 
 TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
+TIMER_PERIOD_NS = int(TIMER_PERIOD_S * 1e9)
 
 
 @dataclass
@@ -286,6 +287,7 @@ class PlantProcess:
             self._event("bad_input", f"unreadable frame: {exc}")
             msg = None
         now = self.clock()
+        timers_due = now + TIMER_PERIOD_NS
         while msg is not None:
             admitted = self.wire.admit(msg, now)
             if admitted is not None:
@@ -297,6 +299,11 @@ class PlantProcess:
                 self._event("bad_input", f"unreadable frame: {exc}")
                 msg = None
             now = self.clock()
+            if now >= timers_due:
+                # frames keep coming (a plant behind its master in lockstep on a loaded host, a
+                # babbler): heartbeats, watchdogs and delayed frames must not wait for a quiet bus
+                self.timers(now)
+                timers_due = now + TIMER_PERIOD_NS
         self.timers(now)
 
     def _sync_due_in(self, now_ns: int) -> int | None:
