@@ -19,9 +19,31 @@ import canopen
 from bus.object_dictionary import EDS_PATH, load_od
 
 
+class _NotStarted:
+    """What ``LoopNetwork.send_periodic`` returns: the task interface canopen calls (``update``,
+    ``stop``), with nothing sent."""
+
+    def update(self, data) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
+
+
+class LoopNetwork(canopen.Network):
+    """A canopen Network whose process sends every periodic frame from its own loop (heartbeats on
+    the loop's clock, deterministic in lockstep): canopen's own periodic tasks — the ``NmtSlave``
+    of a ``LocalNode`` starts a heartbeat thread when 0x1017 is written — are not started.
+    Overriding canopen's public ``send_periodic`` keeps its classes as they are."""
+
+    def send_periodic(self, can_id: int, data: bytes, period: float, remote: bool = False) -> _NotStarted:
+        return _NotStarted()
+
+
 def network_on(bus: can.BusABC) -> canopen.Network:
-    """A canopen Network that sends on ``bus`` and receives only what ``deliver`` gives it."""
-    return canopen.Network(bus)
+    """A canopen Network that sends on ``bus``, receives only what ``deliver`` gives it, and starts
+    no periodic task of its own (``LoopNetwork``)."""
+    return LoopNetwork(bus)
 
 
 def deliver(network: canopen.Network, msg: can.Message) -> None:
@@ -30,18 +52,13 @@ def deliver(network: canopen.Network, msg: can.Message) -> None:
 
 
 def local_drive(network: canopen.Network, node_id: int, eds: str | Path = EDS_PATH) -> canopen.LocalNode:
-    """A drive's object dictionary served by canopen's SDO server on ``network``."""
+    """A drive's object dictionary served by canopen's SDO server on ``network``, which must be a
+    ``LoopNetwork`` (``network_on``): on another, canopen would send the drive's heartbeat a second
+    time from a thread of its own."""
+    if not isinstance(network, LoopNetwork):
+        raise TypeError(f"a local drive needs a LoopNetwork (network_on), not {type(network).__name__}")
     node = canopen.LocalNode(node_id, load_od(node_id, eds))
     network.add_node(node)
-    return node
-
-
-def without_nmt_slave(node: canopen.LocalNode) -> canopen.LocalNode:
-    """``node`` without canopen's NMT slave write hook: its NmtSlave would start a heartbeat thread
-    of its own on a 0x1017 write, while the emulated drive runs NMT and its heartbeat on the
-    process's loop. canopen 2.4 has ``add_write_callback`` but no public remove, so this is the one
-    place that touches ``LocalNode._write_callbacks``."""
-    node._write_callbacks.remove(node.nmt.on_write)
     return node
 
 

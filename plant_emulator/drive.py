@@ -20,7 +20,7 @@ import canopen
 from canopen.sdo import SdoAbortedError
 
 from bus import cia301, cia402, cob_id
-from bus.canopen_link import local_drive, without_nmt_slave
+from bus.canopen_link import local_drive
 from bus.cia301 import (
     HB_BOOTUP,
     HB_OPERATIONAL,
@@ -74,7 +74,7 @@ class EmulatedDrive:
         self.codec = codec
         self.send = send
         self.event = event
-        self.node = without_nmt_slave(local_drive(network, node_id))  # NMT and heartbeat are ours
+        self.node = local_drive(network, node_id)  # NMT and heartbeat are ours (canopen_link.LoopNetwork)
         self.node.add_read_callback(self._on_sdo_read)
         self.node.add_write_callback(self._on_sdo_write)
         self.diagnostics = {"malformed": 0, "rejected": 0, "watchdog_trips": 0, "saturated": 0}

@@ -1,6 +1,7 @@
 """The drive's EDS served by canopen's SDO server, read and written by canopen's SDO client."""
 
 import threading
+import time
 import uuid
 
 import can
@@ -51,3 +52,24 @@ def test_sdo_read_write_and_abort(served_drive):
     with pytest.raises(canopen.SdoAbortedError) as exc:
         remote.sdo.download(0x6041, 0, b"\x00\x00")    # statusword is read-only
     assert exc.value.code == 0x06010002
+
+
+def test_a_heartbeat_time_written_starts_no_canopen_heartbeat_thread():
+    """The emulated drive sends its heartbeat from the plant's loop; canopen's NmtSlave would start
+    a periodic task of its own on a 0x1017 write — the network refuses to start one."""
+    channel = f"hb-{uuid.uuid4()}"
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    listener = can.Bus(interface="virtual", channel=channel)
+    try:
+        drive = local_drive(network_on(drive_bus), 1)
+        drive.sdo[0x1017].raw = 20                 # 20 ms: canopen's own task would send ~25 in 0.5 s
+        assert drive.sdo[0x1017].raw == 20
+        deadline = time.monotonic() + 0.5
+        heartbeats = 0
+        while time.monotonic() < deadline:
+            msg = listener.recv(0.05)
+            heartbeats += msg is not None and msg.arbitration_id == 0x701
+        assert heartbeats == 0
+    finally:
+        drive_bus.shutdown()
+        listener.shutdown()

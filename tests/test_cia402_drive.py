@@ -9,7 +9,6 @@ go to a list), one SYNC per controlword, as the cyclic phase of the bench drives
 
 from __future__ import annotations
 
-import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 from hypothesis import given, settings
@@ -17,6 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from bus import cia402
+from bus.canopen_link import network_on
 from bus.cia301 import NMT_START
 from bus.codecs import codecs_from_od
 from bus.object_dictionary import load_od
@@ -92,7 +92,7 @@ class Bench:
     def __init__(self, quick_stop_option: int = 6) -> None:
         self.frames: list[tuple[int, bytes]] = []
         self.events: list[tuple[str, str]] = []
-        self.drive = EmulatedDrive(1, self.codec, canopen.Network(),
+        self.drive = EmulatedDrive(1, self.codec, network_on(None),
                                    lambda i, d: self.frames.append((i, bytes(d))),
                                    lambda k, t: self.events.append((k, t)))
         self.now_ns = 0

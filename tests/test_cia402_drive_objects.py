@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import struct
 
-import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 from test_cia402_drive import OE, SOD, Bench
 
+from bus.canopen_link import network_on
 from bus.cia301 import NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_RESET_NODE, NMT_START, NMT_STOP
 from plant_emulator.drive import EmulatedDrive
 
@@ -132,7 +132,7 @@ def test_nmt_reset_restores_the_defaults_and_boots(command):
 
 def test_no_heartbeat_before_the_boot_up_message():
     frames = []
-    drive = EmulatedDrive(1, Bench.codec, canopen.Network(), lambda i, d: frames.append((i, d)), lambda k, t: None)
+    drive = EmulatedDrive(1, Bench.codec, network_on(None), lambda i, d: frames.append((i, d)), lambda k, t: None)
     assert not drive.heartbeat_due(10**9) and frames == []      # not booted yet
 
 
