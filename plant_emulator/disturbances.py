@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
-
-import numpy as np
+from typing import TYPE_CHECKING, Protocol
 
 from plant_emulator.settings import setting
+
+if TYPE_CHECKING:  # numpy is imported where it is used: a process that never samples a table starts without it
+    import numpy as np
 
 
 class Disturbance(Protocol):
@@ -31,6 +32,8 @@ class Zero:
         return 0.0, 0.0
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         return np.zeros((len(times), 2))
 
 
@@ -42,6 +45,8 @@ class PaperDisturbance:
         return math.sqrt(1.0 + s * s), math.cos(3.0 * t) + 2.0 * math.sin(4.0 * t)
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         t = np.asarray(times, dtype=float)
         return np.column_stack((np.sqrt(1.0 + np.sin(t) ** 2), np.cos(3 * t) + 2 * np.sin(4 * t)))
 
@@ -56,6 +61,8 @@ class Constant:
         return self.force, self.moment
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         return np.tile([self.force, self.moment], (len(times), 1)).astype(float)
 
 
@@ -72,6 +79,8 @@ class Sinusoids:
         return out[0], out[1]
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         out = np.zeros((len(times), 2))
         for c, a, f, p in self.terms:
             out[:, c] += a * np.sin(2.0 * np.pi * f * np.asarray(times) + p)
@@ -84,6 +93,8 @@ class RandomWalk:
 
     def __init__(self, sigma: tuple[float, float], seed: int, duration: float,
                  step: float = 0.01) -> None:
+        import numpy as np
+
         rng = np.random.default_rng(seed)
         n = math.ceil(duration / step) + 2
         incr = rng.standard_normal((n, 2)) * np.asarray(sigma) * math.sqrt(step)
@@ -99,6 +110,8 @@ class RandomWalk:
         return float(p0[0] + w * (p1[0] - p0[0])), float(p0[1] + w * (p1[1] - p0[1]))
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         return np.column_stack([np.interp(times, self.grid, self.path[:, c]) for c in (0, 1)])
 
 
@@ -114,6 +127,8 @@ class StepPush:
         return 0.0, 0.0
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         on = ((np.asarray(times) >= self.start) & (np.asarray(times) < self.end)).astype(float)
         return np.column_stack((on * self.force, on * self.moment))
 
@@ -133,6 +148,8 @@ class Sum:
         return f, m
 
     def table(self, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         out = np.zeros((len(times), 2))
         for p in self.components:
             out += p.table(times)

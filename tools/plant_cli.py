@@ -13,15 +13,14 @@ import argparse
 import math
 import sys
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
-from bus.transport import TransportConfig, channel_for_run, open_bus
-from host_realtime import gc_off_hot_path, gc_restore, request_realtime
-from plant_emulator.disturbances import build_disturbance
-from plant_emulator.process import PlantProcess, PlantSetup
-from runlog.writer import NullLog, RunLog
 from tools.lifetime import StopFlag, StopNow
-from tools.pair_protocol import say_ready, say_summary
-from tools.scenario import Scenario
+
+if TYPE_CHECKING:
+    from bus.transport import TransportConfig
+    from plant_emulator.process import PlantSetup
+    from tools.scenario import Scenario
 
 __all__ = ["NO_MASTER_TIMEOUT_S", "StopFlag", "add_transport_args", "no_master_timeout", "plant_setup", "run_plant",
            "transport_from_args"]
@@ -30,12 +29,19 @@ NO_MASTER_TIMEOUT_S = 10.0
 
 def plant_setup(sc: Scenario) -> PlantSetup:
     """The plant's configuration objects from a scenario."""
+    # the plant's modules are imported here, not at the top: the firmware process and the command
+    # line's parser import this module for its transport arguments alone
+    from plant_emulator.disturbances import build_disturbance
+    from plant_emulator.process import PlantSetup
+
     return PlantSetup(sc.plant, sc.injection, sc.robot, sc.initial, sc.motor,
                       build_disturbance(sc.disturbance, sc.simulation.duration + 60.0),
                       sc.simulation.integrator_step)
 
 
 def transport_from_args(args: argparse.Namespace) -> TransportConfig:
+    from bus.transport import TransportConfig, channel_for_run
+
     channel, port = args.channel, args.port
     if args.run_id and channel is None:
         channel, port = channel_for_run(args.run_id)
@@ -65,6 +71,12 @@ def no_master_timeout(text: str) -> float:
 def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()  # first: a stop asked for during start-up is kept, not lost
+    from bus.transport import open_bus
+    from host_realtime import gc_off_hot_path, gc_restore, request_realtime
+    from plant_emulator.process import PlantProcess
+    from runlog.writer import NullLog, RunLog
+    from tools.pair_protocol import say_ready, say_summary
+
     if args.mode:
         sc = replace(sc, plant=replace(sc.plant, mode=args.mode))
     granted = {}
