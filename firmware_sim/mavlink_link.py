@@ -29,16 +29,37 @@ so a flood cannot take the control cycle's time. Garbage is parsed robustly and 
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mav2
+
+class _LazyDialect:
+    """pymavlink's MAVLink 2 ``development`` dialect, imported at the first name read from it: a
+    firmware with MAVLink off starts without it (its import costs ~40 ms of every process start).
+    The dialect's names are then copied in, so later reads are plain attribute reads."""
+
+    def __getattr__(self, name: str):
+        from pymavlink.dialects.v20 import development
+
+        self.__dict__.update(vars(development))
+        return getattr(development, name)
+
+
+mav2 = _LazyDialect()
 
 MAX_DATAGRAMS_PER_SERVICE = 16
-SIGNED_ONLY = {mav2.MAVLINK_MSG_ID_PARAM_SET, mav2.MAVLINK_MSG_ID_COMMAND_LONG}
+
+
+@functools.cache
+def _signed_only() -> frozenset[int]:
+    """The messages accepted signed only (with a signing key)."""
+    return frozenset({mav2.MAVLINK_MSG_ID_PARAM_SET, mav2.MAVLINK_MSG_ID_COMMAND_LONG})
+
+
 # signing time stamps count 10 µs since 2015-01-01 00:00:00 UTC
 SIGNING_EPOCH_S = 1420070400
 
@@ -90,12 +111,14 @@ class VehicleState:
     cause: str | None
 
 
-SYSTEM_STATUS = {"INIT": mav2.MAV_STATE_BOOT, "READY": mav2.MAV_STATE_STANDBY, "RUNNING": mav2.MAV_STATE_ACTIVE,
-                 "STOPPING": mav2.MAV_STATE_ACTIVE, "STOPPED": mav2.MAV_STATE_POWEROFF,
-                 "FAULT": mav2.MAV_STATE_CRITICAL}
+@functools.cache
+def _system_status() -> dict[str, int]:
+    """HEARTBEAT's system_status of each firmware mode."""
+    return {"INIT": mav2.MAV_STATE_BOOT, "READY": mav2.MAV_STATE_STANDBY, "RUNNING": mav2.MAV_STATE_ACTIVE,
+            "STOPPING": mav2.MAV_STATE_ACTIVE, "STOPPED": mav2.MAV_STATE_POWEROFF, "FAULT": mav2.MAV_STATE_CRITICAL}
+
+
 CUSTOM_MODE = {name: i for i, name in enumerate(("INIT", "READY", "RUNNING", "STOPPING", "STOPPED", "FAULT"))}
-# no state is entered by a mode-set command (arm, MISSION_START and reset drive the machine)
-MODE_PROPERTIES = mav2.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
 FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 7
 FTP_HEADER = "<HBBBBBBI"   # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 
@@ -130,7 +153,7 @@ class MavlinkLink:
             self._rx_signing = mav2.MAVLinkSigning()
             self._rx_signing.secret_key = signing_key
             self._rx_signing.timestamp = now
-            self._rx_signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id not in SIGNED_ONLY
+            self._rx_signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id not in _signed_only()
         self.params = params
         self.by_name = {p.name: i for i, p in enumerate(params)}
         self.state, self.command, self.log = state, command, log
@@ -213,10 +236,12 @@ class MavlinkLink:
     def _available_modes(self, index: int) -> None:
         """AVAILABLE_MODES for the state ``index`` (1-based), or for every state when 0."""
         names = list(CUSTOM_MODE)
+        # no state is entered by a mode-set command (arm, MISSION_START and reset drive the machine)
+        not_selectable = mav2.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
         for i, name in enumerate(names, start=1):
             if index in (0, i):
                 self._send(self.mav.available_modes_encode(len(names), i, mav2.MAV_STANDARD_MODE_NON_STANDARD,
-                                                           CUSTOM_MODE[name], MODE_PROPERTIES, name.encode()))
+                                                           CUSTOM_MODE[name], not_selectable, name.encode()))
 
     def _current_mode(self, mode: str) -> None:
         custom = CUSTOM_MODE.get(mode, 0)
@@ -319,7 +344,7 @@ class MavlinkLink:
         s = self.state()
         base = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav2.MAV_MODE_FLAG_SAFETY_ARMED if s.armed else 0)
         self._send(self.mav.heartbeat_encode(mav2.MAV_TYPE_GROUND_ROVER, mav2.MAV_AUTOPILOT_GENERIC, base,
-                                             CUSTOM_MODE.get(s.mode, 0), SYSTEM_STATUS.get(s.mode, 0)))
+                                             CUSTOM_MODE.get(s.mode, 0), _system_status().get(s.mode, 0)))
         self._last_mode = s.mode
         self._current_mode(s.mode)
         self._send(self.mav.available_modes_monitor_encode(0))  # the set of modes never changes
