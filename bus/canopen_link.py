@@ -18,6 +18,8 @@ import canopen
 
 from bus.object_dictionary import EDS_PATH, load_od
 
+SDO_PHASE_RECV_TIMEOUT_S = 0.005  # the SDO phase Notifier's receive timeout [s]
+
 
 def network_on(bus: can.BusABC) -> canopen.Network:
     """A canopen Network that sends on ``bus`` and receives only what ``deliver`` gives it."""
@@ -74,7 +76,9 @@ def sdo_phase(network: canopen.Network, bus: can.BusABC,
     """Run a Notifier that feeds ``network`` (and ``on_frame``) while blocking SDO transfers are
     made; yields the tap, whose ``errors`` counts the frames that could not be read."""
     tap = _Tap(on_frame)
-    notifier = can.Notifier(bus, [*network.listeners, tap], 0.05)
+    # the Notifier's thread sees its stop only when a receive returns: a short receive timeout
+    # ends the phase within ~5 ms of its last transfer instead of ~50 ms
+    notifier = can.Notifier(bus, [*network.listeners, tap], SDO_PHASE_RECV_TIMEOUT_S)
     try:
         yield tap
     finally:
