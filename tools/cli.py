@@ -304,5 +304,30 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def _end_process(status: int) -> None:
+    """End a plant or firmware process started as ``python -m tools.cli`` (as ``tools.launch``
+    does) without the interpreter's teardown of its modules: freeing them one by one takes ~50 ms
+    of CPU at every process end, which the launcher waits for. The process's outputs are closed
+    by then (MCAP part, bus, summary line); exit handlers still run and the standard streams are
+    flushed. While a thread other than a daemon runs, or a stream cannot be flushed, it ends the
+    ordinary way instead (which waits for that thread, or reports the stream)."""
+    import atexit
+    import os
+    import threading
+
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(status)
+    atexit._run_exitfuncs()  # logging's shutdown among them; run once (they are cleared after)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _status = main()
+    if sys.argv[1:2] in (["plant"], ["firmware"]):
+        _end_process(_status)
+    sys.exit(_status)
