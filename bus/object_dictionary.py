@@ -3,23 +3,10 @@
 The EDS is the single source of the PDO mapping: the cyclic codecs of ``bus.codecs`` are derived
 from what ``mapped_objects`` reads out of 0x1600 / 0x1A00, so a real drive's EDS with another
 mapping yields codecs for that mapping.
-
-Parsing an EDS takes a few ms per node id (canopen's configparser pass), paid by every process at
-every start; ``load_od`` keeps each parsed dictionary pickled in a cache directory
-(``$WMR_HIL_CACHE_DIR``, else ``$XDG_CACHE_HOME/wmr-hil``, else ``~/.cache/wmr-hil``), named by the
-SHA-256 of everything the parse depends on: the EDS's bytes, the node id, canopen's and Python's
-versions and the encoding the EDS is read with. A changed EDS has another name, so a cached
-dictionary is never stale; an unreadable or unwritable cache is bypassed (parsed as before).
 """
 
 from __future__ import annotations
 
-import hashlib
-import locale
-import os
-import pickle
-import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,54 +46,9 @@ class MappedObject:
     name: str
 
 
-OD_CACHE_FORMAT = 1  # bump when what is pickled changes
-
-
-def od_cache_dir() -> Path:
-    """Where parsed object dictionaries are kept (module docstring)."""
-    if os.environ.get("WMR_HIL_CACHE_DIR"):
-        return Path(os.environ["WMR_HIL_CACHE_DIR"]) / "od"
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "wmr-hil" / "od"
-
-
-def _cache_key(text: bytes, node_id: int) -> str:
-    h = hashlib.sha256(text)
-    h.update(repr((node_id, OD_CACHE_FORMAT, canopen.__version__, sys.version_info[:2],
-                   locale.getpreferredencoding(False))).encode())
-    return h.hexdigest()
-
-
 def load_od(node_id: int, eds: str | Path = EDS_PATH) -> canopen.ObjectDictionary:
-    """The object dictionary of a drive with ``node_id`` ($NODEID substituted): a fresh object at
-    every call, parsed from ``eds`` or read from the cache of earlier parses (module docstring)."""
-    text = Path(eds).read_bytes()
-    path = od_cache_dir() / f"{_cache_key(text, node_id)}.pickle"
-    try:
-        od = pickle.loads(path.read_bytes())
-        if isinstance(od, canopen.ObjectDictionary):
-            return od
-    except Exception:  # absent, unreadable, or written by another version of a library: parse again
-        pass
-    od = canopen.import_od(str(eds), node_id)
-    _store(path, od)
-    return od
-
-
-def _store(path: Path, od: canopen.ObjectDictionary) -> None:
-    """Write ``od`` to ``path`` atomically (a reader sees the whole file or none); errors ignored."""
-    try:
-        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".od-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                pickle.dump(od, f, protocol=pickle.HIGHEST_PROTOCOL)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
-    except (OSError, pickle.PicklingError, RecursionError):
-        pass
+    """The object dictionary of a drive with ``node_id`` ($NODEID substituted)."""
+    return canopen.import_od(str(eds), node_id)
 
 
 def _od_value(var: odt.ODVariable) -> int:
