@@ -4,8 +4,9 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out/paper
+PACKAGES := bus controller firmware_sim host_realtime plant_emulator runlog tools wmr_hil_errors
 
-.PHONY: setup run simulate test bench bench-deps clean
+.PHONY: setup bytecode run simulate test bench bench-deps clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,16 +14,22 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -qq -e ".[test,live]"
 	touch $(STAMP)
 
-setup: $(STAMP)
+setup: $(STAMP) bytecode
 
-run: $(STAMP)
+# the project's bytecode, written even where PYTHONDONTWRITEBYTECODE is set (as on this workplace):
+# every plant and firmware start would compile ~50 modules from source again (50-70 ms each, far
+# more in the VM of the vcan tests); a source edited later is still recompiled when imported
+bytecode: $(STAMP)
+	@$(BIN)/python -m compileall -q -j 0 $(PACKAGES)
+
+run: $(STAMP) bytecode
 	$(BIN)/wmr-hil bench --out $(OUT)
 	$(BIN)/wmr-hil plot $(OUT)/run.mcap --out $(OUT)/figures
 
 simulate: $(STAMP)
 	$(BIN)/wmr-hil simulate --plots $(OUT)/simulate --json $(OUT)/simulate/metrics.json
 
-test: $(STAMP)
+test: $(STAMP) bytecode
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n 2   # two workers: many tests wait on processes, not the CPU
 
