@@ -413,6 +413,11 @@ class CanLogReader:
         """The frames of the whole objects in ``data``, the incomplete rest, the object count.
         Vectorised when the objects are where their sizes say (no padding, no 'LOBJ' inside
         data): every field is gathered with numpy; otherwise walked one by one."""
+        runs = _blf_runs(data)
+        if runs is not None:
+            tail_at = runs[-1][0] + runs[-1][1] * runs[-1][2] if runs else 0
+            count = sum(r[2] for r in runs)
+            return self._blf_strided(data, runs), data[tail_at:], objects + count
         buf = np.frombuffer(data, np.uint8)
         n = len(buf)
         if n >= 48:
@@ -431,6 +436,48 @@ class CanLogReader:
         cols: list[list] = [[], [], [], [], [], []]
         pos, objects = self._blf_objects(data, 0, cols, objects)
         return (self._blf_batch(cols) if cols[0] else None), data[pos:], objects
+
+    def _blf_strided(self, data: bytes, runs: list[tuple[int, int, int, int, int]]) -> FrameBatch | None:
+        """The frames of :func:`_blf_runs`' runs: each field of a run of one object type read as
+        one strided numpy view of ``data`` (CAN_MESSAGE/CAN_MESSAGE2), other frame objects one by
+        one with ``struct``; runs are in file order, so are the rows."""
+        parts, events, base_row = [], [], 0
+        for pos, stride, k, otype, hv in runs:
+            def col(off: int, dtype: str, pos=pos, stride=stride, k=k) -> np.ndarray:
+                return np.ndarray((k,), dtype, data, pos + off, (stride,))
+            if otype in (1, 86):
+                flags, ts = col(16, "<u4"), col(24, "<u8").astype(np.int64)
+                ts = np.where(flags == 1, ts * 10_000, ts)
+                b = 32 if hv == 1 else 40
+                cid = col(b + 4, "<u4")
+                kind = (EXT * ((cid & 0x80000000) != 0) | RTR * ((col(b + 2, "u1") & 0x80) != 0)).astype(np.uint8)
+                can_id = (cid & 0x1FFFFFFF).astype(np.uint32)
+                dlc = np.minimum(col(b + 3, "u1"), 8).astype(np.int16)
+                ch = col(b, "<u2")
+                for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+                    a = pos + r * stride + b + 8
+                    events.append((base_row + r, data[a:a + int(dlc[r])]))
+                parts.append((ts, can_id, dlc, kind, ch))
+            elif otype in (100, 101, 73):
+                cols: list[list] = [[], [], [], [], [], []]
+                self._blf_objects(data[pos:pos + k * stride], 0, cols, 0)
+                b = self._blf_batch(cols, names_only=True)
+                events += [(base_row + r, d) for r, d in b[5]]
+                parts.append(b[:5])
+            else:
+                continue
+            base_row += len(parts[-1][0])
+        if not parts or not base_row:
+            return None
+        t_ns, can_id, dlc, kind, ch = (np.concatenate([q[i] for q in parts]) for i in range(5))
+        if (ch == ch[0]).all():
+            uniq, inv = ch[:1], np.zeros(len(ch), np.int64)
+        else:
+            uniq, inv = np.unique(ch, return_inverse=True)
+        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
+                           np.int16)
+        self.interfaces = list(self._iface_index)
+        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
 
     def _blf_vector(self, buf: np.ndarray, p: np.ndarray) -> FrameBatch | None:
         hv = _u16(buf, p + 6)
@@ -559,14 +606,51 @@ class CanLogReader:
             pos += size
         return pos, objects
 
-    def _blf_batch(self, cols: list[list]) -> FrameBatch:
+    def _blf_batch(self, cols: list[list], names_only: bool = False):
+        """The unpacked objects' columns as a FrameBatch (``names_only``: as the tuple t_ns,
+        can_id, dlc, kind, channel numbers, events, for :meth:`_blf_strided`)."""
         t_ns = np.asarray(cols[0], np.int64)
+        if names_only:
+            can_id = np.asarray(cols[1], np.uint32)
+            kind = np.asarray(cols[3], np.uint8)
+            ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
+            return (t_ns, can_id, np.asarray(cols[2], np.int16), kind, np.asarray(cols[4], np.int64),
+                    [(int(i), cols[5][i]) for i in ev])
         can_id = np.asarray(cols[1], np.uint32)
         kind = np.asarray(cols[3], np.uint8)
         names = pa.array([str(c) for c in cols[4]])
         ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
         return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind, self._iface_ids(names),
                           [(int(i), cols[5][i]) for i in ev])
+
+
+_LOBJ = int.from_bytes(b"LOBJ", "little")
+MAX_RUNS = 256   # a block of more runs of one object type (mixed traffic) takes the signature search
+
+
+def _blf_runs(data: bytes) -> list[tuple[int, int, int, int, int]] | None:
+    """``data`` (decompressed container bytes) as runs of objects of one type, size and header
+    version laid end to end: (start, stride, count, type, header version) in order, the last run
+    ending where the first incomplete object starts. A stride is the object's size plus python-can's
+    padding to 4 bytes (none after CAN_FD_MESSAGE_64). None when the objects do not chain (a
+    signature or size out of place) or there are more than MAX_RUNS runs: the caller searches."""
+    n, pos, runs = len(data), 0, []
+    while pos + 16 <= n:
+        sig, hv, size, otype = struct.unpack_from("<I2xHII", data, pos)
+        if sig != _LOBJ or size < 16 or len(runs) >= MAX_RUNS:
+            return None
+        if pos + size > n:
+            break
+        stride = size + (0 if otype == 101 else size % 4)
+        k = (n - pos - size) // stride + 1
+        same = ((np.ndarray((k,), "<u4", data, pos, (stride,)) == _LOBJ)
+                & (np.ndarray((k,), "<u4", data, pos + 8, (stride,)) == size)
+                & (np.ndarray((k,), "<u4", data, pos + 12, (stride,)) == otype)
+                & (np.ndarray((k,), "<u2", data, pos + 6, (stride,)) == hv))
+        k = k if same.all() else int(np.argmin(same))
+        runs.append((pos, stride, k, otype, hv))
+        pos += k * stride
+    return runs
 
 
 def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
