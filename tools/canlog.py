@@ -243,12 +243,19 @@ class CanLogReader:
         if first_line == 1 and len(lines):
             head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
             self._asc_decimal = b"base dec" in head
-        def match(rx, **kw):
-            return pc.match_substring_regex(lines, rx, **kw).to_numpy(zero_copy_only=False)
-        ok_c, ok_f, ok_e = match(ASC_RE), match(ASC_FD_RE), match(ASC_ERR_RE)
-        frames = ok_c | ok_f | ok_e
-        if not frames.all():
-            self._count_bad(~(frames | match(ASC_STRUCTURE_RE, ignore_case=True)), first_line)
+        def match(rx, rows=None, **kw):
+            sub = lines if rows is None else lines.take(pa.array(rows))
+            return pc.match_substring_regex(sub, rx, **kw).to_numpy(zero_copy_only=False)
+        ok_c = match(_ASC_CHECK)
+        frames = ok_c.copy()
+        other = np.flatnonzero(~ok_c)   # few: CAN FD, error frames, the header, garbage
+        if other.size:
+            frames[other] = match(_ASC_FD_CHECK, other) | match(_ASC_ERR_CHECK, other)
+            other = np.flatnonzero(~frames)
+            if other.size:
+                bad = np.zeros(len(lines), bool)
+                bad[other] = ~match(ASC_STRUCTURE_RE, other, ignore_case=True)
+                self._count_bad(bad, first_line)
         rows = np.flatnonzero(frames)
         if rows.size == 0:
             return None
@@ -857,6 +864,18 @@ ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+
 ASC_FD_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)"
              rb"\s+[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
 ASC_ERR_RE = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?:CANFD\s+)?(?P<ch>\d+)\s+ErrorFrame"
+_DATA_GROUP = rb"(?P<data>(?:\s+[0-9A-Fa-f]{2})*)"
+
+
+def _check_re(rx: bytes) -> bytes:
+    """The regex for checking (RE2's match without captures): named groups made non-capturing, and
+    an unanchored trailing data group (it may match nothing) dropped: the same lines match."""
+    if rx.endswith(_DATA_GROUP):
+        rx = rx[:-len(_DATA_GROUP)]
+    return re.sub(rb"\(\?P<\w+>", b"(?:", rx)
+
+
+_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK = (_check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE))
 ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
                     r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
 
