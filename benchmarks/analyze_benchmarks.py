@@ -15,7 +15,8 @@ Files (generated under /tmp/wmr_analyze_bench, reused when present, never commit
 
 Real runs: ``wmr-hil bench --mode lockstep --rate 1000 --duration 60 --out out/r60`` (and 300): their
 run.mcap against the mcap reader (ABBA), and ``tools.run_stream.post_run`` on the merged file and on
-the two part files. Besides wall time each measurement gives its process's CPU time (``cpu_s``;
+the two part files. For a CAN log ``parse`` (tools.canlog's reader alone, no analysis) is measured in the
+same rounds (``median_parse_cpu_ratio``). Besides wall time each measurement gives its process's CPU time (``cpu_s``;
 ``median_cpu_ratio``): on a machine shared with other work, the fairer of the two ratios.
 """
 
@@ -50,6 +51,10 @@ if kind == "analyze":
     t1 = time.perf_counter()
     doc = analyze(path, 1e6, None, None)
     n = doc["timing"]["frames"]
+elif kind == "parse":
+    from tools.canlog import CanLogReader
+    t1 = time.perf_counter()
+    n = sum(len(b) for b in CanLogReader(path))
 elif kind == "python-can":
     import can
     t1 = time.perf_counter()
@@ -83,16 +88,26 @@ def measure(kind: str, path: Path | str, *extra: str) -> dict:
 
 
 def abba(path: Path, reference: str, rounds: int) -> dict:
-    runs: dict[str, list[dict]] = {"analyze": [], reference: []}
+    """``analyze`` and ``reference`` in A B B A order; for a CAN log also ``parse`` (our reader
+    alone, no analysis) between them, so the parse's share of the analysis is seen."""
+    kinds = ("analyze", "parse", reference) if reference == "python-can" else ("analyze", reference)
+    runs: dict[str, list[dict]] = {k: [] for k in kinds}
     for i in range(rounds):
-        order = ("analyze", reference) if i % 2 == 0 else (reference, "analyze")
+        order = kinds if i % 2 == 0 else kinds[::-1]
         for kind in order:
             runs[kind].append(measure(kind, path))
             print(f"  {path.name} {kind}: {runs[kind][-1]}", file=sys.stderr, flush=True)
     ratios = [r["wall_s"] / a["wall_s"] for a, r in zip(runs["analyze"], runs[reference])]
     cpu = [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["analyze"], runs[reference])]
     work = [r["after_imports_s"] / a["after_imports_s"] for a, r in zip(runs["analyze"], runs[reference])]
-    return {"file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
+    extra = {}
+    if "parse" in runs:
+        extra = {"parse_cpu_ratios": [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["parse"], runs[reference])],
+                 "parse_after_imports_ratios": [r["after_imports_s"] / a["after_imports_s"]
+                                                for a, r in zip(runs["parse"], runs[reference])]}
+        extra["median_parse_cpu_ratio"] = statistics.median(extra["parse_cpu_ratios"])
+        extra["median_parse_after_imports_ratio"] = statistics.median(extra["parse_after_imports_ratios"])
+    return {**extra, "file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
             f"{reference}_time_over_analyze_time": ratios, "median_ratio": statistics.median(ratios),
             "after_imports_ratios": work, "median_after_imports_ratio": statistics.median(work),
             "cpu_ratios": cpu, "median_cpu_ratio": statistics.median(cpu),
