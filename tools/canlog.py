@@ -163,7 +163,10 @@ class CanLogReader:
         pad = np.zeros(16, np.uint8)
         raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
         offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
-        fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
+        if rows.size == len(lines):   # the usual block: every line a frame
+            fast = _candump_positions(raw, offsets[:-1], offsets[1:])
+        else:
+            fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
             return self._candump_captures(lines.filter(pa.array(ok)))
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
@@ -194,15 +197,15 @@ class CanLogReader:
     def _iface_bytes(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
         """Interface indices from the name bytes (names up to 16 bytes: Linux's IFNAMSIZ), keyed
         as two little-endian words; one interface (the usual case) costs one comparison."""
-        longest = min(int((end - start).max()), 16)
-        words = []
-        for w in range(0, longest, 8):
-            key = np.zeros(len(start), np.uint64)
-            for j in range(min(8, longest - w)):
-                idx = start + w + j
-                key |= np.where(idx < end, raw[np.minimum(idx, len(raw) - 1)], 0).astype(np.uint64) << np.uint64(8 * j)
-            words.append(key)
-        keys = np.stack(words, 1) if len(words) > 1 else words[0][:, None]
+        length = np.minimum(end - start, 16)
+        lo, longest = int(length.min()), int(length.max())
+        width = 8 if longest <= 8 else 16
+        cells = np.lib.stride_tricks.sliding_window_view(raw, width)[np.minimum(start, len(raw) - width)]
+        if lo == longest:   # one name length in the block (the usual case): one slice
+            cells[:, lo:] = 0
+        else:
+            cells[np.arange(width) >= length[:, None]] = 0
+        keys = cells.view("<u8")
         if (keys == keys[0]).all():
             uniq, inv = keys[:1], np.zeros(len(start), np.int64)
         else:
@@ -823,7 +826,7 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     sec_cells[:, :16 - (dot - 1)] = 48
     sec_words = sec_cells.view("<u8")
     sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
-    frac_cells = np.array(win[st + dot + 1][:, :8])
+    frac_cells = np.lib.stride_tricks.sliding_window_view(raw, 8)[st + dot + 1]
     frac_cells[:, cp - dot - 1:] = 48
     frac = _swar8(frac_cells.view("<u8")[:, 0]) * 10
     id_len = h - s2 - 1
