@@ -212,3 +212,54 @@ def test_frames_agree_with_python_cans_reader(tmp_path, suffix):
         assert (cid, dlc) == (m.arbitration_id, m.dlc)
     pairs = {(m.channel, g[4]) for m, g in zip(ref, got) if not m.is_error_frame}   # one name per channel
     assert len(pairs) == len({c for c, _ in pairs}) == len({n for _, n in pairs}) == 2
+
+
+def _kind_key(m) -> int:
+    return 3 if m.is_error_frame else 2 if m.is_fd else 1 if m.is_extended_id or m.is_remote_frame else 0
+
+
+@pytest.mark.parametrize("grouped", [False, True])
+@pytest.mark.parametrize("block_bytes", [1 << 10, 1 << 14, 8 << 20])
+def test_blf_frames_and_event_data_agree_at_every_block_size(tmp_path, block_bytes, grouped):
+    # small containers (objects split across them) read in blocks of one to a few hundred objects
+    # and in the default block; ``grouped``: the objects of every 200 sorted by kind, so that
+    # blocks are runs of one object type (strided numpy views, FD / error runs one by one);
+    # else the mixed traffic has more runs than MAX_RUNS in a block (the signature search).
+    # The same frames and the data of NMT / heartbeat rows as python-can's reader
+    import can
+
+    from tools.canlog import CanLogReader
+
+    msgs = _mixed_messages(seed=7)
+    if grouped:
+        msgs = [m for i in range(0, len(msgs), 200) for m in sorted(msgs[i:i + 200], key=_kind_key)]
+    path = tmp_path / "mixed.blf"
+    writer = can.BLFWriter(str(path), max_container_size=3000)
+    for m in msgs:
+        writer.on_message_received(m)
+    writer.stop()
+    ref = list(can.LogReader(str(path)))
+    reader = CanLogReader(path, block_bytes=block_bytes)
+    got, data = [], {}
+    for b in reader:
+        data.update({len(got) + r: d for r, d in b.events})
+        got += [(int(b.can_id[i]), int(b.dlc[i])) for i in range(len(b))]
+    assert reader.unreadable_lines == 0 and reader.lines == len(ref) == 2000
+    assert got == [(0 if m.is_error_frame else m.arbitration_id, 0 if m.is_error_frame else m.dlc) for m in ref]
+    plain = [i for i, m in enumerate(ref) if not (m.is_error_frame or m.is_extended_id or m.is_remote_frame
+                                                   or m.is_fd) and m.arbitration_id in (0x0, 0x702)]
+    assert plain and sorted(data) == plain
+    assert all(data[i] == bytes(ref[i].data) for i in plain)
+
+
+@pytest.mark.parametrize("keys", [[], [5], [1, 1, 2, 3, 3, 3, 9], [3, 1, 3, 2, 1, 9, 2], [4, 4, 4]])
+def test_first_and_last_of_each_key(keys):
+    from tools.wire_stream import _first_of_each, _last_of_each
+
+    k = np.asarray(keys, np.int64)
+    first, last = {}, {}
+    for i, v in enumerate(keys):
+        first.setdefault(v, i)
+        last[v] = i
+    assert _first_of_each(k).tolist() == [first[v] for v in sorted(first)]
+    assert _last_of_each(k).tolist() == [last[v] for v in sorted(last)]

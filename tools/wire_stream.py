@@ -158,6 +158,23 @@ def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> list:
     return out
 
 
+def _first_of_each(key: np.ndarray) -> np.ndarray:
+    """Index of the first occurrence of each distinct key, in key order (``np.unique``'s
+    ``return_index``); without a sort when the keys never decrease (interval, then node: the usual)."""
+    d = np.diff(key)
+    if (d >= 0).all():
+        return np.concatenate(([0], np.flatnonzero(d) + 1)) if len(key) else np.zeros(0, np.int64)
+    return np.unique(key, return_index=True)[1]
+
+
+def _last_of_each(key: np.ndarray) -> np.ndarray:
+    """Index of the last occurrence of each distinct key, in key order."""
+    d = np.diff(key)
+    if (d >= 0).all():
+        return np.append(np.flatnonzero(d), len(key) - 1) if len(key) else np.zeros(0, np.int64)
+    return len(key) - 1 - np.unique(key[::-1], return_index=True)[1]
+
+
 class WireAccumulator:
     """The wire report of one interface, fed blocks in log order (``add``), read by ``report``."""
 
@@ -205,22 +222,24 @@ class WireAccumulator:
         cid, kind = b.can_id.astype(np.int64), b.kind
         n = len(t)
         self.frames += n
-        err = (kind & ERR) != 0
-        self.kinds["error"] += int(err.sum())
-        self.kinds["fd"] += int(((kind & FD) != 0).sum())
-        self.kinds["remote"] += int((((kind & RTR) != 0) & ~err).sum())
-        self.kinds["extended"] += int((((kind & EXT) != 0) & ~err).sum())
-        self.kinds["data"] += int((kind == 0).sum())
+        plain = kind == 0            # classic standard-id data frames: the CANopen traffic
+        all_plain = bool(plain.all())   # the usual block: no counting by kind, no masks
+        err = np.zeros(n, bool) if all_plain else (kind & ERR) != 0
+        self.kinds["data"] += n if all_plain else int(plain.sum())
+        if not all_plain:
+            self.kinds["error"] += int(err.sum())
+            self.kinds["fd"] += int(((kind & FD) != 0).sum())
+            self.kinds["remote"] += int((((kind & RTR) != 0) & ~err).sum())
+            self.kinds["extended"] += int((((kind & EXT) != 0) & ~err).sum())
         self.t_first = int(t[0]) if self.t_first is None else self.t_first
         self.t_last = int(t[-1])
-        plain = kind == 0            # classic standard-id data frames: the CANopen traffic
-        bits = frame_bits_of(b.dlc, kind)
+        bits = _BITS[0][np.minimum(b.dlc, 8)] if all_plain else frame_bits_of(b.dlc, kind)
         self.total_bits += int(bits.sum())
         lw = (t - self.origin) // LOAD_WINDOW_NS
         starts = np.concatenate(([0], np.flatnonzero(np.diff(lw)) + 1))
         for k, s in zip(lw[starts].tolist(), np.add.reduceat(bits, starts).tolist()):
             self.load_windows[k] = self.load_windows.get(k, 0) + int(s)
-        unk = ~err & (~known_ids(cid) | ((kind & EXT) != 0))
+        unk = ~known_ids(cid) if all_plain else ~err & (~known_ids(cid) | ((kind & EXT) != 0))
         if unk.any():
             ids, counts = np.unique(cid[unk], return_counts=True)
             for i, c in zip(ids.tolist(), counts.tolist()):
@@ -252,12 +271,12 @@ class WireAccumulator:
         rows = np.flatnonzero(tp)
         node = cid[rows] - 0x180
         key = gk[rows] * 128 + node
-        _, first = np.unique(key, return_index=True)
+        first = _first_of_each(key)
         rows, node = rows[first], node[first]
         carried = (gk[rows] == k0) & self.seen_current[node]
         rows, node = rows[~carried], node[~carried]
         resp = t[rows] - interval_sync(gk[rows])
-        for nd in np.unique(node).tolist():
+        for nd in np.flatnonzero(np.bincount(node, minlength=128)).tolist():   # nodes < 128: no sort
             self.response.setdefault(nd, StreamHistogram()).add(resp[node == nd])
         tl.add("response", interval_sync(gk[rows]), resp)   # in the window of the SYNC answered
         np.minimum.at(self.first_interval, node, gk[rows])
@@ -285,12 +304,11 @@ class WireAccumulator:
         r_node = np.concatenate((pend_nodes, cid[r_rows] - 0x200))
         r_k = np.concatenate((np.full(len(pend_nodes), k0, np.int64), gk[r_rows]))
         key = r_k * 128 + r_node
-        _, last_rev = np.unique(key[::-1], return_index=True)
-        last = len(key) - 1 - last_rev
+        last = _last_of_each(key)
         r_t, r_node, r_k = r_t[last], r_node[last], r_k[last]
         done = r_k < k_new
         nxt = sync_of[np.minimum(r_k - k0 + 1, len(sync_of) - 1)]
-        for nd in np.unique(r_node[done]).tolist():
+        for nd in np.flatnonzero(np.bincount(r_node[done], minlength=128)).tolist():
             sel = done & (r_node == nd)
             self.rpdo_next.setdefault(int(nd), StreamHistogram()).add(nxt[sel] - r_t[sel])
         self.pending_rpdo[:] = -1
@@ -417,7 +435,7 @@ class WireAnalysis:
                 b = b.take(keep)
                 if not len(b):
                     return
-        ifaces = np.unique(b.iface)
+        ifaces = b.iface[:1] if (b.iface == b.iface[0]).all() else np.unique(b.iface)
         for i in ifaces.tolist():
             part = b if len(ifaces) == 1 else b.take(b.iface == i)
             acc = self.accs.get(i)
