@@ -27,16 +27,26 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
 
 from wmr_hil_errors import WmrHilError
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
 CAN_ERR_FLAG = 0x20000000
 BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+
+
+def _arrow():
+    """pyarrow and its compute kernels, imported when a text log is read (a BLF log needs neither)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    return pa, pc
 
 
 def _event_id(can_id: np.ndarray) -> np.ndarray:
@@ -100,6 +110,7 @@ class CanLogReader:
 
     # ---------------------------------------------------------------- text logs
     def _line_blocks(self) -> Iterator[pa.BinaryArray]:
+        pa = _arrow()[0]
         with open(self.path, "rb") as fh:
             tail = b""
             while True:
@@ -133,6 +144,7 @@ class CanLogReader:
 
     def _iface_ids(self, names: pa.Array) -> np.ndarray:
         """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
+        pa, pc = _arrow()
         enc = pc.dictionary_encode(names.cast(pa.string()))
         prefix = "" if self.format == "candump" else "ch"
         local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
@@ -153,6 +165,7 @@ class CanLogReader:
     def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
         """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
         numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        pa, pc = _arrow()
         ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
@@ -217,6 +230,7 @@ class CanLogReader:
         return np.asarray(local, np.int16)[inv.ravel()]
 
     def _candump_captures(self, lines: pa.BinaryArray) -> FrameBatch:
+        pa, pc = _arrow()
         m = pc.extract_regex(lines, CANDUMP_RE)
         t_ns = _time_ns(m.field("sec"), m.field("frac"))
         id_txt = m.field("id")
@@ -243,6 +257,7 @@ class CanLogReader:
         """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
         first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
         the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
+        pa, pc = _arrow()
         if first_line == 1 and len(lines):
             head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
             self._asc_decimal = b"base dec" in head
@@ -326,6 +341,7 @@ class CanLogReader:
         return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
 
     def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
+        pa, pc = _arrow()
         classic = pc.extract_regex(lines, ASC_RE)
         fdm = pc.extract_regex(lines, ASC_FD_RE)
         errm = pc.extract_regex(lines, ASC_ERR_RE)
@@ -480,14 +496,7 @@ class CanLogReader:
         if not parts or not base_row:
             return None
         t_ns, can_id, dlc, kind, ch = (np.concatenate([q[i] for q in parts]) for i in range(5))
-        if (ch == ch[0]).all():
-            uniq, inv = ch[:1], np.zeros(len(ch), np.int64)
-        else:
-            uniq, inv = np.unique(ch, return_inverse=True)
-        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
-                           np.int16)
-        self.interfaces = list(self._iface_index)
-        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
+        return FrameBatch(t_ns, can_id, dlc, kind, self._channel_ids(ch), events)
 
     def _blf_vector(self, buf: np.ndarray, p: np.ndarray) -> FrameBatch | None:
         hv = _u16(buf, p + 6)
@@ -525,10 +534,7 @@ class CanLogReader:
         dlc = np.concatenate([q[3] for q in parts])[order]
         kind = np.concatenate([q[4] for q in parts])[order]
         ch = np.concatenate([q[5] for q in parts])[order]
-        uniq, inv = np.unique(ch, return_inverse=True)
-        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
-                           np.int16)
-        self.interfaces = list(self._iface_index)
+        iface = self._channel_ids(ch)
         payload: list[bytes | None] = []
         for q in parts:
             if q[6] is not None:
@@ -547,7 +553,7 @@ class CanLogReader:
                     events.append((r, buf[a:a + int(dlc[r])].tobytes()))
                 else:
                     events.append((r, extra[int(order[r]) - n_classic]))
-        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
+        return FrameBatch(t_ns, can_id, dlc, kind, iface, events)
 
     def _blf_bad(self, number: int) -> None:
         self.unreadable_lines += 1
@@ -628,10 +634,22 @@ class CanLogReader:
                     [(int(i), cols[5][i]) for i in ev])
         can_id = np.asarray(cols[1], np.uint32)
         kind = np.asarray(cols[3], np.uint8)
-        names = pa.array([str(c) for c in cols[4]])
         ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
-        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind, self._iface_ids(names),
-                          [(int(i), cols[5][i]) for i in ev])
+        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind,
+                          self._channel_ids(np.asarray(cols[4], np.int64)), [(int(i), cols[5][i]) for i in ev])
+
+    def _channel_ids(self, ch: np.ndarray) -> np.ndarray:
+        """Indices into ``interfaces`` of BLF channel numbers (named ``ch1``, ``ch2``… in order of
+        appearance); one channel (the usual case) costs one comparison."""
+        if len(ch) and (ch == ch[0]).all():
+            uniq, first, inv = ch[:1], np.zeros(1, np.int64), np.zeros(len(ch), np.int64)
+        else:
+            uniq, first, inv = np.unique(ch, return_index=True, return_inverse=True)
+        local = np.zeros(len(uniq), np.int16)
+        for i in np.argsort(first).tolist():
+            local[i] = self._iface_index.setdefault(f"ch{int(uniq[i])}", len(self._iface_index))
+        self.interfaces = list(self._iface_index)
+        return local[inv.ravel()]
 
 
 _LOBJ = int.from_bytes(b"LOBJ", "little")
@@ -893,6 +911,7 @@ _DECVAL = np.where((np.arange(256) >= 48) & (np.arange(256) < 58), np.arange(256
 
 def _fixed_width(arr: pa.Array, width: int) -> np.ndarray:
     """Left-pad every value with '0' to ``width`` and view the bytes as an (n, width) uint8 array."""
+    pa, pc = _arrow()
     padded = pc.utf8_lpad(arr.cast(pa.string()), width, "0")
     if isinstance(padded, pa.ChunkedArray):
         padded = padded.combine_chunks()
@@ -909,17 +928,20 @@ def _hex(arr: pa.Array, radix: int = 16) -> np.ndarray:
 
 
 def _dec(arr: pa.Array) -> np.ndarray:
+    pa, pc = _arrow()
     return pc.cast(arr.cast(pa.string()), pa.int64()).to_numpy()
 
 
 def _time_ns(sec: pa.Array, frac: pa.Array) -> np.ndarray:
     """Exact integer nanoseconds of 'sec.frac' (no float rounding of epoch seconds)."""
+    pa, pc = _arrow()
     s = pc.cast(sec.cast(pa.string()), pa.int64()).to_numpy()
     f9 = pc.utf8_slice_codeunits(pc.utf8_rpad(frac.cast(pa.string()), 9, "0"), 0, 9)
     return s * 1_000_000_000 + pc.cast(f9, pa.int64()).to_numpy()
 
 
 def _events(can_id: np.ndarray, kind: np.ndarray, data: pa.Array) -> list[tuple[int, bytes]]:
+    pa = _arrow()[0]
     rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
     if rows.size == 0:
         return []
