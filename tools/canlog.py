@@ -667,6 +667,8 @@ def _blf_runs(data: bytes) -> list[tuple[int, int, int, int, int]] | None:
         sig, hv, size, otype = struct.unpack_from("<I2xHII", data, pos)
         if sig != _LOBJ or size < 16 or len(runs) >= MAX_RUNS:
             return None
+        if otype in (1, 86) and size < (32 if hv == 1 else 40) + 16:   # too short for its fields
+            return None
         if pos + size > n:
             break
         stride = size + (0 if otype == 101 else size % 4)
