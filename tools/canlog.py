@@ -27,16 +27,26 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
 
 from wmr_hil_errors import WmrHilError
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
 CAN_ERR_FLAG = 0x20000000
 BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+
+
+def _arrow():
+    """pyarrow and its compute kernels, imported when a text log is read (a BLF log needs neither)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    return pa, pc
 
 
 def _event_id(can_id: np.ndarray) -> np.ndarray:
@@ -100,6 +110,7 @@ class CanLogReader:
 
     # ---------------------------------------------------------------- text logs
     def _line_blocks(self) -> Iterator[pa.BinaryArray]:
+        pa = _arrow()[0]
         with open(self.path, "rb") as fh:
             tail = b""
             while True:
@@ -133,6 +144,7 @@ class CanLogReader:
 
     def _iface_ids(self, names: pa.Array) -> np.ndarray:
         """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
+        pa, pc = _arrow()
         enc = pc.dictionary_encode(names.cast(pa.string()))
         prefix = "" if self.format == "candump" else "ch"
         local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
@@ -153,6 +165,7 @@ class CanLogReader:
     def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
         """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
         numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        pa, pc = _arrow()
         ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
@@ -163,7 +176,10 @@ class CanLogReader:
         pad = np.zeros(16, np.uint8)
         raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
         offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
-        fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
+        if rows.size == len(lines):   # the usual block: every line a frame
+            fast = _candump_positions(raw, offsets[:-1], offsets[1:])
+        else:
+            fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
             return self._candump_captures(lines.filter(pa.array(ok)))
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
@@ -194,15 +210,15 @@ class CanLogReader:
     def _iface_bytes(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
         """Interface indices from the name bytes (names up to 16 bytes: Linux's IFNAMSIZ), keyed
         as two little-endian words; one interface (the usual case) costs one comparison."""
-        longest = min(int((end - start).max()), 16)
-        words = []
-        for w in range(0, longest, 8):
-            key = np.zeros(len(start), np.uint64)
-            for j in range(min(8, longest - w)):
-                idx = start + w + j
-                key |= np.where(idx < end, raw[np.minimum(idx, len(raw) - 1)], 0).astype(np.uint64) << np.uint64(8 * j)
-            words.append(key)
-        keys = np.stack(words, 1) if len(words) > 1 else words[0][:, None]
+        length = np.minimum(end - start, 16)
+        lo, longest = int(length.min()), int(length.max())
+        width = 8 if longest <= 8 else 16
+        cells = np.lib.stride_tricks.sliding_window_view(raw, width)[np.minimum(start, len(raw) - width)]
+        if lo == longest:   # one name length in the block (the usual case): one slice
+            cells[:, lo:] = 0
+        else:
+            cells[np.arange(width) >= length[:, None]] = 0
+        keys = cells.view("<u8")
         if (keys == keys[0]).all():
             uniq, inv = keys[:1], np.zeros(len(start), np.int64)
         else:
@@ -214,6 +230,7 @@ class CanLogReader:
         return np.asarray(local, np.int16)[inv.ravel()]
 
     def _candump_captures(self, lines: pa.BinaryArray) -> FrameBatch:
+        pa, pc = _arrow()
         m = pc.extract_regex(lines, CANDUMP_RE)
         t_ns = _time_ns(m.field("sec"), m.field("frac"))
         id_txt = m.field("id")
@@ -240,15 +257,23 @@ class CanLogReader:
         """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
         first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
         the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
+        pa, pc = _arrow()
         if first_line == 1 and len(lines):
             head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
             self._asc_decimal = b"base dec" in head
-        def match(rx, **kw):
-            return pc.match_substring_regex(lines, rx, **kw).to_numpy(zero_copy_only=False)
-        ok_c, ok_f, ok_e = match(ASC_RE), match(ASC_FD_RE), match(ASC_ERR_RE)
-        frames = ok_c | ok_f | ok_e
-        if not frames.all():
-            self._count_bad(~(frames | match(ASC_STRUCTURE_RE, ignore_case=True)), first_line)
+        def match(rx, rows=None, **kw):
+            sub = lines if rows is None else lines.take(pa.array(rows))
+            return pc.match_substring_regex(sub, rx, **kw).to_numpy(zero_copy_only=False)
+        ok_c = match(_ASC_CHECK)
+        frames = ok_c.copy()
+        other = np.flatnonzero(~ok_c)   # few: CAN FD, error frames, the header, garbage
+        if other.size:
+            frames[other] = match(_ASC_FD_CHECK, other) | match(_ASC_ERR_CHECK, other)
+            other = np.flatnonzero(~frames)
+            if other.size:
+                bad = np.zeros(len(lines), bool)
+                bad[other] = ~match(ASC_STRUCTURE_RE, other, ignore_case=True)
+                self._count_bad(bad, first_line)
         rows = np.flatnonzero(frames)
         if rows.size == 0:
             return None
@@ -316,6 +341,7 @@ class CanLogReader:
         return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
 
     def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
+        pa, pc = _arrow()
         classic = pc.extract_regex(lines, ASC_RE)
         fdm = pc.extract_regex(lines, ASC_FD_RE)
         errm = pc.extract_regex(lines, ASC_ERR_RE)
@@ -413,6 +439,11 @@ class CanLogReader:
         """The frames of the whole objects in ``data``, the incomplete rest, the object count.
         Vectorised when the objects are where their sizes say (no padding, no 'LOBJ' inside
         data): every field is gathered with numpy; otherwise walked one by one."""
+        runs = _blf_runs(data)
+        if runs is not None:
+            tail_at = runs[-1][0] + runs[-1][1] * runs[-1][2] if runs else 0
+            count = sum(r[2] for r in runs)
+            return self._blf_strided(data, runs), data[tail_at:], objects + count
         buf = np.frombuffer(data, np.uint8)
         n = len(buf)
         if n >= 48:
@@ -431,6 +462,41 @@ class CanLogReader:
         cols: list[list] = [[], [], [], [], [], []]
         pos, objects = self._blf_objects(data, 0, cols, objects)
         return (self._blf_batch(cols) if cols[0] else None), data[pos:], objects
+
+    def _blf_strided(self, data: bytes, runs: list[tuple[int, int, int, int, int]]) -> FrameBatch | None:
+        """The frames of :func:`_blf_runs`' runs: each field of a run of one object type read as
+        one strided numpy view of ``data`` (CAN_MESSAGE/CAN_MESSAGE2), other frame objects one by
+        one with ``struct``; runs are in file order, so are the rows."""
+        parts, events, base_row = [], [], 0
+        for pos, stride, k, otype, hv in runs:
+            def col(off: int, dtype: str, pos=pos, stride=stride, k=k) -> np.ndarray:
+                return np.ndarray((k,), dtype, data, pos + off, (stride,))
+            if otype in (1, 86):
+                flags, ts = col(16, "<u4"), col(24, "<u8").astype(np.int64)
+                ts = np.where(flags == 1, ts * 10_000, ts)
+                b = 32 if hv == 1 else 40
+                cid = col(b + 4, "<u4")
+                kind = (EXT * ((cid & 0x80000000) != 0) | RTR * ((col(b + 2, "u1") & 0x80) != 0)).astype(np.uint8)
+                can_id = (cid & 0x1FFFFFFF).astype(np.uint32)
+                dlc = np.minimum(col(b + 3, "u1"), 8).astype(np.int16)
+                ch = col(b, "<u2")
+                for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+                    a = pos + r * stride + b + 8
+                    events.append((base_row + r, data[a:a + int(dlc[r])]))
+                parts.append((ts, can_id, dlc, kind, ch))
+            elif otype in (100, 101, 73):
+                cols: list[list] = [[], [], [], [], [], []]
+                self._blf_objects(data[pos:pos + k * stride], 0, cols, 0)
+                b = self._blf_batch(cols, names_only=True)
+                events += [(base_row + r, d) for r, d in b[5]]
+                parts.append(b[:5])
+            else:
+                continue
+            base_row += len(parts[-1][0])
+        if not parts or not base_row:
+            return None
+        t_ns, can_id, dlc, kind, ch = (np.concatenate([q[i] for q in parts]) for i in range(5))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._channel_ids(ch), events)
 
     def _blf_vector(self, buf: np.ndarray, p: np.ndarray) -> FrameBatch | None:
         hv = _u16(buf, p + 6)
@@ -468,10 +534,7 @@ class CanLogReader:
         dlc = np.concatenate([q[3] for q in parts])[order]
         kind = np.concatenate([q[4] for q in parts])[order]
         ch = np.concatenate([q[5] for q in parts])[order]
-        uniq, inv = np.unique(ch, return_inverse=True)
-        local = np.asarray([self._iface_index.setdefault(f"ch{c}", len(self._iface_index)) for c in uniq.tolist()],
-                           np.int16)
-        self.interfaces = list(self._iface_index)
+        iface = self._channel_ids(ch)
         payload: list[bytes | None] = []
         for q in parts:
             if q[6] is not None:
@@ -490,7 +553,7 @@ class CanLogReader:
                     events.append((r, buf[a:a + int(dlc[r])].tobytes()))
                 else:
                     events.append((r, extra[int(order[r]) - n_classic]))
-        return FrameBatch(t_ns, can_id, dlc, kind, local[inv.ravel()], events)
+        return FrameBatch(t_ns, can_id, dlc, kind, iface, events)
 
     def _blf_bad(self, number: int) -> None:
         self.unreadable_lines += 1
@@ -559,14 +622,65 @@ class CanLogReader:
             pos += size
         return pos, objects
 
-    def _blf_batch(self, cols: list[list]) -> FrameBatch:
+    def _blf_batch(self, cols: list[list], names_only: bool = False):
+        """The unpacked objects' columns as a FrameBatch (``names_only``: as the tuple t_ns,
+        can_id, dlc, kind, channel numbers, events, for :meth:`_blf_strided`)."""
         t_ns = np.asarray(cols[0], np.int64)
+        if names_only:
+            can_id = np.asarray(cols[1], np.uint32)
+            kind = np.asarray(cols[3], np.uint8)
+            ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
+            return (t_ns, can_id, np.asarray(cols[2], np.int16), kind, np.asarray(cols[4], np.int64),
+                    [(int(i), cols[5][i]) for i in ev])
         can_id = np.asarray(cols[1], np.uint32)
         kind = np.asarray(cols[3], np.uint8)
-        names = pa.array([str(c) for c in cols[4]])
         ev = np.flatnonzero(_event_id(can_id) & (kind == 0))
-        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind, self._iface_ids(names),
-                          [(int(i), cols[5][i]) for i in ev])
+        return FrameBatch(t_ns, can_id, np.asarray(cols[2], np.int16), kind,
+                          self._channel_ids(np.asarray(cols[4], np.int64)), [(int(i), cols[5][i]) for i in ev])
+
+    def _channel_ids(self, ch: np.ndarray) -> np.ndarray:
+        """Indices into ``interfaces`` of BLF channel numbers (named ``ch1``, ``ch2``… in order of
+        appearance); one channel (the usual case) costs one comparison."""
+        if len(ch) and (ch == ch[0]).all():
+            uniq, first, inv = ch[:1], np.zeros(1, np.int64), np.zeros(len(ch), np.int64)
+        else:
+            uniq, first, inv = np.unique(ch, return_index=True, return_inverse=True)
+        local = np.zeros(len(uniq), np.int16)
+        for i in np.argsort(first).tolist():
+            local[i] = self._iface_index.setdefault(f"ch{int(uniq[i])}", len(self._iface_index))
+        self.interfaces = list(self._iface_index)
+        return local[inv.ravel()]
+
+
+_LOBJ = int.from_bytes(b"LOBJ", "little")
+MAX_RUNS = 256   # a block of more runs of one object type (mixed traffic) takes the signature search
+
+
+def _blf_runs(data: bytes) -> list[tuple[int, int, int, int, int]] | None:
+    """``data`` (decompressed container bytes) as runs of objects of one type, size and header
+    version laid end to end: (start, stride, count, type, header version) in order, the last run
+    ending where the first incomplete object starts. A stride is the object's size plus python-can's
+    padding to 4 bytes (none after CAN_FD_MESSAGE_64). None when the objects do not chain (a
+    signature or size out of place) or there are more than MAX_RUNS runs: the caller searches."""
+    n, pos, runs = len(data), 0, []
+    while pos + 16 <= n:
+        sig, hv, size, otype = struct.unpack_from("<I2xHII", data, pos)
+        if sig != _LOBJ or size < 16 or len(runs) >= MAX_RUNS:
+            return None
+        if otype in (1, 86) and size < (32 if hv == 1 else 40) + 16:   # too short for its fields
+            return None
+        if pos + size > n:
+            break
+        stride = size + (0 if otype == 101 else size % 4)
+        k = (n - pos - size) // stride + 1
+        same = ((np.ndarray((k,), "<u4", data, pos, (stride,)) == _LOBJ)
+                & (np.ndarray((k,), "<u4", data, pos + 8, (stride,)) == size)
+                & (np.ndarray((k,), "<u4", data, pos + 12, (stride,)) == otype)
+                & (np.ndarray((k,), "<u2", data, pos + 6, (stride,)) == hv))
+        k = k if same.all() else int(np.argmin(same))
+        runs.append((pos, stride, k, otype, hv))
+        pos += k * stride
+    return runs
 
 
 def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
@@ -732,7 +846,7 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     sec_cells[:, :16 - (dot - 1)] = 48
     sec_words = sec_cells.view("<u8")
     sec = _swar8(sec_words[:, 0]) * 100_000_000 + _swar8(sec_words[:, 1])
-    frac_cells = np.array(win[st + dot + 1][:, :8])
+    frac_cells = np.lib.stride_tricks.sliding_window_view(raw, 8)[st + dot + 1]
     frac_cells[:, cp - dot - 1:] = 48
     frac = _swar8(frac_cells.view("<u8")[:, 0]) * 10
     id_len = h - s2 - 1
@@ -773,6 +887,18 @@ ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+
 ASC_FD_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)"
              rb"\s+[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
 ASC_ERR_RE = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?:CANFD\s+)?(?P<ch>\d+)\s+ErrorFrame"
+_DATA_GROUP = rb"(?P<data>(?:\s+[0-9A-Fa-f]{2})*)"
+
+
+def _check_re(rx: bytes) -> bytes:
+    """The regex for checking (RE2's match without captures): named groups made non-capturing, and
+    an unanchored trailing data group (it may match nothing) dropped: the same lines match."""
+    if rx.endswith(_DATA_GROUP):
+        rx = rx[:-len(_DATA_GROUP)]
+    return re.sub(rb"\(\?P<\w+>", b"(?:", rx)
+
+
+_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK = (_check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE))
 ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
                     r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
 
@@ -787,6 +913,7 @@ _DECVAL = np.where((np.arange(256) >= 48) & (np.arange(256) < 58), np.arange(256
 
 def _fixed_width(arr: pa.Array, width: int) -> np.ndarray:
     """Left-pad every value with '0' to ``width`` and view the bytes as an (n, width) uint8 array."""
+    pa, pc = _arrow()
     padded = pc.utf8_lpad(arr.cast(pa.string()), width, "0")
     if isinstance(padded, pa.ChunkedArray):
         padded = padded.combine_chunks()
@@ -803,17 +930,20 @@ def _hex(arr: pa.Array, radix: int = 16) -> np.ndarray:
 
 
 def _dec(arr: pa.Array) -> np.ndarray:
+    pa, pc = _arrow()
     return pc.cast(arr.cast(pa.string()), pa.int64()).to_numpy()
 
 
 def _time_ns(sec: pa.Array, frac: pa.Array) -> np.ndarray:
     """Exact integer nanoseconds of 'sec.frac' (no float rounding of epoch seconds)."""
+    pa, pc = _arrow()
     s = pc.cast(sec.cast(pa.string()), pa.int64()).to_numpy()
     f9 = pc.utf8_slice_codeunits(pc.utf8_rpad(frac.cast(pa.string()), 9, "0"), 0, 9)
     return s * 1_000_000_000 + pc.cast(f9, pa.int64()).to_numpy()
 
 
 def _events(can_id: np.ndarray, kind: np.ndarray, data: pa.Array) -> list[tuple[int, bytes]]:
+    pa = _arrow()[0]
     rows = np.flatnonzero(_event_id(can_id) & (kind == 0))
     if rows.size == 0:
         return []
