@@ -29,8 +29,10 @@ def cli(*args, timeout=300):
 @pytest.fixture(scope="module")
 def lockstep_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
+    # a lockstep run equals the digital simulation while no TPDO wait times out; the default 0.1 s
+    # wait is outlasted by a stalled process on a loaded host (then that cycle is predicted through)
     r = cli("bench", "--mode", "lockstep", "--rate", "1000", "--duration", "4", "--out", str(out), "--json",
-            str(out / "s.json"), "--quiet")
+            str(out / "s.json"), "--quiet", "--set", "firmware.lockstep_tpdo_timeout_s=2.0")
     assert r.returncode == 0, r.stdout + r.stderr
     return out, json.loads((out / "s.json").read_text()), r.stdout
 
