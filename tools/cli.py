@@ -308,16 +308,18 @@ def _end_process(status: int) -> None:
     """End a plant or firmware process started as ``python -m tools.cli`` (as ``tools.launch``
     does) without the interpreter's teardown of its modules: freeing them one by one takes ~50 ms
     of CPU at every process end, which the launcher waits for. The process's outputs are closed
-    by then (MCAP part, bus, summary line); exit handlers still run and the standard streams are
-    flushed. While a thread other than a daemon runs, or a stream cannot be flushed, it ends the
-    ordinary way instead (which waits for that thread, or reports the stream)."""
-    import atexit
+    by then (MCAP part, bus, summary line); logging is shut down and the standard streams are
+    flushed. With a live view (``--live``: its server may register exit handlers of its own),
+    while a thread other than a daemon runs, or when a stream cannot be flushed, it ends the
+    ordinary way instead (which runs every handler, waits for that thread, or reports the stream)."""
+    import logging
     import os
     import threading
 
-    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+    if "--live" in sys.argv or any(t.is_alive() and not t.daemon for t in threading.enumerate()
+                                   if t is not threading.main_thread()):
         sys.exit(status)
-    atexit._run_exitfuncs()  # logging's shutdown among them; run once (they are cleared after)
+    logging.shutdown()  # the one exit handler these processes register otherwise (the standard library's)
     try:
         sys.stdout.flush()
         sys.stderr.flush()
