@@ -123,7 +123,7 @@ class McapStream:
     def __iter__(self) -> Iterator[Batch]:
         plan = None if self.file_order else self.plan()
         if plan is None:
-            yield from self._sequential()
+            yield from self.file_order_batches()
             return
         for _, out in self.chunk_batches(plan):
             if out:
@@ -244,7 +244,8 @@ class McapStream:
         return out
 
     # --------------------------------------------------------------- file order
-    def _sequential(self) -> Iterator[Batch]:
+    def file_order_batches(self) -> Iterator[Batch]:
+        """The wanted messages in file order, record by record (a file without a usable summary)."""
         with open(self.path, "rb") as fh:
             fh.seek(8)
             try:
@@ -346,7 +347,7 @@ class McapFiles:
     def _source(i: int, s: McapStream) -> Iterator[tuple[int, int, Batch]]:
         plan = s.plan()
         if plan is None:   # no summary: file order, each batch keyed by its first log time
-            for out in s._sequential():
+            for out in s.file_order_batches():
                 first = min((items[0][0] for items in out.values() if items), default=0)
                 yield first, i, out
             return
