@@ -292,6 +292,12 @@ class PlantProcess:
             admitted = self.wire.admit(msg, now)
             if admitted is not None:
                 self.handle(admitted, now)
+            if now >= timers_due:
+                # frames keep coming (a plant behind its master in lockstep on a loaded host, a
+                # babbler): heartbeats, watchdogs and delayed frames must not wait for a quiet bus;
+                # run before the next frame is taken, so that the log times stay in order
+                self.timers(now)
+                timers_due = now + TIMER_PERIOD_NS
             try:
                 msg = self.bus.recv(0.0)
             except can.CanError as exc:
@@ -299,11 +305,6 @@ class PlantProcess:
                 self._event("bad_input", f"unreadable frame: {exc}")
                 msg = None
             now = self.clock()
-            if now >= timers_due:
-                # frames keep coming (a plant behind its master in lockstep on a loaded host, a
-                # babbler): heartbeats, watchdogs and delayed frames must not wait for a quiet bus
-                self.timers(now)
-                timers_due = now + TIMER_PERIOD_NS
         self.timers(now)
 
     def _sync_due_in(self, now_ns: int) -> int | None:
