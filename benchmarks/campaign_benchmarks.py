@@ -87,9 +87,7 @@ def stages(cases: int, duration: float) -> dict:
         setattr(owner, name, timed_call)
 
     for owner, name, key in ((launch.Pair, "start", "pair_start_s"), (launch.Pair, "stop", "pair_stop_s"),
-                             (bench, "merge_run", "merge_s"), (bench, "post_run", "post_run_s"),
-                             (bench, "topics_of_parts", "topics_s"), (bench, "compute_metrics", "metrics_s"),
-                             (bench, "run_timing_of_file", "timing_s")):
+                             (bench, "merge_run", "merge_s"), (bench, "post_run", "post_run_s")):
         if hasattr(owner, name):
             wrap(owner, name, key)
     sc = scenario_from_dict({})

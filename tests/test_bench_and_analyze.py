@@ -38,7 +38,7 @@ def lockstep_run(tmp_path_factory):
 
 
 def test_topics_of_the_parts_are_those_of_the_merged_run(lockstep_run):
-    # the bench builds its summary from the parts it merged instead of reading run.mcap again
+    # the parts read record by record give the topics of the merged run (chunks copied or renumbered)
     out, _, _ = lockstep_run
     wanted = {"/plant/truth", "/controller/state", "/firmware/log", "/can/frames"}
     merged, _ = read_topics(out / "run.mcap", wanted)

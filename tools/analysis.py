@@ -406,7 +406,7 @@ class RunTiming:
 
 def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_period_s: float | None = None) -> dict:
     """The ``timing`` object of a run from its records by topic (what ``read_topics`` returns);
-    the same code path as :func:`run_timing_of_file`."""
+    the same code path as the streamed read of a run file (``tools.run_stream.post_run``)."""
     rt = RunTiming(bitrate, lockstep_period_s)
     for topic in RUN_TOPICS:
         recs = topics.get(topic, [])
@@ -414,17 +414,6 @@ def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_per
             rt.add(topic, recs[i:i + FRAME_BLOCK])
     rt.finish()
     return rt.report()
-
-
-def run_timing_of_file(path, bitrate: float = 1e6, lockstep_period_s: float | None = None) -> dict:
-    """The ``timing`` object of a run file, read chunk by chunk (what the bench calls on run.mcap)."""
-    from pathlib import Path
-
-    from tools.run_stream import read_run
-
-    if not Path(path).exists():   # no part was readable: an empty report
-        return run_timing({}, bitrate, lockstep_period_s)
-    return read_run(path, bitrate, lockstep_period_s).timing.report()
 
 
 def _rms(values: list[float]) -> float | None:
