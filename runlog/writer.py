@@ -1,7 +1,8 @@
 """The MCAP part writer of one process.
 
-Chunked and zstd-compressed; every finished chunk goes straight to the OS (no user-space
-buffer), so a process killed mid-run leaves a file readable up to its last complete chunk.
+Chunked and zstd-compressed (level 1: the merge writes level 1 too) by ``runlog/mcap_writer.py``;
+every finished chunk goes straight to the OS (no user-space buffer), so a process killed mid-run
+leaves a file readable up to its last complete chunk.
 Messages are JSON, encoded with orjson (a twentieth of the stdlib encoder's time; JSON encoding
 was half of a message's logging cost); ``log_time`` is when the record was observed,
 ``publish_time`` when it was produced, both ``time.monotonic_ns()``.
@@ -21,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.writer import CompressionType, Writer
 
 from runlog.live_tap import LiveTap
+from runlog.mcap_writer import ChunkWriter
 from runlog.schemas import LEVELS
 
 PROFILE = "wmr-hil"
@@ -86,7 +87,7 @@ class RunLog:
         self.path = Path(path)
         self.producer = producer
         self._file = _RawFile(self.path)
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = ChunkWriter(self._file, chunk_size=chunk_size, level=1)
         self._writer.start(profile=PROFILE, library=f"wmr-hil {producer}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
