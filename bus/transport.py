@@ -1,7 +1,8 @@
 """Opening the CAN bus from configuration: socketcan, host-local UDP multicast, or virtual.
 
 Order of ``auto``: socketcan on the named channel (vcan0/can0) if the kernel has CAN and the
-interface exists; else python-can ``udp_multicast`` on an IPv4 group with hop limit (TTL) 0;
+interface exists; else python-can's ``udp_multicast`` wire on an IPv4 group with hop limit (TTL) 0
+(``bus/udp_multicast.py``: the same datagrams, without a node's own frames handed back);
 else (in-process only) ``virtual``. The choice is returned with a one-line description so the
 caller can print it.
 
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import can
 
+from bus.udp_multicast import UdpMulticastBus
 from wmr_hil_errors import WmrHilError
 
 KINDS = ("auto", "socketcan", "udp_multicast", "virtual")
@@ -102,8 +104,7 @@ def open_udp_multicast(group: str, port: int, hop_limit: int = 0, private_netns:
                        **kwargs) -> can.BusABC:
     check_hop_limit(hop_limit, private_netns)
     try:
-        return can.Bus(interface="udp_multicast", channel=group, port=port, hop_limit=hop_limit,
-                       fd=False, **kwargs)
+        return UdpMulticastBus(group, port, hop_limit=hop_limit, fd=False, **kwargs)
     except (can.CanError, OSError, RuntimeError) as exc:
         raise TransportError(f"udp_multicast on {group}:{port}: {exc}") from None
 

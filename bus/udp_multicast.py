@@ -1,0 +1,120 @@
+"""python-can's ``udp_multicast`` wire, without a node's own frames handed back.
+
+The datagrams are python-can's own (one msgpack map per frame, ``can.interfaces.udp_multicast``
+packs and unpacks them), so this bus and python-can's ``UdpMulticastBus`` — in canopen's master,
+in a user's script — hear each other on the same group and port.
+
+What differs is what a node hears. python-can sends from the socket that is bound to the group's
+port, so every node hears its own frames back and cannot tell them from another's (python-can
+#1349). A CAN controller does not do that (SocketCAN's ``recv_own_msgs`` is off by default), and
+in a lockstep bench those echoes were 3 of the firmware's 5 received frames a cycle, each one a
+receive, an unpack and a ``can.Message`` for nothing. Here a node sends from a socket of its own,
+connected to the group, and drops what comes from that socket's address before unpacking it.
+
+Receive times are the kernel's (``SO_TIMESTAMPNS``), as in python-can.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import struct
+import time
+
+import can
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+_TIMESPEC = struct.Struct("@ll")
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_MAX_DATAGRAM = 4096
+
+
+class UdpMulticastBus(can.BusABC):
+    """A CAN bus on IPv4 multicast ``channel``:``port`` with IP TTL ``hop_limit``; ``fd=False``
+    refuses to send CAN FD frames and ignores received ones, as python-can's bus does."""
+
+    def __init__(self, channel: str, port: int, hop_limit: int = 0, fd: bool = False, **kwargs) -> None:
+        super().__init__(channel, **kwargs)
+        self.channel_info = f"udp_multicast {channel}:{port}"
+        self._fd = fd
+        ttl = struct.pack("@I", hop_limit)
+        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            rx.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            rx.bind(("", port))
+            rx.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                          socket.inet_aton(channel) + struct.pack("@I", socket.INADDR_ANY))
+            rx.setblocking(False)
+            tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, ttl)
+            tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            tx.connect((channel, port))  # binds the source address we drop on receipt
+        except OSError as exc:
+            rx.close()
+            tx.close()
+            raise can.CanInitializationError(f"udp_multicast on {channel}:{port}: {exc}") from exc
+        self._rx, self._tx = rx, tx
+        self._own = tx.getsockname()
+        self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
+        self.own_dropped = 0  # our own datagrams the kernel looped back
+
+    def _take(self) -> tuple[bytes, float] | None:
+        """One datagram from another node with its receive time [s since the epoch], or None
+        when none is queued."""
+        while True:
+            try:
+                data, ancillary, _flags, sender = self._rx.recvmsg(_MAX_DATAGRAM, self._ancillary)
+            except BlockingIOError:
+                return None
+            if sender == self._own:
+                self.own_dropped += 1
+                continue
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(value) >= _TIMESPEC.size:
+                    sec, nsec = _TIMESPEC.unpack_from(value)
+                    return data, sec + nsec * 1e-9
+            return data, time.time()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        taken = self._take()
+        if taken is None:
+            if timeout is not None and timeout <= 0:
+                return None, False
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while taken is None:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return None, False
+                try:
+                    ready, _, _ = select.select([self._rx], [], [], left)
+                except OSError as exc:
+                    raise can.CanOperationError(f"udp_multicast: wait for a frame failed: {exc}") from exc
+                if not ready:
+                    return None, False
+                taken = self._take()
+        data, stamp = taken
+        try:
+            msg = unpack_message(data, replace={"timestamp": stamp}, check=True)
+        except Exception as exc:  # whatever a datagram that is not a frame makes msgpack or Message raise
+            raise can.CanOperationError(f"could not unpack received message: {exc}") from exc
+        if msg.is_fd and not self._fd:
+            return None, False
+        return msg, False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.is_fd and not self._fd:
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        try:
+            self._tx.send(pack_message(msg))
+        except OSError as exc:
+            raise can.CanOperationError(f"udp_multicast: send failed: {exc}") from exc
+
+    def fileno(self) -> int:
+        return self._rx.fileno()
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._rx.close()
+        self._tx.close()

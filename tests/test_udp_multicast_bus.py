@@ -1,0 +1,123 @@
+"""bus.udp_multicast.UdpMulticastBus: python-can's udp_multicast datagrams both ways, and a node
+never hears its own frames (as on SocketCAN), whatever is queued behind them."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import can
+import pytest
+
+from bus.udp_multicast import UdpMulticastBus
+
+
+def _frame(can_id: int, data: bytes = b"", fd: bool = False) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=fd)
+
+
+@pytest.fixture
+def group():
+    """A group and a port no other test uses (the port is a free one of this host)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return f"239.192.77.{port % 200 + 10}", port
+
+
+def _open(group):
+    g, port = group
+    return UdpMulticastBus(g, port, hop_limit=0)
+
+
+def test_python_can_and_ours_hear_each_other(group):
+    g, port = group
+    ours = _open(group)
+    theirs = can.Bus(interface="udp_multicast", channel=g, port=port, hop_limit=0, fd=False)
+    try:
+        ours.send(_frame(0x181, b"\x01\x02\x03"))
+        got = theirs.recv(2.0)
+        assert (got.arbitration_id, bytes(got.data)) == (0x181, b"\x01\x02\x03")
+        theirs.send(_frame(0x201, b"\x05\x06"))
+        got = ours.recv(2.0)
+        assert (got.arbitration_id, bytes(got.data)) == (0x201, b"\x05\x06")
+        assert abs(got.timestamp - time.time()) < 60  # the kernel's receive time, in seconds since the epoch
+    finally:
+        ours.shutdown()
+        theirs.shutdown()
+
+
+def test_own_frames_are_never_handed_back(group):
+    a, b = _open(group), _open(group)
+    try:
+        for k in range(5):
+            a.send(_frame(0x80 + k))
+        assert [b.recv(2.0).arbitration_id for _ in range(5)] == [0x80 + k for k in range(5)]
+        assert a.recv(0.2) is None
+        assert a.own_dropped == 5
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_a_frame_queued_behind_own_frames_is_returned_at_once(group):
+    a, b = _open(group), _open(group)
+    try:
+        a.send(_frame(0x80))
+        a.send(_frame(0x80))
+        b.send(_frame(0x181, b"\x07"))
+        deadline = time.monotonic() + 2.0
+        while b.own_dropped < 1 and time.monotonic() < deadline:  # b's frame is on a's socket once b saw its own
+            b.recv(0.01)
+        time.sleep(0.05)
+        got = a.recv(0.0)  # no waiting: two own frames come first, the peer's frame behind them
+        assert got is not None and got.arbitration_id == 0x181
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_a_datagram_that_is_not_a_frame_is_an_error_and_the_next_frame_comes(group):
+    g, port = group
+    a, b = _open(group), _open(group)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+    try:
+        raw.sendto(b"not msgpack at all", (g, port))
+        time.sleep(0.05)
+        b.send(_frame(0x281, b"\x01"))
+        with pytest.raises(can.CanOperationError):
+            a.recv(2.0)
+        assert a.recv(2.0).arbitration_id == 0x281
+    finally:
+        raw.close()
+        a.shutdown()
+        b.shutdown()
+
+
+def test_fd_frames_refused_and_ignored_without_fd(group):
+    g, port = group
+    a = _open(group)
+    theirs = can.Bus(interface="udp_multicast", channel=g, port=port, hop_limit=0, fd=True)
+    try:
+        with pytest.raises(can.CanOperationError):
+            a.send(_frame(0x181, bytes(12), fd=True))
+        theirs.send(_frame(0x182, bytes(12), fd=True))
+        theirs.send(_frame(0x183, b"\x01"))
+        got = a.recv(2.0)
+        while got is None:
+            got = a.recv(2.0)
+        assert got.arbitration_id == 0x183
+    finally:
+        a.shutdown()
+        theirs.shutdown()
+
+
+def test_nothing_queued_gives_none(group):
+    a = _open(group)
+    try:
+        assert a.recv(0.0) is None
+        assert a.recv(0.05) is None
+    finally:
+        a.shutdown()
