@@ -5,7 +5,9 @@ after another (``--jobs 1``), two at a time (``--jobs 2``) and on a local Ray in
 run, in that order and then again in reverse order when ``--rounds 2`` (ABBA-like against the
 shared host's drift). Per executor: wall time and the speed-up over one after another; per case:
 its wall time, the bench's control loop time (cycles × mean cycle time, from the summary) and the
-overhead between them (process starts, bring-up, merge, analysis). Targets on this 2-core machine:
+overhead between them (process starts, bring-up, merge, analysis); for the local executors the CPU
+time of all the processes, and from that of one after another the speed-up no executor can beat
+(the host's CPUs / the CPUs one case at a time keeps busy). Targets on this 2-core machine:
 ``--jobs 2`` ≥ 1.6x one after another; per-case overhead ≤ 1 s.
 
     python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--json FILE]
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import tempfile
 import time
@@ -62,6 +65,13 @@ def _figures(doc: dict, out: Path) -> dict:
             "case_wall_s_median": statistics.median(walls), "case_loop_s_median": statistics.median(loops),
             "case_overhead_s_median": statistics.median(overheads), "case_overhead_s_max": max(overheads),
             "not_passed": [f"{r['verdict']}: {r['message']}" for r in doc["cases"] if r["verdict"] != "pass"]}
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (the case workers, which
+    count the plants and firmwares they waited for)."""
+    own, ended = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + ended.ru_utime + ended.ru_stime
 
 
 def stages(cases: int, duration: float) -> dict:
@@ -131,16 +141,23 @@ def main() -> None:
         for name, executor, jobs in order:
             with tempfile.TemporaryDirectory(prefix="campaign-bench-") as tmp:
                 loads.append(os.getloadavg()[0])
-                t0 = time.monotonic()
+                t0, cpu0 = time.monotonic(), _cpu_s()
                 doc = run_campaign(camp, Path(tmp), executor, jobs, force=True, progress=False, report=False)
+                cpu = _cpu_s() - cpu0
                 fig = _figures(doc, Path(tmp))
                 fig["total_s_incl_start"] = time.monotonic() - t0
+                if executor == "local":  # Ray's workers are not our children: their CPU is not counted here
+                    fig["cpu_s"] = cpu
+                    fig["cpu_s_per_case"] = cpu / args.cases
+                    fig["cpus_busy_mean"] = cpu / doc["wall_s"]
                 results[name].append(fig)
     seq = [r["wall_s"] for r in results["sequential"]]
     report = {"cases": args.cases, "duration_s": args.duration, "rounds": args.rounds, "cpus": os.cpu_count(),
               "load_avg_1min_at_starts": loads, "executors": results,
               "speedup_vs_sequential": {name: [s / r["wall_s"] for s, r in zip(seq, rs)] for name, rs in
                                         results.items()},
+              # no executor can beat the CPUs this host has, divided by what one case at a time keeps busy
+              "speedup_bound": [len(os.sched_getaffinity(0)) / r["cpus_busy_mean"] for r in results["sequential"]],
               "targets": {"jobs2_speedup_min": 1.6, "case_overhead_s_max": 1.0}}
     emit(report, args.json)
 
