@@ -28,8 +28,11 @@ class FirmwareConfig:
     max_torque_nm: float = setting(10.0, "wheel torque limit [N·m], written as 0x6072 (‰ of rated)",
                                    1e-6, 1e4)
     tpdo_budget: float = setting(0.6, "realtime: part of the period to wait for both TPDOs", 0.05, 0.95)
-    lockstep_tpdo_timeout_s: float = setting(0.1, "lockstep: how long to wait for both TPDOs (keep "
-                                             "tpdo_loss_ms below the drives' watchdogs)", 0.001, 60.0)
+    lockstep_tpdo_timeout_s: float = setting(0.1, "lockstep: after one drive's TPDO, how long to wait for the "
+                                             "other's (keep tpdo_loss_ms below the drives' watchdogs)", 0.001, 60.0)
+    lockstep_answer_timeout_s: float = setting(0.5, "lockstep: how long to wait for the first TPDO after a SYNC "
+                                               "(a plant stalled by the host is waited for, not predicted "
+                                               "through; the heartbeat check ends a longer silence)", 0.001, 60.0)
     tpdo_loss_ms: float = setting(TPDO_LOSS_MS, "a drive's samples lost for longer than this → FAULT [ms]; "
                                   "shorter gaps are predicted through and logged (docs/supervision.md: "
                                   "the default bounds the tracking error the prediction adds under the "

@@ -239,11 +239,14 @@ class Firmware:
         self.runlog.write_later(self._ch["frames"], t, t, can_frame_record, can_id, data, "tx", t, kind, "firmware")
         return t
 
-    def _collect(self, deadline_ns: int, running: bool) -> dict[int, Sample]:
-        """Frames until a fresh TPDO of every drive arrived or ``deadline_ns`` passed."""
+    def _collect(self, deadline_ns: int, running: bool, rest_ns: int | None = None) -> dict[int, Sample]:
+        """Frames until a fresh TPDO of every drive arrived or ``deadline_ns`` passed; ``rest_ns``:
+        once the first drive answered, wait at most this much longer for the others."""
         intake, runlog = self.intake, self.runlog
         while not intake.complete:
             now = self.clock()
+            if rest_ns is not None and intake.fresh:
+                deadline_ns, rest_ns = min(deadline_ns, now + rest_ns), None
             if now >= deadline_ns:
                 break
             timeout = (deadline_ns - now) * 1e-9
@@ -307,12 +310,17 @@ class Firmware:
         self._sync_counter = self._sync_counter % 240 + 1
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
         self.intake.begin(sync_ns // 1000)
-        period = self.cfg.period_ns
-        budget = int(period * self.cfg.tpdo_budget) if self.realtime else int(self.cfg.lockstep_tpdo_timeout_s * 1e9)
-        mode = self.safety.mode
+        cfg, mode = self.cfg, self.safety.mode
+        if self.realtime:
+            budget, rest = int(cfg.period_ns * cfg.tpdo_budget), None
+        else:
+            # lockstep has no deadline: a plant that the host stalled is waited for (its answer
+            # is this cycle's sample, as in an unstalled run); once one drive answered, the plant
+            # is running, and a drive that stays silent is missing
+            budget, rest = int(cfg.lockstep_answer_timeout_s * 1e9), int(cfg.lockstep_tpdo_timeout_s * 1e9)
         if mode in (Mode.FAULT, Mode.STOPPING):
             budget = min(budget, 20_000_000)  # zero torque is going out anyway; do not wait on a dead drive
-        return sync_ns, self._collect(sync_ns + budget, mode == Mode.RUNNING)
+        return sync_ns, self._collect(sync_ns + budget, mode == Mode.RUNNING, rest)
 
     # ----------------------------------------------------------------- update
     def _supervise(self, samples: dict[int, Sample], k: int, sync_ns: int) -> None:
