@@ -341,9 +341,11 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
 
 def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     """``wmr-hil firmware --live`` (no --out): the server in the firmware process, the firmware's topics only."""
+    import subprocess
     import uuid
 
     from tools.launch import private_channel, start_firmware, start_plant, stop
+    from tools.pair_protocol import GO
 
     scratch = tmp_path / "tmp"  # its own temporary directory: other runs on this host write theirs elsewhere
     scratch.mkdir()
@@ -353,11 +355,18 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     fw = None
     watcher = None
     try:
-        # 6 s: a watcher that a loaded host connects late still sees both topics' messages
-        fw = start_firmware([*common, "--rate", "500", "--duration", "6", "--live", "--live-port", "0"])
+        # the firmware waits for go until the watcher is connected: a lockstep run of 6 s takes about
+        # 1.5 s, which a watcher that a loaded host connects late could miss
+        fw = start_firmware([*common, "--rate", "500", "--duration", "6", "--live", "--live-port", "0", "--wait-go"],
+                            stdin=subprocess.PIPE)
         line = fw.stdout.readline()
         assert line.startswith("live: "), line
         watcher = Watcher(line.split()[4]).start()
+        deadline = time.monotonic() + 30
+        while "subprotocol" not in watcher.out and "error" not in watcher.out and time.monotonic() < deadline:
+            time.sleep(0.05)
+        fw.stdin.write(GO + "\n")
+        fw.stdin.flush()
         _, err = fw.communicate(timeout=120)
     finally:
         seen = watcher.stop() if watcher is not None else {}

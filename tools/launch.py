@@ -156,9 +156,10 @@ def start_plant(args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen
             raise LaunchError(f"plant did not start (exit {plant.returncode}): {err}")
 
 
-def start_firmware(args: Sequence[str]) -> subprocess.Popen:
-    """``wmr-hil firmware ARGS`` alone, stdout and stderr piped (text)."""
-    return _popen("firmware", args)
+def start_firmware(args: Sequence[str], stdin=None) -> subprocess.Popen:
+    """``wmr-hil firmware ARGS`` alone, stdout and stderr piped (text); ``stdin``: as ``Popen`` takes
+    it (``subprocess.PIPE`` for a firmware started with ``--wait-go``, which then waits for ``go``)."""
+    return _popen("firmware", args, stdin=stdin)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
