@@ -124,6 +124,7 @@ class Firmware:
         self._sync_counter = 0
         self._lacked_tpdo = False
         self._next_hb_ns = 0
+        self._bench_ns = 0  # lockstep: this cycle's bench time (cycle × period) [ns]
         self._mode_cycles = 0
         self.t_traj = 0.0
         self._t_us = 0  # trajectory time of the last fresh sample in whole µs (the drives' stamps), exact
@@ -275,7 +276,7 @@ class Firmware:
                                        f"0x{frame.error_register:02X})")
         elif isinstance(frame, Heartbeat):
             if frame.node in self.supervisor.drives:
-                self.supervisor.heartbeat(frame.node, now)
+                self.supervisor.heartbeat(frame.node, now, self._bench_time())
                 if frame.state == HB_BOOTUP and self.safety.mode == Mode.RUNNING:
                     self.supervisor.report(f"drive {frame.node} rebooted (boot-up message)")
             else:
@@ -307,6 +308,7 @@ class Firmware:
         """SYNC out, this cycle's samples in; returns the SYNC's send time and the samples."""
         if self.realtime or self._lacked_tpdo:
             self._take_late_frames()
+        self._bench_ns = k * self.cfg.period_ns
         self._sync_counter = self._sync_counter % 240 + 1
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
         self.intake.begin(sync_ns // 1000)
@@ -328,7 +330,7 @@ class Firmware:
         # supervision time: the master's clock in real time, the bench's own time in lockstep
         t = sync_ns if self.realtime else k * self.cfg.period_ns
         self.supervisor.check(samples, intake.late_seen, intake.stale_seen, t, sync_ns, k, self.clock(),
-                              intake.late_fault)
+                              intake.late_fault, self._bench_time())
         intake.end()
 
     def _update(self, samples: dict[int, Sample], k: int) -> None:
@@ -432,6 +434,11 @@ class Firmware:
             log.write_later(self._ch["tf"], now, now, tf_msg, now, x, y, th)
 
     # ----------------------------------------------------------------- write
+    def _bench_time(self) -> int | None:
+        """Lockstep: this cycle's bench time [ns], on which a drive's heartbeat must be late as well
+        as on the clock to count as lost (``Supervisor.heartbeat_lost``); None in real time."""
+        return None if self.realtime else self._bench_ns
+
     def _heartbeat(self, now: int) -> None:
         if now >= self._next_hb_ns:
             self._send(cob_id.heartbeat(cob_id.MASTER_NODE_ID), encode_heartbeat(HB_OPERATIONAL), "Heartbeat")
@@ -496,7 +503,7 @@ class Firmware:
             self.safety.fault(f"bring-up: {exc}")
             self.exit_reason = f"FAULT: bring-up: {exc}"
             return 1
-        self.supervisor.start_heartbeats(self.clock())
+        self.supervisor.start_heartbeats(self.clock(), self._bench_time())
         self.safety.go(Mode.READY, "drives configured, NMT operational")
         gc_off_hot_path()
         try:

@@ -55,6 +55,7 @@ class DriveHealth:
     controlword: int = 0
     torque_permille: int = 0
     last_heartbeat_ns: int = 0
+    last_heartbeat_bench_ns: int | None = None  # lockstep: the bench time of that heartbeat
     last_answer_t: int | None = None   # supervision time [ns] of the last cycle it answered
     gap_wall_ns: int = 0               # monotonic SYNC time of the gap's first cycle
     gap_cycles: int = 0
@@ -119,12 +120,14 @@ class Supervisor:
         """A fault found while receiving (EMCY, a drive's boot-up): raised at the next check."""
         self.pending_fault = self.pending_fault or cause
 
-    def heartbeat(self, node: int, now_ns: int) -> None:
-        self.drives[node].last_heartbeat_ns = now_ns
+    def heartbeat(self, node: int, now_ns: int, bench_ns: int | None = None) -> None:
+        """A heartbeat of ``node`` at monotonic ``now_ns`` (lockstep: and at bench time ``bench_ns``)."""
+        d = self.drives[node]
+        d.last_heartbeat_ns, d.last_heartbeat_bench_ns = now_ns, bench_ns
 
-    def start_heartbeats(self, now_ns: int) -> None:
+    def start_heartbeats(self, now_ns: int, bench_ns: int | None = None) -> None:
         for d in self.drives.values():
-            d.last_heartbeat_ns = now_ns
+            d.last_heartbeat_ns, d.last_heartbeat_bench_ns = now_ns, bench_ns
 
     def reset(self) -> None:
         """After a FAULT reset: no pending fault, no loss, no open gap."""
@@ -138,9 +141,10 @@ class Supervisor:
             self.on_gap(gap)
 
     def check(self, fresh: dict[int, Sample], late: set[int], stale: set[int], t: int, wall_ns: int, cycle: int,
-              now_ns: int, late_fault: set[int] = frozenset()) -> None:
+              now_ns: int, late_fault: set[int] = frozenset(), bench_ns: int | None = None) -> None:
         """One cycle's supervision. ``t`` [ns]: this cycle's SYNC in supervision time; ``wall_ns``:
-        its monotonic SYNC time; ``now_ns``: the monotonic clock (heartbeats)."""
+        its monotonic SYNC time; ``now_ns``: the monotonic clock (heartbeats); ``bench_ns``: in
+        lockstep, the bench time, on which a heartbeat must be late too (``heartbeat_lost``)."""
         running = self.safety.mode == Mode.RUNNING
         for n in self.nodes:
             d = self.drives[n]
@@ -176,9 +180,21 @@ class Supervisor:
             self.safety.fault(self.pending_fault, cycle)
             self.pending_fault = None
         for n, d in self.drives.items():
-            last = d.last_heartbeat_ns
-            if last and now_ns - last > self.heartbeat_timeout_ns and self.safety.mode in (Mode.READY, Mode.RUNNING):
-                self.safety.fault(f"drive {n} heartbeat lost ({(now_ns - last) / 1e6:.0f} ms)", cycle)
+            if self.heartbeat_lost(d, now_ns, bench_ns) and self.safety.mode in (Mode.READY, Mode.RUNNING):
+                self.safety.fault(f"drive {n} heartbeat lost ({(now_ns - d.last_heartbeat_ns) / 1e6:.0f} ms)", cycle)
+
+    def heartbeat_lost(self, d: DriveHealth, now_ns: int, bench_ns: int | None) -> bool:
+        """Whether ``d``'s last heartbeat is older than the timeout on the monotonic clock and, in
+        lockstep (``bench_ns`` given), in bench time as well. The drives send on their wall clock;
+        a host that stalls the plant, or the whole VM, ages the wall clock alone (bench time waits
+        for the plant), and a lockstep bench faster than real time ages bench time alone; a drive
+        that stopped its heartbeat ages both."""
+        last = d.last_heartbeat_ns
+        if not last or now_ns - last <= self.heartbeat_timeout_ns:
+            return False
+        if bench_ns is None or d.last_heartbeat_bench_ns is None:
+            return True
+        return bench_ns - d.last_heartbeat_bench_ns > self.heartbeat_timeout_ns
 
     def close_all(self) -> None:
         """The run ends (or faulted): report the gaps still open."""

@@ -110,6 +110,7 @@ class EmulatedDrive:
         self.cycles_without_rpdo = 0
         self.last_sync_ns: int | None = None
         self.last_master_hb_ns: int | None = None
+        self.last_master_hb_plant_ns: int | None = None  # lockstep: plant time of that heartbeat
         self.next_heartbeat_ns: int | None = None
 
     def _set_consumer(self, entry: int) -> None:
@@ -206,9 +207,10 @@ class EmulatedDrive:
         self.next_heartbeat_ns = now_ns + self.heartbeat_ms * 1_000_000
         return True
 
-    def on_master_heartbeat(self, node: int, now_ns: int) -> None:
+    def on_master_heartbeat(self, node: int, now_ns: int, plant_ns: int | None = None) -> None:
+        """A heartbeat of ``node`` at monotonic ``now_ns`` (lockstep: and at plant time ``plant_ns``)."""
         if self.consumer_ms and node == self.consumer_node:
-            self.last_master_hb_ns = now_ns
+            self.last_master_hb_ns, self.last_master_hb_plant_ns = now_ns, plant_ns
 
     # ----------------------------------------------------------------- CiA 402 state machine
     def statusword(self) -> int:
@@ -310,16 +312,27 @@ class EmulatedDrive:
         self.position = count
         return self.codec.encode_tpdo(self.statusword(), count, sample_time_us)
 
-    def check_watchdogs(self, now_ns: int) -> None:
-        """Time-based watchdogs: SYNC window (0x2003) and master heartbeat (0x1016)."""
+    def check_watchdogs(self, now_ns: int, plant_ns: int | None = None) -> None:
+        """Time-based watchdogs: SYNC window (0x2003) and master heartbeat (0x1016), at monotonic
+        ``now_ns``. In lockstep (``plant_ns``: plant time) the master's heartbeat must be late in
+        plant time too: a stalled plant ages the clock alone, a bench faster than real time ages
+        plant time alone, a master that stopped its heartbeat ages both."""
         if self.nmt_state != HB_OPERATIONAL or self.state != State.OPERATION_ENABLED:
             return
         if self.sync_window_ns and self.last_sync_ns is not None and now_ns - self.last_sync_ns > self.sync_window_ns:
             self.fault(cia301.EMCY_SYNC_TIMEOUT,
                        f"no SYNC for {(now_ns - self.last_sync_ns) / 1e6:.1f} ms", watchdog=True)
-        elif (self.consumer_ms and self.last_master_hb_ns is not None
-              and now_ns - self.last_master_hb_ns > self.consumer_ms * 1_000_000):
+        elif self._master_heartbeat_lost(now_ns, plant_ns):
             self.fault(cia301.EMCY_HEARTBEAT_LOST,
                        f"master heartbeat lost for {(now_ns - self.last_master_hb_ns) / 1e6:.1f} ms",
                        watchdog=True)
+
+    def _master_heartbeat_lost(self, now_ns: int, plant_ns: int | None) -> bool:
+        if not self.consumer_ms or self.last_master_hb_ns is None:
+            return False
+        limit = self.consumer_ms * 1_000_000
+        if now_ns - self.last_master_hb_ns <= limit:
+            return False
+        last_plant = self.last_master_hb_plant_ns
+        return plant_ns is None or last_plant is None or plant_ns - last_plant > limit
 

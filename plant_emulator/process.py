@@ -167,7 +167,7 @@ class PlantProcess:
                     drive.on_nmt(frame.command, now_ns)
         elif isinstance(frame, Heartbeat):
             for drive in self.drives.values():
-                drive.on_master_heartbeat(frame.node, now_ns)
+                drive.on_master_heartbeat(frame.node, now_ns, self._plant_ns())
         elif isinstance(frame, SdoFrame) and frame.to_server:
             if self.drives[frame.node].nmt_state != HB_STOPPED:  # no SDO in NMT STOPPED (CiA 301)
                 deliver(self.network, msg)
@@ -257,10 +257,16 @@ class PlantProcess:
         for drive in self.drives.values():
             drive.boot(now)
 
+    def _plant_ns(self) -> int | None:
+        """Lockstep: plant time [ns] (the SYNCs seen × the period), which the drives' check of the
+        master's heartbeat also asks to be late (``EmulatedDrive.check_watchdogs``); None in real time."""
+        return round(self.world.t * 1e9) if self.lockstep else None
+
     def timers(self, now_ns: int) -> None:
+        plant_ns = self._plant_ns()
         for drive in self.drives.values():
             drive.heartbeat_due(now_ns)
-            drive.check_watchdogs(now_ns)
+            drive.check_watchdogs(now_ns, plant_ns)
         for msg in self.wire.pump(now_ns):
             self.handle(msg, self.clock())
 

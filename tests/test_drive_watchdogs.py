@@ -141,3 +141,15 @@ def test_rpdo_watchdog_zero_disables_it_and_it_needs_operation_enabled():
         bench.drive.on_sync(bench.now_ns)
     assert bench.state() == SO and bench.drive.diagnostics["watchdog_trips"] == 0
     assert bench.drive.cycles_without_rpdo == 50
+
+
+def test_lockstep_master_heartbeat_is_lost_only_when_late_on_the_clock_and_in_plant_time():
+    bench = _enabled(sdo={(0x1016, 1): (0x7F << 16) | 100, (0x2003, 0): 0})
+    t0, p0 = bench.now_ns, 5_000 * MS
+    bench.drive.on_master_heartbeat(0x7F, t0, p0)
+    bench.drive.check_watchdogs(t0 + 900 * MS, p0 + 20 * MS)   # a stalled plant: the clock alone runs on
+    assert bench.state() == OE
+    bench.drive.check_watchdogs(t0 + 30 * MS, p0 + 900 * MS)   # a bench faster than real time: plant time alone
+    assert bench.state() == OE
+    bench.drive.check_watchdogs(t0 + 100 * MS + 1, p0 + 100 * MS + 1)   # the master stopped: both
+    assert bench.state() == FAULT

@@ -173,25 +173,27 @@ def test_sigterm_leaves_both_drives_disabled(tmp_path):
 
 
 def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
-    """Lockstep has no deadline: a plant stopped for 0.25 s (SIGSTOP, as a loaded host stalls a
-    process) is waited for, and its answer is that cycle's sample: nothing is predicted through.
-    (The drives' heartbeat check runs on wall time; it is widened here so that only the TPDO wait
-    is under test.)"""
+    """Lockstep has no deadline: a plant stopped for 0.7 s (SIGSTOP, as a loaded host or VM stalls a
+    process) is waited for (``lockstep_answer_timeout_s`` widened to 2 s here), its answer is that
+    cycle's sample — nothing is predicted through — and no heartbeat is lost: a heartbeat is lost
+    in lockstep when it is late (400 ms the drives', 500 ms the master's) on the clock and in bench
+    time, which the stall stops too."""
     import os
     import signal
     import time
 
     with Pair(tmp_path, mode="lockstep", duration=10.0, rate=1000,
-              overrides=("firmware.drive_heartbeat_timeout_ms=5000",)) as pair:
+              overrides=("firmware.lockstep_answer_timeout_s=2",)) as pair:
         time.sleep(1.0)
         os.kill(pair.plant.pid, signal.SIGSTOP)
-        time.sleep(0.25)
+        time.sleep(0.7)
         os.kill(pair.plant.pid, signal.SIGCONT)
         assert pair.wait(120)
     run = pair.result
-    assert run.firmware["mode"] == "STOPPED", run.firmware_stderr
+    assert run.firmware["cause"] is None, run.firmware_stderr[-2000:]   # no FAULT (a faulted run ends STOPPED too)
+    assert run.firmware["mode"] == "STOPPED"
     cycles = run.topic(run.firmware_part, "/firmware/cycle")
     waits = [max(t for t in c["tpdo_rx_ns"] if t is not None) - c["sync_sent_ns"] for c in cycles
              if any(t is not None for t in c["tpdo_rx_ns"])]
-    assert max(waits) > 0.2e9            # the stall fell on a cycle that waited for its answer
+    assert max(waits) > 0.6e9            # the stall fell on a cycle that waited for its answer
     assert run.firmware["predicted"] == 0 and run.firmware["gaps"]["count"] == 0

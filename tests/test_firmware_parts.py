@@ -213,3 +213,15 @@ def test_enable_walk_follows_cia402():
     # a drive in FAULT gets the fault-reset edge: the bit, then dropped, then again
     cws = [sup.drives[1].enable_step(Sample(0x0208, 0, 0, 0)) or sup.drives[1].controlword for _ in range(3)]
     assert cws[0] & cia402.CW_FAULT_RESET and cws[1] == 0 and cws[2] & cia402.CW_FAULT_RESET
+
+
+def test_lockstep_heartbeat_is_lost_only_when_late_on_the_clock_and_in_bench_time():
+    safety, sup, _ = _running_supervisor(hb_ms=400.0)
+    ms = 1_000_000
+    sup.start_heartbeats(1, 0)
+    sup.check(_samples(NODES), set(), set(), 0, 0, 0, now_ns=900 * ms, bench_ns=100 * ms)    # a stalled plant
+    sup.check(_samples(NODES), set(), set(), 0, 0, 1, now_ns=100 * ms, bench_ns=900 * ms)    # a fast bench
+    assert safety.mode == Mode.RUNNING
+    sup.heartbeat(1, 900 * ms, 900 * ms)
+    sup.check(_samples(NODES), set(), set(), 0, 0, 2, now_ns=900 * ms, bench_ns=900 * ms)    # drive 2 stopped
+    assert safety.mode == Mode.FAULT and safety.cause.startswith("drive 2 heartbeat lost")

@@ -144,17 +144,21 @@ def test_sync_watchdog(master):
 
 
 def test_master_heartbeat_watchdog(master):
+    """In lockstep the consumer (0x1016) faults when the master's heartbeat is late on the clock and
+    in plant time (100 ms = 50 SYNCs of 0x1006 = 2 ms): wall time alone, as a stalled plant sees it,
+    is not enough."""
     for node in master.nodes.values():
         node.sdo[0x1016][1].raw = (0x7F << 16) | 100   # consume node 0x7F, 100 ms
     enable(master)
     for _ in range(3):
         master.bus.send(can.Message(arbitration_id=0x77F, data=b"\x05", is_extended_id=False))
         master.cycle(0x0F)
-        time.sleep(0.02)
-    t_last = time.monotonic()
-    while time.monotonic() - t_last < 0.25:      # SYNC and RPDO go on, the heartbeat does not
+    time.sleep(0.3)                              # wall time alone, no SYNC: plant time stands still
+    for _ in range(40):                          # 80 ms of plant time: within the 100 ms
         master.cycle(0x0F)
-        time.sleep(0.005)
+    assert decode_state(master.statusword(1)) == State.OPERATION_ENABLED
+    for _ in range(30):                          # SYNC and RPDO go on past 100 ms, the heartbeat does not
+        master.cycle(0x0F)
     assert decode_state(master.statusword(1)) == State.FAULT
     assert (1, 0x8130) in master.emcy and (2, 0x8130) in master.emcy
 
