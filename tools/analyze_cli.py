@@ -8,11 +8,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-from runlog.reader import RunFileError, read_topics
 from tools.canlog import CanLogReader, LogReadError
 from tools.histogram import ERROR_US
 from tools.timeline import worst_windows
 from tools.wire_stream import WireAnalysis
+
+# runlog.reader (the mcap package) is imported where a run is read: a CAN log needs neither it nor
+# pyarrow's Parquet writer. Its RunFileError is a ValueError, caught as one below.
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
 
@@ -95,6 +97,7 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
             doc["missing_topics"] = missing
         doc["metrics"] = run.metrics   # over the whole run, streamed
         if plots and "error" not in run.metrics:   # the time-series figures need the series: read whole
+            from runlog.reader import read_topics
             from tools.plots import plot_run
             from tools.run_result import result_from_topics
 
@@ -177,7 +180,7 @@ def cmd_analyze(args) -> int:
     try:
         doc = analyze(args.run, args.bitrate, args.plots, args.baseline, getattr(args, "channel", None),
                       getattr(args, "t_from", None), getattr(args, "t_to", None), getattr(args, "window", 1.0))
-    except (RunFileError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"wmr-hil analyze: {exc}", file=sys.stderr)
         return 2
     t = doc["timing"]
@@ -260,7 +263,7 @@ def cmd_compare(args) -> int:
             docs.append(analyze(path, args.bitrate, None, None, getattr(args, "channel", None),
                                 getattr(args, "t_from", None), getattr(args, "t_to", None),
                                 getattr(args, "window", 1.0)))
-    except (RunFileError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"wmr-hil analyze: {exc}", file=sys.stderr)
         return 2
     ta, tb = docs[0]["timing"], docs[1]["timing"]
@@ -282,13 +285,14 @@ def cmd_compare(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    from runlog.reader import read_topics
     from tools.plots import plot_run
     from tools.run_result import result_from_topics
 
     try:
         topics, _ = read_topics(args.run)
         paths = plot_run(result_from_topics(topics), args.out, Path(args.run).stem)
-    except (RunFileError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"wmr-hil plot: {exc}", file=sys.stderr)
         return 2
     for p in paths:
@@ -302,7 +306,7 @@ def cmd_export(args) -> int:
     out = args.output or str(Path(args.run).with_suffix(FORMATS[args.format]))
     try:
         n = export_frames(args.run, out, args.format, args.source)
-    except (RunFileError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"wmr-hil export: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {n} frames to {out}")

@@ -4,8 +4,10 @@ and one PNG, so that in an hour-long capture the minute where the jitter came st
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pyarrow as pa
+if TYPE_CHECKING:   # pyarrow is imported when the Parquet file is written, not by every analysis
+    import pyarrow as pa
 
 PLOTTED = (("sync_period_max_us", "SYNC period max [µs]"), ("sync_jitter_p99_us", "SYNC jitter p99 [µs]"),
            ("tpdo_response_p99_us", "TPDO response p99 [µs]"), ("bus_load", "bus load"),
@@ -13,6 +15,8 @@ PLOTTED = (("sync_period_max_us", "SYNC period max [µs]"), ("sync_jitter_p99_us
 
 
 def table(rows_by_iface: dict[str, list[dict]]) -> pa.Table:
+    import pyarrow as pa
+
     rows = [{"interface": name, **r} for name, rs in rows_by_iface.items() for r in rs]
     if not rows:
         return pa.table({"interface": pa.array([], pa.string()), "t_s": pa.array([], pa.float64())})
