@@ -100,62 +100,87 @@ class _Timeline:
 
     def _rows(self, done: dict, lo: int, hi: int) -> None:
         n = hi - lo
-        sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n) for c in
+        sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n).tolist() for c in
                 ("missing", "bits", "frames", "errors", "emcy", "nmt")}
         per = _grouped(done["period"], lo, n)
         resp = _grouped(done["response"], lo, n)
+        # the SYNC period p50 in force in each window: its own, else the last window's with SYNCs
+        p50 = np.full(n, np.nan) if per is None else np.where(per["count"] > 0, per["p50"], np.nan)
+        have = ~np.isnan(p50)
+        last = np.where(have, np.arange(n), -1)
+        np.maximum.accumulate(last, out=last)
+        before = np.nan if self.last_p50_ns is None else self.last_p50_ns
+        in_force = np.where(last >= 0, p50[np.maximum(last, 0)], before)
+        if have.any():
+            self.last_p50_ns = float(p50[np.flatnonzero(have)[-1]])
+        late = np.zeros(n, np.int64)
+        if resp is not None:   # a window's responses later than LATE_FRACTION x the p50 in force (0: none)
+            w, v = resp["w"], resp["values"]
+            thr = LATE_FRACTION * in_force
+            ok = ~np.isnan(thr) & (in_force != 0)
+            late = np.bincount(w, weights=ok[w] & (v > np.where(ok, thr, 0)[w]), minlength=n).astype(np.int64)
+        none = [None] * n
+        col = {}
+        for name, g, keys in (("sync_period", per, ("p50", "p99", "min", "max")),
+                              ("sync_jitter", per, ("dev_p50", "dev_p99", "dev_max")),
+                              ("tpdo_response", resp, ("p50", "p99", "max"))):
+            for k in keys:
+                vals = none if g is None else [None if c == 0 else x for c, x in
+                                               zip(g["count"].tolist(), (g[k] / 1e3).tolist())]
+                col[f"{name}_{k.removeprefix('dev_')}_us"] = vals
+        syncs = [0] * n if per is None else per["count"].tolist()
+        late_l = late.tolist()
+        self.late_total += int(late.sum())
+        self.missing_total += int(sum(sums["missing"]))
         for i in range(n):
-            p = per[i]
-            r = resp[i]
-            if p is not None:
-                self.last_p50_ns = p[0]
-            late = 0
-            if r is not None and self.last_p50_ns:
-                late = int((r[4] > LATE_FRACTION * self.last_p50_ns).sum())
-            self.late_total += late
-            self.missing_total += int(sums["missing"][i])
-            self.rows.append({
-                "t_s": (lo + i) * self.window * 1e-9,
-                "frames": int(sums["frames"][i]),
-                "syncs": 0 if p is None else int(p[5]),
-                "sync_period_p50_us": None if p is None else p[0] / 1e3,
-                "sync_period_p99_us": None if p is None else p[1] / 1e3,
-                "sync_period_min_us": None if p is None else p[2] / 1e3,
-                "sync_period_max_us": None if p is None else p[3] / 1e3,
-                "sync_jitter_p50_us": None if p is None else p[6] / 1e3,
-                "sync_jitter_p99_us": None if p is None else p[7] / 1e3,
-                "sync_jitter_max_us": None if p is None else p[8] / 1e3,
-                "tpdo_response_p50_us": None if r is None else r[0] / 1e3,
-                "tpdo_response_p99_us": None if r is None else r[1] / 1e3,
-                "tpdo_response_max_us": None if r is None else r[3] / 1e3,
-                "late_tpdos": late,
-                "missing_tpdos": int(sums["missing"][i]),
-                "bus_load": float(sums["bits"][i]) / (self.window * 1e-9),   # bit/s; divided by the bitrate later
-                "error_frames": int(sums["errors"][i]),
-                "emcy": int(sums["emcy"][i]),
-                "nmt": int(sums["nmt"][i]),
-            })
+            row = {"t_s": (lo + i) * self.window * 1e-9, "frames": int(sums["frames"][i]), "syncs": syncs[i]}
+            for c, vals in col.items():
+                row[c] = vals[i]
+            row["late_tpdos"] = late_l[i]
+            row["missing_tpdos"] = int(sums["missing"][i])
+            row["bus_load"] = float(sums["bits"][i]) / (self.window * 1e-9)   # bit/s; divided by the bitrate later
+            row["error_frames"] = int(sums["errors"][i])
+            row["emcy"] = int(sums["emcy"][i])
+            row["nmt"] = int(sums["nmt"][i])
+            self.rows.append(row)
 
 
-def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> list:
-    """Per window: (p50, p99, min, max, values, count, |v − p50| p50, p99, max), exact (a window is small)."""
+def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> dict | None:
+    """Per window (arrays of ``n``): ``count``, ``p50``, ``p99``, ``min``, ``max`` and the same of
+    |v − p50| (``dev_*``), exact (the values of one block's windows are few); ``w``/``values`` the
+    windows' values sorted by window, then value. None if there are no values."""
     w, v = wv
-    out: list = [None] * n
     if not len(w):
-        return out
+        return None
+    w = w - lo
     vmin = int(v.min())
-    order = np.argsort((w - lo) * (int(v.max()) - vmin + 1) + (v - vmin))   # one int64 sort: window, then value
-    w, v = w[order] - lo, v[order]
-    starts = np.searchsorted(w, np.arange(n), "left")
-    ends = np.searchsorted(w, np.arange(n), "right")
-    for i in np.flatnonzero(ends > starts):
-        x = v[starts[i]:ends[i]]
-        k = len(x)
-        p50 = float(x[k // 2])
-        dev = np.sort(np.abs(x - p50))
-        out[i] = (p50, float(x[min(k - 1, int(k * 0.99))]), float(x[0]), float(x[-1]), x, k,
-                  float(dev[k // 2]), float(dev[min(k - 1, int(k * 0.99))]), float(dev[-1]))
-    return out
+    span = int(v.max()) - vmin + 1
+    if n * span < 1 << 62:   # one int64 sort: window, then value
+        key = np.sort(w * span + (v - vmin))
+        w = key // span
+        v = key - w * span + vmin
+    else:
+        order = np.lexsort((v, w))
+        w, v = w[order], v[order]
+    count = np.bincount(w, minlength=n)
+    start = np.concatenate(([0], np.cumsum(count)[:-1]))
+    has = count > 0
+
+    def at(rank: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.where(has, x[np.minimum(start + rank, len(x) - 1)], 0).astype(float)
+
+    k99 = np.minimum(count - 1, (count * 0.99).astype(np.int64))
+    p50 = at(count // 2, v)
+    dev = np.abs(v - p50.astype(np.int64)[w])   # p50 is one of the window's values: exact integers
+    dspan = int(dev.max()) + 1
+    if n * dspan < 1 << 62:
+        dkey = np.sort(w * dspan + dev)
+        dev = dkey - (dkey // dspan) * dspan
+    else:
+        dev = dev[np.lexsort((dev, w))]
+    top = np.maximum(count - 1, 0)
+    return {"count": count, "p50": p50, "p99": at(k99, v), "min": at(0, v), "max": at(top, v),
+            "dev_p50": at(count // 2, dev), "dev_p99": at(k99, dev), "dev_max": at(top, dev), "w": w, "values": v}
 
 
 def _first_of_each(key: np.ndarray) -> np.ndarray:
