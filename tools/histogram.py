@@ -40,29 +40,33 @@ class StreamHistogram:
         v = np.asarray(values_ns, dtype=np.int64)
         if v.size == 0:
             return
-        w = np.ones(v.size, np.int64) if weights is None else np.asarray(weights, np.int64)
-        keep = w > 0
-        if not keep.all():
-            v, w = v[keep], w[keep]
-            if v.size == 0:
-                return
+        w = None
+        if weights is not None:
+            w = np.asarray(weights, np.int64)
+            keep = w > 0
+            if not keep.all():
+                v, w = v[keep], w[keep]
+                if v.size == 0:
+                    return
         lo, hi = int(v.min()), int(v.max())
         if self.n == 0:
             self.min_ns, self.max_ns = lo, hi
         else:
             self.min_ns, self.max_ns = min(self.min_ns, lo), max(self.max_ns, hi)
-        self.n += int(w.sum())
-        self.sum_ns += int((v * w).sum())   # int64: safe below 9e18 ns·counts per batch
-        inside = (v >= -LINEAR_LIMIT_NS) & (v < LINEAR_LIMIT_NS)
-        if inside.any():
+        self.n += v.size if w is None else int(w.sum())
+        self.sum_ns += int(v.sum() if w is None else (v * w).sum())   # int64: safe below 9e18 ns·counts per batch
+        all_inside = lo >= -LINEAR_LIMIT_NS and hi < LINEAR_LIMIT_NS   # the usual batch: no mask
+        inside = slice(None) if all_inside else (v >= -LINEAR_LIMIT_NS) & (v < LINEAR_LIMIT_NS)
+        if all_inside or inside.any():
             idx = v[inside] // BIN_NS + HALF_BINS
-            lo = int(idx.min())
+            lo = lo // BIN_NS + HALF_BINS if all_inside else int(idx.min())   # floor division keeps the order
             counts = np.bincount(idx - lo) if weights is None else np.bincount(idx - lo, weights=w[inside])
             self._cover(lo, lo + len(counts))
             at = lo - self._lin_lo
             self._lin[at:at + len(counts)] += counts.astype(np.int64)
-        if not inside.all():
-            far_v, far_w = v[~inside], w[~inside]
+        if not all_inside and not inside.all():
+            far_v = v[~inside]
+            far_w = np.ones(far_v.size, np.int64) if w is None else w[~inside]
             keys, inv = np.unique(_far_key(far_v), return_inverse=True)
             sums = np.bincount(inv, weights=far_w)
             for k, c in zip(keys.tolist(), sums.tolist()):

@@ -32,12 +32,33 @@ def known_ids(can_id: np.ndarray) -> np.ndarray:
                                                  & (can_id < 0x800))
 
 
+SYNC_CLASS, TPDO_CLASS, RPDO_CLASS, KNOWN_BIT = 1, 2, 3, 4
+_ID_CLASS = np.zeros(0x801, np.uint8)   # by standard id (0x800: an id beyond 11 bits): its role, | KNOWN_BIT
+_ID_CLASS[0x080], _ID_CLASS[0x181:0x200], _ID_CLASS[0x201:0x280] = SYNC_CLASS, TPDO_CLASS, RPDO_CLASS
+_ID_CLASS[:0x800][known_ids(np.arange(0x800))] |= KNOWN_BIT
+
+
 def frame_bits_of(dlc: np.ndarray, kind: np.ndarray) -> np.ndarray:
     """Wire bits of each frame (bus_time.frame_bits; CAN FD frames counted as 8-byte classic frames at
     the nominal rate — the data phase's bit rate is not in the log); error frames 0."""
     ext = (kind & EXT) != 0
     bits = _BITS[ext.astype(np.int64), np.minimum(np.where((kind & RTR) != 0, 0, dlc), 8)]
     return np.where((kind & ERR) != 0, 0, bits)
+
+
+def window_starts(t_ns: np.ndarray, origin_ns: int, width_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(window number, first row) of every window of ``width_ns`` (counted from ``origin_ns``)
+    that holds frames of the time-ordered ``t_ns``: the window edges are searched for in the
+    times, not each time divided (a block spans few windows)."""
+    w0, w1 = (int(t_ns[0]) - origin_ns) // width_ns, (int(t_ns[-1]) - origin_ns) // width_ns
+    if w1 - w0 > len(t_ns):   # more windows than frames (a long silence): divide each time
+        w = (t_ns - origin_ns) // width_ns
+        starts = np.concatenate(([0], np.flatnonzero(np.diff(w)) + 1))
+        return w[starts], starts
+    edges = origin_ns + np.arange(w0 + 1, w1 + 1, dtype=np.int64) * width_ns
+    starts = np.concatenate(([0], np.searchsorted(t_ns, edges, "left")))
+    full = np.diff(np.append(starts, len(t_ns))) > 0
+    return np.arange(w0, w1 + 1, dtype=np.int64)[full], starts[full]
 
 
 class _Timeline:
@@ -65,12 +86,10 @@ class _Timeline:
         time-ordered ``t_ns`` instead of one per frame."""
         if not len(t_ns):
             return
-        w = self.win(t_ns)
-        cut = np.flatnonzero(np.diff(w)) + 1
-        starts = np.concatenate(([0], cut))
-        sums = np.diff(np.append(starts, len(w))) if values is None else np.add.reduceat(np.asarray(values, np.int64),
-                                                                                            starts)
-        self.pending[col].append((w[starts], sums.astype(np.int64)))
+        w, starts = window_starts(t_ns, self.origin, self.window)
+        sums = np.diff(np.append(starts, len(t_ns))) if values is None else np.add.reduceat(
+            np.asarray(values, np.int64), starts)
+        self.pending[col].append((w, sums.astype(np.int64)))
 
     def close_before(self, window: int | None) -> None:
         """Finalise every window < ``window`` (all of them if None)."""
@@ -220,7 +239,7 @@ class WireAccumulator:
         self.first_interval = np.full(128, np.iinfo(np.int64).max, np.int64)
         self.pending_rpdo = np.full(128, -1, np.int64)
         self.total_bits = 0
-        self.load_windows: dict[int, int] = {}
+        self.load_windows: list[tuple[np.ndarray, np.ndarray]] = []   # (0.1 s window, bits) per block
         self.per_sync = {"n": 0, "sum": 0.0, "max": 0.0, "cur_bits": 0}
         self.unknown: dict[int, int] = {}
         self.events: list[dict] = []
@@ -260,11 +279,24 @@ class WireAccumulator:
         self.t_last = int(t[-1])
         bits = _BITS[0][np.minimum(b.dlc, 8)] if all_plain else frame_bits_of(b.dlc, kind)
         self.total_bits += int(bits.sum())
-        lw = (t - self.origin) // LOAD_WINDOW_NS
-        starts = np.concatenate(([0], np.flatnonzero(np.diff(lw)) + 1))
-        for k, s in zip(lw[starts].tolist(), np.add.reduceat(bits, starts).tolist()):
-            self.load_windows[k] = self.load_windows.get(k, 0) + int(s)
-        unk = ~known_ids(cid) if all_plain else ~err & (~known_ids(cid) | ((kind & EXT) != 0))
+        lw, starts = window_starts(t, self.origin, LOAD_WINDOW_NS)
+        sums = np.add.reduceat(bits, starts)
+        if self.load_windows and self.load_windows[-1][0][-1] == lw[0]:   # the window carried on from the last block
+            self.load_windows[-1][1][-1] += sums[0]
+            lw, sums = lw[1:], sums[1:]
+        if len(lw):
+            self.load_windows.append((lw, sums.astype(np.int64)))
+            if len(self.load_windows) > 256:   # small blocks: keep one pair of arrays, not a list per block
+                w = np.concatenate([x for x, _ in self.load_windows])
+                u, inv = np.unique(w, return_inverse=True)
+                total = np.bincount(inv, weights=np.concatenate([x for _, x in self.load_windows]))
+                self.load_windows = [(u, total.astype(np.int64))]
+        cls = _ID_CLASS[np.minimum(cid, 0x800)]   # one gather for the role of every frame
+        unk = (cls & KNOWN_BIT) == 0
+        if not all_plain:
+            unk = ~err & (unk | ((kind & EXT) != 0))
+            cls = np.where(plain, cls, 0)
+        role = cls & ~np.uint8(KNOWN_BIT)
         if unk.any():
             ids, counts = np.unique(cid[unk], return_counts=True)
             for i, c in zip(ids.tolist(), counts.tolist()):
@@ -275,7 +307,7 @@ class WireAccumulator:
         tl.add_sums("errors", t[err])
 
         # SYNC intervals
-        is_sync = plain & (cid == 0x080)
+        is_sync = role == SYNC_CLASS
         sync_t = t[is_sync]
         k0 = self.n_syncs
         gk = k0 + np.cumsum(is_sync)                     # interval of every frame
@@ -292,7 +324,7 @@ class WireAccumulator:
             return sync_of[k - k0]
 
         # TPDO responses: the first TPDO of each node in each interval (after the first SYNC)
-        tp = plain & (cid >= 0x181) & (cid <= 0x1FF) & (gk > 0)
+        tp = (role == TPDO_CLASS) & (gk > 0)
         rows = np.flatnonzero(tp)
         node = cid[rows] - 0x180
         key = gk[rows] * 128 + node
@@ -322,7 +354,7 @@ class WireAccumulator:
         self.seen_current[cid[last_rows] - 0x180] = True
 
         # RPDO → next SYNC: the last RPDO of each node in each interval
-        rp = plain & (cid >= 0x201) & (cid <= 0x27F)
+        rp = role == RPDO_CLASS
         r_rows = np.flatnonzero(rp)
         pend_nodes = np.flatnonzero(self.pending_rpdo >= 0)
         r_t = np.concatenate((self.pending_rpdo[pend_nodes], t[r_rows]))
@@ -408,7 +440,10 @@ class WireAccumulator:
             span = max(self.t_last - self.t_first, 1)
             w0 = (self.t_first - self.origin) // LOAD_WINDOW_NS
             n_windows = max(1, span // LOAD_WINDOW_NS)
-            full = [self.load_windows.get(w0 + i, 0) for i in range(n_windows)]
+            lw = np.concatenate([w for w, _ in self.load_windows])
+            bits = np.concatenate([b for _, b in self.load_windows])
+            inside = (lw >= w0) & (lw < w0 + n_windows)   # an out-of-order log: a window may come twice
+            full = np.bincount(lw[inside] - w0, weights=bits[inside], minlength=n_windows).astype(np.int64).tolist()
             load = {"mean": self.total_bits / (span * 1e-9) / bitrate,
                     "max": max(full) / (LOAD_WINDOW_NS * 1e-9) / bitrate, "bitrate": bitrate,
                     "windows": n_windows, "window_s": LOAD_WINDOW_NS * 1e-9}
