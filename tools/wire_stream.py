@@ -122,7 +122,7 @@ class _Timeline:
         sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n).tolist() for c in
                 ("missing", "bits", "frames", "errors", "emcy", "nmt")}
         per = _grouped(done["period"], lo, n)
-        resp = _grouped(done["response"], lo, n)
+        resp = _grouped(done["response"], lo, n, deviation=False)
         # the SYNC period p50 in force in each window: its own, else the last window's with SYNCs
         p50 = np.full(n, np.nan) if per is None else np.where(per["count"] > 0, per["p50"], np.nan)
         have = ~np.isnan(p50)
@@ -164,9 +164,9 @@ class _Timeline:
             self.rows.append(row)
 
 
-def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> dict | None:
-    """Per window (arrays of ``n``): ``count``, ``p50``, ``p99``, ``min``, ``max`` and the same of
-    |v − p50| (``dev_*``), exact (the values of one block's windows are few); ``w``/``values`` the
+def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int, deviation: bool = True) -> dict | None:
+    """Per window (arrays of ``n``): ``count``, ``p50``, ``p99``, ``min``, ``max`` and (``deviation``)
+    the same of |v − p50| (``dev_*``), exact (the values of one block's windows are few); ``w``/``values`` the
     windows' values sorted by window, then value. None if there are no values."""
     w, v = wv
     if not len(w):
@@ -174,14 +174,14 @@ def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> dict | None:
     w = w - lo
     vmin = int(v.min())
     span = int(v.max()) - vmin + 1
+    count = np.bincount(w, minlength=n)
     if n * span < 1 << 62:   # one int64 sort: window, then value
         key = np.sort(w * span + (v - vmin))
-        w = key // span
+        w = np.repeat(np.arange(n, dtype=np.int64), count)   # the sorted windows, without a division
         v = key - w * span + vmin
     else:
         order = np.lexsort((v, w))
         w, v = w[order], v[order]
-    count = np.bincount(w, minlength=n)
     start = np.concatenate(([0], np.cumsum(count)[:-1]))
     has = count > 0
 
@@ -190,16 +190,17 @@ def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> dict | None:
 
     k99 = np.minimum(count - 1, (count * 0.99).astype(np.int64))
     p50 = at(count // 2, v)
+    top = np.maximum(count - 1, 0)
+    out = {"count": count, "p50": p50, "p99": at(k99, v), "min": at(0, v), "max": at(top, v), "w": w, "values": v}
+    if not deviation:
+        return out
     dev = np.abs(v - p50.astype(np.int64)[w])   # p50 is one of the window's values: exact integers
     dspan = int(dev.max()) + 1
     if n * dspan < 1 << 62:
-        dkey = np.sort(w * dspan + dev)
-        dev = dkey - (dkey // dspan) * dspan
+        dev = np.sort(w * dspan + dev) - w * dspan
     else:
         dev = dev[np.lexsort((dev, w))]
-    top = np.maximum(count - 1, 0)
-    return {"count": count, "p50": p50, "p99": at(k99, v), "min": at(0, v), "max": at(top, v),
-            "dev_p50": at(count // 2, dev), "dev_p99": at(k99, dev), "dev_max": at(top, dev), "w": w, "values": v}
+    return {**out, "dev_p50": at(count // 2, dev), "dev_p99": at(k99, dev), "dev_max": at(top, dev)}
 
 
 def _first_of_each(key: np.ndarray) -> np.ndarray:
