@@ -52,6 +52,7 @@ if kind == "analyze":
     doc = analyze(path, 1e6, None, None)
     n = doc["timing"]["frames"]
 elif kind == "parse":
+    import tools.numpy_one_thread  # as analyze loads numpy
     from tools.canlog import CanLogReader
     t1 = time.perf_counter()
     n = sum(len(b) for b in CanLogReader(path))

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import tools.numpy_one_thread  # noqa: F401  (first: numpy with one OpenBLAS thread, see there)
 from tools.canlog import CanLogReader, LogReadError
 from tools.histogram import ERROR_US
 from tools.timeline import worst_windows
