@@ -109,13 +109,13 @@ class CanLogReader:
             yield from self._text()
 
     # ---------------------------------------------------------------- text logs
-    def _line_blocks(self) -> Iterator[pa.BinaryArray]:
-        pa = _arrow()[0]
+    def _blocks(self) -> Iterator[bytes]:
+        """The file in blocks of whole lines (the last one given a newline if it has none)."""
         with open(self.path, "rb") as fh:
             tail = b""
             while True:
                 chunk = fh.read(self.block_bytes)
-                buf = tail + chunk
+                buf = tail + chunk if tail else chunk
                 if not buf:
                     return
                 if chunk:
@@ -123,53 +123,107 @@ class CanLogReader:
                     if cut == 0:
                         tail = buf
                         continue
-                    buf, tail = buf[:cut], buf[cut:]
+                    buf, tail = (buf, b"") if cut == len(buf) else (buf[:cut], buf[cut:])
                 else:
                     tail = b""
                     if not buf.endswith(b"\n"):
                         buf += b"\n"
-                raw = np.frombuffer(buf, np.uint8)
-                ends = np.flatnonzero(raw == 10) + 1
-                offsets = np.concatenate(([0], ends)).astype(np.int32)
-                yield pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets),
-                                                                           pa.py_buffer(buf)])
+                yield buf
                 if not chunk:
                     return
 
-    def _count_bad(self, bad: np.ndarray, first_line: int) -> None:
+    def _count_bad(self, bad: np.ndarray, first_line: int | np.ndarray) -> None:
+        """Count the ``bad`` lines; ``first_line``: the number of the first line, or every line's."""
         if bad.any():
             self.unreadable_lines += int(bad.sum())
             if self.first_unreadable_line is None:
-                self.first_unreadable_line = first_line + int(np.argmax(bad))
+                i = int(np.argmax(bad))
+                self.first_unreadable_line = first_line + i if isinstance(first_line, int) else int(first_line[i])
 
     def _iface_ids(self, names: pa.Array) -> np.ndarray:
         """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
-        pa, pc = _arrow()
-        enc = pc.dictionary_encode(names.cast(pa.string()))
+        pc = _arrow()[1]
+        enc = pc.dictionary_encode(names)   # binary: a name need not be UTF-8 (decoded as _iface_keys does)
         prefix = "" if self.format == "candump" else "ch"
-        local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
+        local = [self._iface_index.setdefault(prefix + n.decode("utf-8", "replace"), len(self._iface_index))
                  for n in enc.dictionary.to_pylist()]
         self.interfaces = list(self._iface_index)
         return np.asarray(local, np.int16)[enc.indices.to_numpy(zero_copy_only=False)]
 
     def _text(self) -> Iterator[FrameBatch]:
         first_line = 1
-        for lines in self._line_blocks():
-            n = len(lines)
+        for buf in self._blocks():
+            ends = np.flatnonzero(np.frombuffer(buf, np.uint8) == 10) + 1
+            n = len(ends)
             self.lines += n
-            batch = (self._candump if self.format == "candump" else self._asc)(lines, first_line)
+            if self.format == "candump":
+                batch = self._candump_block(buf, ends, first_line)
+            else:
+                batch = self._asc(_arrow_lines(buf, ends), first_line)
             first_line += n
             if batch is not None and len(batch):
                 yield batch
 
-    def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+    def _candump_block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        """A block of candump lines: the plain data frames laid out like the block's first line
+        (nearly all lines) checked and cut with numpy alone; the other lines through RE2
+        (:meth:`_candump`), merged back in line order. pyarrow is imported only for those."""
+        n = len(ends)
+        starts = np.concatenate(([0], ends[:-1]))
+        lay = None
+        for probe in (0, n // 2):
+            lay = _fast_layout(buf[starts[probe]:ends[probe]])
+            if lay is not None:
+                break
+        ok, fast = np.zeros(n, bool), None
+        if lay is not None:
+            raw = np.concatenate((np.zeros(16, np.uint8), np.frombuffer(buf, np.uint8), np.zeros(128, np.uint8)))
+            ok, fast = _candump_checked(raw, starts + 16, ends + 16, lay, b"\r" in buf)
+        fb = None
+        if fast is not None:
+            st = starts + 16 if ok.all() else starts[ok] + 16
+            fb = self._plain_batch(raw, st + lay[4] + 1, *fast)
+            if ok.all():
+                return fb
+        pa = _arrow()[0]
+        rest = np.flatnonzero(~ok)
+        got = self._candump(_arrow_lines(buf, ends).take(pa.array(rest)), rest + first_line)
+        if got is None:
+            return fb
+        slow, frame_rows = got
+        if fb is None:
+            return slow
+        return _concat([fb, slow], np.argsort(np.concatenate((np.flatnonzero(ok), rest[frame_rows])), kind="stable"))
+
+    def _plain_batch(self, raw: np.ndarray, data_start: np.ndarray, t_ns: np.ndarray, raw_id: np.ndarray,
+                     id_len: int, dlc: np.ndarray, names: np.ndarray) -> FrameBatch:
+        """The FrameBatch of :func:`_candump_checked`'s lines (classic data frames, one id length)."""
+        ext = id_len > 3                                  # python-can's rule: more than 3 digits
+        if ext:
+            err = (raw_id & CAN_ERR_FLAG) != 0
+            kind = (EXT | err * ERR).astype(np.uint8)
+            can_id = (raw_id & 0x1FFFFFFF).astype(np.uint32)
+        else:
+            kind = np.zeros(len(raw_id), np.uint8)
+            can_id = (raw_id & 0x7FF).astype(np.uint32)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(data_start[r])
+            try:
+                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
+            except ValueError:
+                events.append((r, b""))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
+
+    def _candump(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
         """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
-        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path.
+        The batch and which of ``lines`` its rows are."""
         pa, pc = _arrow()
         ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
-            self._count_bad(~ok & ~blank, first_line)
+            self._count_bad(~ok & ~blank, line_numbers)
         rows = np.flatnonzero(ok)
         if rows.size == 0:
             return None
@@ -181,7 +235,7 @@ class CanLogReader:
         else:
             fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
-            return self._candump_captures(lines.filter(pa.array(ok)))
+            return self._candump_captures(lines.filter(pa.array(ok))), rows
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
         if not good.all():   # odd layout: those lines through the capture path, merged back in line order
             slow = self._candump_captures(lines.take(pa.array(rows[~good])))
@@ -189,8 +243,8 @@ class CanLogReader:
             b = self._candump_batch(raw, t_ns[keep], raw_id[keep], id_len[keep], dlc[keep], fd[keep], rtr[keep],
                                     name_start[keep], name_end[keep], data_start[keep])
             order = np.argsort(np.concatenate((rows[good], rows[~good])), kind="stable")
-            return _concat([b, slow], order)
-        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start)
+            return _concat([b, slow], order), rows
+        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start), rows
 
     def _candump_batch(self, raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start) -> FrameBatch:
         ext = id_len > 3                                  # python-can's rule: more than 3 digits
@@ -218,9 +272,12 @@ class CanLogReader:
             cells[:, lo:] = 0
         else:
             cells[np.arange(width) >= length[:, None]] = 0
-        keys = cells.view("<u8")
+        return self._iface_keys(cells.view("<u8"))
+
+    def _iface_keys(self, keys: np.ndarray) -> np.ndarray:
+        """Interface indices of names given as (n, 1 or 2) little-endian words, zero-filled."""
         if (keys == keys[0]).all():
-            uniq, inv = keys[:1], np.zeros(len(start), np.int64)
+            uniq, inv = keys[:1], np.zeros(len(keys), np.int64)
         else:
             uniq, inv = np.unique(keys, axis=0, return_inverse=True)
         prefix = "" if self.format == "candump" else "ch"
@@ -759,6 +816,10 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     cp = s1 - 1
     good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en) & (s2 < en)
     good &= (cp - dot - 1 <= 8) & (dot - st - 1 <= 16) & (h < tok_end)
+    # a tab or CR next to a separating space belongs to the blanks (RE2's \s), not to a field
+    top = len(raw) - 1
+    for at in (s1 + 1, s2 - 1, s2 + 1):
+        good &= raw[np.clip(at, 0, top)] > 32
     if not good.all():
         st, dot, cp, s1, s2, h, tok_end = (np.where(good, a, st) for a in (st, dot, cp, s1, s2, h, tok_end))
         dot, cp, h, tok_end = np.maximum(dot, st + 2), np.maximum(cp, st + 3), np.maximum(h, st + 4), \
@@ -773,9 +834,8 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     rtr = nxt == 82
     data_start = np.where(fd, h + 3, h + 1)
     dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
-    has_len = rtr & (tok_end - h > 2)
-    if has_len.any():
-        dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
+    good &= ~rtr & ~(fd & (raw[np.clip(h + 3, 0, top)] == 82))   # remote frames (also FD 'R'): the
+    # capture path (how 'R', a length digit and data split is the regex's)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
 
 
@@ -823,7 +883,10 @@ def _candump_positions(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
         return _candump_fast(raw, st, en)
     dot, cp, s1, s2, h = lay
     same = ((raw[st] == 40) & (raw[st + dot] == 46) & (raw[st + cp] == 41) & (raw[st + s1] == 32)
-            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1))
+            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1)
+            & (raw[st + s1 + 1] > 32) & (raw[st + s2 - 1] > 32) & (raw[st + s2 + 1] > 32))   # not blanks
+    for j in range(s2 + 1, h):   # the id: hex digits (a line of a shorter id may have its next '#' at h)
+        same &= _HEXVAL[raw[st + j]] >= 0
     if not same.all():
         fixed = _candump_fixed(raw, st[same], en[same], lay)
         other = _candump_fast(raw, st[~same], en[~same])
@@ -861,11 +924,134 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     e = np.where(raw[e - 1] == 13, e - 1, e)
     e = np.where(raw[e - 2] == 32, e - 2, e)
     dlc = np.where(rtr, 0, (e - data_start) // 2)
-    has_len = rtr & (e - (st + h) > 2)
-    if has_len.any():
-        dlc = np.where(has_len, _HEXVAL0[raw[st + h + 2]], dlc)
+    rtr |= fd & (raw[st + h + 3] == 82)
     return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
-            np.ones(n, bool))
+            ~rtr)   # remote frames: the capture path, as in _candump_fast
+
+
+def _arrow_lines(buf: bytes, ends: np.ndarray) -> pa.BinaryArray:
+    """The lines of ``buf`` (ending at ``ends``) as one pyarrow binary array, without a copy."""
+    pa = _arrow()[0]
+    offsets = np.concatenate(([0], ends)).astype(np.int32)
+    return pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets), pa.py_buffer(buf)])
+
+
+def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
+    """:func:`_layout` of a line :func:`_candump_checked` can take as its block's layout: at least
+    one digit each side of the '.', an id of 1–8 digits, an interface name of at most 16 bytes."""
+    lay = _layout(line)
+    if lay is None:
+        return None
+    dot, cp, s1, s2, h = lay
+    return lay if dot >= 2 and cp - dot >= 2 and 1 <= h - s2 - 1 <= 8 and s2 - s1 - 1 <= 16 else None
+
+
+# ---------------------------------------------------------------- candump without pyarrow
+_H = 0x8080808080808080
+_CHECK_LINES = 1 << 15   # lines checked at a time (the word arrays stay in the cache)
+
+
+def _byte_classes(lay: tuple[int, int, int, int, int], width: int):
+    """Per byte of a line laid out like ``lay``: the allowed range(s), as SWAR word constants.
+
+    A byte b (< 0x80) is in [lo, hi] iff the high bit of b + (0x80 − lo) is set and that of
+    b + (0x80 − hi − 1) is not; with b < 0x80 no sum carries into the next byte. Hex digits are
+    the union of '0'–'9' and (b | 0x20) in 'a'–'f'. Returns (add_lo, add_hi, fold, add_lo2,
+    add_hi2, need) as (width // 8,) uint64 arrays; ``need`` marks the bytes checked (0x80), the
+    data bytes as (17, width // 8): for 0–16 data characters."""
+    dot, cp, s1, s2, h = lay
+    lo, hi = np.full(width, 0x80), np.full(width, 0x7F)        # 0x80..0x7F: no byte (unchecked)
+    lo2, hi2 = np.full(width, 0x80), np.full(width, 0x7F)
+    fold = np.zeros(width, np.int64)
+    def rng(a, b, first, last):
+        lo[a:b], hi[a:b] = first, last
+
+    for pos, ch in ((0, 40), (dot, 46), (cp, 41), (s1, 32), (s2, 32), (h, 35)):
+        rng(pos, pos + 1, ch, ch)
+    rng(1, dot, 48, 57)
+    rng(dot + 1, cp, 48, 57)
+    rng(s1 + 1, s2, 0x21, 0x7E)                                   # the interface name: printable, no blank
+    for a, b in ((s2 + 1, h), (h + 1, h + 17)):                   # the id and the data: hex digits
+        rng(a, b, 48, 57)
+        lo2[a:b], hi2[a:b], fold[a:b] = 0x61, 0x66, 0x20
+    def words(v):
+        return np.ascontiguousarray(np.asarray(v, np.int64).astype(np.uint8)).view("<u8")
+    checked = lo <= hi
+    base = np.where(checked, 0x80, 0)
+    base[h + 1:] = 0
+    need = np.empty((17, width // 8), np.uint64)
+    for k in range(17):
+        m = base.copy()
+        m[h + 1:h + 1 + k] = 0x80
+        need[k] = words(m)
+    return (words(0x80 - np.minimum(lo, 0x80)), words((0x80 - np.minimum(hi + 1, 0x80)) & 0xFF), words(fold),
+            words(0x80 - np.minimum(lo2, 0x80)), words((0x80 - np.minimum(hi2 + 1, 0x80)) & 0xFF), need)
+
+
+def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int],
+                     crlf: bool = True):
+    """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_layout`) that are plain classic data
+    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in '\\n' or '\\r\\n'
+    — checked byte by byte with numpy (SWAR: 8 bytes per operation, :func:`_byte_classes`), and
+    cut: (ok, (t_ns, raw_id, id_len, dlc, name words)) for the ``ok`` rows, or (ok, None) if none.
+    Every line this accepts matches ``CANDUMP_RE`` (with the same fields), so no regex needs to see
+    it; the others take the regex path. ``raw`` needs 16 bytes before the first line and 128 after;
+    ``crlf`` False: the block has no '\\r' (no line needs looking at for one)."""
+    dot, cp, s1, s2, h = lay
+    width = (h + 17 + 7) // 8 * 8                       # the prefix and up to 16 hex digits of data
+    add_lo, add_hi, fold, add_lo2, add_hi2, need = _byte_classes(lay, width)
+    H = np.uint64(_H)
+    win = np.lib.stride_tricks.sliding_window_view(raw, width)
+    length = en - st
+    dl = length - (h + 2)                                # data characters before the line end: LF
+    if crlf:                                             # or CR LF
+        dl -= raw[en - 2] == 13
+    good = (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
+    ok = np.empty(len(st), bool)
+    cells = np.empty((len(st), width), np.uint8)
+    for a in range(0, len(st), _CHECK_LINES):
+        b = min(a + _CHECK_LINES, len(st))
+        c = cells[a:b]
+        c[:] = win[st[a:b]]                              # one gather of the lines' first bytes
+        x = c.view("<u8")
+        bad = x & H                                      # not ASCII
+        r = x + add_lo
+        r &= ~(x + add_hi)
+        f = x | fold
+        r2 = f + add_lo2
+        r2 &= ~(f + add_hi2)
+        r |= r2
+        bad |= ~r
+        bad &= need.take(np.clip(dl[a:b], 0, 16), axis=0)
+        any_bad = bad[:, 0].copy()
+        for j in range(1, bad.shape[1]):
+            any_bad |= bad[:, j]
+        ok[a:b] = good[a:b] & (any_bad == 0)
+    if not ok.any():
+        return ok, None
+    if not ok.all():
+        cells, dl = cells[ok], dl[ok]
+    sec_w = _words(cells[:, 1:dot], 16, True, 48)
+    sec = _swar8(sec_w[:, 0]) * 100_000_000 + _swar8(sec_w[:, 1])
+    frac = _swar8(_words(cells[:, dot + 1:cp], 8, False, 48)[:, 0]) * 10      # 8 digits: 10 ns
+    raw_id = np.zeros(len(cells), np.int64)
+    for j in range(s2 + 1, h):
+        raw_id = raw_id * 16 + _HEXVAL0[cells[:, j]]
+    nlen = s2 - s1 - 1
+    names = _words(cells[:, s1 + 1:s2], 8 if nlen <= 8 else 16, False, 0)
+    return ok, (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, (dl // 2).astype(np.int16), names)
+
+
+def _words(cells: np.ndarray, width: int, right: bool, fill: int) -> np.ndarray:
+    """The (n, k) byte columns ``cells`` placed in (n, width) bytes filled with ``fill`` (right- or
+    left-aligned), viewed as (n, width // 8) little-endian uint64 words."""
+    out = np.full((len(cells), width), fill, np.uint8)
+    k = cells.shape[1]
+    if right:
+        out[:, width - k:] = cells
+    else:
+        out[:, :k] = cells
+    return out.view("<u8")
 
 
 def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:

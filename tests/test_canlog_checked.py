@@ -1,0 +1,82 @@
+"""tools.canlog's numpy-checked candump path (no regex, no pyarrow) against RE2's captures of
+CANDUMP_RE, the format's definition: on lines mutated at random both take the same lines as
+frames, with the same fields, and count the same lines unreadable, with the same first one."""
+
+import random
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pytest
+
+from tools.canlog import CANDUMP_RE, CanLogReader, _arrow_lines
+from tools.synthlog import candump_lines, cia402_bus
+
+ALPHABET = b"0123456789abcdefABCDEFgG #().R\r\t\x80\xff\x7f!_-"
+
+
+def mutated(seed: int, n: int = 3000) -> bytes:
+    rng = random.Random(seed)
+    base = candump_lines([cia402_bus(n // 5, seed=seed, emcy_at=(3, 7))])
+    base += ["(1700000000.123456) vcan0 1ABCDEF0#DEADBEEF\n", "(1700000000.123456) can0 123##1001122\n",
+             "(1700000000.123456) can0 123#R\n", "(1700000000.1234) can0 7FF#R3\n", "(1.5) c 1#\n",
+             "(1700000000.12345678) can0 080#00 T\n", "(1.000001) can0 701#05\r\n", "(2.5) can0 181#0011  \n",
+             "(2.5) can0 181#0011\t\n", "(2.5) can0 181#0011 R\n", "(2.5) can0 181##1\n", "(2.5) can0 181##10011 \n",
+             "(2.5)\tcan0 181#00\n", "(2.5) can0\t181#00\n", " (2.5) can0 181#00\n", "(2.5) can0 181#R0011\n"] * 3
+    out = []
+    for line in base:
+        b = bytearray(line.encode())
+        r = rng.random()
+        if r < 0.3:   # one byte replaced, deleted or inserted anywhere (the newline kept)
+            i = rng.randrange(len(b) - 1)
+            c = ALPHABET[rng.randrange(len(ALPHABET))]
+            if r < 0.1:
+                b[i] = c
+            elif r < 0.2:
+                del b[i]
+            else:
+                b.insert(i, c)
+        out.append(bytes(b))
+    rng.shuffle(out)
+    return b"".join(out)
+
+
+def frames(reader: CanLogReader, batches) -> list[tuple]:
+    rows = []
+    for b in batches:
+        ev = dict(b.events)
+        rows += [(int(t), int(i), int(d), int(k), reader.interfaces[int(f)], ev.get(r))
+                 for r, (t, i, d, k, f) in enumerate(zip(b.t_ns, b.can_id, b.dlc, b.kind, b.iface))]
+    return rows
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_checked_path_takes_what_the_regex_takes(tmp_path, seed):
+    text = mutated(seed)
+    path = tmp_path / "m.log"
+    path.write_bytes(text)
+    fast = CanLogReader(path)
+    got = frames(fast, list(fast))
+    ref = CanLogReader(path)   # every line through RE2: a match, its captures
+    ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
+    lines = _arrow_lines(text, ends)
+    ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
+    blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+    want = frames(ref, [ref._candump_captures(lines.filter(pa.array(ok)))])
+    bad = np.flatnonzero(~ok & ~blank)
+    assert len(want) > 2000 and len(bad) > 100   # both kinds of line are there
+    assert got == want
+    assert (fast.unreadable_lines, fast.first_unreadable_line) == (len(bad), int(bad[0]) + 1)
+    assert fast.lines == len(ends)
+
+
+def test_a_clean_log_needs_no_pyarrow(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "c.log"
+    path.write_text("".join(candump_lines([cia402_bus(200)])))
+    code = ("import sys; from tools.canlog import CanLogReader; r = CanLogReader(sys.argv[1]); "
+            "n = sum(len(b) for b in r); print(n, r.unreadable_lines, 'pyarrow' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1000", "0", "False"]
