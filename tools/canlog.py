@@ -159,7 +159,7 @@ class CanLogReader:
             if self.format == "candump":
                 batch = self._candump_block(buf, ends, first_line)
             else:
-                batch = self._asc(_arrow_lines(buf, ends), first_line)
+                batch = self._asc_block(buf, ends, first_line)
             first_line += n
             if batch is not None and len(batch):
                 yield batch
@@ -310,14 +310,86 @@ class CanLogReader:
         iface = self._iface_ids(m.field("iface"))
         return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
 
-    def _asc(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+    def _asc_block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        """A block of ASC lines: classic frames in the columns of a line of the block (python-can's
+        and CANoe's fixed columns; a few layouts a block, as the time stamp widens) checked and
+        cut with numpy alone (:func:`_asc_checked`); the other lines through RE2 (:meth:`_asc`),
+        merged back in line order — unless they are only a few header lines, which Python's
+        ``re`` tells from garbage without pyarrow."""
+        n = len(ends)
+        starts = np.concatenate(([0], ends[:-1]))
+        if first_line == 1:
+            self._asc_decimal = b"base dec" in buf[:int(ends[min(n, 20) - 1])]
+        ok = np.zeros(n, bool)
+        batches, where = [], []
+        if not self._asc_decimal:
+            raw = np.concatenate((np.zeros(16, np.uint8), np.frombuffer(buf, np.uint8), np.zeros(128, np.uint8)))
+            st, en = starts + 16, ends + 16
+            todo = np.arange(n)
+            for _ in range(8):
+                lay = next((lay for r in todo[:64].tolist()
+                            if (lay := _asc_layout(buf[int(starts[r]):int(ends[r])])) is not None), None)
+                if lay is None:
+                    break
+                got, fast = _asc_checked(raw, st[todo], en[todo], lay)
+                if fast is None:
+                    break
+                rows = todo[got]
+                batches.append(self._asc_plain_batch(raw, st[rows], en[rows], lay, fast))
+                where.append(rows)
+                ok[rows] = True
+                todo = todo[~got]
+                if todo.size == 0:
+                    break
+        rest = np.flatnonzero(~ok)
+        if rest.size and not self._asc_rest_needs_no_frames(buf, starts[rest], ends[rest], rest + first_line):
+            pa = _arrow()[0]
+            got = self._asc(_arrow_lines(buf, ends).take(pa.array(rest)), rest + first_line)
+            if got is not None:
+                batches.append(got[0])
+                where.append(rest[got[1]])
+        if not batches:
+            return None
+        if len(batches) == 1:
+            return batches[0]
+        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
+
+    def _asc_rest_needs_no_frames(self, buf: bytes, starts: np.ndarray, ends: np.ndarray,
+                                  line_numbers: np.ndarray) -> bool:
+        """True if these (few) lines hold no frame by the check regexes, tried with Python's
+        ``re`` (its \\s and \\d take all RE2's do: no frame RE2 would see is missed); their
+        unreadable ones are then counted here. False (nothing counted): RE2 must look at them."""
+        if len(starts) > 256:
+            return False
+        lines = [buf[int(a):int(b)] for a, b in zip(starts, ends)]
+        if any(b"\x0b" in line for line in lines):   # a vertical tab: blank to Python's re, not to RE2
+            return False
+        if any(rx.match(line) for line in lines for rx in _ASC_PY_CHECKS):
+            return False
+        self._count_bad(np.array([_ASC_PY_STRUCTURE.match(line) is None for line in lines]), line_numbers)
+        return True
+
+    def _asc_plain_batch(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, ...],
+                         fast: tuple) -> FrameBatch:
+        """The FrameBatch of :func:`_asc_checked`'s lines."""
+        t_ns, raw_id, ext, rtr, dlc, names = fast
+        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(st[r]) + lay[-1] + 1
+            try:
+                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
+            except ValueError:
+                events.append((r, b""))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
+
+    def _asc(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
         """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
         first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
-        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
+        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path. The
+        batch and which of ``lines`` its rows are."""
         pa, pc = _arrow()
-        if first_line == 1 and len(lines):
-            head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
-            self._asc_decimal = b"base dec" in head
         def match(rx, rows=None, **kw):
             sub = lines if rows is None else lines.take(pa.array(rows))
             return pc.match_substring_regex(sub, rx, **kw).to_numpy(zero_copy_only=False)
@@ -330,7 +402,7 @@ class CanLogReader:
             if other.size:
                 bad = np.zeros(len(lines), bool)
                 bad[other] = ~match(ASC_STRUCTURE_RE, other, ignore_case=True)
-                self._count_bad(bad, first_line)
+                self._count_bad(bad, line_numbers)
         rows = np.flatnonzero(frames)
         if rows.size == 0:
             return None
@@ -358,9 +430,13 @@ class CanLogReader:
             if batch is not None:
                 batches.append(batch)
                 where.append(rest)
+        if not batches:
+            return None
         if len(batches) == 1:
-            return batches[0]
-        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
+            return batches[0], np.concatenate(where)
+        got = np.concatenate(where)
+        order = np.argsort(got, kind="stable")
+        return _concat(batches, order), got[order]
 
     def _asc_fixed(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray) -> tuple[np.ndarray, FrameBatch] | None:
         line = raw[st[0]:en[0]].tobytes()
@@ -951,82 +1027,35 @@ _H = 0x8080808080808080
 _CHECK_LINES = 1 << 15   # lines checked at a time (the word arrays stay in the cache)
 
 
-def _byte_classes(lay: tuple[int, int, int, int, int], width: int):
-    """Per byte of a line laid out like ``lay``: the allowed range(s), as SWAR word constants.
-
-    A byte b (< 0x80) is in [lo, hi] iff the high bit of b + (0x80 − lo) is set and that of
-    b + (0x80 − hi − 1) is not; with b < 0x80 no sum carries into the next byte. Hex digits are
-    the union of '0'–'9' and (b | 0x20) in 'a'–'f'. Returns (add_lo, add_hi, fold, add_lo2,
-    add_hi2, need) as (width // 8,) uint64 arrays; ``need`` marks the bytes checked (0x80), the
-    data bytes as (17, width // 8): for 0–16 data characters."""
-    dot, cp, s1, s2, h = lay
-    lo, hi = np.full(width, 0x80), np.full(width, 0x7F)        # 0x80..0x7F: no byte (unchecked)
-    lo2, hi2 = np.full(width, 0x80), np.full(width, 0x7F)
-    fold = np.zeros(width, np.int64)
-    def rng(a, b, first, last):
-        lo[a:b], hi[a:b] = first, last
-
-    for pos, ch in ((0, 40), (dot, 46), (cp, 41), (s1, 32), (s2, 32), (h, 35)):
-        rng(pos, pos + 1, ch, ch)
-    rng(1, dot, 48, 57)
-    rng(dot + 1, cp, 48, 57)
-    rng(s1 + 1, s2, 0x21, 0x7E)                                   # the interface name: printable, no blank
-    for a, b in ((s2 + 1, h), (h + 1, h + 17)):                   # the id and the data: hex digits
-        rng(a, b, 48, 57)
-        lo2[a:b], hi2[a:b], fold[a:b] = 0x61, 0x66, 0x20
-    def words(v):
-        return np.ascontiguousarray(np.asarray(v, np.int64).astype(np.uint8)).view("<u8")
-    checked = lo <= hi
-    base = np.where(checked, 0x80, 0)
-    base[h + 1:] = 0
-    need = np.empty((17, width // 8), np.uint64)
-    for k in range(17):
-        m = base.copy()
-        m[h + 1:h + 1 + k] = 0x80
-        need[k] = words(m)
-    return (words(0x80 - np.minimum(lo, 0x80)), words((0x80 - np.minimum(hi + 1, 0x80)) & 0xFF), words(fold),
-            words(0x80 - np.minimum(lo2, 0x80)), words((0x80 - np.minimum(hi2 + 1, 0x80)) & 0xFF), need)
-
-
 def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int],
                      crlf: bool = True):
     """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_layout`) that are plain classic data
-    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in '\\n' or '\\r\\n'
-    — checked byte by byte with numpy (SWAR: 8 bytes per operation, :func:`_byte_classes`), and
-    cut: (ok, (t_ns, raw_id, id_len, dlc, name words)) for the ``ok`` rows, or (ok, None) if none.
-    Every line this accepts matches ``CANDUMP_RE`` (with the same fields), so no regex needs to see
-    it; the others take the regex path. ``raw`` needs 16 bytes before the first line and 128 after;
-    ``crlf`` False: the block has no '\\r' (no line needs looking at for one)."""
+    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in LF or CR LF —
+    checked byte by byte with numpy (:func:`_swar_check`), and cut: (ok, (t_ns, raw_id, id_len,
+    dlc, name words)) for the ``ok`` rows, or (ok, None) if none. Every line this accepts matches
+    ``CANDUMP_RE`` (with the same fields), so no regex needs to see it; the others take the regex
+    path. ``raw`` needs 16 bytes before the first line and 128 after; ``crlf`` False: the block
+    has no CR (no line needs looking at for one)."""
     dot, cp, s1, s2, h = lay
-    width = (h + 17 + 7) // 8 * 8                       # the prefix and up to 16 hex digits of data
-    add_lo, add_hi, fold, add_lo2, add_hi2, need = _byte_classes(lay, width)
-    H = np.uint64(_H)
-    win = np.lib.stride_tricks.sliding_window_view(raw, width)
+    spec = _Spec((h + 17 + 7) // 8 * 8)                 # the prefix and up to 16 hex digits of data
+    for pos, ch in ((0, 40), (dot, 46), (cp, 41), (s1, 32), (s2, 32), (h, 35)):
+        spec.exact(pos, pos + 1, ch)
+    spec.range(1, dot, 48, 57)
+    spec.range(dot + 1, cp, 48, 57)
+    spec.range(s1 + 1, s2, 0x21, 0x7E)                  # the interface name: printable, no blank
+    spec.hex(s2 + 1, h)
+    spec.hex(h + 1, h + 17)                             # the data: as many hex digits as the line has
+    base = spec.need[0].copy()
+    base[h + 1:] = 0
+    spec.need = np.stack([np.where((np.arange(spec.width) > h) & (np.arange(spec.width) <= h + k), 0x80, base)
+                          for k in range(17)])
+    table = spec.need_words()
     length = en - st
     dl = length - (h + 2)                                # data characters before the line end: LF
     if crlf:                                             # or CR LF
         dl -= raw[en - 2] == 13
-    good = (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
-    ok = np.empty(len(st), bool)
-    cells = np.empty((len(st), width), np.uint8)
-    for a in range(0, len(st), _CHECK_LINES):
-        b = min(a + _CHECK_LINES, len(st))
-        c = cells[a:b]
-        c[:] = win[st[a:b]]                              # one gather of the lines' first bytes
-        x = c.view("<u8")
-        bad = x & H                                      # not ASCII
-        r = x + add_lo
-        r &= ~(x + add_hi)
-        f = x | fold
-        r2 = f + add_lo2
-        r2 &= ~(f + add_hi2)
-        r |= r2
-        bad |= ~r
-        bad &= need.take(np.clip(dl[a:b], 0, 16), axis=0)
-        any_bad = bad[:, 0].copy()
-        for j in range(1, bad.shape[1]):
-            any_bad |= bad[:, j]
-        ok[a:b] = good[a:b] & (any_bad == 0)
+    cells, ok = _swar_check(raw, st, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0))
+    ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
     if not ok.any():
         return ok, None
     if not ok.all():
@@ -1052,6 +1081,220 @@ def _words(cells: np.ndarray, width: int, right: bool, fill: int) -> np.ndarray:
     else:
         out[:, :k] = cells
     return out.view("<u8")
+
+
+# ---------------------------------------------------------------- ASC without pyarrow
+def _asc_layout(line: bytes) -> tuple[int, ...] | None:
+    """Column positions of a classic ASC frame line ``time ch id dir d|r dlc …`` as python-can and
+    CANoe write it (the id left-aligned in a padded column): (t0, dot, t1, c0, c1, i0, d0, r0, l0),
+    or None for any other line."""
+    toks = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
+    if len(toks) < 6:
+        return None
+    (t0, t1), (c0, c1), (i0, _), (d0, _), (r0, r1), (l0, l1) = toks[:6]
+    tok = [line[a:b] for a, b in toks[:6]]
+    if tok[0].count(b".") != 1 or not tok[0].replace(b".", b"").isdigit() or not tok[1].isdigit():
+        return None
+    dot = t0 + tok[0].index(b".")
+    if not (t0 < dot < t1 - 1 and dot - t0 <= 12 and t1 - dot - 1 <= 9 and c1 - c0 <= 4 and d0 - i0 <= 24):
+        return None
+    if tok[3] not in (b"Rx", b"Tx") or tok[4] not in (b"d", b"r") or l1 != l0 + 1 or r1 != r0 + 1:
+        return None
+    if re.fullmatch(rb"[0-9A-Fa-f]{1,8}x?", tok[2]) is None or _HEXVAL[line[l0]] < 0:
+        return None
+    return t0, dot, t1, c0, c1, i0, d0, r0, l0
+
+
+def _asc_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, ...]):
+    """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_asc_layout`): each column checked
+    with numpy (SWAR words, the id column byte by byte), and cut: (ok, (t_ns, raw_id, ext, rtr,
+    dlc, channel words)) for the ``ok`` rows, or (ok, None). Every line this accepts matches the
+    ASC check regex (``ASC_RE`` up to the length digit) with the same fields, followed by a blank
+    or the line's end, as :meth:`CanLogReader._asc_fixed` requires."""
+    t0, dot, t1, c0, c1, i0, d0, r0, l0 = lay
+    width = (l0 + 2 + 7) // 8 * 8                      # through the length digit
+    spec = _Spec(width)
+    spec.exact(0, t0, 32)
+    spec.range(t0, dot, 48, 57)
+    spec.exact(dot, dot + 1, 46)
+    spec.range(dot + 1, t1, 48, 57)
+    spec.exact(t1, c0, 32)
+    spec.range(c0, c1, 48, 57)
+    spec.exact(c1, i0, 32)
+    spec.hex(i0, i0 + 1)
+    spec.either(d0, 0x52, 0x54)       # R / T
+    spec.exact(d0 + 1, d0 + 2, 0x78)  # x
+    spec.exact(d0 + 2, r0, 32)
+    spec.either(r0, 0x64, 0x72)       # d / r
+    spec.exact(r0 + 1, l0, 32)
+    spec.hex(l0, l0 + 1)
+    spec.range(l0 + 1, l0 + 2, 0, 32)   # a blank or the line's end after the length digit
+    need = spec.need_words()[0]
+    cells, ok = _swar_check(raw, st, spec.consts(), lambda a, b: need)
+    ok &= (en - st >= l0 + 2) & (cells[:, d0 - 1] == 32)
+    good, raw_id, ext = _asc_ids(cells[:, i0:], d0 - i0)
+    ok &= good
+    if not ok.any():
+        return ok, None
+    if not ok.all():
+        cells, raw_id, ext = cells[ok], raw_id[ok], ext[ok]
+    sec_w = _words(cells[:, t0:dot], 16, True, 48)
+    sec = _swar8(sec_w[:, 0]) * 100_000_000 + _swar8(sec_w[:, 1])
+    if t1 - dot - 1 <= 8:
+        frac = _swar8(_words(cells[:, dot + 1:t1], 8, False, 48)[:, 0]) * 10
+    else:   # 9 decimals: ns
+        frac = _swar8(_words(cells[:, dot + 1:dot + 9], 8, False, 48)[:, 0]) * 10 + _DECVAL[cells[:, dot + 9]]
+    names = _words(cells[:, c0:c1], 8, False, 0)
+    return ok, (sec * 1_000_000_000 + frac, raw_id, ext, cells[:, r0] == 114, _HEXVAL0[cells[:, l0]].astype(np.int16),
+                names)
+
+
+_ONES = np.uint64(0x0101010101010101)
+_LOW_BYTES = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], np.uint64)   # the k lowest bytes
+
+
+def _rep(b: int) -> np.uint64:
+    return np.uint64(int.from_bytes(bytes([b]) * 8, "little"))
+
+
+def _in_range(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """High bit of each byte of the words ``x`` (ASCII bytes) set where lo <= byte <= hi."""
+    return (x + _rep(0x80 - lo)) & ~(x + _rep(0x7F - hi)) & np.uint64(_H)
+
+
+def _byte_sum(flags: np.ndarray) -> np.ndarray:
+    """The number of bytes of each word whose high bit is set (at most 8)."""
+    return (((flags >> np.uint64(7)) * _ONES) >> np.uint64(56)).astype(np.int64)
+
+
+def _leading(flags: np.ndarray) -> np.ndarray:
+    """The number of leading bytes (in memory order) of each word whose high bit is set."""
+    off = ~flags & np.uint64(_H)
+    lowest = off & (~off + np.uint64(1))
+    return _byte_sum((lowest - np.uint64(1)) & np.uint64(_H))
+
+
+def _asc_ids(region: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The id column of ASC lines, (n, ≥ width) bytes of which the first ``width`` (≤ 24) are the
+    column: (ok, id, extended) where ok means 1–8 hex digits, maybe an 'x', then blanks to the
+    column's end (``[0-9A-Fa-f]+x?\\s+`` with at most 8 digits, the blanks spaces); SWAR words."""
+    nw = (width + 7) // 8
+    w = np.zeros((len(region), nw * 8), np.uint8)
+    w[:, :width] = region[:, :width]
+    w = w.view("<u8")
+    H = np.uint64(_H)
+    digits = n_x = n_sp = None
+    valid = None
+    xb0 = xb1 = None
+    for k in range(nw):
+        m = np.uint64(int.from_bytes(bytes([0x80 if 8 * k + i < width else 0 for i in range(8)]), "little"))
+        x = w[:, k]
+        hexb = _in_range(x, 48, 57) | _in_range(x | _rep(0x20), 0x61, 0x66)
+        xb = _in_range(x, 0x78, 0x78)
+        sp = _in_range(x, 32, 32)
+        v = (((hexb | xb | sp) & m) == m) & ((x & H & m) == 0)
+        cx, cs = _byte_sum(xb & m), _byte_sum(sp & m)
+        if k == 0:
+            valid, n_x, n_sp, xb0 = v, cx, cs, xb
+            digits = _leading(hexb)
+        else:
+            valid &= v
+            n_x += cx
+            n_sp += cs
+            if k == 1:
+                xb1 = xb
+                digits += np.where(digits == 8, _leading(hexb & m), 0)
+    d = np.clip(digits, 0, 7).astype(np.uint64)
+    x_after = (xb0 >> (d * np.uint64(8) + np.uint64(7))) & np.uint64(1)
+    if xb1 is not None:
+        x_after = np.where(digits < 8, x_after, (xb1 >> np.uint64(7)) & np.uint64(1))
+    # the digits first, then no or one 'x' right after them, then only blanks (all the rest)
+    ok = valid & (digits >= 1) & (digits <= 8) & (n_x == x_after.astype(np.int64)) & (n_sp == width - digits - n_x)
+    low = _LOW_BYTES[np.clip(digits, 0, 8)]
+    nib = w[:, 0] & low
+    nib = ((nib & _rep(0x0F)) + ((nib >> np.uint64(6)) & _ONES) * np.uint64(9)) & low   # hex digit values
+    m4, m8 = np.uint64(0x000F000F000F000F), np.uint64(0x000000FF000000FF)
+    pairs = ((nib & m4) << np.uint64(4)) | ((nib >> np.uint64(8)) & m4)          # first digit most significant
+    quads = ((pairs & m8) << np.uint64(8)) | ((pairs >> np.uint64(16)) & m8)
+    value = ((quads & np.uint64(0xFFFF)) << np.uint64(16)) | ((quads >> np.uint64(32)) & np.uint64(0xFFFF))
+    value >>= np.uint64(4) * (np.uint64(8) - np.clip(digits, 0, 8).astype(np.uint64))
+    return ok, value.astype(np.int64), n_x > 0
+
+
+class _Spec:
+    """Per byte of a line: the allowed values as up to two ranges [lo, hi] (after ``| fold``), for
+    :func:`_swar_check`. Bytes left unspecified are not checked."""
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self.lo, self.hi = np.full(width, 0x80), np.full(width, 0x7F)      # 0x80..0x7F: no byte
+        self.lo2, self.hi2 = np.full(width, 0x80), np.full(width, 0x7F)
+        self.fold = np.zeros(width, np.int64)
+        self.need = np.zeros((1, width), np.int64)
+
+    def range(self, a: int, b: int, lo: int, hi: int) -> None:
+        self.lo[a:b], self.hi[a:b] = lo, hi
+        self.need[:, a:b] = 0x80
+
+    def exact(self, a: int, b: int, ch: int) -> None:
+        self.range(a, b, ch, ch)
+
+    def either(self, pos: int, c1: int, c2: int) -> None:
+        self.range(pos, pos + 1, c1, c1)
+        self.lo2[pos], self.hi2[pos] = c2, c2
+
+    def hex(self, a: int, b: int) -> None:
+        self.range(a, b, 48, 57)
+        self.lo2[a:b], self.hi2[a:b], self.fold[a:b] = 0x61, 0x66, 0x20
+
+    def consts(self) -> tuple[np.ndarray, ...]:
+        """(add_lo, add_hi, fold, add_lo2, add_hi2) as uint64 words (see :func:`_swar_check`)."""
+        return (_as_words(0x80 - np.minimum(self.lo, 0x80)), _as_words((0x80 - np.minimum(self.hi + 1, 0x80)) & 0xFF),
+                _as_words(self.fold), _as_words(0x80 - np.minimum(self.lo2, 0x80)),
+                _as_words((0x80 - np.minimum(self.hi2 + 1, 0x80)) & 0xFF))
+
+    def need_words(self) -> np.ndarray:
+        return np.stack([_as_words(m) for m in self.need])
+
+
+def _as_words(v) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(v, np.int64).astype(np.uint8)).view("<u8")
+
+
+def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``width`` bytes of each line at ``st`` (one gather: (n, width) cells) and which
+    lines have every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for lines
+    a..b) within its allowed ranges.
+
+    SWAR, 8 bytes per operation: a byte x < 0x80 lies in [lo, hi] iff the high bit of
+    x + (0x80 − lo) is set and that of x + (0x80 − hi − 1) is not — no sum carries into the next
+    byte while x < 0x80, which is checked too; the second range applies to x | fold (hex letters
+    folded to lower case)."""
+    add_lo, add_hi, fold, add_lo2, add_hi2 = consts
+    width = len(add_lo) * 8
+    H = np.uint64(_H)
+    win = np.lib.stride_tricks.sliding_window_view(raw, width)
+    ok = np.empty(len(st), bool)
+    cells = np.empty((len(st), width), np.uint8)
+    for a in range(0, len(st), _CHECK_LINES):
+        b = min(a + _CHECK_LINES, len(st))
+        c = cells[a:b]
+        c[:] = win[st[a:b]]
+        x = c.view("<u8")
+        bad = x & H                                      # not ASCII
+        r = x + add_lo
+        r &= ~(x + add_hi)
+        f = x | fold
+        r2 = f + add_lo2
+        r2 &= ~(f + add_hi2)
+        r |= r2
+        bad |= ~r
+        bad &= need(a, b)
+        any_bad = bad[:, 0].copy()
+        for j in range(1, bad.shape[1]):
+            any_bad |= bad[:, j]
+        ok[a:b] = any_bad == 0
+    return cells, ok
 
 
 def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
@@ -1087,6 +1330,8 @@ def _check_re(rx: bytes) -> bytes:
 _ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK = (_check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE))
 ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
                     r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
+_ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK)]   # the same, in Python's re
+_ASC_PY_STRUCTURE = re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE)
 
 _HEXVAL = np.full(256, -1, np.int64)
 for _i, _c in enumerate(b"0123456789abcdef"):
