@@ -1,6 +1,7 @@
-"""tools.canlog's numpy-checked candump path (no regex, no pyarrow) against RE2's captures of
-CANDUMP_RE, the format's definition: on lines mutated at random both take the same lines as
-frames, with the same fields, and count the same lines unreadable, with the same first one."""
+"""tools.canlog's numpy-checked candump and ASC paths (no regex, no pyarrow) against RE2's
+captures of CANDUMP_RE / ASC_RE, the formats' definition: on lines mutated at random both take
+the same lines as frames, with the same fields and event data, and count the same lines
+unreadable, with the same first one."""
 
 import random
 
@@ -10,7 +11,7 @@ import pyarrow.compute as pc
 import pytest
 
 from tools.canlog import CANDUMP_RE, CanLogReader, _arrow_lines
-from tools.synthlog import candump_lines, cia402_bus
+from tools.synthlog import candump_lines, cia402_bus, write_python_can
 
 ALPHABET = b"0123456789abcdefABCDEFgG #().R\r\t\x80\xff\x7f!_-"
 
@@ -80,3 +81,51 @@ def test_a_clean_log_needs_no_pyarrow(tmp_path):
             "n = sum(len(b) for b in r); print(n, r.unreadable_lines, 'pyarrow' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["1000", "0", "False"]
+
+
+ASC_ODD = [b"   0.001000 1  1ABCDEF0x       Rx   d 8 00 11 22 33 44 55 66 77\n",
+           b"   0.001000 1  7FF             Tx   r 4\n",
+           b"   0.001000 CANFD   1 Rx 181 1 0 8 8 00 00 00 00 00 00 00 00\n",
+           b"   0.001000 1  ErrorFrame\n", b"   0.001000 1 181 Rx d 8 00 00 00 00 00 00 00 00\n",
+           b"\t0.001000\t1\t181\tRx\td\t2\t00\t00\n", b"   0.001000 1  181x            Rx   d 2 00 00\n",
+           b"   0.001000 1  081             Rx   d 8 10 23 01 00 00 00 00 00\n", b"// a comment\n",
+           b"   0.001000 12 181             Rx   d 8 00 00 00 00 00 00 00 00\n", b"\n",
+           b"   0.001000 1  123456789       Rx   d 1 00\n", b"   0.001000 1  181 x           Rx   d 1 00\n"]
+
+
+def asc_mutated(seed: int, path) -> bytes:
+    write_python_can(path, cia402_bus(600, seed=seed, emcy_at=(3, 7)))
+    lines = path.read_bytes().splitlines(keepends=True)
+    head, body = lines[:5], lines[5:] + ASC_ODD * 3
+    rng = random.Random(seed)
+    out = []
+    for b in map(bytearray, body):
+        r = rng.random()
+        if r < 0.3 and len(b) > 1:
+            i = rng.randrange(len(b) - 1)
+            c = ALPHABET[rng.randrange(len(ALPHABET))]
+            if r < 0.1:
+                b[i] = c
+            elif r < 0.2:
+                del b[i]
+            else:
+                b.insert(i, c)
+        out.append(bytes(b))
+    rng.shuffle(out)
+    return b"".join(head + out)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_checked_asc_path_reads_what_the_regex_path_reads(tmp_path, seed):
+    text = asc_mutated(seed, tmp_path / "src.asc")
+    path = tmp_path / "m.asc"
+    path.write_bytes(text)
+    fast = CanLogReader(path)
+    got = frames(fast, list(fast))
+    ref = CanLogReader(path)   # every line through RE2: a match, its captures
+    ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
+    res = ref._asc(_arrow_lines(text, ends), np.arange(1, len(ends) + 1))
+    want = frames(ref, [res[0]])
+    assert len(want) > 2000 and ref.unreadable_lines > 100   # both kinds of line are there
+    assert got == want
+    assert (fast.unreadable_lines, fast.first_unreadable_line) == (ref.unreadable_lines, ref.first_unreadable_line)

@@ -376,19 +376,16 @@ class CanLogReader:
         kind = (ext * EXT | rtr * RTR).astype(np.uint8)
         can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
         events = []
-        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():   # the data as ASC_RE's group reads it
             a = int(st[r]) + lay[-1] + 1
-            try:
-                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
-            except ValueError:
-                events.append((r, b""))
+            text = _ASC_DATA_PY.match(raw[a:int(en[r])].tobytes()).group(0)
+            events.append((r, bytes.fromhex(text.replace(b" ", b"").decode())))
         return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
 
     def _asc(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
-        """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
-        first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
-        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path. The
-        batch and which of ``lines`` its rows are."""
+        """The lines :meth:`_asc_block` leaves (CAN FD, error frames, other layouts, ``base dec``,
+        structure, garbage): checked by RE2 matches (no captures), the frames cut by RE2's
+        captures. The batch and which of ``lines`` its rows are."""
         pa, pc = _arrow()
         def match(rx, rows=None, **kw):
             sub = lines if rows is None else lines.take(pa.array(rows))
@@ -406,72 +403,8 @@ class CanLogReader:
         rows = np.flatnonzero(frames)
         if rows.size == 0:
             return None
-        fixed = np.zeros(len(lines), bool)
-        batches, where = [], []
-        if not self._asc_decimal and ok_c.any():
-            pad = np.zeros(16, np.uint8)
-            raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
-            offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
-            rc = np.flatnonzero(ok_c)
-            for _ in range(8):   # a few layouts per block: the time stamp's width grows at 10 s, 100 s…
-                got = self._asc_fixed(raw, offsets[rc], offsets[rc + 1])
-                if got is None:
-                    break
-                same, batch = got
-                fixed[rc[same]] = True
-                batches.append(batch)
-                where.append(rc[same])
-                rc = rc[~same]
-                if rc.size == 0:
-                    break
-        rest = rows[~fixed[rows]]
-        if rest.size:
-            batch = self._asc_captures(lines.take(pa.array(rest)))
-            if batch is not None:
-                batches.append(batch)
-                where.append(rest)
-        if not batches:
-            return None
-        if len(batches) == 1:
-            return batches[0], np.concatenate(where)
-        got = np.concatenate(where)
-        order = np.argsort(got, kind="stable")
-        return _concat(batches, order), got[order]
-
-    def _asc_fixed(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray) -> tuple[np.ndarray, FrameBatch] | None:
-        line = raw[st[0]:en[0]].tobytes()
-        tokens = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
-        if len(tokens) < 6 or b"." not in line[tokens[0][0]:tokens[0][1]]:
-            return None
-        (t0, t1), (c0, _), (i0, _), (d0, _), (r0, _), (l0, _) = tokens[:6]
-        dot = line.index(b".", t0)
-        sp = 32
-        same = ((raw[st + dot] == 46) & (raw[st + t1] == sp) & (raw[st + c0 - 1] == sp) & (raw[st + c0] != sp)
-                & (raw[st + i0 - 1] == sp) & (raw[st + i0] != sp) & (raw[st + d0 - 1] == sp) & (raw[st + d0 + 1] == 120)
-                & (raw[st + r0 - 1] == sp) & (raw[st + r0 + 1] == sp) & (raw[st + l0 - 1] == sp)
-                & (raw[st + l0 + 1] <= sp) & (en - st > l0 + 1) & (raw[st + t1 - 1] != sp))
-        if not same.any():
-            return None
-        st, en = st[same], en[same]
-        sec = _digits(raw, st, st + dot, 12, _DECVAL, 10)
-        frac = _digits(raw, st + dot + 1, st + t1, 9, _DECVAL, 10, right=False)
-        ch_end = _token_end(raw, st + c0, 4)
-        id_end = _token_end(raw, st + i0, 10)
-        ext = raw[id_end - 1] == 120
-        raw_id = _digits(raw, st + i0, id_end - ext, 8, _HEXVAL0, 16)
-        rtr = raw[st + r0] == 114
-        dlc = _HEXVAL0[raw[st + l0]].astype(np.int16)
-        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
-        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
-        iface = self._iface_bytes(raw, st + c0, ch_end)
-        events = []
-        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
-            a = int(st[r]) + l0 + 1
-            try:
-                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
-            except ValueError:
-                events.append((r, b""))
-        return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
+        batch = self._asc_captures(lines.take(pa.array(rows)))
+        return None if batch is None else (batch, rows)
 
     def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
         pa, pc = _arrow()
@@ -927,14 +860,6 @@ def _u64(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return _u32(buf, pos) | (_u32(buf, pos + 4) << 32)
 
 
-def _token_end(raw: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
-    """The first blank at or after each ``start`` within ``width`` bytes (else start + width)."""
-    end = start + width
-    for j in range(width - 1, 0, -1):
-        end = np.where(raw[start + j] <= 32, start + j, end)
-    return end
-
-
 def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
     """Offsets of '.', ')', the two spaces and '#' in a candump line of the usual layout."""
     try:
@@ -1109,8 +1034,8 @@ def _asc_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int
     """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_asc_layout`): each column checked
     with numpy (SWAR words, the id column byte by byte), and cut: (ok, (t_ns, raw_id, ext, rtr,
     dlc, channel words)) for the ``ok`` rows, or (ok, None). Every line this accepts matches the
-    ASC check regex (``ASC_RE`` up to the length digit) with the same fields, followed by a blank
-    or the line's end, as :meth:`CanLogReader._asc_fixed` requires."""
+    ASC check regex (``ASC_RE`` up to the length digit) with the same fields (the length digit
+    followed by a blank or the line's end)."""
     t0, dot, t1, c0, c1, i0, d0, r0, l0 = lay
     width = (l0 + 2 + 7) // 8 * 8                      # through the length digit
     spec = _Spec(width)
@@ -1332,6 +1257,7 @@ ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin trigger
                     r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
 _ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK)]   # the same, in Python's re
 _ASC_PY_STRUCTURE = re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE)
+_ASC_DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*")   # ASC_RE's data group (RE2's \s: no \v)
 
 _HEXVAL = np.full(256, -1, np.int64)
 for _i, _c in enumerate(b"0123456789abcdef"):
