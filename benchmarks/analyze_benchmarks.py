@@ -16,8 +16,11 @@ Files (generated under /tmp/wmr_analyze_bench, reused when present, never commit
 Real runs: ``wmr-hil bench --mode lockstep --rate 1000 --duration 60 --out out/r60`` (and 300): their
 run.mcap against the mcap reader (ABBA), and ``tools.run_stream.post_run`` on the merged file and on
 the two part files. For a CAN log ``parse`` (tools.canlog's reader alone, no analysis) is measured in the
-same rounds (``median_parse_cpu_ratio``). Besides wall time each measurement gives its process's CPU time (``cpu_s``;
-``median_cpu_ratio``): on a machine shared with other work, the fairer of the two ratios.
+same rounds (``median_parse_cpu_ratio``), and ``cli``: the whole ``wmr-hil analyze LOG --json F`` as a user runs
+it (tools.cli's parser, the report printed and written; ``median_cli_cpu_ratio``). Besides wall time each measurement
+gives its process's CPU time (``cpu_s``; ``median_cpu_ratio``): on a machine shared with other work, the fairer of
+the two ratios. Every measurement is a fresh process timed from its start, imports included; python-can's is
+``import can`` and ``can.LogReader`` iterating every message (nothing of ours in that process).
 """
 
 from __future__ import annotations
@@ -51,6 +54,15 @@ if kind == "analyze":
     t1 = time.perf_counter()
     doc = analyze(path, 1e6, None, None)
     n = doc["timing"]["frames"]
+elif kind == "cli":   # the whole command as a user runs it: tools.cli's parser, the report printed and written
+    import contextlib, io, json, os, tempfile
+    from tools.cli import main
+    t1 = time.perf_counter()
+    out = os.path.join(tempfile.mkdtemp(), "report.json")
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["analyze", path, "--json", out]) == 0
+    with open(out) as fh:
+        n = json.load(fh)["timing"]["frames"]
 elif kind == "parse":
     import tools.numpy_one_thread  # as analyze loads numpy
     from tools.canlog import CanLogReader
@@ -91,7 +103,7 @@ def measure(kind: str, path: Path | str, *extra: str) -> dict:
 def abba(path: Path, reference: str, rounds: int) -> dict:
     """``analyze`` and ``reference`` in A B B A order; for a CAN log also ``parse`` (our reader
     alone, no analysis) between them, so the parse's share of the analysis is seen."""
-    kinds = ("analyze", "parse", reference) if reference == "python-can" else ("analyze", reference)
+    kinds = ("analyze", "cli", "parse", reference) if reference == "python-can" else ("analyze", reference)
     runs: dict[str, list[dict]] = {k: [] for k in kinds}
     for i in range(rounds):
         order = kinds if i % 2 == 0 else kinds[::-1]
@@ -103,9 +115,14 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
     work = [r["after_imports_s"] / a["after_imports_s"] for a, r in zip(runs["analyze"], runs[reference])]
     extra = {}
     if "parse" in runs:
-        extra = {"parse_cpu_ratios": [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["parse"], runs[reference])],
+        extra = {"cli_cpu_ratios": [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["cli"], runs[reference])],
+                 "cli_wall_ratios": [r["wall_s"] / a["wall_s"] for a, r in zip(runs["cli"], runs[reference])],
+                 "parse_cpu_ratios": [r["cpu_s"] / a["cpu_s"] for a, r in zip(runs["parse"], runs[reference])],
                  "parse_after_imports_ratios": [r["after_imports_s"] / a["after_imports_s"]
                                                 for a, r in zip(runs["parse"], runs[reference])]}
+        extra["median_cli_cpu_ratio"] = statistics.median(extra["cli_cpu_ratios"])
+        extra["median_cli_wall_ratio"] = statistics.median(extra["cli_wall_ratios"])
+        extra["cli_peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs["cli"])
         extra["median_parse_cpu_ratio"] = statistics.median(extra["parse_cpu_ratios"])
         extra["median_parse_after_imports_ratio"] = statistics.median(extra["parse_after_imports_ratios"])
     return {**extra, "file": str(path), "size_mb": path.stat().st_size / 1e6, "reference": reference, "runs": runs,
@@ -114,6 +131,12 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
             "cpu_ratios": cpu, "median_cpu_ratio": statistics.median(cpu),
             "analyze_peak_rss_mb": max(r["peak_rss_mb"] for r in runs["analyze"]),
             f"{reference}_peak_rss_mb": max(r["peak_rss_mb"] for r in runs[reference])}
+
+
+def set_dir(d: Path) -> None:
+    global DIR
+    DIR = d
+    DIR.mkdir(parents=True, exist_ok=True)
 
 
 def candump(lines: int) -> Path:
@@ -226,8 +249,9 @@ def main() -> None:
     ap.add_argument("--runs", nargs="+", default=[], help="bench run directories (run.mcap, plant.mcap, firmware.mcap"
                     ", summary.json): analyze vs mcap on run.mcap, and the bench's post-run analysis (post_run)")
     ap.add_argument("--json")
+    ap.add_argument("--dir", type=Path, default=DIR, help=f"where the generated files are kept (default {DIR})")
     args = ap.parse_args()
-    DIR.mkdir(exist_ok=True)
+    set_dir(args.dir)
     only = set(args.only or ("candump", "asc", "blf", "mcap"))
     report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
     t_start = time.time()
