@@ -20,7 +20,8 @@ same rounds (``median_parse_cpu_ratio``), and ``cli``: the whole ``wmr-hil analy
 it (tools.cli's parser, the report printed and written; ``median_cli_cpu_ratio``). Besides wall time each measurement
 gives its process's CPU time (``cpu_s``; ``median_cpu_ratio``): on a machine shared with other work, the fairer of
 the two ratios. Every measurement is a fresh process timed from its start, imports included; python-can's is
-``import can`` and ``can.LogReader`` iterating every message (nothing of ours in that process).
+``import can`` and ``can.LogReader`` iterating every message (nothing of ours in that process). The project's modules
+are byte-compiled first, as an installed command's are.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 _sys.path.insert(0, str(_Path(__file__).resolve().parent.parent))
 
 import argparse
+import compileall
 import copy
 import os
 import statistics
@@ -252,6 +254,10 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, default=DIR, help=f"where the generated files are kept (default {DIR})")
     args = ap.parse_args()
     set_dir(args.dir)
+    # as an installed command runs: the project's modules compiled once (python-can's are, in site-packages);
+    # with PYTHONDONTWRITEBYTECODE set every child would compile them again (~40 ms of CPU)
+    for package in ("tools", "bus", "runlog", "wmr_hil_errors"):
+        compileall.compile_dir(ROOT / package, quiet=1)
     only = set(args.only or ("candump", "asc", "blf", "mcap"))
     report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
     t_start = time.time()
