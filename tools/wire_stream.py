@@ -255,16 +255,16 @@ class WireAccumulator:
         t = b.t_ns
         if self.t_last is not None and t[0] < self.t_last:
             self.out_of_order += int((t < self.t_last).sum())
-        d = np.diff(t)
-        if (d < 0).any():   # a log that is not time-ordered: order within the block (candump -L any is)
-            self.out_of_order += int((d < 0).sum())
+        back = t[1:] < t[:-1]
+        if back.any():   # a log that is not time-ordered: order within the block (candump -L any is)
+            self.out_of_order += int(back.sum())
             order = np.argsort(t, kind="stable")
             where = np.empty_like(order)
             where[order] = np.arange(len(order))
             b = FrameBatch(t[order], b.can_id[order], b.dlc[order], b.kind[order], b.iface[order],
                            sorted((int(where[r]), dat) for r, dat in b.events))
             t = b.t_ns
-        cid, kind = b.can_id.astype(np.int64), b.kind
+        cid, kind = b.can_id, b.kind   # uint32; subsets are widened where they are computed with
         n = len(t)
         self.frames += n
         plain = kind == 0            # classic standard-id data frames: the CANopen traffic
@@ -278,7 +278,7 @@ class WireAccumulator:
             self.kinds["extended"] += int((((kind & EXT) != 0) & ~err).sum())
         self.t_first = int(t[0]) if self.t_first is None else self.t_first
         self.t_last = int(t[-1])
-        bits = _BITS[0][np.minimum(b.dlc, 8)] if all_plain else frame_bits_of(b.dlc, kind)
+        bits = np.take(_BITS[0], b.dlc, mode="clip") if all_plain else frame_bits_of(b.dlc, kind)
         self.total_bits += int(bits.sum())
         lw, starts = window_starts(t, self.origin, LOAD_WINDOW_NS)
         sums = np.add.reduceat(bits, starts)
@@ -292,14 +292,14 @@ class WireAccumulator:
                 u, inv = np.unique(w, return_inverse=True)
                 total = np.bincount(inv, weights=np.concatenate([x for _, x in self.load_windows]))
                 self.load_windows = [(u, total.astype(np.int64))]
-        cls = _ID_CLASS[np.minimum(cid, 0x800)]   # one gather for the role of every frame
+        cls = np.take(_ID_CLASS, cid, mode="clip")   # one gather for the role of every frame (> 0x7FF: 0x800)
         unk = (cls & KNOWN_BIT) == 0
         if not all_plain:
             unk = ~err & (unk | ((kind & EXT) != 0))
             cls = np.where(plain, cls, 0)
         role = cls & ~np.uint8(KNOWN_BIT)
         if unk.any():
-            ids, counts = np.unique(cid[unk], return_counts=True)
+            ids, counts = np.unique(cid[unk].astype(np.int64), return_counts=True)
             for i, c in zip(ids.tolist(), counts.tolist()):
                 self.unknown[i] = self.unknown.get(i, 0) + c
         tl = self.timeline
@@ -327,7 +327,7 @@ class WireAccumulator:
         # TPDO responses: the first TPDO of each node in each interval (after the first SYNC)
         tp = (role == TPDO_CLASS) & (gk > 0)
         rows = np.flatnonzero(tp)
-        node = cid[rows] - 0x180
+        node = cid[rows].astype(np.int64) - 0x180
         key = gk[rows] * 128 + node
         first = _first_of_each(key)
         rows, node = rows[first], node[first]
@@ -352,14 +352,14 @@ class WireAccumulator:
         last_rows = rows[gk[rows] == k_new]
         if k_new > k0:
             self.seen_current[:] = False
-        self.seen_current[cid[last_rows] - 0x180] = True
+        self.seen_current[cid[last_rows].astype(np.int64) - 0x180] = True
 
         # RPDO → next SYNC: the last RPDO of each node in each interval
         rp = role == RPDO_CLASS
         r_rows = np.flatnonzero(rp)
         pend_nodes = np.flatnonzero(self.pending_rpdo >= 0)
         r_t = np.concatenate((self.pending_rpdo[pend_nodes], t[r_rows]))
-        r_node = np.concatenate((pend_nodes, cid[r_rows] - 0x200))
+        r_node = np.concatenate((pend_nodes, cid[r_rows].astype(np.int64) - 0x200))
         r_k = np.concatenate((np.full(len(pend_nodes), k0, np.int64), gk[r_rows]))
         key = r_k * 128 + r_node
         last = _last_of_each(key)
