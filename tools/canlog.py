@@ -962,38 +962,58 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     path. ``raw`` needs 16 bytes before the first line and 128 after; ``crlf`` False: the block
     has no CR (no line needs looking at for one)."""
     dot, cp, s1, s2, h = lay
-    spec = _Spec((h + 17 + 7) // 8 * 8)                 # the prefix and up to 16 hex digits of data
+    P = 16                                               # the cells start 16 bytes before the line:
+    spec = _Spec(P + (h + 17 + 7) // 8 * 8)              # every field's last 8 or 16 bytes are a word
     for pos, ch in ((0, 40), (dot, 46), (cp, 41), (s1, 32), (s2, 32), (h, 35)):
-        spec.exact(pos, pos + 1, ch)
-    spec.range(1, dot, 48, 57)
-    spec.range(dot + 1, cp, 48, 57)
-    spec.range(s1 + 1, s2, 0x21, 0x7E)                  # the interface name: printable, no blank
-    spec.hex(s2 + 1, h)
-    spec.hex(h + 1, h + 17)                             # the data: as many hex digits as the line has
-    base = spec.need[0].copy()
-    base[h + 1:] = 0
-    spec.need = np.stack([np.where((np.arange(spec.width) > h) & (np.arange(spec.width) <= h + k), 0x80, base)
-                          for k in range(17)])
+        spec.exact(P + pos, P + pos + 1, ch)
+    spec.range(P + 1, P + dot, 48, 57)
+    spec.range(P + dot + 1, P + cp, 48, 57)
+    spec.range(P + s1 + 1, P + s2, 0x21, 0x7E)          # the interface name: printable, no blank
+    spec.hex(P + s2 + 1, P + h)
+    spec.hex(P + h + 1, P + h + 17)                     # the data: as many hex digits as the line has
+    col = np.arange(spec.width)
+    base = np.where(col > P + h, 0, spec.need[0])
+    spec.need = np.stack([np.where((col > P + h) & (col <= P + h + k), 0x80, base) for k in range(17)])
     table = spec.need_words()
     length = en - st
     dl = length - (h + 2)                                # data characters before the line end: LF
     if crlf:                                             # or CR LF
         dl -= raw[en - 2] == 13
-    cells, ok = _swar_check(raw, st, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0))
+    cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0))
     ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
     if not ok.any():
         return ok, None
     if not ok.all():
         cells, dl = cells[ok], dl[ok]
-    sec_w = _words(cells[:, 1:dot], 16, True, 48)
-    sec = _swar8(sec_w[:, 0]) * 100_000_000 + _swar8(sec_w[:, 1])
-    frac = _swar8(_words(cells[:, dot + 1:cp], 8, False, 48)[:, 0]) * 10      # 8 digits: 10 ns
-    raw_id = np.zeros(len(cells), np.int64)
-    for j in range(s2 + 1, h):
-        raw_id = raw_id * 16 + _HEXVAL0[cells[:, j]]
+    zero = 48
+    sec = (_swar8(_word_at(cells, P + dot - 16, max(0, 17 - dot), 8, zero)) * 100_000_000
+           + _swar8(_word_at(cells, P + dot - 8, max(0, 9 - dot), 8, zero)))
+    frac = _swar8(_word_at(cells, P + dot + 1, 0, cp - dot - 1, zero)) * 10      # 8 digits: 10 ns
+    id_len = h - s2 - 1
+    raw_id = _swar_hex8(_word_at(cells, P + h - 8, 8 - id_len, 8, zero))
     nlen = s2 - s1 - 1
-    names = _words(cells[:, s1 + 1:s2], 8 if nlen <= 8 else 16, False, 0)
-    return ok, (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, (dl // 2).astype(np.int16), names)
+    names = [_word_at(cells, P + s1 + 1, 0, min(nlen, 8), 0)]
+    if nlen > 8:
+        names.append(_word_at(cells, P + s1 + 9, 0, nlen - 8, 0))
+    return ok, (sec * 1_000_000_000 + frac, raw_id, id_len, (dl // 2).astype(np.int16), np.stack(names, axis=1))
+
+
+def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
+    outside [keep_from, keep_to) replaced by ``fill``."""
+    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
+
+
+def _swar_hex8(w: np.ndarray) -> np.ndarray:
+    """Eight ASCII hex digits per little-endian uint64 (the first the most significant) to their value."""
+    nib = (w & _rep(0x0F)) + ((w >> np.uint64(6)) & _ONES) * np.uint64(9)   # '0'–'9', 'a'–'f', 'A'–'F'
+    m4, m8 = np.uint64(0x000F000F000F000F), np.uint64(0x000000FF000000FF)
+    pairs = ((nib & m4) << np.uint64(4)) | ((nib >> np.uint64(8)) & m4)
+    quads = ((pairs & m8) << np.uint64(8)) | ((pairs >> np.uint64(16)) & m8)
+    return (((quads & np.uint64(0xFFFF)) << np.uint64(16)) | ((quads >> np.uint64(32)) & np.uint64(0xFFFF))).astype(
+        np.int64)
 
 
 def _words(cells: np.ndarray, width: int, right: bool, fill: int) -> np.ndarray:
@@ -1136,14 +1156,8 @@ def _asc_ids(region: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, np
     # the digits first, then no or one 'x' right after them, then only blanks (all the rest)
     ok = valid & (digits >= 1) & (digits <= 8) & (n_x == x_after.astype(np.int64)) & (n_sp == width - digits - n_x)
     low = _LOW_BYTES[np.clip(digits, 0, 8)]
-    nib = w[:, 0] & low
-    nib = ((nib & _rep(0x0F)) + ((nib >> np.uint64(6)) & _ONES) * np.uint64(9)) & low   # hex digit values
-    m4, m8 = np.uint64(0x000F000F000F000F), np.uint64(0x000000FF000000FF)
-    pairs = ((nib & m4) << np.uint64(4)) | ((nib >> np.uint64(8)) & m4)          # first digit most significant
-    quads = ((pairs & m8) << np.uint64(8)) | ((pairs >> np.uint64(16)) & m8)
-    value = ((quads & np.uint64(0xFFFF)) << np.uint64(16)) | ((quads >> np.uint64(32)) & np.uint64(0xFFFF))
-    value >>= np.uint64(4) * (np.uint64(8) - np.clip(digits, 0, 8).astype(np.uint64))
-    return ok, value.astype(np.int64), n_x > 0
+    value = _swar_hex8((w[:, 0] & low) | (_rep(48) & ~low))     # the digits, '0' after them
+    return ok, value >> (4 * (8 - np.clip(digits, 0, 8))), n_x > 0
 
 
 class _Spec:
