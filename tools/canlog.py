@@ -1,17 +1,20 @@
 """Vectorised readers of candump ``-L`` logs, Vector ASC and BLF: CAN frames as numpy columns, in
 blocks, so an hour-long log is read in bounded memory.
 
-Text logs (candump, ASC) are read in blocks of whole lines; each block becomes one pyarrow binary
-array of lines, checked by one RE2 match per line format in pyarrow's compute kernels (a match
-without captures: RE2's fast path; ``extract_regex`` with captures cost 7 µs a line and is kept
-only for unusual layouts). The checked lines are then cut with numpy on the block's bytes: lines
-laid out like the block's first (the same time-stamp width, interface and id length — nearly all)
-at fixed offsets, others by searching the separators; decimal time stamps are read eight digits
-at a time (SWAR) into exact integer nanoseconds (candump keeps 8 decimals: 10 ns). Chosen: pyarrow
-(already a core dependency, for the Parquet timeline) for the regex check, numpy for the cutting;
-polars would be a new dependency, and no Python code runs per line. A line that is not a frame
-fails the check and is counted, with the number of the first such line; blank lines and an ASC
-file's header and trigger-block lines are structure, not counted.
+Text logs (candump, ASC) are read in blocks of whole lines (8 MB). Nearly every line of a log is
+a classic data frame laid out like its neighbours (the same time-stamp width, interface name and
+id column): those are checked and cut with numpy alone. The first bytes of each line are gathered
+into a row of cells, every byte checked against the range(s) its column allows eight bytes at a
+time (SWAR on uint64 words: one addition sets a byte's high bit where the byte is ≥ a bound), and
+the fields read as words too (decimal and hex digits by SWAR into exact integers: candump keeps 8
+decimals, 10 ns). The check accepts only lines the format's regex (``CANDUMP_RE`` / ``ASC_RE``)
+accepts, with the same fields (tests/test_canlog_checked.py holds it to RE2's captures). The other
+lines (CAN FD, remote and error frames, other layouts, garbage) go to RE2 in pyarrow's compute
+kernels (one match without captures per line format, then the captures), so a clean log never
+imports pyarrow. Chosen: numpy for the common path, no Python code per line; pyarrow (already a
+core dependency, for the Parquet timeline) for the regexes; polars would be a new dependency. A
+line that is not a frame is counted, with the number of the first such line; blank lines and an
+ASC file's header and trigger-block lines are structure, not counted.
 
 BLF (zlib-compressed containers of variable-length objects): the decompressed objects are located
 with numpy (the 'LOBJ' signatures, checked against each object's size) and their fields gathered
