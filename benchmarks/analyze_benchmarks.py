@@ -107,6 +107,9 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
     alone, no analysis) between them, so the parse's share of the analysis is seen."""
     kinds = ("analyze", "cli", "parse", reference) if reference == "python-can" else ("analyze", reference)
     runs: dict[str, list[dict]] = {k: [] for k in kinds}
+    with open(path, "rb") as fh:   # in the page cache for every measurement, the first one included
+        while fh.read(1 << 24):
+            pass
     for i in range(rounds):
         order = kinds if i % 2 == 0 else kinds[::-1]
         for kind in order:
