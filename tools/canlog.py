@@ -982,7 +982,8 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     dl = length - (h + 2)                                # data characters before the line end: LF
     if crlf:                                             # or CR LF
         dl -= raw[en - 2] == 13
-    cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0))
+    cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0),
+                            skip=P // 8)
     ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
     if not ok.any():
         return ok, None
@@ -1077,7 +1078,7 @@ def _asc_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int
     spec.exact(r0 + 1, l0, 32)
     spec.hex(l0, l0 + 1)
     spec.range(l0 + 1, l0 + 2, 0, 32)   # a blank or the line's end after the length digit
-    need = spec.need_words()[0]
+    need = spec.need_words()   # (1, words): the same for every line
     cells, ok = _swar_check(raw, st, spec.consts(), lambda a, b: need)
     ok &= (en - st >= l0 + 2) & (cells[:, d0 - 1] == 32)
     good, raw_id, ext = _asc_ids(cells[:, i0:], d0 - i0)
@@ -1203,17 +1204,18 @@ def _as_words(v) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(v, np.int64).astype(np.uint8)).view("<u8")
 
 
-def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need) -> tuple[np.ndarray, np.ndarray]:
-    """The first ``width`` bytes of each line at ``st`` (one gather: (n, width) cells) and which
-    lines have every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for lines
-    a..b) within its allowed ranges.
+def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need,
+                skip: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``width`` bytes at each ``st`` (one gather: (n, width) cells) and which rows have
+    every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for rows a..b)
+    within its allowed ranges; the first ``skip`` words are read, not checked.
 
     SWAR, 8 bytes per operation: a byte x < 0x80 lies in [lo, hi] iff the high bit of
     x + (0x80 − lo) is set and that of x + (0x80 − hi − 1) is not — no sum carries into the next
     byte while x < 0x80, which is checked too; the second range applies to x | fold (hex letters
     folded to lower case)."""
-    add_lo, add_hi, fold, add_lo2, add_hi2 = consts
-    width = len(add_lo) * 8
+    width = len(consts[0]) * 8
+    add_lo, add_hi, fold, add_lo2, add_hi2 = (c[skip:] for c in consts)
     H = np.uint64(_H)
     win = np.lib.stride_tricks.sliding_window_view(raw, width)
     ok = np.empty(len(st), bool)
@@ -1222,7 +1224,7 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
         b = min(a + _CHECK_LINES, len(st))
         c = cells[a:b]
         c[:] = win[st[a:b]]
-        x = c.view("<u8")
+        x = c.view("<u8")[:, skip:]
         bad = x & H                                      # not ASCII
         r = x + add_lo
         r &= ~(x + add_hi)
@@ -1231,7 +1233,7 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
         r2 &= ~(f + add_hi2)
         r |= r2
         bad |= ~r
-        bad &= need(a, b)
+        bad &= need(a, b)[:, skip:]
         any_bad = bad[:, 0].copy()
         for j in range(1, bad.shape[1]):
             any_bad |= bad[:, j]
