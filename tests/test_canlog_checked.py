@@ -129,3 +129,53 @@ def test_the_checked_asc_path_reads_what_the_regex_path_reads(tmp_path, seed):
     assert len(want) > 2000 and ref.unreadable_lines > 100   # both kinds of line are there
     assert got == want
     assert (fast.unreadable_lines, fast.first_unreadable_line) == (ref.unreadable_lines, ref.first_unreadable_line)
+
+
+def test_the_analysis_does_not_depend_on_where_a_block_ends(tmp_path):
+    """The report and every timeline row the same whether the frames come in one block or in two
+    cut anywhere: what a block leaves open (the last SYNC's window, whose TPDOs count in it and
+    may come in the next block) is carried, never closed early. SYNCs at exact 2 ms steps, windows
+    of 250.1 ms: the SYNC at 250.0 ms is in window 0, its TPDOs (150 and 300 µs later) in window 1."""
+    from tools.canlog import FrameBatch
+    from tools.wire_stream import WireAnalysis
+
+    bus = cia402_bus(400, sync_jitter_us=0, response_jitter_us=0)
+    path = tmp_path / "b.log"
+    path.write_text("".join(candump_lines([bus])))
+    (whole,) = list(CanLogReader(path))
+
+    def analysed(parts: list[FrameBatch]):
+        wa = WireAnalysis(0.2501)
+        for part in parts:
+            wa.add(part)
+        return [(acc.report(1e6), acc.timeline_rows(1e6)) for acc in wa.finish().values()]
+
+    ref = analysed([whole])
+    assert len(ref[0][1]) == 4 and ref[0][1][1]["tpdo_response_p50_us"] is not None
+    rows = np.arange(len(whole))
+    edge = int(np.searchsorted(whole.t_ns, whole.t_ns[0] + 250_100_000))
+    for cut in range(edge - 6, edge + 6):
+        assert analysed([whole.take(rows < cut), whole.take(rows >= cut)]) == ref, cut
+
+
+@pytest.mark.parametrize("fmt", [".log", ".asc", ".blf"])
+def test_the_analysis_does_not_depend_on_where_blocks_end(tmp_path, fmt, monkeypatch):
+    """The report and every timeline row the same whether the log is read in blocks of 8 MB (one
+    block here) or of a few hundred lines: what a block leaves open (the last SYNC's window, whose
+    TPDOs may come in the next block) is carried, never closed early."""
+    import tools.analyze_cli as ac
+    import tools.canlog as cl
+    from tools.synthlog import Bad, write_candump
+
+    bus = cia402_bus(3000, bad=Bad(1000, 1400, sync_jitter_us=500), emcy_at=(5, 1200))
+    path = tmp_path / f"bus{fmt}"
+    write_candump(path, [bus]) if fmt == ".log" else write_python_can(path, bus)
+
+    def run(block_bytes):
+        monkeypatch.setattr(cl.CanLogReader.__init__, "__defaults__", (block_bytes,))
+        return [ac._log_timing(path, 1e6, None, w, None, None) for w in (1.0, 0.25)]
+
+    whole = run(8 << 20)
+    assert sum(len(rows) for _, r in whole for rows in r.values()) >= 30   # 6 s: 6 + 24 windows
+    for block_bytes in (1 << 12, 3 << 12):
+        assert run(block_bytes) == whole

@@ -1,7 +1,7 @@
 """Vectorised readers of candump ``-L`` logs, Vector ASC and BLF: CAN frames as numpy columns, in
 blocks, so an hour-long log is read in bounded memory.
 
-Text logs (candump, ASC) are read in blocks of whole lines (8 MB). Nearly every line of a log is
+Text logs (candump, ASC) are read in blocks of whole lines (2 MB). Nearly every line of a log is
 a classic data frame laid out like its neighbours (the same time-stamp width, interface name and
 id column): those are checked and cut with numpy alone. The first bytes of each line are gathered
 into a row of cells, every byte checked against the range(s) its column allows eight bytes at a
@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 
 EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
 CAN_ERR_FLAG = 0x20000000
-BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+BLOCK_BYTES = 2 << 20                    # read per block (~60 k candump lines): its arrays stay in the CPU caches
 
 
 def _arrow():

@@ -388,7 +388,10 @@ class WireAccumulator:
         if len(sync_t):
             self.last_sync = int(sync_t[-1])
         self._events(b, t)
-        tl.close_before(int(tl.win(t[-1:])[0]))
+        # windows before the last frame's are done, but for the last SYNC's: the TPDOs answering it
+        # (and its missing ones) count in its window and may come in the next block
+        last = int(t[-1]) if self.last_sync is None else min(int(t[-1]), self.last_sync)
+        tl.close_before((last - tl.origin) // tl.window)
 
     def _events(self, b: FrameBatch, t: np.ndarray) -> None:
         tl = self.timeline
