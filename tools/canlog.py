@@ -1,17 +1,20 @@
 """Vectorised readers of candump ``-L`` logs, Vector ASC and BLF: CAN frames as numpy columns, in
 blocks, so an hour-long log is read in bounded memory.
 
-Text logs (candump, ASC) are read in blocks of whole lines; each block becomes one pyarrow binary
-array of lines, checked by one RE2 match per line format in pyarrow's compute kernels (a match
-without captures: RE2's fast path; ``extract_regex`` with captures cost 7 µs a line and is kept
-only for unusual layouts). The checked lines are then cut with numpy on the block's bytes: lines
-laid out like the block's first (the same time-stamp width, interface and id length — nearly all)
-at fixed offsets, others by searching the separators; decimal time stamps are read eight digits
-at a time (SWAR) into exact integer nanoseconds (candump keeps 8 decimals: 10 ns). Chosen: pyarrow
-(already a core dependency, for the Parquet timeline) for the regex check, numpy for the cutting;
-polars would be a new dependency, and no Python code runs per line. A line that is not a frame
-fails the check and is counted, with the number of the first such line; blank lines and an ASC
-file's header and trigger-block lines are structure, not counted.
+Text logs (candump, ASC) are read in blocks of whole lines (2 MB). Nearly every line of a log is
+a classic data frame laid out like its neighbours (the same time-stamp width, interface name and
+id column): those are checked and cut with numpy alone. The first bytes of each line are gathered
+into a row of cells, every byte checked against the range(s) its column allows eight bytes at a
+time (SWAR on uint64 words: one addition sets a byte's high bit where the byte is ≥ a bound), and
+the fields read as words too (decimal and hex digits by SWAR into exact integers: candump keeps 8
+decimals, 10 ns). The check accepts only lines the format's regex (``CANDUMP_RE`` / ``ASC_RE``)
+accepts, with the same fields (tests/test_canlog_checked.py holds it to RE2's captures). The other
+lines (CAN FD, remote and error frames, other layouts, garbage) go to RE2 in pyarrow's compute
+kernels (one match without captures per line format, then the captures), so a clean log never
+imports pyarrow. Chosen: numpy for the common path, no Python code per line; pyarrow (already a
+core dependency, for the Parquet timeline) for the regexes; polars would be a new dependency. A
+line that is not a frame is counted, with the number of the first such line; blank lines and an
+ASC file's header and trigger-block lines are structure, not counted.
 
 BLF (zlib-compressed containers of variable-length objects): the decompressed objects are located
 with numpy (the 'LOBJ' signatures, checked against each object's size) and their fields gathered
@@ -38,7 +41,7 @@ if TYPE_CHECKING:
 
 EXT, RTR, ERR, FD = 1, 2, 4, 8           # FrameBatch.kind bits
 CAN_ERR_FLAG = 0x20000000
-BLOCK_BYTES = 8 << 20                    # text read per block (~200 k candump lines)
+BLOCK_BYTES = 2 << 20                    # read per block (~60 k candump lines): its arrays stay in the CPU caches
 
 
 def _arrow():
@@ -109,13 +112,13 @@ class CanLogReader:
             yield from self._text()
 
     # ---------------------------------------------------------------- text logs
-    def _line_blocks(self) -> Iterator[pa.BinaryArray]:
-        pa = _arrow()[0]
+    def _blocks(self) -> Iterator[bytes]:
+        """The file in blocks of whole lines (the last one given a newline if it has none)."""
         with open(self.path, "rb") as fh:
             tail = b""
             while True:
                 chunk = fh.read(self.block_bytes)
-                buf = tail + chunk
+                buf = tail + chunk if tail else chunk
                 if not buf:
                     return
                 if chunk:
@@ -123,53 +126,107 @@ class CanLogReader:
                     if cut == 0:
                         tail = buf
                         continue
-                    buf, tail = buf[:cut], buf[cut:]
+                    buf, tail = (buf, b"") if cut == len(buf) else (buf[:cut], buf[cut:])
                 else:
                     tail = b""
                     if not buf.endswith(b"\n"):
                         buf += b"\n"
-                raw = np.frombuffer(buf, np.uint8)
-                ends = np.flatnonzero(raw == 10) + 1
-                offsets = np.concatenate(([0], ends)).astype(np.int32)
-                yield pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets),
-                                                                           pa.py_buffer(buf)])
+                yield buf
                 if not chunk:
                     return
 
-    def _count_bad(self, bad: np.ndarray, first_line: int) -> None:
+    def _count_bad(self, bad: np.ndarray, first_line: int | np.ndarray) -> None:
+        """Count the ``bad`` lines; ``first_line``: the number of the first line, or every line's."""
         if bad.any():
             self.unreadable_lines += int(bad.sum())
             if self.first_unreadable_line is None:
-                self.first_unreadable_line = first_line + int(np.argmax(bad))
+                i = int(np.argmax(bad))
+                self.first_unreadable_line = first_line + i if isinstance(first_line, int) else int(first_line[i])
 
     def _iface_ids(self, names: pa.Array) -> np.ndarray:
         """Indices into ``interfaces``; ASC and BLF channel numbers are named ``ch1``, ``ch2``…"""
-        pa, pc = _arrow()
-        enc = pc.dictionary_encode(names.cast(pa.string()))
+        pc = _arrow()[1]
+        enc = pc.dictionary_encode(names)   # binary: a name need not be UTF-8 (decoded as _iface_keys does)
         prefix = "" if self.format == "candump" else "ch"
-        local = [self._iface_index.setdefault(prefix + n, len(self._iface_index))
+        local = [self._iface_index.setdefault(prefix + n.decode("utf-8", "replace"), len(self._iface_index))
                  for n in enc.dictionary.to_pylist()]
         self.interfaces = list(self._iface_index)
         return np.asarray(local, np.int16)[enc.indices.to_numpy(zero_copy_only=False)]
 
     def _text(self) -> Iterator[FrameBatch]:
         first_line = 1
-        for lines in self._line_blocks():
-            n = len(lines)
+        for buf in self._blocks():
+            ends = np.flatnonzero(np.frombuffer(buf, np.uint8) == 10) + 1
+            n = len(ends)
             self.lines += n
-            batch = (self._candump if self.format == "candump" else self._asc)(lines, first_line)
+            if self.format == "candump":
+                batch = self._candump_block(buf, ends, first_line)
+            else:
+                batch = self._asc_block(buf, ends, first_line)
             first_line += n
             if batch is not None and len(batch):
                 yield batch
 
-    def _candump(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
+    def _candump_block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        """A block of candump lines: the plain data frames laid out like the block's first line
+        (nearly all lines) checked and cut with numpy alone; the other lines through RE2
+        (:meth:`_candump`), merged back in line order. pyarrow is imported only for those."""
+        n = len(ends)
+        starts = np.concatenate(([0], ends[:-1]))
+        lay = None
+        for probe in (0, n // 2):
+            lay = _fast_layout(buf[starts[probe]:ends[probe]])
+            if lay is not None:
+                break
+        ok, fast = np.zeros(n, bool), None
+        if lay is not None:
+            raw = np.concatenate((np.zeros(16, np.uint8), np.frombuffer(buf, np.uint8), np.zeros(128, np.uint8)))
+            ok, fast = _candump_checked(raw, starts + 16, ends + 16, lay, b"\r" in buf)
+        fb = None
+        if fast is not None:
+            st = starts + 16 if ok.all() else starts[ok] + 16
+            fb = self._plain_batch(raw, st + lay[4] + 1, *fast)
+            if ok.all():
+                return fb
+        pa = _arrow()[0]
+        rest = np.flatnonzero(~ok)
+        got = self._candump(_arrow_lines(buf, ends).take(pa.array(rest)), rest + first_line)
+        if got is None:
+            return fb
+        slow, frame_rows = got
+        if fb is None:
+            return slow
+        return _concat([fb, slow], np.argsort(np.concatenate((np.flatnonzero(ok), rest[frame_rows])), kind="stable"))
+
+    def _plain_batch(self, raw: np.ndarray, data_start: np.ndarray, t_ns: np.ndarray, raw_id: np.ndarray,
+                     id_len: int, dlc: np.ndarray, names: np.ndarray) -> FrameBatch:
+        """The FrameBatch of :func:`_candump_checked`'s lines (classic data frames, one id length)."""
+        ext = id_len > 3                                  # python-can's rule: more than 3 digits
+        if ext:
+            err = (raw_id & CAN_ERR_FLAG) != 0
+            kind = (EXT | err * ERR).astype(np.uint8)
+            can_id = (raw_id & 0x1FFFFFFF).astype(np.uint32)
+        else:
+            kind = np.zeros(len(raw_id), np.uint8)
+            can_id = (raw_id & 0x7FF).astype(np.uint32)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            a = int(data_start[r])
+            try:
+                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
+            except ValueError:
+                events.append((r, b""))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
+
+    def _candump(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
         """Lines checked by one RE2 match (no captures: fast), then cut by byte positions with
-        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path."""
+        numpy; lines in an unusual layout (leading blanks, several spaces) take the capture path.
+        The batch and which of ``lines`` its rows are."""
         pa, pc = _arrow()
         ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
-            self._count_bad(~ok & ~blank, first_line)
+            self._count_bad(~ok & ~blank, line_numbers)
         rows = np.flatnonzero(ok)
         if rows.size == 0:
             return None
@@ -181,7 +238,7 @@ class CanLogReader:
         else:
             fast = _candump_positions(raw, offsets[rows], offsets[rows + 1])
         if fast is None:
-            return self._candump_captures(lines.filter(pa.array(ok)))
+            return self._candump_captures(lines.filter(pa.array(ok))), rows
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
         if not good.all():   # odd layout: those lines through the capture path, merged back in line order
             slow = self._candump_captures(lines.take(pa.array(rows[~good])))
@@ -189,8 +246,8 @@ class CanLogReader:
             b = self._candump_batch(raw, t_ns[keep], raw_id[keep], id_len[keep], dlc[keep], fd[keep], rtr[keep],
                                     name_start[keep], name_end[keep], data_start[keep])
             order = np.argsort(np.concatenate((rows[good], rows[~good])), kind="stable")
-            return _concat([b, slow], order)
-        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start)
+            return _concat([b, slow], order), rows
+        return self._candump_batch(raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start), rows
 
     def _candump_batch(self, raw, t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start) -> FrameBatch:
         ext = id_len > 3                                  # python-can's rule: more than 3 digits
@@ -218,9 +275,12 @@ class CanLogReader:
             cells[:, lo:] = 0
         else:
             cells[np.arange(width) >= length[:, None]] = 0
-        keys = cells.view("<u8")
+        return self._iface_keys(cells.view("<u8"))
+
+    def _iface_keys(self, keys: np.ndarray) -> np.ndarray:
+        """Interface indices of names given as (n, 1 or 2) little-endian words, zero-filled."""
         if (keys == keys[0]).all():
-            uniq, inv = keys[:1], np.zeros(len(start), np.int64)
+            uniq, inv = keys[:1], np.zeros(len(keys), np.int64)
         else:
             uniq, inv = np.unique(keys, axis=0, return_inverse=True)
         prefix = "" if self.format == "candump" else "ch"
@@ -253,14 +313,83 @@ class CanLogReader:
         iface = self._iface_ids(m.field("iface"))
         return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
 
-    def _asc(self, lines: pa.BinaryArray, first_line: int) -> FrameBatch | None:
-        """Lines checked by RE2 matches (no captures); classic frames laid out like the block's
-        first one (python-can's and CANoe's fixed columns) are cut at fixed offsets with numpy,
-        the rest (CAN FD, error frames, other layouts, ``base dec``) take the capture path."""
+    def _asc_block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        """A block of ASC lines: classic frames in the columns of a line of the block (python-can's
+        and CANoe's fixed columns; a few layouts a block, as the time stamp widens) checked and
+        cut with numpy alone (:func:`_asc_checked`); the other lines through RE2 (:meth:`_asc`),
+        merged back in line order — unless they are only a few header lines, which Python's
+        ``re`` tells from garbage without pyarrow."""
+        n = len(ends)
+        starts = np.concatenate(([0], ends[:-1]))
+        if first_line == 1:
+            self._asc_decimal = b"base dec" in buf[:int(ends[min(n, 20) - 1])]
+        ok = np.zeros(n, bool)
+        batches, where = [], []
+        if not self._asc_decimal:
+            raw = np.concatenate((np.zeros(16, np.uint8), np.frombuffer(buf, np.uint8), np.zeros(128, np.uint8)))
+            st, en = starts + 16, ends + 16
+            todo = np.arange(n)
+            for _ in range(8):
+                lay = next((lay for r in todo[:64].tolist()
+                            if (lay := _asc_layout(buf[int(starts[r]):int(ends[r])])) is not None), None)
+                if lay is None:
+                    break
+                got, fast = _asc_checked(raw, st[todo], en[todo], lay)
+                if fast is None:
+                    break
+                rows = todo[got]
+                batches.append(self._asc_plain_batch(raw, st[rows], en[rows], lay, fast))
+                where.append(rows)
+                ok[rows] = True
+                todo = todo[~got]
+                if todo.size == 0:
+                    break
+        rest = np.flatnonzero(~ok)
+        if rest.size and not self._asc_rest_needs_no_frames(buf, starts[rest], ends[rest], rest + first_line):
+            pa = _arrow()[0]
+            got = self._asc(_arrow_lines(buf, ends).take(pa.array(rest)), rest + first_line)
+            if got is not None:
+                batches.append(got[0])
+                where.append(rest[got[1]])
+        if not batches:
+            return None
+        if len(batches) == 1:
+            return batches[0]
+        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
+
+    def _asc_rest_needs_no_frames(self, buf: bytes, starts: np.ndarray, ends: np.ndarray,
+                                  line_numbers: np.ndarray) -> bool:
+        """True if these (few) lines hold no frame by the check regexes, tried with Python's
+        ``re`` (its \\s and \\d take all RE2's do: no frame RE2 would see is missed); their
+        unreadable ones are then counted here. False (nothing counted): RE2 must look at them."""
+        if len(starts) > 256:
+            return False
+        lines = [buf[int(a):int(b)] for a, b in zip(starts, ends)]
+        if any(b"\x0b" in line for line in lines):   # a vertical tab: blank to Python's re, not to RE2
+            return False
+        if any(rx.match(line) for line in lines for rx in _ASC_PY_CHECKS):
+            return False
+        self._count_bad(np.array([_ASC_PY_STRUCTURE.match(line) is None for line in lines]), line_numbers)
+        return True
+
+    def _asc_plain_batch(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, ...],
+                         fast: tuple) -> FrameBatch:
+        """The FrameBatch of :func:`_asc_checked`'s lines."""
+        t_ns, raw_id, ext, rtr, dlc, names = fast
+        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
+        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():   # the data as ASC_RE's group reads it
+            a = int(st[r]) + lay[-1] + 1
+            text = _ASC_DATA_PY.match(raw[a:int(en[r])].tobytes()).group(0)
+            events.append((r, bytes.fromhex(text.replace(b" ", b"").decode())))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
+
+    def _asc(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
+        """The lines :meth:`_asc_block` leaves (CAN FD, error frames, other layouts, ``base dec``,
+        structure, garbage): checked by RE2 matches (no captures), the frames cut by RE2's
+        captures. The batch and which of ``lines`` its rows are."""
         pa, pc = _arrow()
-        if first_line == 1 and len(lines):
-            head = b"".join(lines.slice(0, min(len(lines), 20)).to_pylist())
-            self._asc_decimal = b"base dec" in head
         def match(rx, rows=None, **kw):
             sub = lines if rows is None else lines.take(pa.array(rows))
             return pc.match_substring_regex(sub, rx, **kw).to_numpy(zero_copy_only=False)
@@ -273,72 +402,12 @@ class CanLogReader:
             if other.size:
                 bad = np.zeros(len(lines), bool)
                 bad[other] = ~match(ASC_STRUCTURE_RE, other, ignore_case=True)
-                self._count_bad(bad, first_line)
+                self._count_bad(bad, line_numbers)
         rows = np.flatnonzero(frames)
         if rows.size == 0:
             return None
-        fixed = np.zeros(len(lines), bool)
-        batches, where = [], []
-        if not self._asc_decimal and ok_c.any():
-            pad = np.zeros(16, np.uint8)
-            raw = np.concatenate((pad, np.frombuffer(lines.buffers()[2], np.uint8), pad))
-            offsets = np.frombuffer(lines.buffers()[1], np.int32)[:len(lines) + 1].astype(np.int64) + 16
-            rc = np.flatnonzero(ok_c)
-            for _ in range(8):   # a few layouts per block: the time stamp's width grows at 10 s, 100 s…
-                got = self._asc_fixed(raw, offsets[rc], offsets[rc + 1])
-                if got is None:
-                    break
-                same, batch = got
-                fixed[rc[same]] = True
-                batches.append(batch)
-                where.append(rc[same])
-                rc = rc[~same]
-                if rc.size == 0:
-                    break
-        rest = rows[~fixed[rows]]
-        if rest.size:
-            batch = self._asc_captures(lines.take(pa.array(rest)))
-            if batch is not None:
-                batches.append(batch)
-                where.append(rest)
-        if len(batches) == 1:
-            return batches[0]
-        return _concat(batches, np.argsort(np.concatenate(where), kind="stable"))
-
-    def _asc_fixed(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray) -> tuple[np.ndarray, FrameBatch] | None:
-        line = raw[st[0]:en[0]].tobytes()
-        tokens = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
-        if len(tokens) < 6 or b"." not in line[tokens[0][0]:tokens[0][1]]:
-            return None
-        (t0, t1), (c0, _), (i0, _), (d0, _), (r0, _), (l0, _) = tokens[:6]
-        dot = line.index(b".", t0)
-        sp = 32
-        same = ((raw[st + dot] == 46) & (raw[st + t1] == sp) & (raw[st + c0 - 1] == sp) & (raw[st + c0] != sp)
-                & (raw[st + i0 - 1] == sp) & (raw[st + i0] != sp) & (raw[st + d0 - 1] == sp) & (raw[st + d0 + 1] == 120)
-                & (raw[st + r0 - 1] == sp) & (raw[st + r0 + 1] == sp) & (raw[st + l0 - 1] == sp)
-                & (raw[st + l0 + 1] <= sp) & (en - st > l0 + 1) & (raw[st + t1 - 1] != sp))
-        if not same.any():
-            return None
-        st, en = st[same], en[same]
-        sec = _digits(raw, st, st + dot, 12, _DECVAL, 10)
-        frac = _digits(raw, st + dot + 1, st + t1, 9, _DECVAL, 10, right=False)
-        ch_end = _token_end(raw, st + c0, 4)
-        id_end = _token_end(raw, st + i0, 10)
-        ext = raw[id_end - 1] == 120
-        raw_id = _digits(raw, st + i0, id_end - ext, 8, _HEXVAL0, 16)
-        rtr = raw[st + r0] == 114
-        dlc = _HEXVAL0[raw[st + l0]].astype(np.int16)
-        kind = (ext * EXT | rtr * RTR).astype(np.uint8)
-        can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
-        iface = self._iface_bytes(raw, st + c0, ch_end)
-        events = []
-        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
-            a = int(st[r]) + l0 + 1
-            try:
-                events.append((r, bytes.fromhex(raw[a:int(en[r])].tobytes().decode())[:int(dlc[r])]))
-            except ValueError:
-                events.append((r, b""))
-        return same, FrameBatch(sec * 1_000_000_000 + frac, can_id, dlc, kind, iface, events)
+        batch = self._asc_captures(lines.take(pa.array(rows)))
+        return None if batch is None else (batch, rows)
 
     def _asc_captures(self, lines: pa.BinaryArray) -> FrameBatch | None:
         pa, pc = _arrow()
@@ -759,6 +828,10 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     cp = s1 - 1
     good = (raw[st] == 40) & (raw[np.maximum(cp, 0)] == 41) & (dot < cp) & (s2 > s1 + 1) & (h < en) & (s2 < en)
     good &= (cp - dot - 1 <= 8) & (dot - st - 1 <= 16) & (h < tok_end)
+    # a tab or CR next to a separating space belongs to the blanks (RE2's \s), not to a field
+    top = len(raw) - 1
+    for at in (s1 + 1, s2 - 1, s2 + 1):
+        good &= raw[np.clip(at, 0, top)] > 32
     if not good.all():
         st, dot, cp, s1, s2, h, tok_end = (np.where(good, a, st) for a in (st, dot, cp, s1, s2, h, tok_end))
         dot, cp, h, tok_end = np.maximum(dot, st + 2), np.maximum(cp, st + 3), np.maximum(h, st + 4), \
@@ -773,9 +846,8 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     rtr = nxt == 82
     data_start = np.where(fd, h + 3, h + 1)
     dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
-    has_len = rtr & (tok_end - h > 2)
-    if has_len.any():
-        dlc = np.where(has_len, _HEXVAL0[raw[h + 2]], dlc)
+    good &= ~rtr & ~(fd & (raw[np.clip(h + 3, 0, top)] == 82))   # remote frames (also FD 'R'): the
+    # capture path (how 'R', a length digit and data split is the regex's)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
 
 
@@ -789,14 +861,6 @@ def _u32(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
 
 def _u64(buf: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return _u32(buf, pos) | (_u32(buf, pos + 4) << 32)
-
-
-def _token_end(raw: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
-    """The first blank at or after each ``start`` within ``width`` bytes (else start + width)."""
-    end = start + width
-    for j in range(width - 1, 0, -1):
-        end = np.where(raw[start + j] <= 32, start + j, end)
-    return end
 
 
 def _layout(line: bytes) -> tuple[int, int, int, int, int] | None:
@@ -823,7 +887,10 @@ def _candump_positions(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
         return _candump_fast(raw, st, en)
     dot, cp, s1, s2, h = lay
     same = ((raw[st] == 40) & (raw[st + dot] == 46) & (raw[st + cp] == 41) & (raw[st + s1] == 32)
-            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1))
+            & (raw[st + s2] == 32) & (raw[st + h] == 35) & (en - st > h + 1)
+            & (raw[st + s1 + 1] > 32) & (raw[st + s2 - 1] > 32) & (raw[st + s2 + 1] > 32))   # not blanks
+    for j in range(s2 + 1, h):   # the id: hex digits (a line of a shorter id may have its next '#' at h)
+        same &= _HEXVAL[raw[st + j]] >= 0
     if not same.all():
         fixed = _candump_fixed(raw, st[same], en[same], lay)
         other = _candump_fast(raw, st[~same], en[~same])
@@ -861,11 +928,317 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     e = np.where(raw[e - 1] == 13, e - 1, e)
     e = np.where(raw[e - 2] == 32, e - 2, e)
     dlc = np.where(rtr, 0, (e - data_start) // 2)
-    has_len = rtr & (e - (st + h) > 2)
-    if has_len.any():
-        dlc = np.where(has_len, _HEXVAL0[raw[st + h + 2]], dlc)
+    rtr |= fd & (raw[st + h + 3] == 82)
     return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
-            np.ones(n, bool))
+            ~rtr)   # remote frames: the capture path, as in _candump_fast
+
+
+def _arrow_lines(buf: bytes, ends: np.ndarray) -> pa.BinaryArray:
+    """The lines of ``buf`` (ending at ``ends``) as one pyarrow binary array, without a copy."""
+    pa = _arrow()[0]
+    offsets = np.concatenate(([0], ends)).astype(np.int32)
+    return pa.BinaryArray.from_buffers(pa.binary(), len(ends), [None, pa.py_buffer(offsets), pa.py_buffer(buf)])
+
+
+def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
+    """:func:`_layout` of a line :func:`_candump_checked` can take as its block's layout: at least
+    one digit each side of the '.', an id of 1–8 digits, an interface name of at most 16 bytes."""
+    lay = _layout(line)
+    if lay is None:
+        return None
+    dot, cp, s1, s2, h = lay
+    return lay if dot >= 2 and cp - dot >= 2 and 1 <= h - s2 - 1 <= 8 and s2 - s1 - 1 <= 16 else None
+
+
+# ---------------------------------------------------------------- candump without pyarrow
+_H = 0x8080808080808080
+_CHECK_LINES = 1 << 15   # lines checked at a time (the word arrays stay in the cache)
+
+
+def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int],
+                     crlf: bool = True):
+    """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_layout`) that are plain classic data
+    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in LF or CR LF —
+    checked byte by byte with numpy (:func:`_swar_check`), and cut: (ok, (t_ns, raw_id, id_len,
+    dlc, name words)) for the ``ok`` rows, or (ok, None) if none. Every line this accepts matches
+    ``CANDUMP_RE`` (with the same fields), so no regex needs to see it; the others take the regex
+    path. ``raw`` needs 16 bytes before the first line and 128 after; ``crlf`` False: the block
+    has no CR (no line needs looking at for one)."""
+    dot, cp, s1, s2, h = lay
+    P = 16                                               # the cells start 16 bytes before the line:
+    spec = _Spec(P + (h + 17 + 7) // 8 * 8)              # every field's last 8 or 16 bytes are a word
+    for pos, ch in ((0, 40), (dot, 46), (cp, 41), (s1, 32), (s2, 32), (h, 35)):
+        spec.exact(P + pos, P + pos + 1, ch)
+    spec.range(P + 1, P + dot, 48, 57)
+    spec.range(P + dot + 1, P + cp, 48, 57)
+    spec.range(P + s1 + 1, P + s2, 0x21, 0x7E)          # the interface name: printable, no blank
+    spec.hex(P + s2 + 1, P + h)
+    spec.hex(P + h + 1, P + h + 17)                     # the data: as many hex digits as the line has
+    col = np.arange(spec.width)
+    base = np.where(col > P + h, 0, spec.need[0])
+    spec.need = np.stack([np.where((col > P + h) & (col <= P + h + k), 0x80, base) for k in range(17)])
+    table = spec.need_words()
+    length = en - st
+    dl = length - (h + 2)                                # data characters before the line end: LF
+    if crlf:                                             # or CR LF
+        dl -= raw[en - 2] == 13
+    cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0),
+                            skip=P // 8)
+    ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
+    if not ok.any():
+        return ok, None
+    if not ok.all():
+        cells, dl = cells[ok], dl[ok]
+    zero = 48
+    sec = (_swar8(_word_at(cells, P + dot - 16, max(0, 17 - dot), 8, zero)) * 100_000_000
+           + _swar8(_word_at(cells, P + dot - 8, max(0, 9 - dot), 8, zero)))
+    frac = _swar8(_word_at(cells, P + dot + 1, 0, cp - dot - 1, zero)) * 10      # 8 digits: 10 ns
+    id_len = h - s2 - 1
+    raw_id = _swar_hex8(_word_at(cells, P + h - 8, 8 - id_len, 8, zero))
+    nlen = s2 - s1 - 1
+    names = [_word_at(cells, P + s1 + 1, 0, min(nlen, 8), 0)]
+    if nlen > 8:
+        names.append(_word_at(cells, P + s1 + 9, 0, nlen - 8, 0))
+    return ok, (sec * 1_000_000_000 + frac, raw_id, id_len, (dl // 2).astype(np.int16), np.stack(names, axis=1))
+
+
+def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
+    outside [keep_from, keep_to) replaced by ``fill``."""
+    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
+
+
+def _swar_hex8(w: np.ndarray) -> np.ndarray:
+    """Eight ASCII hex digits per little-endian uint64 (the first the most significant) to their value."""
+    nib = (w & _rep(0x0F)) + ((w >> np.uint64(6)) & _ONES) * np.uint64(9)   # '0'–'9', 'a'–'f', 'A'–'F'
+    m4, m8 = np.uint64(0x000F000F000F000F), np.uint64(0x000000FF000000FF)
+    pairs = ((nib & m4) << np.uint64(4)) | ((nib >> np.uint64(8)) & m4)
+    quads = ((pairs & m8) << np.uint64(8)) | ((pairs >> np.uint64(16)) & m8)
+    return (((quads & np.uint64(0xFFFF)) << np.uint64(16)) | ((quads >> np.uint64(32)) & np.uint64(0xFFFF))).astype(
+        np.int64)
+
+
+def _words(cells: np.ndarray, width: int, right: bool, fill: int) -> np.ndarray:
+    """The (n, k) byte columns ``cells`` placed in (n, width) bytes filled with ``fill`` (right- or
+    left-aligned), viewed as (n, width // 8) little-endian uint64 words."""
+    out = np.full((len(cells), width), fill, np.uint8)
+    k = cells.shape[1]
+    if right:
+        out[:, width - k:] = cells
+    else:
+        out[:, :k] = cells
+    return out.view("<u8")
+
+
+# ---------------------------------------------------------------- ASC without pyarrow
+def _asc_layout(line: bytes) -> tuple[int, ...] | None:
+    """Column positions of a classic ASC frame line ``time ch id dir d|r dlc …`` as python-can and
+    CANoe write it (the id left-aligned in a padded column): (t0, dot, t1, c0, c1, i0, d0, r0, l0),
+    or None for any other line."""
+    toks = [(m.start(), m.end()) for m in re.finditer(rb"\S+", line)]
+    if len(toks) < 6:
+        return None
+    (t0, t1), (c0, c1), (i0, _), (d0, _), (r0, r1), (l0, l1) = toks[:6]
+    tok = [line[a:b] for a, b in toks[:6]]
+    if tok[0].count(b".") != 1 or not tok[0].replace(b".", b"").isdigit() or not tok[1].isdigit():
+        return None
+    dot = t0 + tok[0].index(b".")
+    if not (t0 < dot < t1 - 1 and dot - t0 <= 12 and t1 - dot - 1 <= 9 and c1 - c0 <= 4 and d0 - i0 <= 24):
+        return None
+    if tok[3] not in (b"Rx", b"Tx") or tok[4] not in (b"d", b"r") or l1 != l0 + 1 or r1 != r0 + 1:
+        return None
+    if re.fullmatch(rb"[0-9A-Fa-f]{1,8}x?", tok[2]) is None or _HEXVAL[line[l0]] < 0:
+        return None
+    return t0, dot, t1, c0, c1, i0, d0, r0, l0
+
+
+def _asc_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, ...]):
+    """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_asc_layout`): each column checked
+    with numpy (SWAR words, the id column byte by byte), and cut: (ok, (t_ns, raw_id, ext, rtr,
+    dlc, channel words)) for the ``ok`` rows, or (ok, None). Every line this accepts matches the
+    ASC check regex (``ASC_RE`` up to the length digit) with the same fields (the length digit
+    followed by a blank or the line's end)."""
+    t0, dot, t1, c0, c1, i0, d0, r0, l0 = lay
+    width = (l0 + 2 + 7) // 8 * 8                      # through the length digit
+    spec = _Spec(width)
+    spec.exact(0, t0, 32)
+    spec.range(t0, dot, 48, 57)
+    spec.exact(dot, dot + 1, 46)
+    spec.range(dot + 1, t1, 48, 57)
+    spec.exact(t1, c0, 32)
+    spec.range(c0, c1, 48, 57)
+    spec.exact(c1, i0, 32)
+    spec.hex(i0, i0 + 1)
+    spec.either(d0, 0x52, 0x54)       # R / T
+    spec.exact(d0 + 1, d0 + 2, 0x78)  # x
+    spec.exact(d0 + 2, r0, 32)
+    spec.either(r0, 0x64, 0x72)       # d / r
+    spec.exact(r0 + 1, l0, 32)
+    spec.hex(l0, l0 + 1)
+    spec.range(l0 + 1, l0 + 2, 0, 32)   # a blank or the line's end after the length digit
+    need = spec.need_words()   # (1, words): the same for every line
+    cells, ok = _swar_check(raw, st, spec.consts(), lambda a, b: need)
+    ok &= (en - st >= l0 + 2) & (cells[:, d0 - 1] == 32)
+    good, raw_id, ext = _asc_ids(cells[:, i0:], d0 - i0)
+    ok &= good
+    if not ok.any():
+        return ok, None
+    if not ok.all():
+        cells, raw_id, ext = cells[ok], raw_id[ok], ext[ok]
+    sec_w = _words(cells[:, t0:dot], 16, True, 48)
+    sec = _swar8(sec_w[:, 0]) * 100_000_000 + _swar8(sec_w[:, 1])
+    if t1 - dot - 1 <= 8:
+        frac = _swar8(_words(cells[:, dot + 1:t1], 8, False, 48)[:, 0]) * 10
+    else:   # 9 decimals: ns
+        frac = _swar8(_words(cells[:, dot + 1:dot + 9], 8, False, 48)[:, 0]) * 10 + _DECVAL[cells[:, dot + 9]]
+    names = _words(cells[:, c0:c1], 8, False, 0)
+    return ok, (sec * 1_000_000_000 + frac, raw_id, ext, cells[:, r0] == 114, _HEXVAL0[cells[:, l0]].astype(np.int16),
+                names)
+
+
+_ONES = np.uint64(0x0101010101010101)
+_LOW_BYTES = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], np.uint64)   # the k lowest bytes
+
+
+def _rep(b: int) -> np.uint64:
+    return np.uint64(int.from_bytes(bytes([b]) * 8, "little"))
+
+
+def _in_range(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """High bit of each byte of the words ``x`` (ASCII bytes) set where lo <= byte <= hi."""
+    return (x + _rep(0x80 - lo)) & ~(x + _rep(0x7F - hi)) & np.uint64(_H)
+
+
+def _byte_sum(flags: np.ndarray) -> np.ndarray:
+    """The number of bytes of each word whose high bit is set (at most 8)."""
+    return (((flags >> np.uint64(7)) * _ONES) >> np.uint64(56)).astype(np.int64)
+
+
+def _leading(flags: np.ndarray) -> np.ndarray:
+    """The number of leading bytes (in memory order) of each word whose high bit is set."""
+    off = ~flags & np.uint64(_H)
+    lowest = off & (~off + np.uint64(1))
+    return _byte_sum((lowest - np.uint64(1)) & np.uint64(_H))
+
+
+def _asc_ids(region: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The id column of ASC lines, (n, ≥ width) bytes of which the first ``width`` (≤ 24) are the
+    column: (ok, id, extended) where ok means 1–8 hex digits, maybe an 'x', then blanks to the
+    column's end (``[0-9A-Fa-f]+x?\\s+`` with at most 8 digits, the blanks spaces); SWAR words."""
+    nw = (width + 7) // 8
+    w = np.zeros((len(region), nw * 8), np.uint8)
+    w[:, :width] = region[:, :width]
+    w = w.view("<u8")
+    H = np.uint64(_H)
+    digits = n_x = n_sp = None
+    valid = None
+    xb0 = xb1 = None
+    for k in range(nw):
+        m = np.uint64(int.from_bytes(bytes([0x80 if 8 * k + i < width else 0 for i in range(8)]), "little"))
+        x = w[:, k]
+        hexb = _in_range(x, 48, 57) | _in_range(x | _rep(0x20), 0x61, 0x66)
+        xb = _in_range(x, 0x78, 0x78)
+        sp = _in_range(x, 32, 32)
+        v = (((hexb | xb | sp) & m) == m) & ((x & H & m) == 0)
+        cx, cs = _byte_sum(xb & m), _byte_sum(sp & m)
+        if k == 0:
+            valid, n_x, n_sp, xb0 = v, cx, cs, xb
+            digits = _leading(hexb)
+        else:
+            valid &= v
+            n_x += cx
+            n_sp += cs
+            if k == 1:
+                xb1 = xb
+                digits += np.where(digits == 8, _leading(hexb & m), 0)
+    d = np.clip(digits, 0, 7).astype(np.uint64)
+    x_after = (xb0 >> (d * np.uint64(8) + np.uint64(7))) & np.uint64(1)
+    if xb1 is not None:
+        x_after = np.where(digits < 8, x_after, (xb1 >> np.uint64(7)) & np.uint64(1))
+    # the digits first, then no or one 'x' right after them, then only blanks (all the rest)
+    ok = valid & (digits >= 1) & (digits <= 8) & (n_x == x_after.astype(np.int64)) & (n_sp == width - digits - n_x)
+    low = _LOW_BYTES[np.clip(digits, 0, 8)]
+    value = _swar_hex8((w[:, 0] & low) | (_rep(48) & ~low))     # the digits, '0' after them
+    return ok, value >> (4 * (8 - np.clip(digits, 0, 8))), n_x > 0
+
+
+class _Spec:
+    """Per byte of a line: the allowed values as up to two ranges [lo, hi] (after ``| fold``), for
+    :func:`_swar_check`. Bytes left unspecified are not checked."""
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self.lo, self.hi = np.full(width, 0x80), np.full(width, 0x7F)      # 0x80..0x7F: no byte
+        self.lo2, self.hi2 = np.full(width, 0x80), np.full(width, 0x7F)
+        self.fold = np.zeros(width, np.int64)
+        self.need = np.zeros((1, width), np.int64)
+
+    def range(self, a: int, b: int, lo: int, hi: int) -> None:
+        self.lo[a:b], self.hi[a:b] = lo, hi
+        self.need[:, a:b] = 0x80
+
+    def exact(self, a: int, b: int, ch: int) -> None:
+        self.range(a, b, ch, ch)
+
+    def either(self, pos: int, c1: int, c2: int) -> None:
+        self.range(pos, pos + 1, c1, c1)
+        self.lo2[pos], self.hi2[pos] = c2, c2
+
+    def hex(self, a: int, b: int) -> None:
+        self.range(a, b, 48, 57)
+        self.lo2[a:b], self.hi2[a:b], self.fold[a:b] = 0x61, 0x66, 0x20
+
+    def consts(self) -> tuple[np.ndarray, ...]:
+        """(add_lo, add_hi, fold, add_lo2, add_hi2) as uint64 words (see :func:`_swar_check`)."""
+        return (_as_words(0x80 - np.minimum(self.lo, 0x80)), _as_words((0x80 - np.minimum(self.hi + 1, 0x80)) & 0xFF),
+                _as_words(self.fold), _as_words(0x80 - np.minimum(self.lo2, 0x80)),
+                _as_words((0x80 - np.minimum(self.hi2 + 1, 0x80)) & 0xFF))
+
+    def need_words(self) -> np.ndarray:
+        return np.stack([_as_words(m) for m in self.need])
+
+
+def _as_words(v) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(v, np.int64).astype(np.uint8)).view("<u8")
+
+
+def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need,
+                skip: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``width`` bytes at each ``st`` (one gather: (n, width) cells) and which rows have
+    every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for rows a..b)
+    within its allowed ranges; the first ``skip`` words are read, not checked.
+
+    SWAR, 8 bytes per operation: a byte x < 0x80 lies in [lo, hi] iff the high bit of
+    x + (0x80 − lo) is set and that of x + (0x80 − hi − 1) is not — no sum carries into the next
+    byte while x < 0x80, which is checked too; the second range applies to x | fold (hex letters
+    folded to lower case)."""
+    width = len(consts[0]) * 8
+    add_lo, add_hi, fold, add_lo2, add_hi2 = (c[skip:] for c in consts)
+    H = np.uint64(_H)
+    win = np.lib.stride_tricks.sliding_window_view(raw, width)
+    ok = np.empty(len(st), bool)
+    cells = np.empty((len(st), width), np.uint8)
+    for a in range(0, len(st), _CHECK_LINES):
+        b = min(a + _CHECK_LINES, len(st))
+        c = cells[a:b]
+        c[:] = win[st[a:b]]
+        x = c.view("<u8")[:, skip:]
+        bad = x & H                                      # not ASCII
+        r = x + add_lo
+        r &= ~(x + add_hi)
+        f = x | fold
+        r2 = f + add_lo2
+        r2 &= ~(f + add_hi2)
+        r |= r2
+        bad |= ~r
+        bad &= need(a, b)[:, skip:]
+        any_bad = bad[:, 0].copy()
+        for j in range(1, bad.shape[1]):
+            any_bad |= bad[:, j]
+        ok[a:b] = any_bad == 0
+    return cells, ok
 
 
 def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
@@ -901,6 +1274,9 @@ def _check_re(rx: bytes) -> bytes:
 _ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK = (_check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE))
 ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
                     r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
+_ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK)]   # the same, in Python's re
+_ASC_PY_STRUCTURE = re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE)
+_ASC_DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*")   # ASC_RE's data group (RE2's \s: no \v)
 
 _HEXVAL = np.full(256, -1, np.int64)
 for _i, _c in enumerate(b"0123456789abcdef"):

@@ -32,12 +32,33 @@ def known_ids(can_id: np.ndarray) -> np.ndarray:
                                                  & (can_id < 0x800))
 
 
+SYNC_CLASS, TPDO_CLASS, RPDO_CLASS, KNOWN_BIT = 1, 2, 3, 4
+_ID_CLASS = np.zeros(0x801, np.uint8)   # by standard id (0x800: an id beyond 11 bits): its role, | KNOWN_BIT
+_ID_CLASS[0x080], _ID_CLASS[0x181:0x200], _ID_CLASS[0x201:0x280] = SYNC_CLASS, TPDO_CLASS, RPDO_CLASS
+_ID_CLASS[:0x800][known_ids(np.arange(0x800))] |= KNOWN_BIT
+
+
 def frame_bits_of(dlc: np.ndarray, kind: np.ndarray) -> np.ndarray:
     """Wire bits of each frame (bus_time.frame_bits; CAN FD frames counted as 8-byte classic frames at
     the nominal rate — the data phase's bit rate is not in the log); error frames 0."""
     ext = (kind & EXT) != 0
     bits = _BITS[ext.astype(np.int64), np.minimum(np.where((kind & RTR) != 0, 0, dlc), 8)]
     return np.where((kind & ERR) != 0, 0, bits)
+
+
+def window_starts(t_ns: np.ndarray, origin_ns: int, width_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(window number, first row) of every window of ``width_ns`` (counted from ``origin_ns``)
+    that holds frames of the time-ordered ``t_ns``: the window edges are searched for in the
+    times, not each time divided (a block spans few windows)."""
+    w0, w1 = (int(t_ns[0]) - origin_ns) // width_ns, (int(t_ns[-1]) - origin_ns) // width_ns
+    if w1 - w0 > len(t_ns):   # more windows than frames (a long silence): divide each time
+        w = (t_ns - origin_ns) // width_ns
+        starts = np.concatenate(([0], np.flatnonzero(np.diff(w)) + 1))
+        return w[starts], starts
+    edges = origin_ns + np.arange(w0 + 1, w1 + 1, dtype=np.int64) * width_ns
+    starts = np.concatenate(([0], np.searchsorted(t_ns, edges, "left")))
+    full = np.diff(np.append(starts, len(t_ns))) > 0
+    return np.arange(w0, w1 + 1, dtype=np.int64)[full], starts[full]
 
 
 class _Timeline:
@@ -65,12 +86,10 @@ class _Timeline:
         time-ordered ``t_ns`` instead of one per frame."""
         if not len(t_ns):
             return
-        w = self.win(t_ns)
-        cut = np.flatnonzero(np.diff(w)) + 1
-        starts = np.concatenate(([0], cut))
-        sums = np.diff(np.append(starts, len(w))) if values is None else np.add.reduceat(np.asarray(values, np.int64),
-                                                                                            starts)
-        self.pending[col].append((w[starts], sums.astype(np.int64)))
+        w, starts = window_starts(t_ns, self.origin, self.window)
+        sums = np.diff(np.append(starts, len(t_ns))) if values is None else np.add.reduceat(
+            np.asarray(values, np.int64), starts)
+        self.pending[col].append((w, sums.astype(np.int64)))
 
     def close_before(self, window: int | None) -> None:
         """Finalise every window < ``window`` (all of them if None)."""
@@ -100,62 +119,88 @@ class _Timeline:
 
     def _rows(self, done: dict, lo: int, hi: int) -> None:
         n = hi - lo
-        sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n) for c in
+        sums = {c: np.bincount(done[c][0] - lo, weights=done[c][1], minlength=n).tolist() for c in
                 ("missing", "bits", "frames", "errors", "emcy", "nmt")}
         per = _grouped(done["period"], lo, n)
-        resp = _grouped(done["response"], lo, n)
+        resp = _grouped(done["response"], lo, n, deviation=False)
+        # the SYNC period p50 in force in each window: its own, else the last window's with SYNCs
+        p50 = np.full(n, np.nan) if per is None else np.where(per["count"] > 0, per["p50"], np.nan)
+        have = ~np.isnan(p50)
+        last = np.where(have, np.arange(n), -1)
+        np.maximum.accumulate(last, out=last)
+        before = np.nan if self.last_p50_ns is None else self.last_p50_ns
+        in_force = np.where(last >= 0, p50[np.maximum(last, 0)], before)
+        if have.any():
+            self.last_p50_ns = float(p50[np.flatnonzero(have)[-1]])
+        late = np.zeros(n, np.int64)
+        if resp is not None:   # a window's responses later than LATE_FRACTION x the p50 in force (0: none)
+            w, v = resp["w"], resp["values"]
+            thr = LATE_FRACTION * in_force
+            ok = ~np.isnan(thr) & (in_force != 0)
+            late = np.bincount(w, weights=ok[w] & (v > np.where(ok, thr, 0)[w]), minlength=n).astype(np.int64)
+        none = [None] * n
+        col = {}
+        for name, g, keys in (("sync_period", per, ("p50", "p99", "min", "max")),
+                              ("sync_jitter", per, ("dev_p50", "dev_p99", "dev_max")),
+                              ("tpdo_response", resp, ("p50", "p99", "max"))):
+            for k in keys:
+                vals = none if g is None else [None if c == 0 else x for c, x in
+                                               zip(g["count"].tolist(), (g[k] / 1e3).tolist())]
+                col[f"{name}_{k.removeprefix('dev_')}_us"] = vals
+        syncs = [0] * n if per is None else per["count"].tolist()
+        late_l = late.tolist()
+        self.late_total += int(late.sum())
+        self.missing_total += int(sum(sums["missing"]))
         for i in range(n):
-            p = per[i]
-            r = resp[i]
-            if p is not None:
-                self.last_p50_ns = p[0]
-            late = 0
-            if r is not None and self.last_p50_ns:
-                late = int((r[4] > LATE_FRACTION * self.last_p50_ns).sum())
-            self.late_total += late
-            self.missing_total += int(sums["missing"][i])
-            self.rows.append({
-                "t_s": (lo + i) * self.window * 1e-9,
-                "frames": int(sums["frames"][i]),
-                "syncs": 0 if p is None else int(p[5]),
-                "sync_period_p50_us": None if p is None else p[0] / 1e3,
-                "sync_period_p99_us": None if p is None else p[1] / 1e3,
-                "sync_period_min_us": None if p is None else p[2] / 1e3,
-                "sync_period_max_us": None if p is None else p[3] / 1e3,
-                "sync_jitter_p50_us": None if p is None else p[6] / 1e3,
-                "sync_jitter_p99_us": None if p is None else p[7] / 1e3,
-                "sync_jitter_max_us": None if p is None else p[8] / 1e3,
-                "tpdo_response_p50_us": None if r is None else r[0] / 1e3,
-                "tpdo_response_p99_us": None if r is None else r[1] / 1e3,
-                "tpdo_response_max_us": None if r is None else r[3] / 1e3,
-                "late_tpdos": late,
-                "missing_tpdos": int(sums["missing"][i]),
-                "bus_load": float(sums["bits"][i]) / (self.window * 1e-9),   # bit/s; divided by the bitrate later
-                "error_frames": int(sums["errors"][i]),
-                "emcy": int(sums["emcy"][i]),
-                "nmt": int(sums["nmt"][i]),
-            })
+            row = {"t_s": (lo + i) * self.window * 1e-9, "frames": int(sums["frames"][i]), "syncs": syncs[i]}
+            for c, vals in col.items():
+                row[c] = vals[i]
+            row["late_tpdos"] = late_l[i]
+            row["missing_tpdos"] = int(sums["missing"][i])
+            row["bus_load"] = float(sums["bits"][i]) / (self.window * 1e-9)   # bit/s; divided by the bitrate later
+            row["error_frames"] = int(sums["errors"][i])
+            row["emcy"] = int(sums["emcy"][i])
+            row["nmt"] = int(sums["nmt"][i])
+            self.rows.append(row)
 
 
-def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int) -> list:
-    """Per window: (p50, p99, min, max, values, count, |v − p50| p50, p99, max), exact (a window is small)."""
+def _grouped(wv: tuple[np.ndarray, np.ndarray], lo: int, n: int, deviation: bool = True) -> dict | None:
+    """Per window (arrays of ``n``): ``count``, ``p50``, ``p99``, ``min``, ``max`` and (``deviation``)
+    the same of |v − p50| (``dev_*``), exact (the values of one block's windows are few); ``w``/``values`` the
+    windows' values sorted by window, then value. None if there are no values."""
     w, v = wv
-    out: list = [None] * n
     if not len(w):
-        return out
+        return None
+    w = w - lo
     vmin = int(v.min())
-    order = np.argsort((w - lo) * (int(v.max()) - vmin + 1) + (v - vmin))   # one int64 sort: window, then value
-    w, v = w[order] - lo, v[order]
-    starts = np.searchsorted(w, np.arange(n), "left")
-    ends = np.searchsorted(w, np.arange(n), "right")
-    for i in np.flatnonzero(ends > starts):
-        x = v[starts[i]:ends[i]]
-        k = len(x)
-        p50 = float(x[k // 2])
-        dev = np.sort(np.abs(x - p50))
-        out[i] = (p50, float(x[min(k - 1, int(k * 0.99))]), float(x[0]), float(x[-1]), x, k,
-                  float(dev[k // 2]), float(dev[min(k - 1, int(k * 0.99))]), float(dev[-1]))
-    return out
+    span = int(v.max()) - vmin + 1
+    count = np.bincount(w, minlength=n)
+    if n * span < 1 << 62:   # one int64 sort: window, then value
+        key = np.sort(w * span + (v - vmin))
+        w = np.repeat(np.arange(n, dtype=np.int64), count)   # the sorted windows, without a division
+        v = key - w * span + vmin
+    else:
+        order = np.lexsort((v, w))
+        w, v = w[order], v[order]
+    start = np.concatenate(([0], np.cumsum(count)[:-1]))
+    has = count > 0
+
+    def at(rank: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.where(has, x[np.minimum(start + rank, len(x) - 1)], 0).astype(float)
+
+    k99 = np.minimum(count - 1, (count * 0.99).astype(np.int64))
+    p50 = at(count // 2, v)
+    top = np.maximum(count - 1, 0)
+    out = {"count": count, "p50": p50, "p99": at(k99, v), "min": at(0, v), "max": at(top, v), "w": w, "values": v}
+    if not deviation:
+        return out
+    dev = np.abs(v - p50.astype(np.int64)[w])   # p50 is one of the window's values: exact integers
+    dspan = int(dev.max()) + 1
+    if n * dspan < 1 << 62:
+        dev = np.sort(w * dspan + dev) - w * dspan
+    else:
+        dev = dev[np.lexsort((dev, w))]
+    return {**out, "dev_p50": at(count // 2, dev), "dev_p99": at(k99, dev), "dev_max": at(top, dev)}
 
 
 def _first_of_each(key: np.ndarray) -> np.ndarray:
@@ -195,7 +240,7 @@ class WireAccumulator:
         self.first_interval = np.full(128, np.iinfo(np.int64).max, np.int64)
         self.pending_rpdo = np.full(128, -1, np.int64)
         self.total_bits = 0
-        self.load_windows: dict[int, int] = {}
+        self.load_windows: list[tuple[np.ndarray, np.ndarray]] = []   # (0.1 s window, bits) per block
         self.per_sync = {"n": 0, "sum": 0.0, "max": 0.0, "cur_bits": 0}
         self.unknown: dict[int, int] = {}
         self.events: list[dict] = []
@@ -210,16 +255,16 @@ class WireAccumulator:
         t = b.t_ns
         if self.t_last is not None and t[0] < self.t_last:
             self.out_of_order += int((t < self.t_last).sum())
-        d = np.diff(t)
-        if (d < 0).any():   # a log that is not time-ordered: order within the block (candump -L any is)
-            self.out_of_order += int((d < 0).sum())
+        back = t[1:] < t[:-1]
+        if back.any():   # a log that is not time-ordered: order within the block (candump -L any is)
+            self.out_of_order += int(back.sum())
             order = np.argsort(t, kind="stable")
             where = np.empty_like(order)
             where[order] = np.arange(len(order))
             b = FrameBatch(t[order], b.can_id[order], b.dlc[order], b.kind[order], b.iface[order],
                            sorted((int(where[r]), dat) for r, dat in b.events))
             t = b.t_ns
-        cid, kind = b.can_id.astype(np.int64), b.kind
+        cid, kind = b.can_id, b.kind   # uint32; subsets are widened where they are computed with
         n = len(t)
         self.frames += n
         plain = kind == 0            # classic standard-id data frames: the CANopen traffic
@@ -233,15 +278,28 @@ class WireAccumulator:
             self.kinds["extended"] += int((((kind & EXT) != 0) & ~err).sum())
         self.t_first = int(t[0]) if self.t_first is None else self.t_first
         self.t_last = int(t[-1])
-        bits = _BITS[0][np.minimum(b.dlc, 8)] if all_plain else frame_bits_of(b.dlc, kind)
+        bits = np.take(_BITS[0], b.dlc, mode="clip") if all_plain else frame_bits_of(b.dlc, kind)
         self.total_bits += int(bits.sum())
-        lw = (t - self.origin) // LOAD_WINDOW_NS
-        starts = np.concatenate(([0], np.flatnonzero(np.diff(lw)) + 1))
-        for k, s in zip(lw[starts].tolist(), np.add.reduceat(bits, starts).tolist()):
-            self.load_windows[k] = self.load_windows.get(k, 0) + int(s)
-        unk = ~known_ids(cid) if all_plain else ~err & (~known_ids(cid) | ((kind & EXT) != 0))
+        lw, starts = window_starts(t, self.origin, LOAD_WINDOW_NS)
+        sums = np.add.reduceat(bits, starts)
+        if self.load_windows and self.load_windows[-1][0][-1] == lw[0]:   # the window carried on from the last block
+            self.load_windows[-1][1][-1] += sums[0]
+            lw, sums = lw[1:], sums[1:]
+        if len(lw):
+            self.load_windows.append((lw, sums.astype(np.int64)))
+            if len(self.load_windows) > 256:   # small blocks: keep one pair of arrays, not a list per block
+                w = np.concatenate([x for x, _ in self.load_windows])
+                u, inv = np.unique(w, return_inverse=True)
+                total = np.bincount(inv, weights=np.concatenate([x for _, x in self.load_windows]))
+                self.load_windows = [(u, total.astype(np.int64))]
+        cls = np.take(_ID_CLASS, cid, mode="clip")   # one gather for the role of every frame (> 0x7FF: 0x800)
+        unk = (cls & KNOWN_BIT) == 0
+        if not all_plain:
+            unk = ~err & (unk | ((kind & EXT) != 0))
+            cls = np.where(plain, cls, 0)
+        role = cls & ~np.uint8(KNOWN_BIT)
         if unk.any():
-            ids, counts = np.unique(cid[unk], return_counts=True)
+            ids, counts = np.unique(cid[unk].astype(np.int64), return_counts=True)
             for i, c in zip(ids.tolist(), counts.tolist()):
                 self.unknown[i] = self.unknown.get(i, 0) + c
         tl = self.timeline
@@ -250,7 +308,7 @@ class WireAccumulator:
         tl.add_sums("errors", t[err])
 
         # SYNC intervals
-        is_sync = plain & (cid == 0x080)
+        is_sync = role == SYNC_CLASS
         sync_t = t[is_sync]
         k0 = self.n_syncs
         gk = k0 + np.cumsum(is_sync)                     # interval of every frame
@@ -267,9 +325,9 @@ class WireAccumulator:
             return sync_of[k - k0]
 
         # TPDO responses: the first TPDO of each node in each interval (after the first SYNC)
-        tp = plain & (cid >= 0x181) & (cid <= 0x1FF) & (gk > 0)
+        tp = (role == TPDO_CLASS) & (gk > 0)
         rows = np.flatnonzero(tp)
-        node = cid[rows] - 0x180
+        node = cid[rows].astype(np.int64) - 0x180
         key = gk[rows] * 128 + node
         first = _first_of_each(key)
         rows, node = rows[first], node[first]
@@ -294,14 +352,14 @@ class WireAccumulator:
         last_rows = rows[gk[rows] == k_new]
         if k_new > k0:
             self.seen_current[:] = False
-        self.seen_current[cid[last_rows] - 0x180] = True
+        self.seen_current[cid[last_rows].astype(np.int64) - 0x180] = True
 
         # RPDO → next SYNC: the last RPDO of each node in each interval
-        rp = plain & (cid >= 0x201) & (cid <= 0x27F)
+        rp = role == RPDO_CLASS
         r_rows = np.flatnonzero(rp)
         pend_nodes = np.flatnonzero(self.pending_rpdo >= 0)
         r_t = np.concatenate((self.pending_rpdo[pend_nodes], t[r_rows]))
-        r_node = np.concatenate((pend_nodes, cid[r_rows] - 0x200))
+        r_node = np.concatenate((pend_nodes, cid[r_rows].astype(np.int64) - 0x200))
         r_k = np.concatenate((np.full(len(pend_nodes), k0, np.int64), gk[r_rows]))
         key = r_k * 128 + r_node
         last = _last_of_each(key)
@@ -330,7 +388,10 @@ class WireAccumulator:
         if len(sync_t):
             self.last_sync = int(sync_t[-1])
         self._events(b, t)
-        tl.close_before(int(tl.win(t[-1:])[0]))
+        # windows before the last frame's are done, but for the last SYNC's: the TPDOs answering it
+        # (and its missing ones) count in its window and may come in the next block
+        last = int(t[-1]) if self.last_sync is None else min(int(t[-1]), self.last_sync)
+        tl.close_before((last - tl.origin) // tl.window)
 
     def _events(self, b: FrameBatch, t: np.ndarray) -> None:
         tl = self.timeline
@@ -383,7 +444,10 @@ class WireAccumulator:
             span = max(self.t_last - self.t_first, 1)
             w0 = (self.t_first - self.origin) // LOAD_WINDOW_NS
             n_windows = max(1, span // LOAD_WINDOW_NS)
-            full = [self.load_windows.get(w0 + i, 0) for i in range(n_windows)]
+            lw = np.concatenate([w for w, _ in self.load_windows])
+            bits = np.concatenate([b for _, b in self.load_windows])
+            inside = (lw >= w0) & (lw < w0 + n_windows)   # an out-of-order log: a window may come twice
+            full = np.bincount(lw[inside] - w0, weights=bits[inside], minlength=n_windows).astype(np.int64).tolist()
             load = {"mean": self.total_bits / (span * 1e-9) / bitrate,
                     "max": max(full) / (LOAD_WINDOW_NS * 1e-9) / bitrate, "bitrate": bitrate,
                     "windows": n_windows, "window_s": LOAD_WINDOW_NS * 1e-9}

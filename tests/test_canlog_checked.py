@@ -1,0 +1,181 @@
+"""tools.canlog's numpy-checked candump and ASC paths (no regex, no pyarrow) against RE2's
+captures of CANDUMP_RE / ASC_RE, the formats' definition: on lines mutated at random both take
+the same lines as frames, with the same fields and event data, and count the same lines
+unreadable, with the same first one."""
+
+import random
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pytest
+
+from tools.canlog import CANDUMP_RE, CanLogReader, _arrow_lines
+from tools.synthlog import candump_lines, cia402_bus, write_python_can
+
+ALPHABET = b"0123456789abcdefABCDEFgG #().R\r\t\x80\xff\x7f!_-"
+
+
+def mutated(seed: int, n: int = 3000) -> bytes:
+    rng = random.Random(seed)
+    base = candump_lines([cia402_bus(n // 5, seed=seed, emcy_at=(3, 7))])
+    base += ["(1700000000.123456) vcan0 1ABCDEF0#DEADBEEF\n", "(1700000000.123456) can0 123##1001122\n",
+             "(1700000000.123456) can0 123#R\n", "(1700000000.1234) can0 7FF#R3\n", "(1.5) c 1#\n",
+             "(1700000000.12345678) can0 080#00 T\n", "(1.000001) can0 701#05\r\n", "(2.5) can0 181#0011  \n",
+             "(2.5) can0 181#0011\t\n", "(2.5) can0 181#0011 R\n", "(2.5) can0 181##1\n", "(2.5) can0 181##10011 \n",
+             "(2.5)\tcan0 181#00\n", "(2.5) can0\t181#00\n", " (2.5) can0 181#00\n", "(2.5) can0 181#R0011\n"] * 3
+    out = []
+    for line in base:
+        b = bytearray(line.encode())
+        r = rng.random()
+        if r < 0.3:   # one byte replaced, deleted or inserted anywhere (the newline kept)
+            i = rng.randrange(len(b) - 1)
+            c = ALPHABET[rng.randrange(len(ALPHABET))]
+            if r < 0.1:
+                b[i] = c
+            elif r < 0.2:
+                del b[i]
+            else:
+                b.insert(i, c)
+        out.append(bytes(b))
+    rng.shuffle(out)
+    return b"".join(out)
+
+
+def frames(reader: CanLogReader, batches) -> list[tuple]:
+    rows = []
+    for b in batches:
+        ev = dict(b.events)
+        rows += [(int(t), int(i), int(d), int(k), reader.interfaces[int(f)], ev.get(r))
+                 for r, (t, i, d, k, f) in enumerate(zip(b.t_ns, b.can_id, b.dlc, b.kind, b.iface))]
+    return rows
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_checked_path_takes_what_the_regex_takes(tmp_path, seed):
+    text = mutated(seed)
+    path = tmp_path / "m.log"
+    path.write_bytes(text)
+    fast = CanLogReader(path)
+    got = frames(fast, list(fast))
+    ref = CanLogReader(path)   # every line through RE2: a match, its captures
+    ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
+    lines = _arrow_lines(text, ends)
+    ok = pc.match_substring_regex(lines, CANDUMP_RE).to_numpy(zero_copy_only=False)
+    blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+    want = frames(ref, [ref._candump_captures(lines.filter(pa.array(ok)))])
+    bad = np.flatnonzero(~ok & ~blank)
+    assert len(want) > 2000 and len(bad) > 100   # both kinds of line are there
+    assert got == want
+    assert (fast.unreadable_lines, fast.first_unreadable_line) == (len(bad), int(bad[0]) + 1)
+    assert fast.lines == len(ends)
+
+
+def test_a_clean_log_needs_no_pyarrow(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "c.log"
+    path.write_text("".join(candump_lines([cia402_bus(200)])))
+    code = ("import sys; from tools.canlog import CanLogReader; r = CanLogReader(sys.argv[1]); "
+            "n = sum(len(b) for b in r); print(n, r.unreadable_lines, 'pyarrow' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1000", "0", "False"]
+
+
+ASC_ODD = [b"   0.001000 1  1ABCDEF0x       Rx   d 8 00 11 22 33 44 55 66 77\n",
+           b"   0.001000 1  7FF             Tx   r 4\n",
+           b"   0.001000 CANFD   1 Rx 181 1 0 8 8 00 00 00 00 00 00 00 00\n",
+           b"   0.001000 1  ErrorFrame\n", b"   0.001000 1 181 Rx d 8 00 00 00 00 00 00 00 00\n",
+           b"\t0.001000\t1\t181\tRx\td\t2\t00\t00\n", b"   0.001000 1  181x            Rx   d 2 00 00\n",
+           b"   0.001000 1  081             Rx   d 8 10 23 01 00 00 00 00 00\n", b"// a comment\n",
+           b"   0.001000 12 181             Rx   d 8 00 00 00 00 00 00 00 00\n", b"\n",
+           b"   0.001000 1  123456789       Rx   d 1 00\n", b"   0.001000 1  181 x           Rx   d 1 00\n"]
+
+
+def asc_mutated(seed: int, path) -> bytes:
+    write_python_can(path, cia402_bus(600, seed=seed, emcy_at=(3, 7)))
+    lines = path.read_bytes().splitlines(keepends=True)
+    head, body = lines[:5], lines[5:] + ASC_ODD * 3
+    rng = random.Random(seed)
+    out = []
+    for b in map(bytearray, body):
+        r = rng.random()
+        if r < 0.3 and len(b) > 1:
+            i = rng.randrange(len(b) - 1)
+            c = ALPHABET[rng.randrange(len(ALPHABET))]
+            if r < 0.1:
+                b[i] = c
+            elif r < 0.2:
+                del b[i]
+            else:
+                b.insert(i, c)
+        out.append(bytes(b))
+    rng.shuffle(out)
+    return b"".join(head + out)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_checked_asc_path_reads_what_the_regex_path_reads(tmp_path, seed):
+    text = asc_mutated(seed, tmp_path / "src.asc")
+    path = tmp_path / "m.asc"
+    path.write_bytes(text)
+    fast = CanLogReader(path)
+    got = frames(fast, list(fast))
+    ref = CanLogReader(path)   # every line through RE2: a match, its captures
+    ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
+    res = ref._asc(_arrow_lines(text, ends), np.arange(1, len(ends) + 1))
+    want = frames(ref, [res[0]])
+    assert len(want) > 2000 and ref.unreadable_lines > 100   # both kinds of line are there
+    assert got == want
+    assert (fast.unreadable_lines, fast.first_unreadable_line) == (ref.unreadable_lines, ref.first_unreadable_line)
+
+
+def test_the_analysis_does_not_depend_on_where_a_block_ends(tmp_path):
+    """The report and every timeline row the same whether the frames come in one block or in two
+    cut anywhere: what a block leaves open (the last SYNC's window, whose TPDOs count in it and
+    may come in the next block) is carried, never closed early. SYNCs at exact 2 ms steps, windows
+    of 250.1 ms: the SYNC at 250.0 ms is in window 0, its TPDOs (150 and 300 µs later) in window 1."""
+    from tools.canlog import FrameBatch
+    from tools.wire_stream import WireAnalysis
+
+    bus = cia402_bus(400, sync_jitter_us=0, response_jitter_us=0)
+    path = tmp_path / "b.log"
+    path.write_text("".join(candump_lines([bus])))
+    (whole,) = list(CanLogReader(path))
+
+    def analysed(parts: list[FrameBatch]):
+        wa = WireAnalysis(0.2501)
+        for part in parts:
+            wa.add(part)
+        return [(acc.report(1e6), acc.timeline_rows(1e6)) for acc in wa.finish().values()]
+
+    ref = analysed([whole])
+    assert len(ref[0][1]) == 4 and ref[0][1][1]["tpdo_response_p50_us"] is not None
+    rows = np.arange(len(whole))
+    edge = int(np.searchsorted(whole.t_ns, whole.t_ns[0] + 250_100_000))
+    for cut in range(edge - 6, edge + 6):
+        assert analysed([whole.take(rows < cut), whole.take(rows >= cut)]) == ref, cut
+
+
+@pytest.mark.parametrize("fmt", [".log", ".asc", ".blf"])
+def test_the_analysis_does_not_depend_on_where_blocks_end(tmp_path, fmt, monkeypatch):
+    """The report and every timeline row the same whether the log is read in blocks of 8 MB (one
+    block here) or of a few hundred lines: what a block leaves open (the last SYNC's window, whose
+    TPDOs may come in the next block) is carried, never closed early."""
+    import tools.analyze_cli as ac
+    import tools.canlog as cl
+    from tools.synthlog import Bad, write_candump
+
+    bus = cia402_bus(3000, bad=Bad(1000, 1400, sync_jitter_us=500), emcy_at=(5, 1200))
+    path = tmp_path / f"bus{fmt}"
+    write_candump(path, [bus]) if fmt == ".log" else write_python_can(path, bus)
+
+    def run(block_bytes):
+        monkeypatch.setattr(cl.CanLogReader.__init__, "__defaults__", (block_bytes,))
+        return [ac._log_timing(path, 1e6, None, w, None, None) for w in (1.0, 0.25)]
+
+    whole = run(8 << 20)
+    assert sum(len(rows) for _, r in whole for rows in r.values()) >= 30   # 6 s: 6 + 24 windows
+    for block_bytes in (1 << 12, 3 << 12):
+        assert run(block_bytes) == whole
