@@ -51,14 +51,15 @@ def _run_case(main, argv: list[str], log: str) -> int:
     return int(status or 0)
 
 
-_STARTED_ON = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-
-
 def pin(cpus: list[int] | None) -> None:
     """Run on ``cpus`` from now on (children inherit it); None: on every CPU this process was
     started with."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, set(cpus) if cpus else _STARTED_ON)
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    os.sched_setaffinity(0, set(cpus) if cpus else _STARTED_ON)
+
+
+_STARTED_ON = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
 
 
 def serve(inp=None, out=None) -> int:

@@ -1,6 +1,6 @@
 """A CPU of this host for one case at a time: a lease held as an exclusive ``flock``.
 
-Lockstep cases side by side run best on a CPU each (``tools.campaign_exec.pins_lockstep`` says why).
+Lockstep cases side by side run best on a CPU each (``tools.campaign_exec.slot_cpus`` says why).
 Which CPU is free is a question for the host, not for one campaign: two campaigns at once, or the
 Ray tasks of one campaign on one node (each in its own worker process), must not both take CPU 0.
 A lease is a lock file per CPU in ``$XDG_RUNTIME_DIR`` (else the temporary directory); whoever
