@@ -335,38 +335,16 @@ def test_parallel_lockstep_cases_run_on_a_cpu_each():
     """A lockstep pair hands the bus back and forth: side by side, each case's pair keeps to one CPU."""
     import tomllib
 
-    from tools.campaign_exec import pins_lockstep
+    from tools.campaign_exec import slot_cpus
 
     cpus = sorted(os.sched_getaffinity(0))
     lock = parse_campaign(tomllib.loads(HEAD + GRID))
-    assert pins_lockstep(lock, 2) == (len(cpus) >= 2)
-    assert not pins_lockstep(lock, 1)                        # one at a time: its two processes overlap
-    assert not pins_lockstep(lock, len(cpus) + 1)            # more cases at a time than CPUs
+    if len(cpus) >= 2:
+        assert [slot_cpus(lock, slot, 2) for slot in (0, 1)] == [[cpus[0]], [cpus[1]]]
+    assert slot_cpus(lock, 0, 1) is None                      # one at a time: its two processes overlap
+    assert slot_cpus(lock, 0, len(cpus) + 1) is None          # more slots than CPUs
     rt = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID))
-    assert not pins_lockstep(rt, 2)                          # real time: cpu_args pins plant and firmware
-
-
-def test_cpu_leases_are_exclusive_and_end_with_their_holder(tmp_path, monkeypatch):
-    from tools.cpu_lease import cpu_lease
-
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
-    with cpu_lease([3, 5]) as a, cpu_lease([3, 5]) as b, cpu_lease([3, 5]) as c:
-        assert (a, b, c) == ([3], [5], None)
-    with cpu_lease([3]) as again:
-        assert again == [3]                                  # given back at the end of the block
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; sys.path.insert(0, sys.argv[1]); "
-                               "from tools.cpu_lease import cpu_lease\n"
-                               "with cpu_lease([3]) as got:\n print(got, flush=True); time.sleep(60)", str(ROOT)],
-                              stdout=subprocess.PIPE, text=True, env={**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)})
-    try:
-        assert holder.stdout.readline().strip() == "[3]"
-        with cpu_lease([3]) as taken:
-            assert taken is None                             # another process holds it
-    finally:
-        holder.kill()
-        holder.wait()
-    with cpu_lease([3]) as freed:
-        assert freed == [3]                                  # a killed holder leaves nothing taken
+    assert slot_cpus(rt, 0, 2) is None                        # real time: cpu_args pins plant and firmware
 
 
 def test_case_worker_pins_itself_and_what_it_starts():

@@ -20,12 +20,10 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from contextlib import nullcontext
 from pathlib import Path
 
 from tools.campaign_file import Campaign, CaseSpec
 from tools.campaign_run import case_timeout, close_workers, completed_run, finish_case, run_bench
-from tools.cpu_lease import cpu_lease
 from wmr_hil_errors import WmrHilError
 
 RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
@@ -77,23 +75,24 @@ def cpu_args(spec: CaseSpec, camp: Campaign, slot: int, jobs: int) -> list[str]:
     return ["--set", f"firmware.cpu={cpus[slot]}", "--set", f"plant.cpu={cpus[slot]}"]
 
 
-def pins_lockstep(camp: Campaign, jobs: int) -> bool:
-    """Whether each case runs on a CPU of its own (``tools.cpu_lease``), its plant and firmware
-    included: lockstep cases side by side. A lockstep pair hands the bus back and forth, one
-    process waiting while the other works; on one CPU each hand-over is a switch on that CPU,
-    while two pairs spread over both CPUs wake each other's processes across CPUs and queue behind
-    the other pair's (``benchmarks/campaign_benchmarks.py`` has the figures). One case at a time
-    keeps every CPU: its two processes then overlap (one logs while the other computes). Not with
-    more cases at a time than CPUs, nor for real-time cases (``cpu_args`` pins those)."""
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-    return camp.mode == "lockstep" and 2 <= jobs <= len(cpus)
+def slot_cpus(camp: Campaign, slot: int, jobs: int) -> list[int] | None:
+    """Lockstep cases side by side: the case of pool slot ``slot`` runs on a CPU of its own, its
+    plant and firmware included. A lockstep pair hands the bus back and forth, one process waiting
+    while the other works; on one CPU each hand-over is a switch on that CPU, while two pairs
+    spread over both CPUs wake each other's processes across CPUs and queue behind the other
+    pair's (``benchmarks/campaign_benchmarks.py`` has the figures). One case at a time keeps
+    every CPU: its two processes then overlap (one logs while the other computes). Nothing with
+    more slots than CPUs, nor for real-time cases (``cpu_args`` pins those)."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if camp.mode != "lockstep" or jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
+        return None
+    return [cpus[slot]]
 
 
 def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
               on_event: OnEvent) -> list[dict]:
     records, todo = _resumable(specs, camp, cases_dir, force, on_event)
     stop = threading.Event()
-    pin = pins_lockstep(camp, jobs)
     slots, next_slot, slot_lock = threading.local(), iter(range(jobs)), threading.Lock()
 
     def one(spec: CaseSpec) -> dict | None:
@@ -104,8 +103,8 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
                 slots.k = next(next_slot)
         on_event("start", spec, None)
         args = spec.bench_args(camp) + cpu_args(spec, camp, slots.k, jobs)
-        with cpu_lease() if pin else nullcontext() as cpus:
-            run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop, cpus=cpus)
+        run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop,
+                        cpus=slot_cpus(camp, slots.k, jobs))
         if stop.is_set():
             return None  # interrupted: not judged, not complete; the next run does it again
         return finish_case(spec, camp, run, cases_dir / spec.case_id)
@@ -139,17 +138,15 @@ def ray_available() -> bool:
     return True
 
 
-def _ray_case(args: list[str], timeout_s: float, pin: bool) -> tuple[dict, dict[str, bytes]]:
-    """Body of the Ray task: the bench in a temporary folder on this node (``pin``: on a CPU of
-    this node that no other case holds, see ``pins_lockstep``); its record and files."""
+def _ray_case(args: list[str], timeout_s: float) -> tuple[dict, dict[str, bytes]]:
+    """Body of the Ray task: the bench in a temporary folder on this node; its record and files."""
     import tempfile
 
     import ray
 
-    with tempfile.TemporaryDirectory(prefix="wmr-hil-case-") as tmp, cpu_lease() if pin else nullcontext() as cpus:
+    with tempfile.TemporaryDirectory(prefix="wmr-hil-case-") as tmp:
         case_dir = Path(tmp) / "case"
-        run = run_bench(args, case_dir, timeout_s, cpus=cpus)
-        run["cpus"] = cpus
+        run = run_bench(args, case_dir, timeout_s)
         files = {p.name: p.read_bytes() for p in case_dir.iterdir() if p.is_file()}
     run["node_id"] = ray.get_runtime_context().get_node_id()
     run["host"] = socket.gethostname()
@@ -172,8 +169,7 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
     task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD", max_retries=0)(_ray_case)
     refs = {}
     for spec in todo:
-        # a task asks for one CPU, so a node runs at most as many cases as it has CPUs
-        refs[task.remote(spec.bench_args(camp), case_timeout(spec, camp), camp.mode == "lockstep")] = spec
+        refs[task.remote(spec.bench_args(camp), case_timeout(spec, camp))] = spec
         on_event("start", spec, None)
     try:
         pending = list(refs)
