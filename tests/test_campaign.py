@@ -329,33 +329,3 @@ def test_parallel_realtime_cases_get_a_cpu_each():
     own = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID.replace(
         "[[axis]]", '[[case]]\nname = "own cpu"\nset = { "firmware.cpu" = 0 }\n\n[[axis]]')))
     assert cpu_args(next(c for c in own.cases if c.name == "own cpu"), own, 1, 2) == []
-
-
-def test_parallel_lockstep_cases_run_on_a_cpu_each():
-    """A lockstep pair hands the bus back and forth: side by side, each case's pair keeps to one CPU."""
-    import tomllib
-
-    from tools.campaign_exec import slot_cpus
-
-    cpus = sorted(os.sched_getaffinity(0))
-    lock = parse_campaign(tomllib.loads(HEAD + GRID))
-    if len(cpus) >= 2:
-        assert [slot_cpus(lock, slot, 2) for slot in (0, 1)] == [[cpus[0]], [cpus[1]]]
-    assert slot_cpus(lock, 0, 1) is None                      # one at a time: its two processes overlap
-    assert slot_cpus(lock, 0, len(cpus) + 1) is None          # more slots than CPUs
-    rt = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID))
-    assert slot_cpus(rt, 0, 2) is None                        # real time: cpu_args pins plant and firmware
-
-
-def test_case_worker_pins_itself_and_what_it_starts():
-    from tools.campaign_worker import pin
-
-    started_on = os.sched_getaffinity(0)
-    one = min(started_on)
-    child = [sys.executable, "-c", "import os; print(sorted(os.sched_getaffinity(0)))"]
-    try:
-        pin([one])
-        assert subprocess.run(child, capture_output=True, text=True).stdout.strip() == str([one])
-    finally:
-        pin(None)
-    assert os.sched_getaffinity(0) == started_on

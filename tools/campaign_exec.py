@@ -75,20 +75,6 @@ def cpu_args(spec: CaseSpec, camp: Campaign, slot: int, jobs: int) -> list[str]:
     return ["--set", f"firmware.cpu={cpus[slot]}", "--set", f"plant.cpu={cpus[slot]}"]
 
 
-def slot_cpus(camp: Campaign, slot: int, jobs: int) -> list[int] | None:
-    """Lockstep cases side by side: the case of pool slot ``slot`` runs on a CPU of its own, its
-    plant and firmware included. A lockstep pair hands the bus back and forth, one process waiting
-    while the other works; on one CPU each hand-over is a switch on that CPU, while two pairs
-    spread over both CPUs wake each other's processes across CPUs and queue behind the other
-    pair's (``benchmarks/campaign_benchmarks.py`` has the figures). One case at a time keeps
-    every CPU: its two processes then overlap (one logs while the other computes). Nothing with
-    more slots than CPUs, nor for real-time cases (``cpu_args`` pins those)."""
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if camp.mode != "lockstep" or jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
-        return None
-    return [cpus[slot]]
-
-
 def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
               on_event: OnEvent) -> list[dict]:
     records, todo = _resumable(specs, camp, cases_dir, force, on_event)
@@ -103,8 +89,7 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
                 slots.k = next(next_slot)
         on_event("start", spec, None)
         args = spec.bench_args(camp) + cpu_args(spec, camp, slots.k, jobs)
-        run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop,
-                        cpus=slot_cpus(camp, slots.k, jobs))
+        run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
         if stop.is_set():
             return None  # interrupted: not judged, not complete; the next run does it again
         return finish_case(spec, camp, run, cases_dir / spec.case_id)

@@ -38,9 +38,9 @@ class _Worker:
                                      bufsize=0)
         self._buf = b""
 
-    def send(self, argv: list[str], log: Path, cpus: list[int] | None = None) -> bool:
+    def send(self, argv: list[str], log: Path) -> bool:
         try:
-            self.proc.stdin.write((json.dumps({"argv": argv, "log": str(log), "cpus": cpus}) + "\n").encode())
+            self.proc.stdin.write((json.dumps({"argv": argv, "log": str(log)}) + "\n").encode())
             return True
         except OSError:  # it ended (a signal between cases): the caller starts another
             return False
@@ -102,15 +102,13 @@ def close_workers() -> None:
         w.close()
 
 
-def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float = GRACE_S, stop=None,
-              cpus: list[int] | None = None) -> dict:
+def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float = GRACE_S, stop=None) -> dict:
     """Run ``wmr-hil bench ARGS --out case_dir`` to its end, its timeout or ``stop`` (a threading.Event),
     in this thread's case worker (``tools.campaign_worker``: one Python start-up for all its cases).
 
     The bench's output goes to ``case_dir/bench.log``; the worker's pid to ``case_dir/bench.pid``
     while the case runs. A timeout or ``stop`` is SIGTERM to the worker's process group — the
     bench's clean stop — then SIGKILL after the grace period; that worker is not used again.
-    ``cpus``: the CPUs the whole case (worker, plant, firmware) may run on (None: any).
     """
     case_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("summary.json", "case.json"):
@@ -118,10 +116,10 @@ def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float 
     argv = ["bench", *args, "--out", str(case_dir)]
     t0 = time.monotonic()
     w = _worker()
-    if not w.send(argv, case_dir / "bench.log", cpus):
+    if not w.send(argv, case_dir / "bench.log"):
         _drop_worker(w)
         w = _worker()
-        w.send(argv, case_dir / "bench.log", cpus)
+        w.send(argv, case_dir / "bench.log")
     (case_dir / "bench.pid").write_text(str(w.proc.pid))
     timed_out, status, done = False, None, False
     try:

@@ -7,8 +7,7 @@ in the worker's main thread (so the bench's signal handling is the same: SIGTERM
 its standard output and error going to the case's ``bench.log``, its exit status sent back.
 
 Protocol (``python -m tools.campaign_worker``): one JSON line per case on standard input,
-``{"argv": ["bench", …], "log": PATH, "cpus": [N, …] or null}`` (``cpus``: the CPUs the case runs
-on, the worker and the plant and firmware it starts); one JSON line per case on standard output,
+``{"argv": ["bench", …], "log": PATH}``; one JSON line per case on standard output,
 ``{"exit_status": N}``. The worker ends at the end of its input, when its parent dies (it follows
 it like the plant and firmware do: ``tools.lifetime``), and after a case that a signal stopped
 (exit status >= 128, or a stop signal still pending once the case ended) — as ``wmr-hil bench``
@@ -51,17 +50,6 @@ def _run_case(main, argv: list[str], log: str) -> int:
     return int(status or 0)
 
 
-def pin(cpus: list[int] | None) -> None:
-    """Run on ``cpus`` from now on (children inherit it); None: on every CPU this process was
-    started with."""
-    if not hasattr(os, "sched_setaffinity"):
-        return
-    os.sched_setaffinity(0, set(cpus) if cpus else _STARTED_ON)
-
-
-_STARTED_ON = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-
-
 def serve(inp=None, out=None) -> int:
     """Run the cases read from ``inp`` (default: standard input) until its end."""
     import tools.bench  # noqa: F401  (imported once here, not in every case)
@@ -76,7 +64,6 @@ def serve(inp=None, out=None) -> int:
         if not line.strip():
             continue
         req = json.loads(line)
-        pin(req.get("cpus"))
         status = _run_case(main, list(req["argv"]), req["log"])
         pending = signal.sigpending() & set(STOP_SIGNALS)
         out.write(json.dumps({"exit_status": status}) + "\n")
