@@ -209,13 +209,7 @@ class CanLogReader:
         else:
             kind = np.zeros(len(raw_id), np.uint8)
             can_id = (raw_id & 0x7FF).astype(np.uint32)
-        events = []
-        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
-            a = int(data_start[r])
-            try:
-                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
-            except ValueError:
-                events.append((r, b""))
+        events = _event_payloads(raw, can_id, kind, data_start, dlc)
         return FrameBatch(t_ns, can_id, dlc, kind, self._iface_keys(names), events)
 
     def _candump(self, lines: pa.BinaryArray, line_numbers: np.ndarray) -> tuple[FrameBatch, np.ndarray] | None:
@@ -255,13 +249,7 @@ class CanLogReader:
         kind = (ext * EXT | rtr * RTR | err * ERR | fd * FD).astype(np.uint8)
         can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
         iface = self._iface_bytes(raw, name_start, name_end)
-        events = []
-        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
-            a = int(data_start[r])
-            try:
-                events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
-            except ValueError:
-                events.append((r, b""))
+        events = _event_payloads(raw, can_id, kind, data_start, dlc)
         return FrameBatch(t_ns, can_id, dlc.astype(np.int16), kind, iface, events)
 
     def _iface_bytes(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
@@ -1239,6 +1227,20 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
             any_bad |= bad[:, j]
         ok[a:b] = any_bad == 0
     return cells, ok
+
+
+def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_start: np.ndarray,
+                    dlc: np.ndarray) -> list[tuple[int, bytes]]:
+    """(row, data) of the classic data frames whose id is an event (EMCY, NMT, heartbeat: what the
+    report lists), their hex data at ``data_start`` in ``raw`` decoded; b"" where it is not hex."""
+    events = []
+    for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+        a = int(data_start[r])
+        try:
+            events.append((r, bytes.fromhex(raw[a:a + 2 * int(dlc[r])].tobytes().decode())))
+        except ValueError:
+            events.append((r, b""))
+    return events
 
 
 def _concat(batches: list[FrameBatch], order: np.ndarray) -> FrameBatch:
