@@ -16,6 +16,21 @@ from tools.synthlog import candump_lines, cia402_bus, write_python_can
 ALPHABET = b"0123456789abcdefABCDEFgG #().R\r\t\x80\xff\x7f!_-"
 
 
+def _mutate(b: bytearray, rng: random.Random) -> bytes:
+    """Three lines in ten get one byte replaced, deleted or inserted anywhere (the newline kept)."""
+    r = rng.random()
+    if r < 0.3 and len(b) > 1:
+        i = rng.randrange(len(b) - 1)
+        c = ALPHABET[rng.randrange(len(ALPHABET))]
+        if r < 0.1:
+            b[i] = c
+        elif r < 0.2:
+            del b[i]
+        else:
+            b.insert(i, c)
+    return bytes(b)
+
+
 def mutated(seed: int, n: int = 3000) -> bytes:
     rng = random.Random(seed)
     base = candump_lines([cia402_bus(n // 5, seed=seed, emcy_at=(3, 7))])
@@ -24,20 +39,7 @@ def mutated(seed: int, n: int = 3000) -> bytes:
              "(1700000000.12345678) can0 080#00 T\n", "(1.000001) can0 701#05\r\n", "(2.5) can0 181#0011  \n",
              "(2.5) can0 181#0011\t\n", "(2.5) can0 181#0011 R\n", "(2.5) can0 181##1\n", "(2.5) can0 181##10011 \n",
              "(2.5)\tcan0 181#00\n", "(2.5) can0\t181#00\n", " (2.5) can0 181#00\n", "(2.5) can0 181#R0011\n"] * 3
-    out = []
-    for line in base:
-        b = bytearray(line.encode())
-        r = rng.random()
-        if r < 0.3:   # one byte replaced, deleted or inserted anywhere (the newline kept)
-            i = rng.randrange(len(b) - 1)
-            c = ALPHABET[rng.randrange(len(ALPHABET))]
-            if r < 0.1:
-                b[i] = c
-            elif r < 0.2:
-                del b[i]
-            else:
-                b.insert(i, c)
-        out.append(bytes(b))
+    out = [_mutate(bytearray(line.encode()), rng) for line in base]
     rng.shuffle(out)
     return b"".join(out)
 
@@ -98,19 +100,7 @@ def asc_mutated(seed: int, path) -> bytes:
     lines = path.read_bytes().splitlines(keepends=True)
     head, body = lines[:5], lines[5:] + ASC_ODD * 3
     rng = random.Random(seed)
-    out = []
-    for b in map(bytearray, body):
-        r = rng.random()
-        if r < 0.3 and len(b) > 1:
-            i = rng.randrange(len(b) - 1)
-            c = ALPHABET[rng.randrange(len(ALPHABET))]
-            if r < 0.1:
-                b[i] = c
-            elif r < 0.2:
-                del b[i]
-            else:
-                b.insert(i, c)
-        out.append(bytes(b))
+    out = [_mutate(bytearray(line), rng) for line in body]
     rng.shuffle(out)
     return b"".join(head + out)
 
