@@ -328,7 +328,7 @@ class Firmware:
     def _supervise(self, samples: dict[int, Sample], k: int, sync_ns: int) -> None:
         intake = self.intake
         # supervision time: the master's clock in real time, the bench's own time in lockstep
-        t = sync_ns if self.realtime else k * self.cfg.period_ns
+        t = sync_ns if self.realtime else self._bench_ns
         self.supervisor.check(samples, intake.late_seen, intake.stale_seen, t, sync_ns, k, self.clock(),
                               intake.late_fault, self._bench_time())
         intake.end()
