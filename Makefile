@@ -31,7 +31,7 @@ simulate: $(STAMP)
 
 test: $(STAMP) bytecode
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q -n 2   # two workers: many tests wait on processes, not the CPU
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup   # two workers: many tests wait on processes, not the CPU
 
 bench-deps:
 	command -v cyclictest >/dev/null || (apt-get update -q && apt-get install -y -q rt-tests)

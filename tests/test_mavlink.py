@@ -13,6 +13,10 @@ from pymavlink.dialects.v20 import common as mav2
 
 from tools.launch import Pair
 
+# the tests share one vehicle, and the last one counts what the earlier ones sent it: under
+# pytest-xdist they all run on one worker, in this order (``--dist loadgroup``, as ``make test`` runs)
+pytestmark = pytest.mark.xdist_group("mavlink-vehicle")
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
