@@ -9,13 +9,17 @@ port, so every node hears its own frames back and cannot tell them from another'
 #1349). A CAN controller does not do that (SocketCAN's ``recv_own_msgs`` is off by default), and
 in a lockstep bench those echoes were 3 of the firmware's 5 received frames a cycle, each one a
 receive, an unpack and a ``can.Message`` for nothing. Here a node sends from a socket of its own,
-connected to the group, and drops what comes from that socket's address before unpacking it.
+connected to the group, and a socket filter (classic BPF, ``SO_ATTACH_FILTER``) makes the kernel
+drop what comes from that socket's address before it is queued: no wake-up, no receive, in the time
+the other node computes. Where the filter cannot be attached, the same datagrams are dropped
+after their receive, before unpacking.
 
 Receive times are the kernel's (``SO_TIMESTAMPNS``), as in python-can.
 """
 
 from __future__ import annotations
 
+import ctypes
 import select
 import socket
 import struct
@@ -27,13 +31,44 @@ from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 _TIMESPEC = struct.Struct("@ll")
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _MAX_DATAGRAM = 4096
+_SO_ATTACH_FILTER = getattr(socket, "SO_ATTACH_FILTER", 26)
+_SKF_NET_OFF = 0xFFF00000  # -0x100000: offsets from the IP header (a UDP socket's filter starts at the UDP header)
+_BPF = struct.Struct("=HBBI")  # struct sock_filter: code, jt, jf, k
+_BPF_LD_H_ABS, _BPF_LD_W_ABS, _BPF_JEQ_K, _BPF_RET_K = 0x28, 0x20, 0x15, 0x06
+
+
+def _drop_from(addr: tuple[str, int]) -> bytes:
+    """A classic BPF program for a UDP socket: drop datagrams from ``addr`` (IPv4 address, port),
+    accept the rest."""
+    ip = struct.unpack("!I", socket.inet_aton(addr[0]))[0]
+    return b"".join(_BPF.pack(*ins) for ins in (
+        (_BPF_LD_H_ABS, 0, 0, 0),                   # A = the UDP source port
+        (_BPF_JEQ_K, 0, 2, addr[1]),                # not ours: accept
+        (_BPF_LD_W_ABS, 0, 0, _SKF_NET_OFF + 12),   # A = the IPv4 source address
+        (_BPF_JEQ_K, 1, 0, ip),                     # ours: drop
+        (_BPF_RET_K, 0, 0, 0xFFFFFFFF),             # accept, whole
+        (_BPF_RET_K, 0, 0, 0),                      # drop
+    ))
+
+
+def _attach_filter(sock: socket.socket, program: bytes) -> bool:
+    """``SO_ATTACH_FILTER`` (Linux); False where the kernel or platform refuses it."""
+    code = ctypes.create_string_buffer(program, len(program))
+    fprog = struct.pack("@HP", len(program) // _BPF.size, ctypes.addressof(code))  # struct sock_fprog
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_ATTACH_FILTER, fprog)  # the kernel copies the program
+    except OSError:
+        return False
+    return True
 
 
 class UdpMulticastBus(can.BusABC):
     """A CAN bus on IPv4 multicast ``channel``:``port`` with IP TTL ``hop_limit``; ``fd=False``
-    refuses to send CAN FD frames and ignores received ones, as python-can's bus does."""
+    refuses to send CAN FD frames and ignores received ones, as python-can's bus does;
+    ``kernel_filter=False``: own frames are dropped after their receive only (``own_dropped``)."""
 
-    def __init__(self, channel: str, port: int, hop_limit: int = 0, fd: bool = False, **kwargs) -> None:
+    def __init__(self, channel: str, port: int, hop_limit: int = 0, fd: bool = False, kernel_filter: bool = True,
+                 **kwargs) -> None:
         super().__init__(channel, **kwargs)
         self.channel_info = f"udp_multicast {channel}:{port}"
         self._fd = fd
@@ -57,8 +92,9 @@ class UdpMulticastBus(can.BusABC):
             raise can.CanInitializationError(f"udp_multicast on {channel}:{port}: {exc}") from exc
         self._rx, self._tx = rx, tx
         self._own = tx.getsockname()
+        self.kernel_filter = kernel_filter and _attach_filter(rx, _drop_from(self._own))
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
-        self.own_dropped = 0  # our own datagrams the kernel looped back
+        self.own_dropped = 0  # our own datagrams that passed the kernel's filter (or all, without it)
 
     def _take(self) -> tuple[bytes, float] | None:
         """One datagram from another node with its receive time [s since the epoch], or None

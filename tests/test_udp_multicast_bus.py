@@ -4,6 +4,7 @@ never hears its own frames (as on SocketCAN), whatever is queued behind them."""
 from __future__ import annotations
 
 import socket
+import sys
 import time
 
 import can
@@ -26,9 +27,9 @@ def group():
     return f"239.192.77.{port % 200 + 10}", port
 
 
-def _open(group):
+def _open(group, kernel_filter: bool = True):
     g, port = group
-    return UdpMulticastBus(g, port, hop_limit=0)
+    return UdpMulticastBus(g, port, hop_limit=0, kernel_filter=kernel_filter)
 
 
 def test_python_can_and_ours_hear_each_other(group):
@@ -48,21 +49,24 @@ def test_python_can_and_ours_hear_each_other(group):
         theirs.shutdown()
 
 
-def test_own_frames_are_never_handed_back(group):
-    a, b = _open(group), _open(group)
+@pytest.mark.parametrize("kernel_filter", [True, False], ids=["kernel-filter", "after-receive"])
+def test_own_frames_are_never_handed_back(group, kernel_filter):
+    a, b = _open(group, kernel_filter), _open(group, kernel_filter)
     try:
+        assert a.kernel_filter is (kernel_filter and sys.platform.startswith("linux"))
         for k in range(5):
             a.send(_frame(0x80 + k))
         assert [b.recv(2.0).arbitration_id for _ in range(5)] == [0x80 + k for k in range(5)]
         assert a.recv(0.2) is None
-        assert a.own_dropped == 5
+        # with the filter the kernel dropped them before they were queued: the bus never saw one
+        assert a.own_dropped == (0 if a.kernel_filter else 5)
     finally:
         a.shutdown()
         b.shutdown()
 
 
 def test_a_frame_queued_behind_own_frames_is_returned_at_once(group):
-    a, b = _open(group), _open(group)
+    a, b = _open(group, kernel_filter=False), _open(group, kernel_filter=False)
     try:
         a.send(_frame(0x80))
         a.send(_frame(0x80))
