@@ -12,6 +12,10 @@ Protocol (``python -m tools.campaign_worker``): one JSON line per case on standa
 it like the plant and firmware do: ``tools.lifetime``), and after a case that a signal stopped
 (exit status >= 128, or a stop signal still pending once the case ended) — as ``wmr-hil bench``
 itself would have ended.
+
+A lockstep case's plant and firmware are forked from the worker, which has imported their code
+(``tools.forked``): their two start-ups were the largest part of a short case's CPU.
+``WMR_HIL_FORK=0`` in the environment makes them new interpreters again, as ``wmr-hil bench`` starts.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ import signal
 import sys
 
 from tools.lifetime import STOP_SIGNALS, set_parent_death_signal
+
+FORK_ENV = "WMR_HIL_FORK"  # "0": start each case's processes as new interpreters (tools.forked)
 
 
 def _run_case(main, argv: list[str], log: str) -> int:
@@ -54,6 +60,10 @@ def serve(inp=None, out=None) -> int:
     """Run the cases read from ``inp`` (default: standard input) until its end."""
     import tools.bench  # noqa: F401  (imported once here, not in every case)
     from tools.cli import main
+    from tools.launch import fork_children
+
+    # each lockstep case's plant and firmware: forked from here, their code imported once
+    fork_children(os.environ.get(FORK_ENV, "1") != "0")
 
     inp = inp or sys.stdin
     out = out or os.fdopen(os.dup(1), "w", encoding="utf-8")

@@ -132,11 +132,34 @@ class _Lines:
         return "\n".join(self.err).strip()
 
 
-def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None) -> subprocess.Popen:
-    """``wmr-hil COMMAND ARGS``: stop signals blocked until the child's handlers are in, own process group."""
-    env = {**os.environ, PARENT_ENV: str(os.getpid())}
+_fork = False
+
+
+def fork_children(enabled: bool = True) -> None:
+    """Start a lockstep ``Pair``'s processes by forking this process (``tools.forked``) instead of a
+    new interpreter each: for a process that runs many pairs and has preloaded their code
+    (``tools.campaign_worker``). Where forking is not safe (another thread runs) it still execs.
+    Real-time pairs always exec: their start-up is small beside their run, and a real-time process
+    locks its memory (``mlockall``), which in a fork would be the whole of this process's."""
+    global _fork
+    if enabled:
+        from tools.forked import preload
+
+        preload()
+    _fork = enabled
+
+
+def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None, may_fork: bool = False):
+    """``wmr-hil COMMAND ARGS``: stop signals blocked until the child's handlers are in, own process group.
+    A ``subprocess.Popen``, or with ``may_fork`` after ``fork_children`` a ``tools.forked.ForkedProcess``."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
+        if _fork and may_fork and stderr == subprocess.PIPE and "--live" not in args:
+            from tools.forked import ForkedProcess, can_fork
+
+            if can_fork():
+                return ForkedProcess(command, args, stdin=stdin)
+        env = {**os.environ, PARENT_ENV: str(os.getpid())}
         return subprocess.Popen([*CLI, command, *args], cwd=ROOT, stdin=stdin, stdout=subprocess.PIPE, stderr=stderr,
                                 text=True, env=env, process_group=0)
     finally:
@@ -218,6 +241,7 @@ class Pair:
                  plant_args: Sequence[str] = (), firmware_args: Sequence[str] = (), run_id: str | None = None,
                  progress: Callable[[float, str], None] | None = None, stop_timeout: float = 30.0) -> None:
         self.run_id = run_id or f"pair-{uuid.uuid4()}"
+        self.mode = mode
         self.transport = resolve_transport(transport, channel, can_interface, self.run_id)
         self.out_dir = out_dir
         self.plant_part = out_dir / "plant.mcap" if out_dir is not None else None
@@ -272,9 +296,11 @@ class Pair:
                     old.unlink(missing_ok=True)
         if self.stopped_by is not None:  # asked to stop before anything started
             return
-        self.plant = _popen("plant", self._plant_args)
+        lockstep = self.mode == "lockstep"
+        self.plant = _popen("plant", self._plant_args, may_fork=lockstep)
+        self.firmware = _popen("firmware", [*self._fw_args, "--wait-go"], stdin=subprocess.PIPE, may_fork=lockstep)
+        # the readers' threads only now: with threads running, the firmware could not have been forked
         self._plant_lines = _Lines(self.plant)
-        self.firmware = _popen("firmware", [*self._fw_args, "--wait-go"], stdin=subprocess.PIPE)
         self._fw_lines = _Lines(self.firmware, self.progress)
         while not self._plant_lines.ready.wait(0.1):
             pass

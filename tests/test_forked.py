@@ -1,0 +1,221 @@
+"""Plant and firmware forked from a campaign's case worker (``tools.forked``) behave as the exec'd
+processes do: the same run, the same clean stop on a signal, nothing of the parent inherited but
+the code, and an exec where a fork would not be safe.
+
+The worker tests run ``python -m tools.campaign_worker`` itself (a pytest-xdist worker has threads
+of its own, so a fork from the test process would never be taken) and look at its children in /proc.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from runlog.reader import read_part
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.skipif(not (hasattr(os, "fork") and Path("/proc/self/stat").exists()),
+                                reason="needs fork and /proc")
+
+
+def _bench_argv(out: Path, duration: float, mode: str = "lockstep") -> list[str]:
+    return ["bench", "--mode", mode, "--rate", "500", "--duration", str(duration), "--transport", "udp_multicast",
+            "--quiet", "--out", str(out)]
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat[stat.rfind(")") + 2:].split()[1]) == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+class Worker:
+    """A ``tools.campaign_worker`` process and its JSON-lines protocol."""
+
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.campaign_worker"], cwd=ROOT, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+    def run(self, argv: list[str], log: Path) -> None:
+        self.proc.stdin.write(json.dumps({"argv": argv, "log": str(log)}) + "\n")
+        self.proc.stdin.flush()
+
+    def answer(self, timeout: float = 120.0) -> dict:
+        box: list[str] = []
+        t = threading.Thread(target=lambda: box.append(self.proc.stdout.readline()), daemon=True)
+        t.start()
+        t.join(timeout)
+        assert box and box[0], f"no answer from the worker: {self.proc.stderr.read() if self.proc.poll() else ''}"
+        return json.loads(box[0])
+
+    def children_while_running(self, limit: float = 60.0) -> list[int]:
+        """The worker's children once both the plant and the firmware exist."""
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            kids = _children(self.proc.pid)
+            if len(kids) >= 2:
+                return kids
+            time.sleep(0.01)
+        raise AssertionError("the case's two processes never appeared")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.close()
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+
+@pytest.fixture
+def worker():
+    w = Worker()
+    yield w
+    w.close()
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_a_forked_lockstep_case_is_the_execd_run(worker, tmp_path):
+    """Lockstep is deterministic: the case through the worker (forked) and ``wmr-hil bench`` in a
+    process of its own (exec'd children) give the same tracking to the last bit."""
+    forked, execd = tmp_path / "forked", tmp_path / "execd"
+    worker.run(_bench_argv(forked, 2.0), tmp_path / "forked.log")
+    kids = worker.children_while_running()
+    # forked: the children are images of the worker (its command line), not new interpreters
+    assert all(b"tools.campaign_worker" in _cmdline(k) for k in kids if _cmdline(k))
+    assert worker.answer()["exit_status"] == 0, (tmp_path / "forked.log").read_text()
+    subprocess.run([sys.executable, "-m", "tools.cli", *_bench_argv(execd, 2.0)], cwd=ROOT, check=True,
+                   capture_output=True)
+    a, b = _summary(forked), _summary(execd)
+    assert a["ok"] and b["ok"]
+    assert a["metrics"]["final_error_norm"] == b["metrics"]["final_error_norm"]
+    assert a["metrics"]["final_gains"] == b["metrics"]["final_gains"]
+    assert a["firmware"]["cycles"] == b["firmware"]["cycles"] > 900
+    assert read_part(forked / "run.mcap").complete
+
+
+def test_sigterm_stops_a_forked_case_cleanly(worker, tmp_path):
+    """The campaign's timeout: SIGTERM to the worker's group. The bench stops its forked firmware
+    cleanly (zero torque, drives disabled) and both parts are closed and merged."""
+    out = tmp_path / "run"
+    worker.run(_bench_argv(out, 60.0), tmp_path / "case.log")
+    worker.children_while_running()
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "case.log").read_text().count("RUNNING") and time.monotonic() < deadline:
+        if (out / "firmware.mcap").exists() and (out / "firmware.mcap").stat().st_size > 0:
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.killpg(worker.proc.pid, signal.SIGTERM)
+    assert worker.answer()["exit_status"] == 143
+    s = _summary(out)
+    assert s["stopped_by_signal"] == "SIGTERM" and s["firmware"]["exit_status"] == 0
+    assert s["firmware"]["reason"] == "firmware: stopped by signal"
+    assert {d["state"] for d in s["plant"]["drives"].values()} == {"SWITCH ON DISABLED"}
+    assert s["recovered"] == {}
+    for name in ("plant.mcap", "firmware.mcap", "run.mcap"):
+        assert read_part(out / name).complete, name
+    assert worker.proc.wait(30) == 143  # a case a signal stopped ends the worker, as it would end wmr-hil bench
+
+
+def test_a_realtime_case_is_not_forked(worker, tmp_path):
+    worker.run(_bench_argv(tmp_path / "rt", 0.5, mode="realtime"), tmp_path / "rt.log")
+    kids = worker.children_while_running()
+    cmds = [_cmdline(k) for k in kids]
+    assert any(b"tools.cli\x00plant" in c for c in cmds) and any(b"tools.cli\x00firmware" in c for c in cmds), cmds
+    assert worker.answer()["exit_status"] in (0, 1)
+
+
+SCRIPT = r"""
+import json, os, signal, subprocess, sys, time
+from tools.forked import ForkedProcess, preload
+preload()
+marker_r, marker_w = os.pipe()          # must not reach the child
+out = {}
+p = ForkedProcess("firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.7",
+                               "--port", "47391", "--duration", "0.1"], stdin=subprocess.PIPE)
+deadline = time.monotonic() + 30
+targets = {}
+while time.monotonic() < deadline:
+    try:
+        targets = {int(fd): os.readlink(f"/proc/{p.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{p.pid}/fd")}
+    except OSError:
+        targets = {}
+    if os.readlink(f"/proc/{p.pid}/exe") and targets.get(0, "").startswith("pipe:") and 1 in targets:
+        break
+    time.sleep(0.01)
+mine = {os.readlink(f"/proc/self/fd/{fd}") for fd in (marker_r, marker_w)}
+out["leaked"] = sorted(t for t in targets.values() if t in mine)
+out["std_are_pipes"] = all(targets.get(fd, "").startswith("pipe:") for fd in (0, 1, 2))
+out["pgid_is_own"] = os.getpgid(p.pid) == p.pid
+p.stdin.close()                          # no "go": the firmware ends without a bring-up
+out["rc_no_go"] = p.wait(30)
+q = ForkedProcess("dbc", ["--eds", "/nonexistent/drive.eds"])
+out["rc_bad_file"] = q.wait(30)
+out["stderr_bad_file"] = q.stderr.read()
+k = ForkedProcess("firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.8",
+                               "--port", "47392"], stdin=subprocess.PIPE)
+k.kill()
+out["rc_killed"] = k.wait(30)
+try:
+    k.wait(0.0)
+    out["timeout_raises"] = None
+except subprocess.TimeoutExpired:
+    out["timeout_raises"] = True
+print(json.dumps(out))
+"""
+
+
+def test_forked_process_inherits_only_its_streams_and_reports_exit_statuses():
+    res = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    assert got["leaked"] == [] and got["std_are_pipes"] and got["pgid_is_own"]
+    assert got["rc_no_go"] == 0
+    assert got["rc_bad_file"] == 2 and "nonexistent" in got["stderr_bad_file"]
+    assert got["rc_killed"] == -signal.SIGKILL
+
+
+def test_with_another_thread_running_the_launcher_execs(tmp_path):
+    """A fork copies the calling thread alone; with another running (here: one waiting on an event)
+    the launcher starts new interpreters instead, and the run is the same."""
+    from tools.launch import Pair, fork_children
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    fork_children()
+    try:
+        with Pair(tmp_path, mode="lockstep", duration=0.3, rate=500) as pair:
+            assert isinstance(pair.plant, subprocess.Popen) and isinstance(pair.firmware, subprocess.Popen)
+            pair.wait(60)
+        assert pair.result.firmware_status == 0 and pair.result.firmware["cycles"] > 100
+    finally:
+        fork_children(False)
+        stop.set()
