@@ -10,7 +10,7 @@ time of all the processes, and from that of one after another the speed-up no ex
 (the host's CPUs / the CPUs one case at a time keeps busy). Targets on this 2-core machine:
 ``--jobs 2`` ≥ 1.6x one after another; per-case overhead ≤ 1 s.
 
-    python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--json FILE]
+    python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--no-ray] [--json FILE]
 
 ``--stages N``: instead, N lockstep cases of ``--duration`` s run one after another through the
 bench's own ``run`` in this process, each stage of the per-case overhead timed apart: the pair's
@@ -123,6 +123,7 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=16)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--no-ray", action="store_true", help="the local executors only")
     ap.add_argument("--json")
     args = ap.parse_args()
     if args.stages:
@@ -132,7 +133,7 @@ def main() -> None:
         return
     camp = _campaign(args.cases, args.duration)
     executors = [("sequential", "local", 1), ("jobs2", "local", 2)]
-    if ray_available():
+    if ray_available() and not args.no_ray:
         executors.append(("ray_local", "ray", None))
     results: dict[str, list[dict]] = {name: [] for name, _, _ in executors}
     loads = []
