@@ -115,9 +115,12 @@ def test_killed_part_is_readable_to_its_last_chunk(tmp_path):
 
 
 def test_realtime_run_analysis_is_consistent(tmp_path):
-    # what is checked is the analysis, not this shared machine's timing: 500 Hz, and late TPDOs tolerated
+    # what is checked is the analysis, not this shared machine's timing: 500 Hz, late TPDOs tolerated,
+    # and a long loss window (a host stall of 20 ms without a fresh sample faulted the run; the window
+    # has tests of its own)
     r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
-            "--set", "firmware.missing_tpdo_limit=100", "--json", str(tmp_path / "s.json"))
+            "--set", "firmware.missing_tpdo_limit=100", "--set", "firmware.tpdo_loss_ms=1000",
+            "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     summary = json.loads((tmp_path / "s.json").read_text())
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle"})
