@@ -10,7 +10,9 @@ do. The child then runs exactly what ``python -m tools.cli COMMAND ARGS`` runs, 
 process would have: its own process group, the stop signals blocked until its handlers are in,
 default signal dispositions, fresh standard streams on the launcher's pipes, no other inherited
 file descriptor, ``WMR_HIL_PARENT_PID`` naming the launcher, and an end by ``os._exit`` (a forked
-child must never return into its parent's code or run its parent's exit handlers).
+child must never return into its parent's code or run its parent's exit handlers). Its command
+line is still its parent's; its name (``/proc/PID/comm``, what ``ps -o comm`` and ``top`` show) is
+``wmr-plant`` or ``wmr-firmware``.
 
 ``ForkedProcess`` is the part of ``subprocess.Popen`` the launcher uses (``pid``, ``stdin``,
 ``stdout``, ``stderr``, ``poll``, ``wait``, ``returncode``, ``send_signal``, ``kill``). The firmware a
@@ -19,6 +21,7 @@ real drive runs against is still the standalone program: forking only changes ho
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import logging
 import os
@@ -33,6 +36,7 @@ from collections.abc import Sequence
 
 from tools.lifetime import PARENT_ENV, STOP_SIGNALS
 
+PR_SET_NAME = 15
 PRELOADED = ("tools.plant_cli", "tools.firmware_cli")
 
 
@@ -129,6 +133,7 @@ def _child(argv: list[str], in_fd: int, out_fd: int, err_fd: int, parent: int) -
     try:
         gc.freeze()  # the parent's objects: never traversed (nor their pages copied) by this child's collector
         os.setpgid(0, 0)
+        _set_name(f"wmr-{argv[1]}")
         for fd, target in ((in_fd, 0), (out_fd, 1), (err_fd, 2)):
             os.dup2(fd, target)
         os.closerange(3, _max_fd())
@@ -165,6 +170,15 @@ def _child(argv: list[str], in_fd: int, out_fd: int, err_fd: int, parent: int) -
             pass
     finally:
         os._exit(status)
+
+
+def _set_name(name: str) -> None:
+    """The process's name (Linux: 15 bytes of ``/proc/PID/comm``); nothing elsewhere."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(PR_SET_NAME, name.encode()[:15], 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
 
 
 def _max_fd() -> int:
