@@ -6,8 +6,8 @@ run, in that order and then again in reverse order when ``--rounds 2`` (ABBA-lik
 shared host's drift). Per executor: wall time and the speed-up over one after another; per case:
 its wall time, the bench's control loop time (cycles × mean cycle time, from the summary) and the
 overhead between them (process starts, bring-up, merge, analysis); for the local executors the CPU
-time of all the processes, and from that of one after another the speed-up no executor can beat
-(the host's CPUs / the CPUs one case at a time keeps busy). Targets on this 2-core machine:
+time of all the processes, and from that of one after another the speed-up that the CPUs alone
+would allow (the host's CPUs / the CPUs one case at a time keeps busy). Targets on this 2-core machine:
 ``--jobs 2`` ≥ 1.6x one after another; per-case overhead ≤ 1 s.
 
     python benchmarks/campaign_benchmarks.py [--cases 16] [--duration 10] [--rounds 1] [--no-ray] [--json FILE]
@@ -157,8 +157,10 @@ def main() -> None:
               "load_avg_1min_at_starts": loads, "executors": results,
               "speedup_vs_sequential": {name: [s / r["wall_s"] for s, r in zip(seq, rs)] for name, rs in
                                         results.items()},
-              # no executor can beat the CPUs this host has, divided by what one case at a time keeps busy
-              "speedup_bound": [len(os.sched_getaffinity(0)) / r["cpus_busy_mean"] for r in results["sequential"]],
+              # the speed-up if running two at a time were limited by the CPUs alone, at the CPU a case
+              # takes one at a time: the host's CPUs / the CPUs one case at a time keeps busy. Where
+              # one at a time waits on slow hand-overs (a loaded host), the measured one can pass it
+              "speedup_if_cpu_bound": [len(os.sched_getaffinity(0)) / r["cpus_busy_mean"] for r in results["sequential"]],
               "targets": {"jobs2_speedup_min": 1.6, "case_overhead_s_max": 1.0}}
     emit(report, args.json)
 

@@ -109,13 +109,18 @@ def test_a_forked_lockstep_case_is_the_execd_run(worker, tmp_path):
     kids = worker.children_while_running()
     # forked: the children are images of the worker (its command line), not new interpreters
     assert all(b"tools.campaign_worker" in _cmdline(k) for k in kids if _cmdline(k))
-    names = set()
-    for k in kids:
-        try:
-            names.add((Path("/proc") / str(k) / "comm").read_text().strip())
-        except OSError:
-            pass
-    assert names <= {"wmr-plant", "wmr-firmware"} and names, names
+    # their names, once each child has set its own (right after the fork it still has the worker's)
+    names: set[str] = set()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and names != {"wmr-plant", "wmr-firmware"}:
+        names = set()
+        for k in kids:
+            try:
+                names.add((Path("/proc") / str(k) / "comm").read_text().strip())
+            except OSError:
+                pass
+        time.sleep(0.01)
+    assert names == {"wmr-plant", "wmr-firmware"}, names
     assert worker.answer()["exit_status"] == 0, (tmp_path / "forked.log").read_text()
     subprocess.run([sys.executable, "-m", "tools.cli", *_bench_argv(execd, 2.0)], cwd=ROOT, check=True,
                    capture_output=True)
