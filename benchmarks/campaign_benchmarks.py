@@ -160,7 +160,8 @@ def main() -> None:
               # the speed-up if running two at a time were limited by the CPUs alone, at the CPU a case
               # takes one at a time: the host's CPUs / the CPUs one case at a time keeps busy. Where
               # one at a time waits on slow hand-overs (a loaded host), the measured one can pass it
-              "speedup_if_cpu_bound": [len(os.sched_getaffinity(0)) / r["cpus_busy_mean"] for r in results["sequential"]],
+              "speedup_if_cpu_bound": [len(os.sched_getaffinity(0)) / r["cpus_busy_mean"]
+                                       for r in results["sequential"]],
               "targets": {"jobs2_speedup_min": 1.6, "case_overhead_s_max": 1.0}}
     emit(report, args.json)
 
