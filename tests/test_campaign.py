@@ -64,7 +64,8 @@ TIMEOUT = """
 [[case]]
 name = "too slow"
 seed = 8
-set = { "firmware.max_torque_nm" = 2.0 }
+# every TPDO 50 ms late: 250 cycles take 12.5 s (a plain 0.25 s case, its processes forked, may end in 0.3 s)
+set = { "firmware.max_torque_nm" = 2.0, "injection.latency_tx_us" = 50000.0 }
 timeout_s = 0.3
 """
 CRITERION = """
