@@ -116,11 +116,11 @@ def test_killed_part_is_readable_to_its_last_chunk(tmp_path):
 
 def test_realtime_run_analysis_is_consistent(tmp_path):
     # what is checked is the analysis, not this shared machine's timing: 500 Hz, late TPDOs tolerated,
-    # and a long loss window (a host stall of 20 ms without a fresh sample faulted the run; the window
-    # has tests of its own)
+    # and long loss and SYNC watchdog windows (a host stall of 20 ms faulted the run; the windows have
+    # tests of their own)
     r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
             "--set", "firmware.missing_tpdo_limit=100", "--set", "firmware.tpdo_loss_ms=1000",
-            "--json", str(tmp_path / "s.json"))
+            "--set", "firmware.sync_watchdog_ms=1000", "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     summary = json.loads((tmp_path / "s.json").read_text())
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle"})
@@ -150,8 +150,9 @@ def test_late_tpdos_never_pair_samples_of_different_syncs(tmp_path):
     r = cli("bench", "--mode", "realtime", "--rate", "500", "--duration", "2", "--out", str(tmp_path), "--quiet",
             "--set", "firmware.missing_tpdo_limit=100", "--set", "injection.jitter_tx_us=1200",
             # pairing is what is tested here: a long loss window, so that a streak of late answers on a
-            # loaded host (no fresh sample for 20 ms) does not end the run (the window has its own tests)
-            "--set", "firmware.tpdo_loss_ms=1000",
+            # loaded host (no fresh sample for 20 ms) does not end the run (the window has its own tests),
+            # nor a host stall of 20 ms the drives' SYNC watchdog (it has its own tests too)
+            "--set", "firmware.tpdo_loss_ms=1000", "--set", "firmware.sync_watchdog_ms=1000",
             "--json", str(tmp_path / "s.json"))
     assert r.returncode == 0, r.stdout + r.stderr
     topics, _ = read_topics(tmp_path / "run.mcap", {"/firmware/cycle", "/firmware/log"})
