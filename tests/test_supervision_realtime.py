@@ -87,4 +87,6 @@ def test_killed_firmware_faults_the_drives_on_their_sync_watchdog(tmp_path):
     assert len(trips) == 2
     for text in trips:
         ms = float(re.search(r"no SYNC for ([\d.]+) ms", text).group(1))
-        assert ms > WINDOW_MS   # the window written to 0x2003 (firmware.sync_watchdog_ms)
+        # the window written to 0x2003 (firmware.sync_watchdog_ms); the drive trips strictly past it,
+        # and the message rounds to 0.1 ms (300.04 ms reads "300.0")
+        assert ms >= WINDOW_MS
