@@ -36,3 +36,15 @@ EMCY_COMMUNICATION_CLASS = 0x8000  # high nibble 8: communication errors (sets e
 ERR_REG_GENERIC = 1 << 0
 ERR_REG_CURRENT = 1 << 1
 ERR_REG_COMMUNICATION = 1 << 4
+
+
+def heartbeat_expired(now_ns: int, last_ns: int, limit_ns: int, bench_now_ns: int | None = None,
+                      bench_last_ns: int | None = None) -> bool:
+    """A consumer's heartbeat check (§7.2.8.3.2.2): the producer's last heartbeat at monotonic
+    ``last_ns`` is older than ``limit_ns`` at ``now_ns``. In a lockstep bench (``bench_now_ns`` and
+    ``bench_last_ns``: the bench's own time then and at that heartbeat) it must be older in bench
+    time as well: a host that stalls the bench ages the clock alone (bench time waits), a bench
+    faster than real time ages bench time alone, a producer that stopped ages both."""
+    if now_ns - last_ns <= limit_ns:
+        return False
+    return bench_now_ns is None or bench_last_ns is None or bench_now_ns - bench_last_ns > limit_ns

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from bus import cia402
+from bus.cia301 import heartbeat_expired
 from bus.cia402 import State, decode_state
 from firmware_sim.intake import Sample
 from firmware_sim.safety import Mode, SafetyMachine
@@ -185,16 +186,9 @@ class Supervisor:
 
     def heartbeat_lost(self, d: DriveHealth, now_ns: int, bench_ns: int | None) -> bool:
         """Whether ``d``'s last heartbeat is older than the timeout on the monotonic clock and, in
-        lockstep (``bench_ns`` given), in bench time as well. The drives send on their wall clock;
-        a host that stalls the plant, or the whole VM, ages the wall clock alone (bench time waits
-        for the plant), and a lockstep bench faster than real time ages bench time alone; a drive
-        that stopped its heartbeat ages both."""
-        last = d.last_heartbeat_ns
-        if not last or now_ns - last <= self.heartbeat_timeout_ns:
-            return False
-        if bench_ns is None or d.last_heartbeat_bench_ns is None:
-            return True
-        return bench_ns - d.last_heartbeat_bench_ns > self.heartbeat_timeout_ns
+        lockstep (``bench_ns`` given), in bench time as well (``bus.cia301.heartbeat_expired``)."""
+        return bool(d.last_heartbeat_ns) and heartbeat_expired(now_ns, d.last_heartbeat_ns, self.heartbeat_timeout_ns,
+                                                               bench_ns, d.last_heartbeat_bench_ns)
 
     def close_all(self) -> None:
         """The run ends (or faulted): report the gaps still open."""

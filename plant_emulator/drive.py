@@ -328,11 +328,6 @@ class EmulatedDrive:
                        watchdog=True)
 
     def _master_heartbeat_lost(self, now_ns: int, plant_ns: int | None) -> bool:
-        if not self.consumer_ms or self.last_master_hb_ns is None:
-            return False
-        limit = self.consumer_ms * 1_000_000
-        if now_ns - self.last_master_hb_ns <= limit:
-            return False
-        last_plant = self.last_master_hb_plant_ns
-        return plant_ns is None or last_plant is None or plant_ns - last_plant > limit
+        return bool(self.consumer_ms) and self.last_master_hb_ns is not None and cia301.heartbeat_expired(
+            now_ns, self.last_master_hb_ns, self.consumer_ms * 1_000_000, plant_ns, self.last_master_hb_plant_ns)
 
