@@ -174,12 +174,13 @@ p = ForkedProcess("firmware", ["--wait-go", "--transport", "udp_multicast", "--c
                                "--port", "47391", "--duration", "0.1"], stdin=subprocess.PIPE)
 deadline = time.monotonic() + 30
 targets = {}
-while time.monotonic() < deadline:
+while time.monotonic() < deadline:   # until it sleeps waiting for "go": its set-up is done by then
     try:
+        stat = open(f"/proc/{p.pid}/stat").read()
         targets = {int(fd): os.readlink(f"/proc/{p.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{p.pid}/fd")}
     except OSError:
-        targets = {}
-    if os.readlink(f"/proc/{p.pid}/exe") and targets.get(0, "").startswith("pipe:") and 1 in targets:
+        stat, targets = "", {}
+    if stat[stat.rfind(")") + 2:][:1] == "S" and targets.get(0, "").startswith("pipe:"):
         break
     time.sleep(0.01)
 mine = {os.readlink(f"/proc/self/fd/{fd}") for fd in (marker_r, marker_w)}
