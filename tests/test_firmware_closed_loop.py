@@ -174,7 +174,8 @@ def test_sigterm_leaves_both_drives_disabled(tmp_path):
 
 def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
     """Lockstep has no deadline: a plant stopped for 0.7 s (SIGSTOP, as a loaded host or VM stalls a
-    process) is waited for (``lockstep_answer_timeout_s`` widened to 2 s here), its answer is that
+    process) is waited for (``lockstep_answer_timeout_s`` widened to 2 s here, and
+    ``lockstep_tpdo_timeout_s`` too: the stop may fall between a SYNC's two TPDOs), its answer is that
     cycle's sample — nothing is predicted through — and no heartbeat is lost: a heartbeat is lost
     in lockstep when it is late (400 ms the drives', 500 ms the master's) on the clock and in bench
     time, which the stall stops too."""
@@ -183,7 +184,7 @@ def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
     import time
 
     with Pair(tmp_path, mode="lockstep", duration=10.0, rate=1000,
-              overrides=("firmware.lockstep_answer_timeout_s=2",)) as pair:
+              overrides=("firmware.lockstep_answer_timeout_s=2", "firmware.lockstep_tpdo_timeout_s=2")) as pair:
         time.sleep(1.0)
         os.kill(pair.plant.pid, signal.SIGSTOP)
         time.sleep(0.7)
