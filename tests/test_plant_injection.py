@@ -21,9 +21,10 @@ CODEC = codecs_from_od(load_od(1), (1, 2))
 OFF = "disturbance.kind='none'"
 
 
-def run_plant(tmp_path, *overrides, cycles=10, torques=(0, 0)):
+def run_plant(tmp_path, *overrides, cycles=10, torques=(0, 0), window_s=0.03):
     """Start a plant with ``overrides``, enable both drives, run ``cycles`` SYNCs without waiting
-    for TPDOs; returns (frames seen on the bus after the first SYNC, summary, injection records)."""
+    for TPDOs, each frame counted to the SYNC whose ``window_s`` it came in; returns (frames seen on
+    the bus after the first SYNC, summary, injection records)."""
     plant = PlantUnderTest(tmp_path, OFF, *overrides)
     master = Master(plant)
     try:
@@ -41,7 +42,7 @@ def run_plant(tmp_path, *overrides, cycles=10, torques=(0, 0)):
                 master.rpdo(n, cw, t)
             t_sync = time.monotonic()
             master.sync(wait=False)
-            end = t_sync + 0.03
+            end = t_sync + window_s
             while time.monotonic() < end:
                 msg = plant.listener.recv(max(0.0, end - time.monotonic()))
                 if msg is not None:
@@ -220,7 +221,9 @@ def test_lockstep_is_deterministic(tmp_path):
     runs = []
     for k in range(2):
         (tmp_path / str(k)).mkdir()
-        frames, _, _ = run_plant(tmp_path / str(k), "disturbance.kind='paper'", cycles=30, torques=(150, -120))
+        # a window of 0.2 s: a plant the host stalled past 30 ms answered into the next SYNC's window
+        frames, _, _ = run_plant(tmp_path / str(k), "disturbance.kind='paper'", cycles=30, torques=(150, -120),
+                                 window_s=0.2)
         runs.append([(i, can_id, data) for _, i, can_id, data in tpdos(frames)])
     assert len(runs[0]) == 60 and runs[0] == runs[1]
 
