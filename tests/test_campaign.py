@@ -316,17 +316,19 @@ def test_parallel_realtime_cases_get_a_cpu_each():
     firmwares of cases side by side preempt each other (both SCHED_FIFO at one priority)."""
     import tomllib
 
-    from tools.campaign_exec import cpu_args
+    from tools.campaign_exec import cpu_args, slot_cpu
 
     cpus = sorted(os.sched_getaffinity(0))
     rt = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID))
     if len(cpus) >= 2:
-        pinned = [cpu_args(rt.cases[0], rt, slot, 2) for slot in (0, 1)]
+        assert [slot_cpu(slot, 2) for slot in (0, 1)] == cpus[:2]
+        pinned = [cpu_args(rt.cases[0], rt, slot_cpu(slot, 2)) for slot in (0, 1)]
         assert pinned == [["--set", f"firmware.cpu={c}", "--set", f"plant.cpu={c}"] for c in cpus[:2]]
-    assert cpu_args(rt.cases[0], rt, 0, 1) == []                      # one at a time: the scenario's own choice
-    assert cpu_args(rt.cases[0], rt, 0, len(cpus) + 1) == []          # more slots than CPUs: not pinned
+    assert slot_cpu(0, 1) is None                                    # one at a time: the scenario's own choice
+    assert slot_cpu(0, len(cpus) + 1) is None                        # more slots than CPUs: not pinned
+    assert cpu_args(rt.cases[0], rt, None) == []
     lock = parse_campaign(tomllib.loads(HEAD + GRID))
-    assert cpu_args(lock.cases[0], lock, 0, 2) == []                  # lockstep has no deadlines
+    assert cpu_args(lock.cases[0], lock, 0) == []                    # lockstep has no deadlines
     own = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID.replace(
         "[[axis]]", '[[case]]\nname = "own cpu"\nset = { "firmware.cpu" = 0 }\n\n[[axis]]')))
-    assert cpu_args(next(c for c in own.cases if c.name == "own cpu"), own, 1, 2) == []
+    assert cpu_args(next(c for c in own.cases if c.name == "own cpu"), own, 1) == []

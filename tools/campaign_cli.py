@@ -38,7 +38,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
                  address: str | None = None, force: bool = False, progress: bool = True,
                  report: bool = True) -> dict:
     """Run every case and search of ``camp`` into ``out``; the campaign.json document."""
-    from tools.campaign_exec import CampaignInterruptedError, Progress, run_cases
+    from tools.campaign_exec import CampaignInterruptedError, Execution, Progress, run_cases
     from tools.campaign_file import project_version
     from tools.campaign_outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
     from tools.campaign_search import run_searches
@@ -50,8 +50,9 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     interrupted = False
     records: list[dict] | None = None
     try:
-        records = run_cases(camp.cases, camp, out, executor, jobs, address, force, on_event)
-        searches = run_searches(camp, out, executor, jobs, address, force) if camp.searches else []
+        ex = Execution(executor, jobs, address, force)
+        records = run_cases(camp.cases, camp, out, ex, on_event)
+        searches = run_searches(camp, out, ex) if camp.searches else []
     except CampaignInterruptedError as exc:
         # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
         records, searches, interrupted = (exc.records if records is None else records), [], True

@@ -20,6 +20,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass
 from pathlib import Path
 
 from tools.campaign_file import Campaign, CaseSpec
@@ -29,6 +30,26 @@ from wmr_hil_errors import WmrHilError
 RAY_HINT = "the ray executor needs Ray: pip install -e '.[ray]'  (or pip install 'ray>=2.6')"
 
 OnEvent = Callable[[str, CaseSpec, dict | None], None]  # ("start" | "done", case, record)
+
+
+@dataclass(frozen=True)
+class Execution:
+    """How a campaign's cases run: ``executor`` local | ray; ``jobs`` cases at a time (local; None: the
+    CPU count); ``address`` the Ray cluster to join (None: a local Ray for the campaign); ``force``
+    rerun complete cases."""
+
+    executor: str = "local"
+    jobs: int | None = None
+    address: str | None = None
+    force: bool = False
+
+    @property
+    def slots(self) -> int:
+        """Cases at a time of the local pool."""
+        return max(1, self.jobs or os.cpu_count() or 1)
+
+
+LOCAL = Execution()  # the default: the local pool, a case per CPU
 
 
 class CampaignInterruptedError(WmrHilError):
@@ -61,18 +82,27 @@ class _Registry:
         self.procs: set = set()
 
 
-def cpu_args(spec: CaseSpec, camp: Campaign, slot: int, jobs: int) -> list[str]:
-    """Real-time cases side by side: the case of pool slot ``slot`` has its plant and firmware pinned
-    to a CPU of its own (the firmware's SCHED_FIFO priority is above the plant's, so on one CPU it
-    waits for the drives' answers while they run). Without this every case's firmware takes the
-    last CPU (``firmware.cpu`` = -2) and the firmwares of parallel cases preempt each other. Nothing
-    when one case runs at a time, with more slots than CPUs, or when the case chooses its CPUs."""
+def slot_cpu(slot: int, jobs: int) -> int | None:
+    """The CPU of pool slot ``slot`` when the pool runs one case per CPU (2 ≤ ``jobs`` ≤ the CPUs this
+    process may use), else None (one case at a time may use every CPU; with more slots than CPUs the
+    kernel places them)."""
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if camp.mode != "realtime" or jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
+    if jobs < 2 or jobs > len(cpus) or slot >= len(cpus):
+        return None
+    return cpus[slot]
+
+
+def cpu_args(spec: CaseSpec, camp: Campaign, cpu: int | None) -> list[str]:
+    """Real-time cases side by side: the case of a pool slot with a CPU of its own has its plant and
+    firmware pinned to that CPU (the firmware's SCHED_FIFO priority is above the plant's, so on one
+    CPU it waits for the drives' answers while they run). Without this every case's firmware takes
+    the last CPU (``firmware.cpu`` = -2) and the firmwares of parallel cases preempt each other.
+    Nothing without a slot CPU or when the case chooses its CPUs."""
+    if camp.mode != "realtime" or cpu is None:
         return []
     if spec.scenario.firmware.cpu != -2 or spec.scenario.plant.cpu != -2:
         return []
-    return ["--set", f"firmware.cpu={cpus[slot]}", "--set", f"plant.cpu={cpus[slot]}"]
+    return ["--set", f"firmware.cpu={cpu}", "--set", f"plant.cpu={cpu}"]
 
 
 def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int, force: bool,
@@ -88,7 +118,7 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
             with slot_lock:
                 slots.k = next(next_slot)
         on_event("start", spec, None)
-        args = spec.bench_args(camp) + cpu_args(spec, camp, slots.k, jobs)
+        args = spec.bench_args(camp) + cpu_args(spec, camp, slot_cpu(slots.k, jobs))
         run = run_bench(args, cases_dir / spec.case_id, case_timeout(spec, camp), stop=stop)
         if stop.is_set():
             return None  # interrupted: not judged, not complete; the next run does it again
@@ -186,17 +216,17 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
     return records
 
 
-def run_cases(specs: list[CaseSpec], camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
-              address: str | None = None, force: bool = False, on_event: OnEvent | None = None) -> list[dict]:
+def run_cases(specs: list[CaseSpec], camp: Campaign, out: Path, ex: Execution = LOCAL,
+              on_event: OnEvent | None = None) -> list[dict]:
     """Run (or resume) ``specs``; their records in the order they finished."""
     cases_dir = out / "cases"
     cases_dir.mkdir(parents=True, exist_ok=True)
     ev = on_event or (lambda *_: None)
-    if executor == "ray":
-        return run_ray(specs, camp, cases_dir, address, force, ev)
-    if executor != "local":
-        raise ValueError(f"--executor {executor!r} must be local or ray")
-    return run_local(specs, camp, cases_dir, jobs or os.cpu_count() or 1, force, ev)
+    if ex.executor == "ray":
+        return run_ray(specs, camp, cases_dir, ex.address, ex.force, ev)
+    if ex.executor != "local":
+        raise ValueError(f"--executor {ex.executor!r} must be local or ray")
+    return run_local(specs, camp, cases_dir, ex.slots, ex.force, ev)
 
 
 class Progress:

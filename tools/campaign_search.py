@@ -10,19 +10,17 @@ on a non-monotonic response the bracket found is one boundary, not necessarily t
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
-from tools.campaign_exec import run_cases
+from tools.campaign_exec import LOCAL, Execution, run_cases
 from tools.campaign_file import Campaign, Search, make_case, override
 
 
-def _probe(camp: Campaign, s: Search, values: list[float], out: Path, executor: str, jobs: int | None,
-           address: str | None, force: bool) -> dict[float, dict]:
+def _probe(camp: Campaign, s: Search, values: list[float], out: Path, ex: Execution) -> dict[float, dict]:
     specs = {v: make_case(camp, f"search {s.key}={v:g}", {s.key: v}, [*s.set, override(s.key, v)], "complete",
                           camp.seed_base, "search") for v in values}
-    recs = {r["case_id"]: r for r in run_cases(list(specs.values()), camp, out, executor, jobs, address, force)}
+    recs = {r["case_id"]: r for r in run_cases(list(specs.values()), camp, out, ex)}
     return {v: recs[spec.case_id] for v, spec in specs.items()}
 
 
@@ -34,11 +32,10 @@ def _points(good: float, bad: float, n: int, integer: bool) -> list[float]:
     return [p for p in pts if lo < p < hi]
 
 
-def search_one(camp: Campaign, s: Search, out: Path, executor: str = "local", jobs: int | None = None,
-               address: str | None = None, force: bool = False) -> dict:
+def search_one(camp: Campaign, s: Search, out: Path, ex: Execution = LOCAL) -> dict:
     """The result of one search: value, bracket, probes and a message."""
     t0 = time.monotonic()
-    n = max(1, jobs or os.cpu_count() or 1)
+    n = ex.slots
     want_max = s.find == "max"
     good, bad = (s.lo, s.hi) if want_max else (s.hi, s.lo)
     records: list[dict] = []
@@ -47,7 +44,7 @@ def search_one(camp: Campaign, s: Search, out: Path, executor: str = "local", jo
     def done(**kw) -> dict:
         return result | {"probes": len(records), "wall_s": time.monotonic() - t0, "probe_records": records} | kw
 
-    ends = _probe(camp, s, [good, bad], out, executor, jobs, address, force)
+    ends = _probe(camp, s, [good, bad], out, ex)
     records += ends.values()
     for v, r in ends.items():
         if r["verdict"] == "error":
@@ -63,7 +60,7 @@ def search_one(camp: Campaign, s: Search, out: Path, executor: str = "local", jo
         pts = _points(good, bad, n, s.integer)
         if not pts:
             break
-        res = _probe(camp, s, pts, out, executor, jobs, address, force)
+        res = _probe(camp, s, pts, out, ex)
         records += res.values()
         for v, r in res.items():
             if r["verdict"] == "error":
@@ -82,6 +79,5 @@ def search_one(camp: Campaign, s: Search, out: Path, executor: str = "local", jo
                         f"{len(records)} probes)")
 
 
-def run_searches(camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
-                 address: str | None = None, force: bool = False) -> list[dict]:
-    return [search_one(camp, s, out, executor, jobs, address, force) for s in camp.searches]
+def run_searches(camp: Campaign, out: Path, ex: Execution = LOCAL) -> list[dict]:
+    return [search_one(camp, s, out, ex) for s in camp.searches]
