@@ -219,3 +219,40 @@ def test_a_damaged_chunk_ends_the_read_there_and_says_so(run_files, tmp_path):
     assert run.complete is False and run.error
     frames = run.timing.report()["frames"]
     assert 0 < frames < read_run(d / "ordered.mcap").timing.report()["frames"]
+
+
+def test_the_collector_is_paused_while_a_run_is_read_and_restored_after(run_files, monkeypatch):
+    """read_run streams with the cyclic collector off (its records are acyclic; reference counting
+    frees them) and leaves the collector as it found it: on stays on, off stays off, also when the
+    read raises."""
+    import gc
+
+    import tools.run_stream as rs
+
+    d, _ = run_files
+    seen = []
+    real = rs.RunTiming.add_frame_table
+
+    def spy(self, table):
+        seen.append(gc.isenabled())
+        return real(self, table)
+
+    monkeypatch.setattr(rs.RunTiming, "add_frame_table", spy)
+    assert gc.isenabled()
+    read_run(d / "ordered.mcap")
+    assert seen and not any(seen)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        read_run(d / "ordered.mcap")
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+    def boom(self, table):
+        raise RuntimeError("analysis failed")
+
+    monkeypatch.setattr(rs.RunTiming, "add_frame_table", boom)
+    with pytest.raises(RuntimeError, match="analysis failed"):
+        read_run(d / "ordered.mcap")
+    assert gc.isenabled()

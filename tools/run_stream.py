@@ -11,7 +11,9 @@ summary lists) on the same code path as ``wmr-hil analyze``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -97,6 +99,23 @@ def _decode(items: list[tuple[int, bytes]], topic: str) -> list[dict]:
         return recs
 
 
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """The cyclic garbage collector off for the duration (then back as it was). A run is streamed
+    into short-lived, acyclic containers (decoded records, tuples, lists) that reference counting
+    frees; the collector's passes over them found next to nothing and took a fifth of the CPU time
+    of ``wmr-hil analyze`` on a 300 s run (24.9 s with them, 17.9 s without; 1166 cyclic objects
+    left at the end, peak RSS the same)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+@collector_paused()
 def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lockstep_period_s: float | None = None,
              window_s: float = 1.0, t_from_s: float | None = None, t_to_s: float | None = None,
              metrics: bool = False, period_from_metadata: bool = False, scenario=None,
