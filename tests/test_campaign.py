@@ -153,6 +153,67 @@ def test_verdicts_and_exit_status(small):
         assert not pid_file.exists()
 
 
+def test_a_whole_merge_leaves_run_mcap_alone_and_a_broken_case_its_parts(small):
+    """A case that ran to its summary keeps run.mcap only (its parts are in it: mcap's own reader
+    counts every message the parts had); the killed case, which never merged, keeps what it wrote."""
+    from mcap.reader import make_reader
+
+    _, out, _ = small
+    cases = _by_name(out)
+    for name in ("firmware.max_torque_nm=3.0 [seed 1]", "drive fault", "unlimited torque"):
+        d = out / "cases" / cases[name]["case_id"]
+        summary = json.loads((d / "summary.json").read_text())
+        assert sorted(p.name for p in d.glob("*.mcap")) == ["run.mcap"], name
+        with open(d / "run.mcap", "rb") as fh:
+            n = sum(1 for _ in make_reader(fh).iter_messages())
+        assert n == sum(v["messages"] for v in summary["parts"].values()) > 0
+    killed = out / "cases" / cases["killed"]["case_id"]
+    assert not (killed / "run.mcap").exists()
+
+
+def _case_folder(d: Path, messages: int, parts: dict, recovered: dict | None = None) -> Path:
+    from mcap.writer import Writer
+
+    d.mkdir()
+    with open(d / "run.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        ch = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
+        for i in range(messages):
+            w.add_message(ch, log_time=i, data=b"{}", publish_time=i)
+        w.finish()
+    for name in parts:
+        (d / name).write_bytes(b"part")
+    (d / "summary.json").write_text(json.dumps({"parts": parts, "recovered": recovered or {}}))
+    return d
+
+
+def test_parts_are_dropped_only_when_run_mcap_holds_them_all(tmp_path):
+    from tools.campaign_run import drop_merged_parts
+
+    whole = {"plant.mcap": {"complete": True, "messages": 3}, "firmware.mcap": {"complete": True, "messages": 4}}
+    d = _case_folder(tmp_path / "whole", 7, whole)
+    assert sorted(drop_merged_parts(d)) == ["firmware.mcap", "plant.mcap"]
+    assert sorted(p.name for p in d.iterdir()) == ["run.mcap", "summary.json"]
+    kept = {
+        "fewer": (6, whole, None),                                    # run.mcap lacks a message
+        "recovered": (7, whole, {"plant.mcap": "cut off"}),
+        "cut off": (7, {**whole, "plant.mcap": {"complete": False, "messages": 3}}, None),
+        "elsewhere": (7, {"../plant.mcap": {"complete": True, "messages": 7}}, None),
+    }
+    for name, (n, parts, recovered) in kept.items():
+        folder = tmp_path / name.replace(" ", "_")
+        if name == "elsewhere":
+            folder.mkdir()
+            (folder / "summary.json").write_text(json.dumps({"parts": parts, "recovered": {}}))
+            (tmp_path / "plant.mcap").write_bytes(b"not ours")
+        else:
+            _case_folder(folder, n, parts, recovered)
+        assert drop_merged_parts(folder) == [], name
+    assert (tmp_path / "plant.mcap").exists() and (tmp_path / "fewer" / "plant.mcap").exists()
+    assert drop_merged_parts(tmp_path / "nothing") == []
+
+
 def test_junit_read_back(small):
     _, out, _ = small
     root = ET.parse(out / "junit.xml").getroot()

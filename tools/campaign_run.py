@@ -142,6 +142,7 @@ def run_bench(args: list[str], case_dir: Path, timeout_s: float, grace_s: float 
         (case_dir / "bench.pid").unlink(missing_ok=True)
     if timed_out or w.proc.poll() is not None or (stop is not None and stop.is_set()):
         _drop_worker(w)
+    drop_merged_parts(case_dir)
     return {"exit_status": status, "wall_s": time.monotonic() - t0, "timed_out": timed_out,
             "timeout_s": timeout_s}
 
@@ -189,6 +190,30 @@ def read_summary(case_dir: Path) -> dict | None:
         return json.loads((case_dir / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+
+
+def drop_merged_parts(case_dir: Path) -> list[str]:
+    """Remove a case's MCAP part files once ``run.mcap`` holds all of them: every part complete,
+    nothing recovered, and the merged file's message count (its summary's statistics) the sum of
+    the parts' — a case folder then holds each message once (half the disk, and half the bytes a
+    Ray task sends back). A cut-off or damaged part, or any doubt, and the parts stay beside
+    ``run.mcap`` for a look at what the merge could not take. Returns the names removed."""
+    from tools.mcap_stream import McapStream
+
+    summary = read_summary(case_dir)
+    parts = (summary or {}).get("parts") or {}
+    if not parts or summary.get("recovered") or not all(
+            isinstance(v, dict) and v.get("complete") for v in parts.values()):
+        return []
+    if any(Path(name).name != name or not (case_dir / name).is_file() for name in parts):
+        return []
+    merged = McapStream(case_dir / "run.mcap", set()) if (case_dir / "run.mcap").is_file() else None
+    if merged is None or merged.plan() is None or sum(merged.counts.values()) != sum(
+            v.get("messages", -1) for v in parts.values()):
+        return []
+    for name in parts:
+        (case_dir / name).unlink()
+    return list(parts)
 
 
 def faulted(summary: dict) -> bool:
