@@ -152,8 +152,14 @@ def test_bus_load_is_live_and_counts_every_frame_the_plant_logged(live_run):
     has in that window of log time (bus_time.frame_bits of each recorded frame)."""
     from bus.bus_time import frame_bits
 
-    loads = [json.loads(p) for t, _, p in live_run["seen"]["messages"] if t == BUS_LOAD_TOPIC]
-    assert len(loads) >= 5
+    seen = live_run["seen"]
+    loads = [json.loads(p) for t, _, p in seen["messages"] if t == BUS_LOAD_TOPIC]
+    per_topic: dict[str, int] = {}
+    for t, _, _ in seen["messages"]:
+        per_topic[t] = per_topic.get(t, 0) + 1
+    # seen once in CI: no bus-load message at all; this says where they went the next time
+    assert len(loads) >= 5, {"advertised": sorted(c["topic"] for c in seen["channels"].values()),
+                             "received_per_topic": per_topic, "bench_live": live_run["summary"].get("live")}
     part = read_part(live_run["out"] / "run.mcap")
     frames = [(m.log_time, json.loads(m.data)) for m in part.messages
               if part.channels[m.channel_id].topic == "/can/frames"]
