@@ -154,7 +154,7 @@ def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None
     A ``subprocess.Popen``, or with ``may_fork`` after ``fork_children`` a ``tools.forked.ForkedProcess``."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
-        if _fork and may_fork and stderr == subprocess.PIPE and "--live" not in args:
+        if _fork and may_fork and stderr == subprocess.PIPE:  # a --live bench runs threads: can_fork says no
             from tools.forked import ForkedProcess, can_fork
 
             if can_fork():
