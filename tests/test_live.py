@@ -105,8 +105,8 @@ def live_run(tmp_path_factory):
     duration, rate = 10.0, 500  # long enough that a client slowed by a loaded host still sees every topic
     bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                               "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
-                              "--live", "--live-port", "0", "--live-legacy-port", "0", "--out", str(out),
-                              "--json", str(out / "s.json")],
+                              "--live", "--live-port", "0", "--live-legacy-port", "0", "--live-wait", "120",
+                              "--out", str(out), "--json", str(out / "s.json")],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = bench.stdout.readline()
     assert line.startswith("live: "), line + bench.stderr.read()
@@ -114,6 +114,11 @@ def live_run(tmp_path_factory):
     host, port = url[len("ws://"):].rsplit(":", 1)
     legacy_line = bench.stdout.readline()
     assert legacy_line.startswith("live: foxglove.websocket.v1"), legacy_line + bench.stderr.read()
+    # the run starts once this viewer has subscribed (--live-wait): a lockstep run is over in ~1.5 s,
+    # and a viewer that a loaded host connects late once saw no /reference/pose message at all (CI).
+    # Read by line: communicate() reads the pipe itself and never sees what readline() buffered.
+    wait_line = bench.stdout.readline()
+    assert wait_line == "live: waiting up to 120 s for a viewer to subscribe\n", wait_line + bench.stderr.read()
     watcher = Watcher(legacy_line.split()[-1], subprotocol=LEGACY).start()
     stalled = StalledClient(host, int(port))
     try:
@@ -122,8 +127,9 @@ def live_run(tmp_path_factory):
         seen = watcher.stop()
         stalled.close()
     assert bench.returncode == 0, err
+    assert "no viewer" not in rest, rest
     return {"seen": seen, "summary": json.loads((out / "s.json").read_text()), "out": out, "stalled": stalled,
-            "duration": duration, "rate": rate, "stdout": line + legacy_line + rest}
+            "duration": duration, "rate": rate, "stdout": line + legacy_line + wait_line + rest}
 
 
 def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
@@ -171,6 +177,37 @@ def test_bus_load_is_live_and_counts_every_frame_the_plant_logged(live_run):
         bits = sum(frame_bits(0 if f["is_rtr"] else f["dlc"], f["is_extended"]) for f in inside if not f["is_error"])
         assert (load["frames"], load["bits"]) == (len(inside), bits)
         assert load["load_percent"] == pytest.approx(100 * bits / (load["window_s"] * 1e6))
+
+
+def test_the_bench_holds_its_start_for_a_viewer_and_records_the_wait(live_run):
+    live = live_run["summary"]["live"]
+    assert live["viewer_before_start"] is True and 0 <= live["waited_s"] < 120
+
+
+def test_the_viewer_gate_opens_on_a_subscription_only():
+    """No viewer: the wait times out (False); a viewer that subscribes to the bench's own
+    /can/bus_load channel, advertised before any process runs, opens it."""
+    from tools.live import BenchLive
+
+    live = BenchLive("127.0.0.1", 0)
+    try:
+        assert live.wait_for_viewer(0.2) is False and live.waited_s >= 0.2
+        watcher = Watcher(live.server.url).start()
+        try:
+            assert live.wait_for_viewer(30) is True
+        finally:
+            seen = watcher.stop()
+        assert [c["topic"] for c in seen["channels"].values()] == [BUS_LOAD_TOPIC]
+    finally:
+        counts = live.stop()
+    assert counts["viewer_before_start"] is True
+
+
+def test_a_negative_live_wait_is_refused_before_anything_starts():
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--live", "--live-port", "0", "--live-wait", "-1",
+                        "--duration", "1", "--quiet", "--out", "/nonexistent/never"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--live-wait -1 s out of 0..3600" in r.stderr, (r.returncode, r.stderr)
 
 
 def test_the_sdk_server_refuses_the_old_subprotocol_and_the_relay_serves_it():

@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     fw.add_argument("--wait-go", action="store_true",
                     help="wait for a 'go' line on standard input before the bring-up (for the launcher)")
     add_transport_args(fw)
-    from tools.live import add_live_args
+    from tools.live import add_live_args, add_live_wait_arg
 
     add_live_args(fw)
     fw.set_defaults(func=cmd_firmware)
@@ -228,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     add_live_args(b)
+    add_live_wait_arg(b)
     b.set_defaults(func=cmd_bench)
 
     doc = sub.add_parser("doctor", help="what this host offers the bench (CAN, PREEMPT_RT, SCHED_FIFO, CPUs, "

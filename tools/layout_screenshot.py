@@ -211,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                 bench = subprocess.Popen(
                     [sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--rate", "500", "--duration",
                      str(args.live_bench), "--quiet", "--live", "--live-port", "0", "--live-legacy-port",
-                     str(legacy_port), "--out", str(Path(tmp) / "live")], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                     str(legacy_port), "--live-wait", "60", "--out", str(Path(tmp) / "live")],
+                    cwd=ROOT, stdout=subprocess.PIPE, text=True)  # held until Studio (retrying every 3 s) subscribes
                 for line in bench.stdout:   # "run: …" once the run is over (the viewer keeps what it was sent)
                     if line.startswith("run: "):
                         break

@@ -301,14 +301,53 @@ class TapReceiver:
         self._sock.close()
 
 
+class ViewerGate:
+    """A foxglove-sdk server listener that opens on a viewer's first subscription (``wait``).
+
+    The server calls the listener methods of the capabilities it offers: with none offered (the
+    bench's server), those are ``on_subscribe`` and ``on_unsubscribe``."""
+
+    def __init__(self) -> None:
+        self._subscribed = threading.Event()
+        self.subscriptions = self.unsubscriptions = 0
+
+    def on_subscribe(self, client, channel) -> None:
+        self.subscriptions += 1
+        self._subscribed.set()
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self.unsubscriptions += 1
+
+    def wait(self, timeout_s: float) -> bool:
+        """True once some viewer has subscribed to a channel, False after ``timeout_s`` [s] without one."""
+        return self._subscribed.wait(timeout_s)
+
+
 class BenchLive:
-    """Server + receiver for ``wmr-hil bench --live``: start before the processes, stop after."""
+    """Server + receiver for ``wmr-hil bench --live``: start before the processes, stop after.
+
+    The bench's own ``/can/bus_load`` channel is advertised from the start, so a viewer that
+    connects before the processes run has a channel to subscribe to, and ``wait_for_viewer`` can
+    hold the run until one has (``--live-wait``: a lockstep run is over in a second or two)."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
                  bitrate: float = 1e6) -> None:
-        self.server = LiveServer(host, port, allow_remote)
+        self.gate = ViewerGate()
+        self.server = LiveServer(host, port, allow_remote, listener=self.gate)
+        self.server.channel(BUS_LOAD_TOPIC, BUS_LOAD["title"], _BUS_LOAD_JSON)
         self.receiver = TapReceiver(BusLoadRelay(self.server.publish, bitrate, source="plant"))
         self.legacy: LegacyRelay | None = None
+        self.waited_s: float | None = None
+        self.viewer_before_start: bool | None = None
+
+    def wait_for_viewer(self, timeout_s: float) -> bool:
+        """Block until a viewer subscribes (True) or ``timeout_s`` [s] pass (False); both recorded."""
+        import time
+
+        t0 = time.monotonic()
+        self.viewer_before_start = self.gate.wait(timeout_s)
+        self.waited_s = round(time.monotonic() - t0, 3)
+        return self.viewer_before_start
 
     def stop(self) -> dict:
         """Stop both; returns counts for the summary."""
@@ -324,6 +363,8 @@ class BenchLive:
         return {"url": self.server.url, "received": r.received, "published": self.server.published,
                 "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed,
                 "publish_errors": r.publish_errors,
+                **({"waited_s": self.waited_s, "viewer_before_start": self.viewer_before_start}
+                   if self.waited_s is not None else {}),
                 **({"legacy_url": self.legacy.url, "legacy_viewers": self.legacy.viewers} if self.legacy else {})}
 
 
@@ -346,6 +387,12 @@ def start_legacy(args, server: LiveServer) -> LegacyRelay | None:
     relay = LegacyRelay(server.url.replace("0.0.0.0", "127.0.0.1"), host, port, allow)
     print(f"live: foxglove.websocket.v1 (Foxglove Studio 1.x, Lichtblick) on {relay.url}", flush=True)
     return relay
+
+
+def add_live_wait_arg(p) -> None:
+    """--live-wait on the bench's parser (the firmware's own server has no start to hold)."""
+    p.add_argument("--live-wait", type=float, default=0.0, metavar="SECONDS",
+                   help="with --live: hold the start until a viewer subscribes, at most SECONDS (then start anyway)")
 
 
 def live_bind(args) -> tuple[str, int, bool]:
@@ -383,11 +430,18 @@ def start_bench_live(args):
 
     if not getattr(args, "live", False):
         return None
+    wait = getattr(args, "live_wait", 0.0) or 0.0
+    if not 0 <= wait <= 3600:
+        raise LiveError(f"live view: --live-wait {wait:g} s out of 0..3600")
     host, port, allow = live_bind(args)
     live = BenchLive(host, port, allow, getattr(args, "bitrate", 1e6))
     os.environ.update(live.receiver.env)
     print(f"live: Foxglove WebSocket on {live.server.url} (open connection → Foxglove WebSocket)", flush=True)
     live.legacy = start_legacy(args, live.server)
+    if wait > 0:
+        print(f"live: waiting up to {wait:g} s for a viewer to subscribe", flush=True)
+        if not live.wait_for_viewer(wait):
+            print(f"live: no viewer after {wait:g} s; starting", flush=True)
     return live
 
 
