@@ -14,7 +14,8 @@ even decimation). A kept message goes to a sink:
 Datagrams (``struct`` big-endian): ``A`` announce = kind ``c``, pid ``I``, channel id ``H``,
 then JSON ``{"topic", "schema_name", "schema"}``; ``D`` data = kind, pid, channel id, log time
 ``q`` [ns], then the message's JSON bytes. Every channel is announced when first used and again
-every ``announce_s`` seconds, so a server that starts late still learns the schemas.
+every ``announce_s`` seconds (0.5), so a server that starts late, or an announcement lost to a full
+socket buffer, costs a viewer at most half a second of that topic.
 
 Bus load: the tap also counts *every* CAN frame it is offered (before decimation) per
 ``COUNT_WINDOW_NS`` of log time, by data length and id format, and sends each closed window as one
@@ -180,7 +181,7 @@ class LiveTap:
     """Decimates a producer's messages per topic to ``rate_hz`` and hands the kept ones to a sink."""
 
     def __init__(self, sink: UdpSink | Callable[[str, str, bytes, int, bytes], None], rate_hz: float = RATE_HZ,
-                 announce_s: float = 2.0, clock: Callable[[], int] = time.monotonic_ns) -> None:
+                 announce_s: float = 0.5, clock: Callable[[], int] = time.monotonic_ns) -> None:
         self._sink = sink
         self._udp = isinstance(sink, UdpSink)
         self._limit = RateLimiter(rate_hz, clock)

@@ -102,7 +102,9 @@ class StalledClient:
 def live_run(tmp_path_factory):
     """A lockstep bench with --live on a free port, one reading client and one stalled client."""
     out = tmp_path_factory.mktemp("live")
-    duration, rate = 10.0, 500  # long enough that a client slowed by a loaded host still sees every topic
+    # 30 s of lockstep is 6-8 s of wall time: long enough that a viewer slowed by a loaded host, or a
+    # tap announcement lost to a full socket buffer (re-sent every 0.5 s), still sees every topic
+    duration, rate = 30.0, 500
     bench = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                               "udp_multicast", "--rate", str(rate), "--duration", str(duration), "--quiet",
                               "--live", "--live-port", "0", "--live-legacy-port", "0", "--live-wait", "120",
@@ -146,8 +148,13 @@ def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
         assert topic in recorded or topic == BUS_LOAD_TOPIC, f"{topic} served live but absent from run.mcap"
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name
-    got = {t for t, _, _ in seen["messages"]}
-    assert set(EXPECTED) - {"/plant/log", "/firmware/log"} <= got
+    per_topic: dict[str, int] = {}
+    for t, _, _ in seen["messages"]:
+        per_topic[t] = per_topic.get(t, 0) + 1
+    # seen twice in CI with a 10 s run: one topic advertised but never received; this says why next time
+    assert "error" not in seen and set(EXPECTED) - {"/plant/log", "/firmware/log"} <= set(per_topic), {
+        "viewer_error": seen.get("error"), "received_per_topic": per_topic, "status": seen.get("status"),
+        "bench_live": live_run["summary"].get("live")}
     for topic, _, payload in seen["messages"]:  # each payload carries its schema's required fields
         msg = json.loads(payload)
         assert set(SCHEMAS[EXPECTED.get(topic, chans[topic]["schemaName"])]["required"]) <= set(msg), topic
@@ -376,8 +383,13 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     assert set(EXPECTED) <= set(chans)
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name and json.loads(chans[topic]["schema"]) == SCHEMAS[name]
-    got = {t for t, _, _ in seen["messages"]}
-    assert set(EXPECTED) - {"/plant/log", "/firmware/log"} <= got
+    per_topic: dict[str, int] = {}
+    for t, _, _ in seen["messages"]:
+        per_topic[t] = per_topic.get(t, 0) + 1
+    # seen twice in CI with a 10 s run: one topic advertised but never received; this says why next time
+    assert "error" not in seen and set(EXPECTED) - {"/plant/log", "/firmware/log"} <= set(per_topic), {
+        "viewer_error": seen.get("error"), "received_per_topic": per_topic, "status": seen.get("status"),
+        "bench_live": live_run["summary"].get("live")}
     served = int(out.split("served ")[1].split()[0])
     assert 0 < served < 0.2 * int(out.split(" of ")[1].split()[0])
 

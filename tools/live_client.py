@@ -22,7 +22,8 @@ LEGACY = "foxglove.websocket.v1"
 async def watch(url: str, stop: threading.Event, out: dict, subprotocol: str = SDK, keep: bool = True,
                 connect_s: float = 5.0) -> None:
     """Subscribe to each channel as it is advertised until ``stop``. Fills ``out``: ``subprotocol``
-    (the server's answer), ``channels`` (id → advertised channel), ``count`` (messages received) and,
+    (the server's answer), ``channels`` (id → advertised channel), ``count`` (messages received),
+    ``status`` (the server's status messages, when it sent any) and,
     with ``keep``, ``messages`` [(topic, receive time [s, monotonic], payload)]. Retries the connection
     for ``connect_s`` (a server still starting)."""
     import websockets
@@ -50,7 +51,9 @@ async def watch(url: str, stop: threading.Event, out: dict, subprotocol: str = S
                 return
             if isinstance(m, str):
                 d = json.loads(m)
-                if d["op"] == "advertise":
+                if d["op"] == "status":  # the server's warnings and errors (a refused subscription, …)
+                    out.setdefault("status", []).append(d)
+                elif d["op"] == "advertise":
                     new = []
                     for c in d["channels"]:
                         chans[c["id"]] = c
