@@ -8,6 +8,7 @@ Skipped only where Ray is not installed (``pip install -e '.[ray]'``; CI install
 from __future__ import annotations
 
 import json
+import os
 import tomllib
 
 import pytest
@@ -55,6 +56,8 @@ def test_cases_land_on_both_nodes_and_come_back(cluster, tmp_path):
     assert len(recs) == 2
     used = {r["run"]["node_id"] for r in recs}
     assert used == nodes  # SPREAD over two single-CPU nodes
+    if os.geteuid() == 0:  # Ray's workers run at niceness 15; a case runs at the driver's (lowering needs root)
+        assert [r["run"]["nice"] for r in recs] == [os.nice(0)] * 2
     # the torque limit decides the verdict (3 N·m bounds max|τ| below 5; 10 does not)
     assert {r["params"]["firmware.max_torque_nm"]: r["verdict"] for r in recs} == {3.0: "pass", 10.0: "fail"}
     for r in recs:

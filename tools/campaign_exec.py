@@ -153,16 +153,33 @@ def ray_available() -> bool:
     return True
 
 
-def _ray_case(args: list[str], timeout_s: float) -> tuple[dict, dict[str, bytes]]:
-    """Body of the Ray task: the bench in a temporary folder on this node; its record and files."""
+def renice(target: int) -> int:
+    """Set this process's niceness to ``target`` where the OS allows it; the niceness it then runs at.
+
+    Ray starts its workers at niceness 15, and a case's processes inherit it: on a shared node a
+    case would run on what the node has left, and a real-time case's wake latency would say so.
+    Lowering it needs CAP_SYS_NICE or RLIMIT_NICE; where refused, the case runs as it was."""
+    if os.nice(0) != target:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, target)
+        except OSError:
+            pass
+    return os.nice(0)
+
+
+def _ray_case(args: list[str], timeout_s: float, nice: int = 0) -> tuple[dict, dict[str, bytes]]:
+    """Body of the Ray task: the bench in a temporary folder on this node, at the driver's
+    niceness ``nice`` (``renice``); its record (with the niceness it ran at) and files."""
     import tempfile
 
     import ray
 
+    ran_at = renice(nice)
     with tempfile.TemporaryDirectory(prefix="wmr-hil-case-") as tmp:
         case_dir = Path(tmp) / "case"
         run = run_bench(args, case_dir, timeout_s)
         files = {p.name: p.read_bytes() for p in case_dir.iterdir() if p.is_file()}
+    run["nice"] = ran_at
     run["node_id"] = ray.get_runtime_context().get_node_id()
     run["host"] = socket.gethostname()
     return run, files
@@ -184,7 +201,7 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
     task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD", max_retries=0)(_ray_case)
     refs = {}
     for spec in todo:
-        refs[task.remote(spec.bench_args(camp), case_timeout(spec, camp))] = spec
+        refs[task.remote(spec.bench_args(camp), case_timeout(spec, camp), os.nice(0))] = spec
         on_event("start", spec, None)
     try:
         pending = list(refs)
