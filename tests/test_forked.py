@@ -232,3 +232,16 @@ def test_with_another_thread_running_the_launcher_execs(tmp_path):
     finally:
         fork_children(False)
         stop.set()
+
+
+@pytest.mark.parametrize("code", ["None", "0", "3", "'bad --rate'", "[1, 2]"])
+def test_a_main_inside_a_process_ends_with_the_status_the_interpreter_would_give(code, capsys):
+    """``system_exit_status`` (the worker's and the forked child's end of ``main``) against a real
+    interpreter ending on the same ``sys.exit``: the same status, the same standard error."""
+    from tools.lifetime import system_exit_status
+
+    real = subprocess.run([sys.executable, "-c", f"import sys; sys.exit({code})"], capture_output=True, text=True)
+    with pytest.raises(SystemExit) as info:
+        sys.exit(eval(code))
+    assert system_exit_status(info.value) == real.returncode
+    assert capsys.readouterr().err == real.stderr

@@ -25,7 +25,7 @@ import os
 import signal
 import sys
 
-from tools.lifetime import STOP_SIGNALS, set_parent_death_signal
+from tools.lifetime import STOP_SIGNALS, set_parent_death_signal, system_exit_status
 
 FORK_ENV = "WMR_HIL_FORK"  # "0": start each case's processes as new interpreters (tools.forked)
 
@@ -42,7 +42,7 @@ def _run_case(main, argv: list[str], log: str) -> int:
     try:
         status = main(argv)
     except SystemExit as exc:  # argparse: a bad argument
-        status = exc.code if isinstance(exc.code, int) else 2
+        status = system_exit_status(exc)
     except BaseException as exc:  # whatever escapes the command line's own handling: one line, an error status
         print(f"wmr-hil bench: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = 1

@@ -34,7 +34,7 @@ import time
 import traceback
 from collections.abc import Sequence
 
-from tools.lifetime import PARENT_ENV, STOP_SIGNALS
+from tools.lifetime import PARENT_ENV, STOP_SIGNALS, system_exit_status
 
 PR_SET_NAME = 15
 PRELOADED = ("tools.plant_cli", "tools.firmware_cli")
@@ -150,7 +150,7 @@ def _child(argv: list[str], in_fd: int, out_fd: int, err_fd: int, parent: int) -
         try:
             status = int(main(argv[1:]) or 0)
         except SystemExit as exc:
-            status = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            status = system_exit_status(exc)
         except BaseException:
             traceback.print_exc()
             status = 1

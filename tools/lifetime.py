@@ -37,6 +37,18 @@ class StopNow(BaseException):
     """Raised by a second stop signal inside ``StopFlag.escalation``: stop at once."""
 
 
+def system_exit_status(exc: SystemExit) -> int:
+    """The exit status the interpreter gives a program that ``exc`` ends: its code when an int, 0 for
+    None, else 1 with the code printed on standard error (``sys.exit("message")``). For a ``main``
+    run inside a process that goes on (a campaign worker, a forked plant or firmware)."""
+    if exc.code is None:
+        return 0
+    if isinstance(exc.code, int):
+        return exc.code
+    print(exc.code, file=sys.stderr)
+    return 1
+
+
 def set_parent_death_signal(signum: int = signal.SIGTERM) -> bool:
     """Ask the Linux kernel for ``signum`` when the parent ends; False where there is no prctl."""
     if not sys.platform.startswith("linux"):
