@@ -44,6 +44,19 @@ EXPECTED = {"/firmware/cycle": "wmr_hil/FirmwareCycle", "/controller/state": "wm
 RATE = 50.0
 
 
+def assert_every_topic_received(seen: dict, server_counts: dict | None) -> None:
+    """The viewer ended without an error and got a message of every periodic topic (the logs may
+    have had nothing to say). Seen twice in CI with a 10 s bench: a topic advertised but never
+    received (its tap's first announcement lost, the channel made only at the run's end, we think);
+    the message says why next time."""
+    per_topic: dict[str, int] = {}
+    for t, _, _ in seen["messages"]:
+        per_topic[t] = per_topic.get(t, 0) + 1
+    assert "error" not in seen and set(EXPECTED) - {"/plant/log", "/firmware/log"} <= set(per_topic), {
+        "viewer_error": seen.get("error"), "received_per_topic": per_topic, "status": seen.get("status"),
+        "server": server_counts}
+
+
 class StalledClient:
     """A raw-socket client that handshakes, reads the advertisement, subscribes to all and never reads again."""
 
@@ -148,13 +161,7 @@ def test_client_sees_the_mcap_topics_with_their_schemas(live_run):
         assert topic in recorded or topic == BUS_LOAD_TOPIC, f"{topic} served live but absent from run.mcap"
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name
-    per_topic: dict[str, int] = {}
-    for t, _, _ in seen["messages"]:
-        per_topic[t] = per_topic.get(t, 0) + 1
-    # seen twice in CI with a 10 s run: one topic advertised but never received; this says why next time
-    assert "error" not in seen and set(EXPECTED) - {"/plant/log", "/firmware/log"} <= set(per_topic), {
-        "viewer_error": seen.get("error"), "received_per_topic": per_topic, "status": seen.get("status"),
-        "bench_live": live_run["summary"].get("live")}
+    assert_every_topic_received(seen, live_run["summary"].get("live"))
     for topic, _, payload in seen["messages"]:  # each payload carries its schema's required fields
         msg = json.loads(payload)
         assert set(SCHEMAS[EXPECTED.get(topic, chans[topic]["schemaName"])]["required"]) <= set(msg), topic
@@ -365,6 +372,42 @@ def test_receiver_counts_malformed_and_unannounced_datagrams():
         rx.stop()
 
 
+
+def test_a_lost_announcement_costs_a_topic_at_most_half_a_second():
+    """The tap's first datagrams of a channel (announcement and data) lost, as to a full socket
+    buffer: the receiver counts its data as unknown until the re-announcement, which comes with the
+    first message kept 0.5 s (announce_s) or more after the first one, and then publishes."""
+    from runlog.live_tap import UdpSink
+    from tools.live import TapReceiver
+
+    class LosingFirst(UdpSink):
+        def send(self, datagram: bytes) -> None:
+            self.seen = getattr(self, "seen", 0) + 1
+            if self.seen <= 2:   # the first announcement and the first data message
+                self.dropped += 1
+                return
+            super().send(datagram)
+
+    got = []
+    rx = TapReceiver(lambda topic, name, schema, log_ns, data: got.append((topic, log_ns)))
+    now = [0]
+    tap = LiveTap(LosingFirst("127.0.0.1", rx.port), clock=lambda: now[0])
+    try:
+        tap.channel(1, "/reference", schemas.REFERENCE)
+        for i in range(60):   # 50 Hz of kept messages for 1.2 s of tap clock
+            now[0] = t = i * 20_000_000
+            tap.offer(1, t, b'{"x": 0}')
+        deadline = time.monotonic() + 10
+        while rx.received < 61 and time.monotonic() < deadline:  # 24 + 35 data + announcements at 0.5 and 1.0 s
+            time.sleep(0.01)
+        # lost: message 0; unknown: messages 1..24 (before 0.5 s); published: from 25, re-announced with it
+        # (the receiver then thins what came at once to its own 50 Hz of wall time)
+        assert rx.received == 61 and rx.unknown == 24 and got[:1] == [("/reference", 25 * 20_000_000)], (
+            rx.received, rx.unknown, got[:3])
+    finally:
+        tap.close()
+        rx.stop()
+
 def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     """``wmr-hil replay`` of the run recorded above: same topics and schemas, thinned to 50 Hz of playback."""
     run = live_run["out"] / "run.mcap"
@@ -383,13 +426,7 @@ def test_replay_serves_a_recorded_run_with_its_schemas(live_run):
     assert set(EXPECTED) <= set(chans)
     for topic, name in EXPECTED.items():
         assert chans[topic]["schemaName"] == name and json.loads(chans[topic]["schema"]) == SCHEMAS[name]
-    per_topic: dict[str, int] = {}
-    for t, _, _ in seen["messages"]:
-        per_topic[t] = per_topic.get(t, 0) + 1
-    # seen twice in CI with a 10 s run: one topic advertised but never received; this says why next time
-    assert "error" not in seen and set(EXPECTED) - {"/plant/log", "/firmware/log"} <= set(per_topic), {
-        "viewer_error": seen.get("error"), "received_per_topic": per_topic, "status": seen.get("status"),
-        "bench_live": live_run["summary"].get("live")}
+    assert_every_topic_received(seen, None)
     served = int(out.split("served ")[1].split()[0])
     assert 0 < served < 0.2 * int(out.split(" of ")[1].split()[0])
 
