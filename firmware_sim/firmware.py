@@ -45,6 +45,7 @@ from bus.codecs import (
     encode_heartbeat,
     encode_sync,
 )
+from bus.lockstep_notice import NoticeReceiver
 from bus.object_dictionary import EDS_PATH, load_od
 from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
@@ -52,7 +53,7 @@ from controller.model import RobotModel
 from controller.reference_config import ReferenceConfig, build_reference
 from firmware_sim.bring_up import BringUpError, DriveScaling, bring_up
 from firmware_sim.config import FirmwareConfig
-from firmware_sim.intake import Sample, SampleIntake
+from firmware_sim.intake import LATE, Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
 from firmware_sim.records import cycle_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
@@ -91,7 +92,10 @@ class Firmware:
 
     def __init__(self, setup: FirmwareSetup, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
                  clock: Callable[[], int] = time.monotonic_ns,
-                 progress: Callable[[float, str], None] | None = None) -> None:
+                 progress: Callable[[float, str], None] | None = None,
+                 notices: NoticeReceiver | None = None) -> None:
+        """``notices``: in lockstep, the plant's answer notices (bus/lockstep_notice.py): a drive
+        whose TPDO the plant did not send is not waited for."""
         self.progress = progress
         self._next_progress_ns = 0
         self.setup = setup
@@ -101,6 +105,9 @@ class Firmware:
         self.runlog = runlog or NullLog()
         self.realtime = cfg.mode == "realtime"
         self.nodes = cfg.nodes
+        self.notices = None if self.realtime else notices
+        self._answered: frozenset[int] | None = None  # the TPDOs the plant says answer this SYNC
+        self._answers_in: set[int] = set()            # those of this SYNC's TPDOs received (not late)
         eds = Path(cfg.eds) if cfg.eds else EDS_PATH
         self.codec = codecs_from_od(load_od(self.nodes[0], eds), self.nodes)
         self.network = network_on(bus)
@@ -116,7 +123,10 @@ class Firmware:
         self.scaling: dict[int, DriveScaling] = {}
         self.exit_reason = ""
         self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "predicted": 0,
-                         "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0}
+                         "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0,
+                         # TPDO waits that ended with a drive missing: at the deadline, or (lockstep) on
+                         # the plant's word that it sent no more (bus/lockstep_notice.py)
+                         "tpdo_wait_timeouts": 0, "tpdo_waits_ended_by_notice": 0}
         self.granted: dict[str, str] = {}
         # per RUNNING cycle, kept without logging (for logging on/off comparisons) [ns]
         self._wake_lat = array("q")
@@ -243,16 +253,25 @@ class Firmware:
     def _collect(self, deadline_ns: int, running: bool, rest_ns: int | None = None) -> dict[int, Sample]:
         """Frames until a fresh TPDO of every drive arrived or ``deadline_ns`` passed; ``rest_ns``:
         once the first drive answered, wait at most this much longer for the others."""
-        intake, runlog = self.intake, self.runlog
+        intake, runlog, notices = self.intake, self.runlog, self.notices
         while not intake.complete:
+            if self._answered is not None and self._answered <= self._answers_in:
+                self.counters["tpdo_waits_ended_by_notice"] += 1
+                break  # every TPDO the plant sent for this SYNC is in: the others were dropped
             now = self.clock()
             if rest_ns is not None and intake.fresh:
                 deadline_ns, rest_ns = min(deadline_ns, now + rest_ns), None
             if now >= deadline_ns:
+                self.counters["tpdo_wait_timeouts"] += 1
                 break
             timeout = (deadline_ns - now) * 1e-9
             if runlog.drain(2):
                 timeout = 0.0  # keep encoding while the bus is quiet, never block on the log
+            if notices is not None:
+                if timeout > 0.0 and not notices.wait(self.bus.fileno(), timeout):
+                    continue
+                self._take_notices()
+                timeout = 0.0  # a frame, a notice or both are in: take the frame without blocking
             try:
                 msg = self.bus.recv(timeout)
             except can.CanError:
@@ -262,12 +281,21 @@ class Firmware:
                 self._on_frame(msg, self.clock(), running)
         return intake.fresh
 
+    def _take_notices(self) -> None:
+        """The plant's answer notices queued now; the one for this cycle's SYNC is kept."""
+        for counter, cob_ids in self.notices.take():
+            if counter == self._sync_counter:
+                self._answered = cob_ids
+
     def _on_frame(self, msg: can.Message, now: int, running: bool, early: bool = False) -> None:
         """One received frame (``early``: taken before this cycle's SYNC went out, so no sample of it)."""
         frame = self.codec.decode(msg.arbitration_id, msg.data)
         if isinstance(frame, TxPdo1):
             self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "TxPdo1")
-            self.intake.offer(frame.node, frame.statusword, frame.position, frame.sample_time_us, now, running, early)
+            judged = self.intake.offer(frame.node, frame.statusword, frame.position, frame.sample_time_us, now,
+                                       running, early)
+            if not early and judged != LATE:  # an answer to this SYNC (fresh, stale or repeated)
+                self._answers_in.add(msg.arbitration_id)
         elif isinstance(frame, Emergency):
             self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "Emergency")
             if frame.error_code:
@@ -283,6 +311,8 @@ class Firmware:
                 self.counters["echo"] += 1  # our own heartbeat back from udp_multicast
         elif isinstance(frame, Undecodable):
             self.counters["unknown_id" if frame.reason == "unknown id" else "malformed"] += 1
+            if not early:  # a corrupted TPDO still answered this SYNC
+                self._answers_in.add(msg.arbitration_id)
         elif isinstance(frame, SdoFrame):
             pass
         else:
@@ -310,6 +340,7 @@ class Firmware:
             self._take_late_frames()
         self._bench_ns = k * self.cfg.period_ns
         self._sync_counter = self._sync_counter % 240 + 1
+        self._answered, self._answers_in = None, set()
         sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
         self.intake.begin(sync_ns // 1000)
         cfg, mode = self.cfg, self.safety.mode
@@ -597,6 +628,8 @@ class Firmware:
                 "t": self.t_traj, **self.counters, **self.supervisor.counters, **self.intake.counters,
                 "gaps": self._gap_summary(), "mavlink": self.mav.counters if self.mav else None,
                 "wake_latency_us": wake, "compute_us": self._pct_us(self._compute),
+                "lockstep_notices": ({"received": self.notices.received, "malformed": self.notices.malformed}
+                                     if self.notices else None),
                 "realtime": self.granted,
                 "drives": {n: (decode_state(d.statusword).value if decode_state(d.statusword) else hex(d.statusword))
                            for n, d in self.supervisor.drives.items()}}

@@ -37,6 +37,7 @@ from bus.codecs import (
     Undecodable,
     codecs_from_od,
 )
+from bus.lockstep_notice import NoticeSender
 from bus.object_dictionary import load_od
 from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
@@ -74,7 +75,8 @@ class PlantProcess:
     """The world behind two CiA 402 drives, on ``bus``."""
 
     def __init__(self, setup: PlantSetup, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
-                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+                 clock: Callable[[], int] = time.monotonic_ns, notices: NoticeSender | None = None) -> None:
+        """``notices``: in lockstep, where the answer notices to the firmware go (bus/lockstep_notice.py)."""
         self.setup = setup
         self.cfg = setup.plant
         self.bus = bus
@@ -104,6 +106,9 @@ class PlantProcess:
         if setup.injection.babble_id:
             self._own_ids.add(setup.injection.babble_id)
         self.running = True
+        self.notices = notices if self.lockstep else None
+        self._tpdo_ids = frozenset(self.codec.tpdo_ids[n] for n in nodes)
+        self._answer: tuple[int | None, list[int]] | None = None  # SYNC being answered: (counter, TPDOs sent)
         self._last_sync_ns: int | None = None
         self.last_master_ns: int | None = None  # a master's last frame (SYNC, NMT, SDO request, RPDO, heartbeat)
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
@@ -117,7 +122,17 @@ class PlantProcess:
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
+        if self._answer is not None and can_id in self._tpdo_ids:
+            self._answer[1].append(can_id)
         self._frame_record(can_id, data, "tx", self.clock(), "sent")
+
+    def _notify_if_answered(self) -> None:
+        """Lockstep: once nothing of the SYNC's answer is left on the wire (delayed, held back), tell
+        the firmware which TPDOs went out (bus/lockstep_notice.py); a dropped one it then stops awaiting."""
+        if self._answer is not None and self.wire.tx_idle():
+            counter, sent = self._answer
+            self._answer = None
+            self.notices.send(counter, sent)
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.wire.send(can_id, data, self.clock())
@@ -155,7 +170,10 @@ class PlantProcess:
         self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
+            if self.notices is not None:
+                self._answer = (frame.counter, [])
             self.on_sync(frame.counter, now_ns, arrival)
+            self._notify_if_answered()
         elif isinstance(frame, RxPdo1):
             drive = self.drives[frame.node]
             if drive.nmt_state == HB_OPERATIONAL and frame.node in self._latch_ns:
@@ -233,6 +251,7 @@ class PlantProcess:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
                             arrival_ns if arrival_ns is not None else now_ns)
         if self.lockstep and self.t0_ns is not None:
+            self._notify_if_answered()  # before the period's integration, which the firmware need not wait for
             self.world.advance(right.cycle_period_us * 1e-6)
 
     def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
@@ -269,6 +288,7 @@ class PlantProcess:
             drive.check_watchdogs(now_ns, plant_ns)
         for msg in self.wire.pump(now_ns):
             self.handle(msg, self.clock())
+        self._notify_if_answered()
 
     def _idle(self, now_ns: int) -> bool:
         """Whether there is time to log: in real time, until 400 µs before the next SYNC is due
@@ -381,7 +401,9 @@ class PlantProcess:
         return "stopped"
 
     def summary(self) -> dict:
+        notices = {"sent": self.notices.sent, "failed": self.notices.failed} if self.notices else None
         return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters, "realtime": self.granted,
+                "lockstep_notices": notices,
                 "drives": {n: {"state": d.state.value, "nmt": d.nmt_state, **d.diagnostics}
                            for n, d in self.drives.items()},
                 "faulted": [n for n, d in self.drives.items() if d.state == State.FAULT]}

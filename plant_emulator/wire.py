@@ -79,6 +79,10 @@ class PlantWire:
         else:
             self._transmit(can_id, data, now_ns)
 
+    def tx_idle(self) -> bool:
+        """Whether nothing the plant sent is still on its way out (delayed, held back, on the wire model)."""
+        return not self._tx and self.effects.held_due_ns() is None and not any(not f.rx for f in self._wire)
+
     # ----------------------------------------------------------------- receiving
     def admit(self, msg: can.Message, now_ns: int) -> can.Message | None:
         """A frame just read from the bus: returned if it is to be handled now, else queued."""

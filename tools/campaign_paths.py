@@ -40,6 +40,8 @@ FIRMWARE = {
     "exit_status": "num", "t": "num", "cycles": "num", "misses": "num", "skipped": "num", "missing_tpdo": "num",
     "stale_tpdo": "num", "predicted": "num", "late_tpdo": "num", "latch_relearn": "num", "emcy": "num",
     "malformed": "num", "unknown_id": "num", "echo": "num", "fault_cycle": "num",
+    "tpdo_wait_timeouts": "num", "tpdo_waits_ended_by_notice": "num",
+    "lockstep_notices": {"received": "num", "malformed": "num"},
     "wake_latency_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "compute_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "gaps": {k: "num" for k in ("count", "cycles_predicted", "max_us", "window_ms")},
@@ -47,6 +49,7 @@ FIRMWARE = {
 PLANT = {
     "exit_status": "num", "syncs": "num", "physics_time_s": "num", "frames_rx": "num", "frames_tx": "num",
     "unknown_id": "num", "malformed": "num", "echo": "num", "spin_rx": "num",
+    "lockstep_notices": {"sent": "num", "failed": "num"},
     "drives": {NODE: {k: "num" for k in ("nmt", "malformed", "rejected", "watchdog_trips", "saturated")}},
 }
 

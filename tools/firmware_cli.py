@@ -56,11 +56,20 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     live = start_firmware_live(args)  # None without --live; else the server in this process, fed by the tap
     # the launcher's go: the plant is ready (the bus is opened after it: no frame of its start is left queued)
     go = wait_for_go() if getattr(args, "wait_go", False) else True
+    notices = None
+    if sc.firmware.mode == "lockstep" and getattr(args, "lockstep_notices", None):
+        from bus.lockstep_notice import NoticeError, NoticeReceiver, notice_address
+
+        address = notice_address(args.lockstep_notices)  # a malformed one is the caller's error
+        try:
+            notices = NoticeReceiver(*address)
+        except NoticeError as exc:  # then every wait for a dropped TPDO runs to its timeout, as before
+            print(f"firmware: no lockstep notices: {exc}", file=sys.stderr)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
         RunLog(args.out, "firmware") if args.out else NullLog())
     progress = say_progress if args.progress else None
-    fw = Firmware(firmware_setup(sc), bus, runlog, progress=progress)
+    fw = Firmware(firmware_setup(sc), bus, runlog, progress=progress, notices=notices)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,
                                  "transport": desc})
     print(f"firmware: {desc}, mode {sc.firmware.mode}, {sc.firmware.rate_hz:g} Hz, drives {sc.firmware.nodes}",
@@ -85,6 +94,8 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     finally:
         runlog.close()
         bus.shutdown()
+        if notices is not None:
+            notices.close()
         if live:
             live.stop(keep=bool(args.out))
     say_summary(fw.summary())

@@ -82,6 +82,15 @@ def resolve_transport(kind: str = "auto", channel: str | None = None, can_interf
     raise LaunchError(f"transport {kind!r} cannot connect two processes (use auto, socketcan or udp_multicast)")
 
 
+def lockstep_notice_args(mode: str, run_id: str) -> list[str]:
+    """Lockstep: the plant's answer notices to the firmware on a multicast group of this run alone
+    (bus/lockstep_notice.py); none in real time."""
+    if mode != "lockstep":
+        return []
+    group, port = channel_for_run(run_id + "/answers")
+    return ["--lockstep-notices", f"{group}:{port}"]
+
+
 def private_channel(run_id: str) -> list[str]:
     """Transport arguments for a udp_multicast group and port of this run alone (hop limit 0)."""
     return list(resolve_transport("udp_multicast", run_id=run_id).args)
@@ -247,7 +256,7 @@ class Pair:
         self.plant_part = out_dir / "plant.mcap" if out_dir is not None else None
         self.firmware_part = out_dir / "firmware.mcap" if out_dir is not None else None
         common = [*scenario_args, *[a for o in overrides for a in ("--set", o)], "--mode", mode,
-                  *self.transport.args, "--run-id", self.run_id]
+                  *self.transport.args, "--run-id", self.run_id, *lockstep_notice_args(mode, self.run_id)]
         self._plant_args = [*common, "--no-master-timeout", str(PLANT_NO_MASTER_S), *plant_args,
                             *(["--out", str(self.plant_part)] if self.plant_part else [])]
         self._fw_args = [*common, *(["--rate", str(rate)] if rate else []), "--duration", str(duration),

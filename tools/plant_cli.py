@@ -55,6 +55,9 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, help="udp_multicast port")
     p.add_argument("--run-id", help="derive a private multicast group and port from this id")
     p.add_argument("--can-interface", default="vcan0", help="socketcan interface tried by auto")
+    p.add_argument("--lockstep-notices", metavar="GROUP:PORT",
+                   help="lockstep: the plant's notices that its answer to a SYNC is complete, beside the bus, on "
+                        "this multicast group (hop limit 0; the bench sets it; bus/lockstep_notice.py)")
 
 
 def no_master_timeout(text: str) -> float:
@@ -86,9 +89,18 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
         p = sc.plant
         prio = max(0, sc.firmware.rt_priority - 1) if p.rt_priority < 0 else p.rt_priority
         granted = request_realtime(prio, p.cpu, p.lock_memory, role="plant")
+    notices = None
+    if sc.plant.mode == "lockstep" and getattr(args, "lockstep_notices", None):
+        from bus.lockstep_notice import NoticeError, NoticeSender, notice_address
+
+        address = notice_address(args.lockstep_notices)  # a malformed one is the caller's error
+        try:
+            notices = NoticeSender(*address)
+        except NoticeError as exc:  # the firmware then waits on its timeouts, as without notices
+            print(f"plant: no lockstep notices: {exc}", file=sys.stderr)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "plant") if args.out else NullLog()
-    proc = PlantProcess(plant_setup(sc), bus, runlog)
+    proc = PlantProcess(plant_setup(sc), bus, runlog, notices=notices)
     proc.granted = granted
     if granted:
         runlog.metadata("plant_realtime", granted)
@@ -111,6 +123,8 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     finally:
         runlog.close()
         bus.shutdown()
+        if notices is not None:
+            notices.close()
     say_summary(proc.summary())
     reason = f"stopped by {stop.signal}" if stop.signal and ended == "stopped" else ended
     print(f"plant: {reason}", file=sys.stderr)
