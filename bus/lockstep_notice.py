@@ -115,13 +115,14 @@ class NoticeReceiver:
     def fileno(self) -> int:
         return self._sock.fileno()
 
-    def wait(self, bus_fd: int, timeout_s: float) -> bool:
-        """Block until a frame on ``bus_fd`` or a notice is readable, at most ``timeout_s`` [s]."""
+    def wait(self, bus_fd: int, timeout_s: float) -> tuple[bool, bool]:
+        """Block until a frame on ``bus_fd`` or a notice is readable, at most ``timeout_s`` [s];
+        (a frame is, a notice is)."""
         try:
             ready, _, _ = select.select([bus_fd, self._sock], [], [], max(0.0, timeout_s))
         except (OSError, ValueError):
-            return True  # let the bus's own receive report the problem
-        return bool(ready)
+            return True, False  # let the bus's own receive report the problem
+        return bus_fd in ready, self._sock in ready
 
     def take(self) -> list[tuple[int, frozenset[int]]]:
         """Every notice queued now; what is not a notice is counted (``malformed``) and dropped."""

@@ -267,11 +267,13 @@ class Firmware:
             timeout = (deadline_ns - now) * 1e-9
             if runlog.drain(2):
                 timeout = 0.0  # keep encoding while the bus is quiet, never block on the log
-            if notices is not None:
-                if timeout > 0.0 and not notices.wait(self.bus.fileno(), timeout):
+            if notices is not None and timeout > 0.0:  # (while the log drains, the notice waits)
+                frame_in, notice_in = notices.wait(self.bus.fileno(), timeout)
+                if notice_in:
+                    self._take_notices()
+                if not frame_in:
                     continue
-                self._take_notices()
-                timeout = 0.0  # a frame, a notice or both are in: take the frame without blocking
+                timeout = 0.0
             try:
                 msg = self.bus.recv(timeout)
             except can.CanError:

@@ -65,7 +65,7 @@ def test_notices_go_from_sender_to_receiver_and_garbage_is_counted():
         got: list = []
         deadline = time.monotonic() + 5
         while (len(got) < 2 or rx.malformed < 1) and time.monotonic() < deadline:
-            rx.wait(rx.fileno(), 0.1)
+            assert rx.wait(junk.fileno(), 0.1)[0] is False  # nothing ever comes on that one
             got += rx.take()
         assert got == [(7, frozenset({0x181, 0x182})), (8, frozenset())]
         assert (rx.received, rx.malformed, tx.sent, tx.failed) == (2, 1, 2, 0)
