@@ -10,9 +10,11 @@ long as one without, all of it idle.
 So, as ArduPilot's SITL keeps the physics' step hand-shake apart from the simulated sensors, the
 plant sends one datagram beside the CAN bus once the frames it transmits for SYNC n have all left
 its wire (nothing of them still delayed or held back): the SYNC counter and the COB-IDs of the
-TPDOs it transmitted for it. The firmware stops waiting for a drive whose TPDO is not listed and
-still waits, as before, for each one that is. What the firmware's control law receives is the
-same as with the timeouts (a drop is a missing sample either way); only the idle wait goes.
+TPDOs it transmitted for it. It does so only for an answer that lacks a drive's TPDO or that an
+injection touched: an answer of every TPDO, untouched, is its own word (and costs no datagram).
+The firmware stops waiting for a drive whose TPDO is not listed and still waits, as before, for
+each one that is. What the firmware's control law receives is the same as with the timeouts (a
+drop is a missing sample either way); only the idle wait goes.
 
 This is the bench's, never CANopen's: the CAN trace holds no extra frame, real drives never send
 it, a real-time run never uses it, and a firmware started without ``--lockstep-notices`` waits on

@@ -108,7 +108,7 @@ class PlantProcess:
         self.running = True
         self.notices = notices if self.lockstep else None
         self._tpdo_ids = frozenset(self.codec.tpdo_ids[n] for n in nodes)
-        self._answer: tuple[int | None, list[int]] | None = None  # SYNC being answered: (counter, TPDOs sent)
+        self._answer: list | None = None  # the SYNC being answered: [counter, TPDOs sent, an injection hit it]
         self._last_sync_ns: int | None = None
         self.last_master_ns: int | None = None  # a master's last frame (SYNC, NMT, SDO request, RPDO, heartbeat)
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
@@ -128,11 +128,13 @@ class PlantProcess:
 
     def _notify_if_answered(self) -> None:
         """Lockstep: once nothing of the SYNC's answer is left on the wire (delayed, held back), tell
-        the firmware which TPDOs went out (bus/lockstep_notice.py); a dropped one it then stops awaiting."""
+        the firmware which TPDOs went out (bus/lockstep_notice.py); a dropped one it then stops awaiting.
+        An answer of every drive's TPDO that no injection touched needs no word: the TPDOs are it."""
         if self._answer is not None and self.wire.tx_idle():
-            counter, sent = self._answer
+            counter, sent, touched = self._answer
             self._answer = None
-            self.notices.send(counter, sent)
+            if touched or len(sent) != len(self._tpdo_ids) or set(sent) != self._tpdo_ids:
+                self.notices.send(counter, sent)
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.wire.send(can_id, data, self.clock())
@@ -143,6 +145,8 @@ class PlantProcess:
         log.info("%s: %s", kind, text)
 
     def _on_injection(self, kind: str, can_id: int | None, detail: str) -> None:
+        if self._answer is not None:
+            self._answer[2] = True  # a frame of the answer dropped, corrupted, repeated or held: say so
         now = self.clock()
         self.runlog.write(self._ch_inj, now, now, {"kind": kind, "can_id": can_id, "detail": detail,
                                                    "t": self.plant_time(now)})
@@ -171,7 +175,7 @@ class PlantProcess:
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             if self.notices is not None:
-                self._answer = (frame.counter, [])
+                self._answer = [frame.counter, [], False]
             self.on_sync(frame.counter, now_ns, arrival)
             self._notify_if_answered()
         elif isinstance(frame, RxPdo1):

@@ -103,9 +103,12 @@ def test_a_lockstep_bench_with_dropped_tpdos_waits_on_no_timeout(tmp_path):
     s = json.loads((tmp_path / "s.json").read_text())
     fw, plant = s["firmware"], s["plant"]
     assert fw["exit_status"] == 0 and fw["t"] == pytest.approx(2.0)
-    assert plant["lockstep_notices"] == {"sent": plant["syncs"], "failed": 0}
-    assert fw["lockstep_notices"] == {"received": plant["syncs"], "malformed": 0}
     dropped = _plant_cycles_with_a_dropped_tpdo(out / "run.mcap")
     assert dropped >= 20  # 5 % of ~2000 TPDOs
+    # a notice for each SYNC whose answer an injection touched (a dropped heartbeat too) or that lacks
+    # a drive's TPDO (before the drives are operational), none for a whole untouched one
+    sent = plant["lockstep_notices"]["sent"]
+    assert dropped <= sent < plant["syncs"] / 2 and plant["lockstep_notices"]["failed"] == 0
+    assert fw["lockstep_notices"] == {"received": sent, "malformed": 0}
     assert fw["tpdo_waits_ended_by_notice"] == dropped
     assert fw["tpdo_wait_timeouts"] == 0
