@@ -6,8 +6,10 @@ the first SYNC in operational (bring-up over SDO is left alone) and are each rep
 
 * ``FrameEffects``, on each frame crossing the wire (``plant_emulator/wire.py`` calls it):
   latency + jitter per direction, drop, duplicate, reorder (held back behind the next frame),
-  corrupt (one byte flipped); one seeded random generator, drawn in a fixed order, so that a
-  lockstep run with a seed gives the same frames every time;
+  corrupt (one byte flipped); one seeded random generator per direction and COB-ID, so that a
+  lockstep run with a seed gives the same frames every time: the heartbeats, which go by the
+  wall clock, draw from their own and do not shift the TPDOs' draws (with one generator for all,
+  the same seeded lockstep case ended 0.04 m or 0.21 m off track from run to run);
 * ``Babbler``, a node flooding one id at a rate (its frames go out through the wire);
 * ``TimedEffects``, acting on the drives from a plant time on (the process loop calls it at each
   SYNC): a drive fault, a window of stopped TPDOs, a drive repeating its last TPDO, a stopped
@@ -43,34 +45,41 @@ class FrameEffects:
 
     def __init__(self, cfg: InjectionConfig, seed: int, report: Report) -> None:
         self.cfg = cfg
-        self.rng = random.Random(seed)
+        self.seed = seed
         self.report = report
+        self._rngs: dict[tuple[bool, int], random.Random] = {}
         self._held: tuple[int, int, bytes] | None = None  # reordered frame: (deadline_ns, can_id, data)
 
-    def delay_ns(self, rx: bool) -> int:
-        """Latency of one frame [ns]: the fixed part plus a jitter draw (rx: towards the plant)."""
+    def rng(self, rx: bool, can_id: int) -> random.Random:
+        """The generator of the frames of ``can_id`` in one direction (rx: towards the plant),
+        seeded from the run's seed, the direction and the id (a string seed: the same in every process)."""
+        r = self._rngs.get((rx, can_id))
+        if r is None:
+            r = self._rngs[(rx, can_id)] = random.Random(f"{self.seed}/{'rx' if rx else 'tx'}/{can_id}")
+        return r
+
+    def delay_ns(self, rx: bool, can_id: int) -> int:
+        """Latency of one frame of ``can_id`` [ns]: the fixed part plus a jitter draw (rx: towards the plant)."""
         cfg = self.cfg
         fixed_us, scale_us = (cfg.latency_rx_us, cfg.jitter_rx_us) if rx else (cfg.latency_tx_us, cfg.jitter_tx_us)
-        return int(fixed_us * 1000) + self._jitter_ns(scale_us)
+        return int(fixed_us * 1000) + (self._jitter_ns(scale_us, self.rng(rx, can_id)) if scale_us > 0 else 0)
 
-    def _jitter_ns(self, scale_us: float) -> int:
-        if scale_us <= 0:
-            return 0
+    def _jitter_ns(self, scale_us: float, rng: random.Random) -> int:
         kind = self.cfg.jitter
         if kind == "uniform":
-            j = self.rng.uniform(0.0, scale_us)
+            j = rng.uniform(0.0, scale_us)
         elif kind == "exponential":
-            j = self.rng.expovariate(1.0 / scale_us)
+            j = rng.expovariate(1.0 / scale_us)
         else:
-            j = abs(self.rng.gauss(0.0, scale_us))
+            j = abs(rng.gauss(0.0, scale_us))
         return int(j * 1000)
 
-    def _corrupt(self, data: bytes, can_id: int, what: str) -> bytes:
+    def _corrupt(self, data: bytes, can_id: int, what: str, rng: random.Random) -> bytes:
         if not data:
             return data
-        i = self.rng.randrange(len(data))
+        i = rng.randrange(len(data))
         flipped = bytearray(data)
-        flipped[i] ^= self.rng.randrange(1, 256)
+        flipped[i] ^= rng.randrange(1, 256)
         self.report(f"corrupt_{what}", can_id, f"byte {i} 0x{data[i]:02X} -> 0x{flipped[i]:02X}")
         return bytes(flipped)
 
@@ -78,15 +87,16 @@ class FrameEffects:
         """The frames (can_id, data) to queue for one the plant sends: none (dropped or held back),
         one, two (duplicated), plus a frame held back before, which goes out behind this one."""
         cfg = self.cfg
-        if cfg.drop_tx and self.rng.random() < cfg.drop_tx:
+        rng = self.rng(False, can_id)
+        if cfg.drop_tx and rng.random() < cfg.drop_tx:
             self.report("drop_tx", can_id, "")
             return []
-        if cfg.corrupt_tx and self.rng.random() < cfg.corrupt_tx:
-            data = self._corrupt(data, can_id, "tx")
-        copies = 2 if cfg.duplicate_tx and self.rng.random() < cfg.duplicate_tx else 1
+        if cfg.corrupt_tx and rng.random() < cfg.corrupt_tx:
+            data = self._corrupt(data, can_id, "tx", rng)
+        copies = 2 if cfg.duplicate_tx and rng.random() < cfg.duplicate_tx else 1
         if copies == 2:
             self.report("duplicate_tx", can_id, "")
-        if cfg.reorder_tx and self._held is None and self.rng.random() < cfg.reorder_tx:
+        if cfg.reorder_tx and self._held is None and rng.random() < cfg.reorder_tx:
             self._held = (now_ns + REORDER_HOLD_NS, can_id, data)
             self.report("reorder_tx", can_id, "held back behind the next frame")
             return []
@@ -99,12 +109,13 @@ class FrameEffects:
     def incoming(self, msg: can.Message) -> can.Message | None:
         """A frame the plant receives: None if dropped, else it (with one byte flipped if corrupted)."""
         cfg = self.cfg
-        if cfg.drop_rx and self.rng.random() < cfg.drop_rx:
+        rng = self.rng(True, msg.arbitration_id)
+        if cfg.drop_rx and rng.random() < cfg.drop_rx:
             self.report("drop_rx", msg.arbitration_id, "")
             return None
-        if cfg.corrupt_rx and self.rng.random() < cfg.corrupt_rx:
+        if cfg.corrupt_rx and rng.random() < cfg.corrupt_rx:
             msg = can.Message(arbitration_id=msg.arbitration_id, timestamp=msg.timestamp,
-                              data=self._corrupt(bytes(msg.data), msg.arbitration_id, "rx"),
+                              data=self._corrupt(bytes(msg.data), msg.arbitration_id, "rx", rng),
                               is_extended_id=False)
         return msg
 

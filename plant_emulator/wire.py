@@ -71,7 +71,7 @@ class PlantWire:
             self._queue_tx(out_id, out_data, now_ns)
 
     def _queue_tx(self, can_id: int, data: bytes, now_ns: int) -> None:
-        delay = self.effects.delay_ns(rx=False)
+        delay = self.effects.delay_ns(False, can_id)
         if self.cfg.wire_bitrate:
             self._wire.append(_Frame(now_ns + delay, can_id, data, False))
         elif delay:
@@ -91,7 +91,7 @@ class PlantWire:
         msg = self.effects.incoming(msg)
         if msg is None:
             return None
-        delay = self.effects.delay_ns(rx=True)
+        delay = self.effects.delay_ns(True, msg.arbitration_id)
         if self.cfg.wire_bitrate:
             f = _Frame(now_ns + delay, msg.arbitration_id, bytes(msg.data), True)
             self._wire.append(f)

@@ -112,3 +112,24 @@ def test_a_lockstep_bench_with_dropped_tpdos_waits_on_no_timeout(tmp_path):
     assert fw["lockstep_notices"] == {"received": sent, "malformed": 0}
     assert fw["tpdo_waits_ended_by_notice"] == dropped
     assert fw["tpdo_wait_timeouts"] == 0
+
+
+def test_a_seeded_lockstep_case_with_injections_runs_the_same_twice(tmp_path):
+    """Drops of the plant's frames, drawn per COB-ID: the plant's heartbeats, which go by the wall
+    clock, no longer shift the TPDOs' draws, so two runs of one seeded case are one run (with one
+    generator for all, the same case ended 0.04 m or 0.21 m off track). (Duplicated TPDOs are not
+    yet: where the second copy is judged depends on when it is read.)"""
+    runs = []
+    for i in range(2):
+        r = subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
+                            "udp_multicast", "--rate", "500", "--duration", "2", "--set", "injection.drop_tx=0.05",
+                            "--quiet", "--out", str(tmp_path / f"r{i}"),
+                            "--json", str(tmp_path / f"s{i}.json")], cwd=ROOT, capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 0, r.stdout + r.stderr
+        runs.append(json.loads((tmp_path / f"s{i}.json").read_text()))
+    a, b = runs
+    assert a["metrics"] == b["metrics"]
+    tpdo = [{k: v for k, v in s["firmware"].items() if k in ("cycles", "predicted", "missing_tpdo", "stale_tpdo",
+                                                               "tpdo_waits_ended_by_notice")} for s in runs]
+    assert tpdo[0] == tpdo[1] and tpdo[0]["missing_tpdo"] > 0
