@@ -86,7 +86,7 @@ class PlantProcess:
         nodes = self.cfg.nodes
         self.codec = codecs_from_od(load_od(nodes[0]), nodes)
         self.network = network_on(bus)
-        self.wire = PlantWire(bus, setup.injection, self.cfg.seed, self._on_injection, self._on_sent)
+        self.wire = PlantWire(bus, setup.injection, self.cfg.seed, self._on_injection, self._on_sent, self._on_lost)
         self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
         self.injections = TimedEffects(setup.injection, self.drives, self.wire.babbler, self._on_injection)
         self.world = World(setup.robot, setup.initial, setup.disturbance, setup.motor, self.cfg.counts_per_rev,
@@ -125,6 +125,13 @@ class PlantProcess:
         if self._answer is not None and can_id in self._tpdo_ids:
             self._answer[1].append(can_id)
         self._frame_record(can_id, data, "tx", self.clock(), "sent")
+
+    def _on_lost(self, msg: can.Message) -> None:
+        """A frame the wire dropped on its way in: for a SYNC, in lockstep, the firmware is told at
+        once that no answer comes (it would wait ``lockstep_answer_timeout_s`` for one)."""
+        if self.notices is not None and msg.arbitration_id == cob_id.SYNC:
+            frame = self.codec.decode(msg.arbitration_id, msg.data)
+            self.notices.send(frame.counter if isinstance(frame, Sync) else None, [])
 
     def _notify_if_answered(self) -> None:
         """Lockstep: once nothing of the SYNC's answer is left on the wire (delayed, held back), tell

@@ -37,8 +37,11 @@ class PlantWire:
     (kind, can_id, detail) reports each injection and each frame the bus refused."""
 
     def __init__(self, bus: can.BusABC, cfg: InjectionConfig, seed: int, on_injection: Report,
-                 on_sent: Callable[[int, bytes, int], None]) -> None:
+                 on_sent: Callable[[int, bytes, int], None],
+                 on_lost: Callable[[can.Message], None] | None = None) -> None:
+        """``on_sent``: each frame that went out; ``on_lost``: each received frame the wire dropped."""
         self.bus = bus
+        self.on_lost = on_lost
         self.cfg = cfg
         self.effects = FrameEffects(cfg, seed, on_injection)
         self.babbler = Babbler(cfg, on_injection)
@@ -88,9 +91,12 @@ class PlantWire:
         """A frame just read from the bus: returned if it is to be handled now, else queued."""
         if not (self.active and self._effects):
             return msg
-        msg = self.effects.incoming(msg)
-        if msg is None:
+        kept = self.effects.incoming(msg)
+        if kept is None:
+            if self.on_lost is not None:
+                self.on_lost(msg)
             return None
+        msg = kept
         delay = self.effects.delay_ns(True, msg.arbitration_id)
         if self.cfg.wire_bitrate:
             f = _Frame(now_ns + delay, msg.arbitration_id, bytes(msg.data), True)

@@ -115,15 +115,17 @@ def test_a_lockstep_bench_with_dropped_tpdos_waits_on_no_timeout(tmp_path):
 
 
 def test_a_seeded_lockstep_case_with_injections_runs_the_same_twice(tmp_path):
-    """Drops of the plant's frames, drawn per COB-ID: the plant's heartbeats, which go by the wall
-    clock, no longer shift the TPDOs' draws, so two runs of one seeded case are one run (with one
-    generator for all, the same case ended 0.04 m or 0.21 m off track). (Duplicated TPDOs are not
-    yet: where the second copy is judged depends on when it is read.)"""
+    """Drops of frames both ways, drawn per COB-ID: the heartbeats, which go by the wall clock, no
+    longer shift the TPDOs' and SYNCs' draws, so two runs of one seeded case are one run (with one
+    generator for all, the same case ended 0.04 m or 0.21 m off track). A SYNC the wire dropped is
+    answered by a notice too: no wait runs to a timeout, and no two 0.5 s waits in a row trip the
+    drives' 1 s lockstep SYNC watchdog (which they did at this seed). (Duplicated TPDOs are not yet
+    one run: where the second copy is judged depends on when it is read.)"""
     runs = []
     for i in range(2):
         r = subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport",
                             "udp_multicast", "--rate", "500", "--duration", "2", "--set", "injection.drop_tx=0.05",
-                            "--quiet", "--out", str(tmp_path / f"r{i}"),
+                            "--set", "injection.drop_rx=0.02", "--quiet", "--out", str(tmp_path / f"r{i}"),
                             "--json", str(tmp_path / f"s{i}.json")], cwd=ROOT, capture_output=True, text=True,
                            timeout=120)
         assert r.returncode == 0, r.stdout + r.stderr
@@ -133,3 +135,6 @@ def test_a_seeded_lockstep_case_with_injections_runs_the_same_twice(tmp_path):
     tpdo = [{k: v for k, v in s["firmware"].items() if k in ("cycles", "predicted", "missing_tpdo", "stale_tpdo",
                                                                "tpdo_waits_ended_by_notice")} for s in runs]
     assert tpdo[0] == tpdo[1] and tpdo[0]["missing_tpdo"] > 0
+    for s in runs:
+        assert s["injected"]["drop_rx"] > 0 and s["firmware"]["tpdo_wait_timeouts"] == 0
+        assert s["firmware"]["mode"] == "STOPPED" and s["firmware"]["cause"] is None
