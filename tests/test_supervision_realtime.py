@@ -58,7 +58,8 @@ def test_killed_plant_faults_at_the_first_cycle_past_the_window(tmp_path):
     assert gap["cycles_predicted"] == sum(1 for k in cycles if first <= k <= fault)
     assert all(node in cycles[k]["missing_tpdo"] for k in cycles if first <= k <= fault)
     # the fault came at the first cycle whose loss exceeded the window: the loss one cycle earlier was within it
-    assert gap["length_us"] > WINDOW_MS * 1000
+    # (> in ns, which the gap record floors to µs: a loss of 300.0004 ms is logged as 300000 µs)
+    assert gap["length_us"] >= WINDOW_MS * 1000
     before = max(k for k in cycles if k < fault)
     if before >= first:
         step_us = (cycles[fault]["sync_sent_ns"] - cycles[before]["sync_sent_ns"]) / 1000
