@@ -132,9 +132,7 @@ class NoticeReceiver:
         while True:
             try:
                 data = self._sock.recv(2048)
-            except BlockingIOError:
-                return got
-            except OSError:
+            except OSError:  # BlockingIOError: nothing more queued
                 return got
             notice = decode(data)
             if notice is None:

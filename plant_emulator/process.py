@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import can
 
@@ -71,6 +71,16 @@ class PlantSetup:
     integrator_step: float
 
 
+@dataclass
+class _Answer:
+    """The plant's answer to one SYNC, in lockstep: the TPDOs it transmitted, and whether an
+    injection touched any frame while it lasted (bus/lockstep_notice.py)."""
+
+    counter: int | None
+    sent: set[int] = field(default_factory=set)
+    touched: bool = False
+
+
 class PlantProcess:
     """The world behind two CiA 402 drives, on ``bus``."""
 
@@ -108,7 +118,7 @@ class PlantProcess:
         self.running = True
         self.notices = notices if self.lockstep else None
         self._tpdo_ids = frozenset(self.codec.tpdo_ids[n] for n in nodes)
-        self._answer: list | None = None  # the SYNC being answered: [counter, TPDOs sent, an injection hit it]
+        self._answer: _Answer | None = None  # the SYNC being answered, until its notice (lockstep)
         self._last_sync_ns: int | None = None
         self.last_master_ns: int | None = None  # a master's last frame (SYNC, NMT, SDO request, RPDO, heartbeat)
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
@@ -123,7 +133,7 @@ class PlantProcess:
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
         if self._answer is not None and can_id in self._tpdo_ids:
-            self._answer[1].append(can_id)
+            self._answer.sent.add(can_id)
         self._frame_record(can_id, data, "tx", self.clock(), "sent")
 
     def _on_lost(self, msg: can.Message) -> None:
@@ -137,11 +147,11 @@ class PlantProcess:
         """Lockstep: once nothing of the SYNC's answer is left on the wire (delayed, held back), tell
         the firmware which TPDOs went out (bus/lockstep_notice.py); a dropped one it then stops awaiting.
         An answer of every drive's TPDO that no injection touched needs no word: the TPDOs are it."""
-        if self._answer is not None and self.wire.tx_idle():
-            counter, sent, touched = self._answer
+        answer = self._answer
+        if answer is not None and self.wire.tx_idle():
             self._answer = None
-            if touched or len(sent) != len(self._tpdo_ids) or set(sent) != self._tpdo_ids:
-                self.notices.send(counter, sent)
+            if answer.touched or answer.sent != self._tpdo_ids:
+                self.notices.send(answer.counter, sorted(answer.sent))
 
     def _send(self, can_id: int, data: bytes) -> None:
         self.wire.send(can_id, data, self.clock())
@@ -153,7 +163,7 @@ class PlantProcess:
 
     def _on_injection(self, kind: str, can_id: int | None, detail: str) -> None:
         if self._answer is not None:
-            self._answer[2] = True  # a frame of the answer dropped, corrupted, repeated or held: say so
+            self._answer.touched = True  # a frame of the answer dropped, corrupted, repeated or held: say so
         now = self.clock()
         self.runlog.write(self._ch_inj, now, now, {"kind": kind, "can_id": can_id, "detail": detail,
                                                    "t": self.plant_time(now)})
@@ -182,7 +192,7 @@ class PlantProcess:
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             if self.notices is not None:
-                self._answer = [frame.counter, [], False]
+                self._answer = _Answer(frame.counter)
             self.on_sync(frame.counter, now_ns, arrival)
             self._notify_if_answered()
         elif isinstance(frame, RxPdo1):

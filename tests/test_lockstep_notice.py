@@ -77,7 +77,7 @@ def test_notices_go_from_sender_to_receiver_and_garbage_is_counted():
 
 def _plant_cycles_with_a_dropped_tpdo(run_mcap: Path) -> int:
     part = read_part(run_mcap)
-    cycles, cycle, dropped = 0, 0, set()
+    cycle, dropped = 0, set()
     for m in sorted(part.messages, key=lambda m: m.log_time):
         topic = part.channels[m.channel_id].topic
         if topic == "/can/frames":
@@ -88,8 +88,7 @@ def _plant_cycles_with_a_dropped_tpdo(run_mcap: Path) -> int:
             inj = json.loads(m.data)
             if inj["kind"] == "drop_tx" and 0x181 <= inj["can_id"] <= 0x1FF:
                 dropped.add(cycle)
-        cycles = cycle
-    assert cycles > 0
+    assert cycle > 0
     return len(dropped)
 
 

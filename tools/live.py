@@ -35,6 +35,7 @@ import socket
 import struct
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -309,14 +310,12 @@ class ViewerGate:
 
     def __init__(self) -> None:
         self._subscribed = threading.Event()
-        self.subscriptions = self.unsubscriptions = 0
 
     def on_subscribe(self, client, channel) -> None:
-        self.subscriptions += 1
         self._subscribed.set()
 
     def on_unsubscribe(self, client, channel) -> None:
-        self.unsubscriptions += 1
+        pass
 
     def wait(self, timeout_s: float) -> bool:
         """True once some viewer has subscribed to a channel, False after ``timeout_s`` [s] without one."""
@@ -342,8 +341,6 @@ class BenchLive:
 
     def wait_for_viewer(self, timeout_s: float) -> bool:
         """Block until a viewer subscribes (True) or ``timeout_s`` [s] pass (False); both recorded."""
-        import time
-
         t0 = time.monotonic()
         self.viewer_before_start = self.gate.wait(timeout_s)
         self.waited_s = round(time.monotonic() - t0, 3)
