@@ -14,9 +14,9 @@ Files (generated under /tmp/wmr_analyze_bench, reused when present, never commit
     python benchmarks/analyze_benchmarks.py --only mcap --runs out/r60 out/r300   # real bench runs, no synthetic
 
 Real runs: ``wmr-hil bench --mode lockstep --rate 1000 --duration 60 --out out/r60`` (and 300): their
-run.mcap against the mcap reader (ABBA), and ``tools.run_stream.post_run`` on the merged file and on
-the two part files. For a CAN log ``parse`` (tools.canlog's reader alone, no analysis) is measured in the
-same rounds (``median_parse_cpu_ratio``), and ``cli``: the whole ``wmr-hil analyze LOG --json F`` as a user runs
+run.mcap against the mcap reader (ABBA), and ``tools.analysis.run.post_run`` on the merged file and on
+the two part files. For a CAN log ``parse`` (the log reader alone, no analysis) is measured in the same
+rounds (``median_parse_cpu_ratio``), and ``cli``: the whole ``wmr-hil analyze LOG --json F`` as a user runs
 it (tools.cli's parser, the report printed and written; ``median_cli_cpu_ratio``). Besides wall time each measurement
 gives its process's CPU time (``cpu_s``; ``median_cpu_ratio``): on a machine shared with other work, the fairer of
 the two ratios. Every measurement is a fresh process timed from its start, imports included; python-can's is
@@ -52,7 +52,7 @@ import resource, sys, time
 kind, path = sys.argv[1], sys.argv[2]
 t0 = time.perf_counter()
 if kind == "analyze":
-    from tools.analyze_cli import analyze
+    from tools.analysis.analyze import analyze
     t1 = time.perf_counter()
     doc = analyze(path, 1e6, None, None)
     n = doc["timing"]["frames"]
@@ -66,8 +66,8 @@ elif kind == "cli":   # the whole command as a user runs it: tools.cli's parser,
     with open(out) as fh:
         n = json.load(fh)["timing"]["frames"]
 elif kind == "parse":
-    import tools.numpy_one_thread  # as analyze loads numpy
-    from tools.canlog import CanLogReader
+    import tools.analysis.numpy_one_thread  # as analyze loads numpy
+    from tools.analysis.formats.canlog import CanLogReader
     t1 = time.perf_counter()
     n = sum(len(b) for b in CanLogReader(path))
 elif kind == "python-can":
@@ -77,7 +77,7 @@ elif kind == "python-can":
     for _ in can.LogReader(path):
         n += 1
 elif kind == "post-run":
-    from tools.run_stream import post_run
+    from tools.analysis.run import post_run
     t1 = time.perf_counter()
     timing, metrics, _ = post_run(path.split(","), lockstep_period_s=float(sys.argv[3]) if len(sys.argv) > 3 else None)
     n = timing["frames"]
@@ -145,7 +145,7 @@ def set_dir(d: Path) -> None:
 
 
 def candump(lines: int) -> Path:
-    from tools.synthlog import cia402_bus, write_candump
+    from tools.analysis.synthlog import cia402_bus, write_candump
 
     path = DIR / f"bus_{lines // 1000}k.log"
     if not path.exists():
@@ -154,7 +154,7 @@ def candump(lines: int) -> Path:
 
 
 def python_can_log(suffix: str, frames: int = 1_000_000) -> Path:
-    from tools.synthlog import cia402_bus, write_python_can
+    from tools.analysis.synthlog import cia402_bus, write_python_can
 
     path = DIR / f"bus_{frames // 1000}k{suffix}"
     if not path.exists():
@@ -227,8 +227,8 @@ def synth_run(seconds: int, template: Path) -> Path:
 def post_run_figures(run_dir: Path, rounds: int) -> dict:
     """The bench's own post-run analysis (timing + metrics + summary topics) of a real run, on the
     merged run.mcap and on the two part files."""
-    from tools.mcap_stream import McapStream
-    from tools.run_stream import lockstep_period
+    from tools.analysis.formats.mcap import McapStream
+    from tools.analysis.run import lockstep_period
 
     head = McapStream(run_dir / "run.mcap", set())
     head.plan()   # the summary: metadata

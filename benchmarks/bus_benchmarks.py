@@ -26,7 +26,7 @@ from bus.codecs import codecs_from_od, encode_sync
 from bus.dbc import dbc_text
 from bus.object_dictionary import load_od
 from bus.transport import channel_for_run
-from tools.udp_echo import measure_ping_pong
+from tools.bench.udp_echo import measure_ping_pong
 
 
 def _per_cycle_us(fn, n: int = 20000) -> float:

@@ -17,7 +17,7 @@ bench's own ``run`` in this process, each stage of the per-case overhead timed a
 start (plant and firmware Python start-ups, the plant's ``ready``), the firmware's bring-up and end
 (its wall time less the control loop's), the pair's stop, the merge, the summary's topics, the
 tracking metrics and the timing analysis; plus one ``wmr-hil bench`` process's own start-up
-(``import tools.bench``), which the campaign's case workers pay once per job slot.
+(``import tools.bench.run``), which the campaign's case workers pay once per job slot.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ from pathlib import Path
 
 from report import emit
 
-from tools.campaign_cli import run_campaign
-from tools.campaign_exec import ray_available
-from tools.campaign_file import parse_campaign
+from tools.campaign.commands import run_campaign
+from tools.campaign.executors import ray_available
+from tools.campaign.file import parse_campaign
 
 
 def _campaign(cases: int, duration: float):
@@ -79,8 +79,8 @@ def stages(cases: int, duration: float) -> dict:
     import subprocess
     import sys
 
-    import tools.bench as bench
-    import tools.launch as launch
+    import tools.bench.launch as launch
+    import tools.bench.run as bench
     from tools.scenario import scenario_from_dict
 
     timed: dict[str, list[float]] = {}
@@ -112,7 +112,7 @@ def stages(cases: int, duration: float) -> dict:
         timed.setdefault("bringup_and_end_s", []).append(s["wall_time_s"] - loop)
         timed.setdefault("overhead_in_process_s", []).append(total - loop)
         t0 = time.monotonic()
-        subprocess.run([sys.executable, "-c", "import tools.bench"], check=True)
+        subprocess.run([sys.executable, "-c", "import tools.bench.run"], check=True)
         timed.setdefault("bench_process_start_s", []).append(time.monotonic() - t0)
     return {k: statistics.median(v) for k, v in timed.items()}
 

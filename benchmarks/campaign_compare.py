@@ -25,10 +25,10 @@ from pathlib import Path
 root, jobs, cases, duration = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 sys.path[:0] = [root, os.path.join(root, "benchmarks")]
 import campaign_benchmarks as cb
-import tools.campaign_run
-if not tools.campaign_run.__file__.startswith(root):
-    sys.exit(f"imports came from {tools.campaign_run.__file__}, not from {root}")
-from tools.campaign_cli import run_campaign
+import tools.campaign.run
+if not tools.campaign.run.__file__.startswith(root):
+    sys.exit(f"imports came from {tools.campaign.run.__file__}, not from {root}")
+from tools.campaign.commands import run_campaign
 camp = cb._campaign(cases, duration)
 with tempfile.TemporaryDirectory() as tmp:
     load = os.getloadavg()[0]
@@ -61,7 +61,7 @@ def main() -> None:
     a, b = args.a.resolve(), args.b.resolve()
     for checkout in (a, b):
         if not (checkout / "tools" / "campaign_run.py").exists():
-            raise SystemExit(f"{checkout}: not a checkout of this project (no tools/campaign_run.py)")
+            raise SystemExit(f"{checkout}: not a checkout of this project (no tools/campaign/run.py)")
     order = []
     for rnd in range(args.rounds):
         order += [a, b, b, a] if rnd % 2 == 0 else [b, a, a, b]

@@ -30,9 +30,9 @@ from controller.config import ControllerConfig
 from controller.model import RobotModel
 from controller.reference import Circle
 from controller.tracking_controller import TrackingController
-from tools.metrics import compute_metrics
 from tools.scenario import Scenario, apply_override, scenario_from_dict
-from tools.simulation import run_simulation
+from tools.tracking.metrics import compute_metrics
+from tools.tracking.simulation import run_simulation
 
 
 class NumpyTrackingController:

@@ -23,8 +23,8 @@ import uuid
 from pathlib import Path
 
 from bus.transport import channel_for_run
-from tools.launch import run_pair
-from tools.udp_echo import measure_ping_pong
+from tools.bench.launch import run_pair
+from tools.bench.udp_echo import measure_ping_pong
 
 
 def _pct(values: list[float]) -> dict:

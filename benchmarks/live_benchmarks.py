@@ -22,9 +22,9 @@ from pathlib import Path
 from report import ab_rounds, emit
 
 from runlog.live_tap import ENV
-from tools.launch import private_channel, start_firmware, start_plant, summary_of
-from tools.launch import stop as stop_process
-from tools.live_client import Watcher
+from tools.bench.launch import private_channel, start_firmware, start_plant, summary_of
+from tools.bench.launch import stop as stop_process
+from tools.live.client import Watcher
 
 
 def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
@@ -34,7 +34,7 @@ def _run(seconds: float, live: bool, rate: float = 1000.0) -> dict:
     counts: dict = {}
     client = None
     if live:
-        from tools.live import BenchLive
+        from tools.live.server import BenchLive
 
         server = BenchLive("127.0.0.1", 0)
         os.environ.update(server.receiver.env)

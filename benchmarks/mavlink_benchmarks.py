@@ -20,7 +20,7 @@ import uuid
 from pymavlink import mavutil
 from report import ab_rounds, emit
 
-from tools.launch import Pair
+from tools.bench.launch import Pair
 
 
 def _run(seconds: float, flood: bool) -> dict:

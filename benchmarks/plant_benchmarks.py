@@ -34,8 +34,8 @@ from bus.object_dictionary import load_od
 from bus.transport import channel_for_run, open_udp_multicast
 from plant_emulator.process import PlantProcess
 from runlog.writer import NullLog, RunLog
-from tools.launch import start_plant
-from tools.plant_cli import plant_setup
+from tools.bench.launch import start_plant
+from tools.bench.plant import plant_setup
 from tools.scenario import Scenario
 
 TORQUE_PERMILLE = 50  # a small torque on both wheels in the timed steps: the robot moves

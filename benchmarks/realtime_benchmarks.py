@@ -18,8 +18,8 @@ import tempfile
 import threading
 from pathlib import Path
 
-from tools.doctor import cyclictest
-from tools.launch import run_pair
+from tools.bench.doctor import cyclictest
+from tools.bench.launch import run_pair
 
 
 def one_run(tmp: Path, rate: float, seconds: float, overrides: tuple[str, ...] = ()) -> dict:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from runlog.schemas import CONTROLLER_STATE, FIRMWARE_CYCLE
 from runlog.writer import RunLog
-from tools.launch import run_pair
+from tools.bench.launch import run_pair
 
 ROOT = Path(__file__).resolve().parent.parent
 

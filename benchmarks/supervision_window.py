@@ -18,9 +18,9 @@ import json
 
 import numpy as np
 
-from tools.metrics import compute_metrics
 from tools.scenario import apply_override, scenario_from_dict
-from tools.simulation import run_simulation
+from tools.tracking.metrics import compute_metrics
+from tools.tracking.simulation import run_simulation
 
 
 def _scenario(horizon: float):

@@ -2,7 +2,7 @@
 and no garbage collector on the hot path. Each request is reported as granted or refused, never fatal.
 
 Both processes ask: the firmware (``firmware_sim/firmware.py``) and the plant, whose emulated drives
-stand for drive firmware (``tools/plant_cli.py``). It is a package of its own, importing nothing of
+stand for drive firmware (``tools/bench/plant.py``). It is a package of its own, importing nothing of
 the project, because the plant may not import the firmware and the processes may not import
 ``tools/``; ``tests/test_layout.py`` lets the plant, the firmware and the tools import it.
 """

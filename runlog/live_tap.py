@@ -20,7 +20,7 @@ socket buffer, costs a viewer at most half a second of that topic.
 Bus load: the tap also counts *every* CAN frame it is offered (before decimation) per
 ``COUNT_WINDOW_NS`` of log time, by data length and id format, and sends each closed window as one
 ``wmr_hil/FrameCounts`` message on ``COUNTS_TOPIC`` (10 per second). The live server turns the
-counts into wire bits and a load (tools/live.py: bus/bus_time.py is not the run log's to import).
+counts into wire bits and a load (tools/live/server.py: bus/bus_time.py is not the run log's to import).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import canopen
 
 from bus.object_dictionary import load_od
 from bus.transport import channel_for_run, open_udp_multicast
-from tools.launch import start_plant, stop, summary_of
+from tools.bench.launch import start_plant, stop, summary_of
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -11,8 +11,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from tools.analyze_cli import analyze
-from tools.synthlog import Bad, cia402_bus, write_candump, write_python_can
+from tools.analysis.analyze import analyze
+from tools.analysis.synthlog import Bad, cia402_bus, write_candump, write_python_can
 
 ROOT = Path(__file__).resolve().parent.parent
 PERIOD = 2000
@@ -20,7 +20,7 @@ BAD = Bad(first=2500, last=3000, sync_jitter_us=400)   # seconds 5–6 of a 2 ms
 
 
 def exact(values) -> dict:
-    """The order statistics as tools.analysis.stats defines them, computed here with numpy."""
+    """The order statistics as tools.analysis.timing.stats defines them, computed here with numpy."""
     v = np.sort(np.asarray(values, float))
     n = len(v)
     return {"n": n, "mean": v.mean(), "p50": v[n // 2], "p99": v[min(n - 1, int(n * 0.99))], "min": v[0],
@@ -190,7 +190,7 @@ def test_frames_agree_with_python_cans_reader(tmp_path, suffix):
     # blocks, layouts and the RE2 path for FD lines all take part) gives the same frames
     import can
 
-    from tools.canlog import ERR, EXT, FD, RTR, CanLogReader
+    from tools.analysis.formats.canlog import ERR, EXT, FD, RTR, CanLogReader
 
     path = tmp_path / f"mixed{suffix}"
     writer = {".asc": can.ASCWriter, ".blf": can.BLFWriter, ".log": can.CanutilsLogWriter}[suffix](str(path))
@@ -228,7 +228,7 @@ def test_blf_frames_and_event_data_agree_at_every_block_size(tmp_path, block_byt
     # The same frames and the data of NMT / heartbeat rows as python-can's reader
     import can
 
-    from tools.canlog import CanLogReader
+    from tools.analysis.formats.canlog import CanLogReader
 
     msgs = _mixed_messages(seed=7)
     if grouped:
@@ -254,7 +254,7 @@ def test_blf_frames_and_event_data_agree_at_every_block_size(tmp_path, block_byt
 
 @pytest.mark.parametrize("keys", [[], [5], [1, 1, 2, 3, 3, 3, 9], [3, 1, 3, 2, 1, 9, 2], [4, 4, 4]])
 def test_first_and_last_of_each_key(keys):
-    from tools.wire_stream import _first_of_each, _last_of_each
+    from tools.analysis.wire import _first_of_each, _last_of_each
 
     k = np.asarray(keys, np.int64)
     first, last = {}, {}

@@ -14,15 +14,15 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from runlog.writer import stamp
-from tools.canlog import FrameBatch
-from tools.mcap_stream import McapFiles, McapStream
-from tools.metrics import MetricsStream, compute_metrics
-from tools.run_result import result_from_topics
-from tools.run_stream import post_run, read_run
+from tools.analysis.formats.canlog import FrameBatch
+from tools.analysis.formats.mcap import McapFiles, McapStream
+from tools.analysis.run import post_run, read_run
+from tools.analysis.series import result_from_topics
+from tools.analysis.synthlog import Bad, cia402_bus
+from tools.analysis.wire import LOCKSTEP_LATE, WireAnalysis
 from tools.scenario import scenario_from_dict
-from tools.simulation import run_simulation
-from tools.synthlog import Bad, cia402_bus
-from tools.wire_stream import LOCKSTEP_LATE, WireAnalysis
+from tools.tracking.metrics import MetricsStream, compute_metrics
+from tools.tracking.simulation import run_simulation
 
 PLANT = ("/can/frames", "/plant/truth", "/plant/log")
 FIRMWARE = ("/firmware/cycle", "/controller/state", "/reference", "/firmware/log")
@@ -227,7 +227,7 @@ def test_the_collector_is_paused_while_a_run_is_read_and_restored_after(run_file
     read raises."""
     import gc
 
-    import tools.run_stream as rs
+    import tools.analysis.run as rs
 
     d, _ = run_files
     seen = []

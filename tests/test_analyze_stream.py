@@ -15,10 +15,10 @@ from mcap.reader import make_reader
 
 from runlog.schemas import CAN_FRAME
 from runlog.writer import RunLog, stamp
-from tools.analyze_cli import analyze
-from tools.histogram import LINEAR_LIMIT_NS, StreamHistogram
-from tools.mcap_stream import McapStream
-from tools.synthlog import cia402_bus, write_candump
+from tools.analysis.analyze import analyze
+from tools.analysis.formats.mcap import McapStream
+from tools.analysis.histogram import LINEAR_LIMIT_NS, StreamHistogram
+from tools.analysis.synthlog import cia402_bus, write_candump
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -58,9 +58,9 @@ def test_streaming_percentiles_on_a_realistic_series():
 _PEAK = """
 import sys, tracemalloc
 import pyarrow as pa
-from tools.canlog import CanLogReader
-from tools.wire_stream import WireAnalysis
-import tools.canlog as cl
+from tools.analysis.formats.canlog import CanLogReader
+from tools.analysis.wire import WireAnalysis
+import tools.analysis.formats.canlog as cl
 tracemalloc.start()
 wa = WireAnalysis()
 for b in CanLogReader(sys.argv[1], block_bytes=1 << 18):

@@ -12,11 +12,11 @@ import pytest
 from mcap.reader import make_reader
 
 from runlog.reader import merge_parts, read_part, read_topics, topics_of_parts
-from tools.analysis import WireFrame, wire_timing
-from tools.export import frames_from_log
-from tools.metrics import compute_metrics
+from tools.analysis.export import frames_from_log
+from tools.analysis.timing import WireFrame, wire_timing
 from tools.scenario import apply_override, scenario_from_dict
-from tools.simulation import run_simulation
+from tools.tracking.metrics import compute_metrics
+from tools.tracking.simulation import run_simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -137,7 +137,7 @@ def test_realtime_run_analysis_is_consistent(tmp_path):
     assert summary["firmware"]["skipped"] == sum(g // period - 1 for g in gaps)
     # in real time the drive's sample stamps and the plant's physics time differ by µs: every
     # controller sample must still find its plant-truth record (a µs-exact join dropped most)
-    from tools.run_result import result_from_topics
+    from tools.analysis.series import result_from_topics
 
     full, _ = read_topics(tmp_path / "run.mcap", {"/controller/state", "/plant/truth", "/reference"})
     assert len(result_from_topics(full).data) == len(full["/controller/state"]) > 0

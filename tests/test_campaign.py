@@ -26,8 +26,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from runlog.reader import read_topics
-from tools.campaign_file import CampaignError, load_campaign, parse_campaign
-from tools.campaign_paths import check_metric_path, numeric_leaves
+from tools.campaign.file import CampaignError, load_campaign, parse_campaign
+from tools.campaign.paths import check_metric_path, numeric_leaves
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "tools.cli"]
@@ -189,7 +189,7 @@ def _case_folder(d: Path, messages: int, parts: dict, recovered: dict | None = N
 
 
 def test_parts_are_dropped_only_when_run_mcap_holds_them_all(tmp_path):
-    from tools.campaign_run import drop_merged_parts
+    from tools.campaign.run import drop_merged_parts
 
     whole = {"plant.mcap": {"complete": True, "messages": 3}, "firmware.mcap": {"complete": True, "messages": 4}}
     d = _case_folder(tmp_path / "whole", 7, whole)
@@ -253,7 +253,7 @@ def test_results_tables(small):
 
 
 def test_known_paths_cover_a_real_summary(small):
-    """The static path list of tools/campaign_paths.py against a real bench summary."""
+    """The static path list of tools/campaign/paths.py against a real bench summary."""
     _, out, _ = small
     case = _by_name(out)["firmware.max_torque_nm=4.0 [seed 1]"]
     summary = json.loads((out / "cases" / case["case_id"] / "summary.json").read_text())
@@ -377,7 +377,7 @@ def test_parallel_realtime_cases_get_a_cpu_each():
     firmwares of cases side by side preempt each other (both SCHED_FIFO at one priority)."""
     import tomllib
 
-    from tools.campaign_exec import cpu_args, slot_cpu
+    from tools.campaign.executors import cpu_args, slot_cpu
 
     cpus = sorted(os.sched_getaffinity(0))
     rt = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID))

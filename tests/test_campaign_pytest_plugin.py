@@ -34,7 +34,7 @@ def test_bad_key(hil):
 
 
 def test_hil_fixture_under_xdist(tmp_path):
-    eps = [e for e in metadata.entry_points(group="pytest11") if e.value == "tools.pytest_hil"]
+    eps = [e for e in metadata.entry_points(group="pytest11") if e.value == "tools.campaign.pytest_plugin"]
     assert eps, "entry point pytest11 not installed: pip install -e ."
     pytest.importorskip("xdist")
     (tmp_path / "test_acceptance.py").write_text(ACCEPTANCE)

@@ -16,8 +16,8 @@ import pytest
 ray = pytest.importorskip("ray")
 from ray.cluster_utils import Cluster  # noqa: E402
 
-from tools.campaign_cli import run_campaign  # noqa: E402
-from tools.campaign_file import parse_campaign  # noqa: E402
+from tools.campaign.commands import run_campaign  # noqa: E402
+from tools.campaign.file import parse_campaign  # noqa: E402
 
 CAMPAIGN = """
 [campaign]

@@ -16,8 +16,8 @@ import sys
 import tomllib
 from pathlib import Path
 
-from tools.campaign_cli import run_campaign
-from tools.campaign_file import parse_campaign
+from tools.campaign.commands import run_campaign
+from tools.campaign.file import parse_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
 BOUNDARY = 5.5

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from bus.bus_time import bus_load, cyclic_schedule
-from tools.doctor import host_checks, judge_rates, one_line
-from tools.preflight import check_bench
+from tools.bench.doctor import host_checks, judge_rates, one_line
+from tools.bench.preflight import check_bench
 from tools.scenario import scenario_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -40,7 +40,7 @@ def test_every_project_error_derives_from_the_base(name):
 def test_only_control_flow_signals_stand_outside_exception():
     # a BaseException that is not an Exception is a signal (like KeyboardInterrupt), not an error:
     # ``except Exception`` must not swallow it
-    assert sorted(n for n, c in EXCEPTIONS.items() if not issubclass(c, Exception)) == ["tools.lifetime.StopNow"]
+    assert sorted(n for n, c in EXCEPTIONS.items() if not issubclass(c, Exception)) == ["tools.bench.lifetime.StopNow"]
 
 
 def test_one_except_catches_a_project_error():

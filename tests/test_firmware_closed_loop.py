@@ -8,11 +8,11 @@ import threading
 import numpy as np
 import pytest
 
-from tools.launch import Pair
-from tools.launch import run_pair as run_bench
-from tools.metrics import compute_metrics
+from tools.bench.launch import Pair
+from tools.bench.launch import run_pair as run_bench
 from tools.scenario import apply_override, scenario_from_dict
-from tools.simulation import run_simulation
+from tools.tracking.metrics import compute_metrics
+from tools.tracking.simulation import run_simulation
 
 PERIOD_CYCLES_PER_S = 1000
 

@@ -1,8 +1,8 @@
-"""Plant and firmware forked from a campaign's case worker (``tools.forked``) behave as the exec'd
+"""Plant and firmware forked from a campaign's case worker (``tools.bench.forked``) behave as the exec'd
 processes do: the same run, the same clean stop on a signal, nothing of the parent inherited but
 the code, and an exec where a fork would not be safe.
 
-The worker tests run ``python -m tools.campaign_worker`` itself (a pytest-xdist worker has threads
+The worker tests run ``python -m tools.campaign.worker`` itself (a pytest-xdist worker has threads
 of its own, so a fork from the test process would never be taken) and look at its children in /proc.
 """
 
@@ -52,10 +52,10 @@ def _cmdline(pid: int) -> bytes:
 
 
 class Worker:
-    """A ``tools.campaign_worker`` process and its JSON-lines protocol."""
+    """A ``tools.campaign.worker`` process and its JSON-lines protocol."""
 
     def __init__(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.campaign_worker"], cwd=ROOT, stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.campaign.worker"], cwd=ROOT, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
     def run(self, argv: list[str], log: Path) -> None:
@@ -108,7 +108,7 @@ def test_a_forked_lockstep_case_is_the_execd_run(worker, tmp_path):
     worker.run(_bench_argv(forked, 2.0), tmp_path / "forked.log")
     kids = worker.children_while_running()
     # forked: the children are images of the worker (its command line), not new interpreters
-    assert all(b"tools.campaign_worker" in _cmdline(k) for k in kids if _cmdline(k))
+    assert all(b"tools.campaign.worker" in _cmdline(k) for k in kids if _cmdline(k))
     # their names, once each child has set its own (right after the fork it still has the worker's)
     names: set[str] = set()
     deadline = time.monotonic() + 10
@@ -160,18 +160,20 @@ def test_a_realtime_case_is_not_forked(worker, tmp_path):
     worker.run(_bench_argv(tmp_path / "rt", 0.5, mode="realtime"), tmp_path / "rt.log")
     kids = worker.children_while_running()
     cmds = [_cmdline(k) for k in kids]
-    assert any(b"tools.cli\x00plant" in c for c in cmds) and any(b"tools.cli\x00firmware" in c for c in cmds), cmds
+    entry = b"tools.bench.commands\x00"
+    assert any(entry + b"plant" in c for c in cmds) and any(entry + b"firmware" in c for c in cmds), cmds
     assert worker.answer()["exit_status"] in (0, 1)
 
 
 SCRIPT = r"""
 import json, os, signal, subprocess, sys, time
-from tools.forked import ForkedProcess, preload
+from tools.bench.commands import main
+from tools.bench.forked import ForkedProcess, preload
 preload()
 marker_r, marker_w = os.pipe()          # must not reach the child
 out = {}
-p = ForkedProcess("firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.7",
-                               "--port", "47391", "--duration", "0.1"], stdin=subprocess.PIPE)
+p = ForkedProcess(main, "firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.7",
+                                     "--port", "47391", "--duration", "0.1"], stdin=subprocess.PIPE)
 deadline = time.monotonic() + 30
 targets = {}
 while time.monotonic() < deadline:   # until it sleeps waiting for "go": its set-up is done by then
@@ -189,11 +191,11 @@ out["std_are_pipes"] = all(targets.get(fd, "").startswith("pipe:") for fd in (0,
 out["pgid_is_own"] = os.getpgid(p.pid) == p.pid
 p.stdin.close()                          # no "go": the firmware ends without a bring-up
 out["rc_no_go"] = p.wait(30)
-q = ForkedProcess("dbc", ["--eds", "/nonexistent/drive.eds"])
+q = ForkedProcess(main, "plant", ["--scenario", "/nonexistent/scenario.toml"])
 out["rc_bad_file"] = q.wait(30)
 out["stderr_bad_file"] = q.stderr.read()
-k = ForkedProcess("firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.8",
-                               "--port", "47392"], stdin=subprocess.PIPE)
+k = ForkedProcess(main, "firmware", ["--wait-go", "--transport", "udp_multicast", "--channel", "239.192.91.8",
+                                     "--port", "47392"], stdin=subprocess.PIPE)
 k.kill()
 out["rc_killed"] = k.wait(30)
 try:
@@ -218,19 +220,20 @@ def test_forked_process_inherits_only_its_streams_and_reports_exit_statuses():
 def test_with_another_thread_running_the_launcher_execs(tmp_path):
     """A fork copies the calling thread alone; with another running (here: one waiting on an event)
     the launcher starts new interpreters instead, and the run is the same."""
-    from tools.launch import Pair, fork_children
+    from tools.bench.commands import main
+    from tools.bench.launch import Pair, fork_children
 
     stop = threading.Event()
     t = threading.Thread(target=stop.wait, daemon=True)
     t.start()
-    fork_children()
+    fork_children(main)
     try:
         with Pair(tmp_path, mode="lockstep", duration=0.3, rate=500) as pair:
             assert isinstance(pair.plant, subprocess.Popen) and isinstance(pair.firmware, subprocess.Popen)
             pair.wait(60)
         assert pair.result.firmware_status == 0 and pair.result.firmware["cycles"] > 100
     finally:
-        fork_children(False)
+        fork_children(None)
         stop.set()
 
 
@@ -238,7 +241,7 @@ def test_with_another_thread_running_the_launcher_execs(tmp_path):
 def test_a_main_inside_a_process_ends_with_the_status_the_interpreter_would_give(code, capsys):
     """``system_exit_status`` (the worker's and the forked child's end of ``main``) against a real
     interpreter ending on the same ``sys.exit``: the same status, the same standard error."""
-    from tools.lifetime import system_exit_status
+    from tools.bench.lifetime import system_exit_status
 
     real = subprocess.run([sys.executable, "-c", f"import sys; sys.exit({code})"], capture_output=True, text=True)
     with pytest.raises(SystemExit) as info:

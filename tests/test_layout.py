@@ -50,5 +50,101 @@ def test_the_plant_never_imports_the_controller():
 
 
 def test_the_plant_launcher_never_imports_the_firmware():
-    # tools/plant_cli.py is the plant's process: its real-time requests come from host_realtime
-    assert "firmware_sim" not in imported_packages(ROOT / "tools" / "plant_cli.py")
+    # tools/bench/plant.py is the plant's process: its real-time requests come from host_realtime
+    assert "firmware_sim" not in imported_packages(ROOT / "tools" / "bench" / "plant.py")
+
+
+# The wings of tools/ (tools/__init__.py): which wing may import which, and only the modules a wing
+# names as its face to the others (its __init__ docstring says the same). tools.scenario and
+# tools.command are shared by every wing; tools.cli, the door, imports them all.
+WINGS = {
+    "tracking": set(),
+    "live": set(),
+    "analysis": {"tracking"},
+    "bench": {"tracking", "analysis", "live"},
+    "campaign": {"bench", "tracking", "analysis"},
+}
+FACES = {
+    "tracking": {"metrics", "simulation", "plots"},
+    "live": {"server"},
+    "analysis": {"run", "formats.mcap"},
+    "bench": {"commands", "launch", "lifetime", "run"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return mods
+
+
+def _imports(path: Path, known: set[str]) -> set[str]:
+    """The project modules ``path`` imports, at any depth of its code (a function's import too)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found |= {f"{node.module}.{a.name}" for a in node.names}
+    return found & known
+
+
+def test_wings_import_only_the_wings_below_them_and_only_their_faces():
+    mods = _modules()
+    bad = []
+    for name, path in mods.items():
+        parts = name.split(".")
+        if parts[0] != "tools" or len(parts) < 3 or parts[1] not in WINGS:
+            continue
+        for target in _imports(path, set(mods)):
+            t = target.split(".")
+            if t[0] != "tools" or len(t) < 2 or t[1] == parts[1] or t[1] in {"scenario", "command"}:
+                continue
+            if t[1] not in WINGS[parts[1]] or (len(t) > 2 and ".".join(t[2:]) not in FACES[t[1]]):
+                bad.append(f"{name} -> {target}")
+    assert bad == []
+
+
+def test_no_import_circle_anywhere():
+    mods = _modules()
+    graph = {m: {t for t in _imports(p, set(mods)) if t != m} for m, p in mods.items()}
+    # Tarjan's strongly connected components: a component of more than one module is a circle
+    index, low, stack, on, circles, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                circles.append(sorted(comp))
+
+    for m in sorted(graph):
+        if m not in index:
+            visit(m)
+    assert circles == []
+
+
+def test_every_folder_of_tools_says_what_it_is():
+    for init in (ROOT / "tools").rglob("__init__.py"):
+        doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))) or ""
+        assert "May import" in doc or init.parent == ROOT / "tools", init
+        assert len(doc) > 80, init

@@ -1,7 +1,7 @@
 """The live view: a Foxglove WebSocket client watching a lockstep bench, the loopback-only bind,
 a viewer that never reads, the tap's decimation and its refusals.
 
-The reading client (tools/live_client.py) speaks Foxglove's WebSocket protocol — JSON
+The reading client (tools/live/client.py) speaks Foxglove's WebSocket protocol — JSON
 ``serverInfo``/``advertise``/``subscribe``, binary message data ``0x01 | u32 subscription | u64 log
 time | payload`` — under ``foxglove.websocket.v1`` (what Foxglove Studio 1.x and Lichtblick offer)
 through the bench's ``--live-legacy-port`` relay; the stalled one under ``foxglove.sdk.v1`` (the
@@ -26,7 +26,7 @@ import pytest
 from runlog import schemas
 from runlog.live_tap import LOG_BURST, LiveTap, LiveTapError, loopback_target
 from runlog.reader import read_part
-from tools.live_client import LEGACY, SDK, Watcher
+from tools.live.client import LEGACY, SDK, Watcher
 
 fg = pytest.importorskip("foxglove", reason="the live extra: pip install -e '.[live]'")
 websockets = pytest.importorskip("websockets")
@@ -34,7 +34,7 @@ websockets = pytest.importorskip("websockets")
 ROOT = Path(__file__).resolve().parent.parent
 SUBPROTOCOL = SDK
 SCHEMAS = {s["title"]: s for s in vars(schemas).values() if isinstance(s, dict) and "title" in s}
-from tools.live import BUS_LOAD, BUS_LOAD_TOPIC  # noqa: E402 — after the skip when foxglove-sdk is absent
+from tools.live.server import BUS_LOAD, BUS_LOAD_TOPIC  # noqa: E402 — after the skip when foxglove-sdk is absent
 
 SCHEMAS[BUS_LOAD["title"]] = BUS_LOAD
 EXPECTED = {"/firmware/cycle": "wmr_hil/FirmwareCycle", "/controller/state": "wmr_hil/ControllerState",
@@ -201,7 +201,7 @@ def test_the_bench_holds_its_start_for_a_viewer_and_records_the_wait(live_run):
 def test_the_viewer_gate_opens_on_a_subscription_only():
     """No viewer: the wait times out (False); a viewer that subscribes to the bench's own
     /can/bus_load channel, advertised before any process runs, opens it."""
-    from tools.live import BenchLive
+    from tools.live.server import BenchLive
 
     live = BenchLive("127.0.0.1", 0)
     try:
@@ -227,7 +227,7 @@ def test_a_negative_live_wait_is_refused_before_anything_starts():
 def test_the_sdk_server_refuses_the_old_subprotocol_and_the_relay_serves_it():
     """foxglove-sdk answers ``foxglove.websocket.v1`` with HTTP 400; the relay accepts it and passes
     the server's own messages through (its serverInfo, its advertisement)."""
-    from tools.live import LegacyRelay, LiveServer
+    from tools.live.server import LegacyRelay, LiveServer
 
     srv = LiveServer("127.0.0.1", 0)
     relay = LegacyRelay(srv.url, "127.0.0.1", 0)
@@ -306,7 +306,7 @@ def test_a_viewer_that_never_reads_does_not_slow_the_run(live_run):
 
 
 def test_non_loopback_bind_refused_without_explicit_host():
-    from tools.live import LiveError, LiveServer, live_bind
+    from tools.live.server import LiveError, LiveServer, live_bind
 
     with pytest.raises(LiveError, match="not loopback"):
         LiveServer("0.0.0.0", 0)
@@ -332,7 +332,7 @@ def test_cli_refuses_a_foreign_tap_target_and_names_the_fix():
 
 
 def test_missing_foxglove_sdk_says_how_to_install(monkeypatch):
-    from tools.live import INSTALL_HINT, LiveError, LiveServer
+    from tools.live.server import INSTALL_HINT, LiveError, LiveServer
 
     monkeypatch.setitem(sys.modules, "foxglove", None)  # as if the extra were not installed
     with pytest.raises(LiveError) as exc:
@@ -357,7 +357,7 @@ def test_tap_keeps_50_per_second_of_a_1khz_topic_and_bursts_of_logs():
 
 
 def test_receiver_counts_malformed_and_unannounced_datagrams():
-    from tools.live import TapReceiver
+    from tools.live.server import TapReceiver
 
     got = []
     rx = TapReceiver(lambda *a: got.append(a))
@@ -378,7 +378,7 @@ def test_a_lost_announcement_costs_a_topic_at_most_half_a_second():
     buffer: the receiver counts its data as unknown until the re-announcement, which comes with the
     first message kept 0.5 s (announce_s) or more after the first one, and then publishes."""
     from runlog.live_tap import UdpSink
-    from tools.live import TapReceiver
+    from tools.live.server import TapReceiver
 
     class LosingFirst(UdpSink):
         def send(self, datagram: bytes) -> None:
@@ -436,8 +436,8 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     import subprocess
     import uuid
 
-    from tools.launch import private_channel, start_firmware, start_plant, stop
-    from tools.pair_protocol import GO
+    from tools.bench.launch import private_channel, start_firmware, start_plant, stop
+    from tools.bench.protocol import GO
 
     scratch = tmp_path / "tmp"  # its own temporary directory: other runs on this host write theirs elsewhere
     scratch.mkdir()
@@ -478,7 +478,7 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
 def test_publishing_to_a_stalled_subscriber_never_blocks():
     """100 MB to a subscriber that never reads (≫ any socket buffer): every publish returns — the
     server drops for that client rather than wait — and the client is still connected."""
-    from tools.live import LiveServer
+    from tools.live.server import LiveServer
 
     srv = LiveServer("127.0.0.1", 0)
     schema = json.dumps(schemas.FIRMWARE_CYCLE).encode()

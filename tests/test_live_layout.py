@@ -9,7 +9,7 @@ import pytest
 
 from runlog import schemas
 from runlog.live_tap import FRAME_COUNTS
-from tools.live_layout import (
+from tools.live.layout import (
     OUT,
     PLOTS,
     SCRIPT,
@@ -29,8 +29,8 @@ TOPICS = {"/firmware/cycle": schemas.FIRMWARE_CYCLE, "/controller/state": schema
           "/robot/pose": schemas.FOXGLOVE_POSE_IN_FRAME, "/reference/pose": schemas.FOXGLOVE_POSE_IN_FRAME,
           "/tf": schemas.FOXGLOVE_FRAME_TRANSFORM, "/firmware/log": schemas.FOXGLOVE_LOG,
           "/plant/log": schemas.FOXGLOVE_LOG, "/plant/injection": schemas.INJECTION, **SCRIPT_SCHEMAS}
-try:  # the live view's own topic (tools/live.py imports foxglove-sdk lazily)
-    from tools.live import BUS_LOAD, BUS_LOAD_TOPIC
+try:  # the live view's own topic (tools/live/server.py imports foxglove-sdk lazily)
+    from tools.live.server import BUS_LOAD, BUS_LOAD_TOPIC
 
     TOPICS[BUS_LOAD_TOPIC] = BUS_LOAD
 except ImportError:  # pragma: no cover
@@ -67,8 +67,8 @@ def test_the_papers_figures_are_there():
 
 
 def test_the_layout_file_is_the_generators_output():
-    """docs/foxglove/wmr-hil.json is what ``python -m tools.live_layout`` writes (regenerate after edits)."""
-    from tools.live_layout import build
+    """docs/foxglove/wmr-hil.json is what ``python -m tools.live.layout`` writes (regenerate after edits)."""
+    from tools.live.layout import build
 
     assert json.loads(OUT.read_text(encoding="utf-8")) == json.loads(build())
 

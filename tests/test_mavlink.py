@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-from tools.launch import Pair
+from tools.bench.launch import Pair
 
 # the tests share one vehicle, and the last one counts what the earlier ones sent it: under
 # pytest-xdist they all run on one worker, in this order (``--dist loadgroup``, as ``make test`` runs)

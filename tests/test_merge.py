@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from runlog.reader import copy_merge, merge_parts, read_part, read_topics
 from runlog.schemas import REFERENCE
 from runlog.writer import RunLog
-from tools.bench import merge_run
+from tools.bench.run import merge_run
 
 ROOT = Path(__file__).resolve().parent.parent
 N = 3000

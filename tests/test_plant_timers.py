@@ -16,7 +16,7 @@ from bus import cob_id
 from bus.cia301 import HB_OPERATIONAL
 from bus.codecs import encode_heartbeat
 from plant_emulator.process import PlantProcess
-from tools.plant_cli import plant_setup
+from tools.bench.plant import plant_setup
 from tools.scenario import scenario_from_dict
 
 STEP_NS = 50_000          # the plant's clock advances 50 µs at every reading

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from runlog.reader import read_part, read_topics
-from tools.lifetime import PARENT_STOP_S
+from tools.bench.lifetime import PARENT_STOP_S
 
 ROOT = Path(__file__).resolve().parent.parent
 LOAD_ALLOWANCE = 3.0

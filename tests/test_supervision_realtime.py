@@ -8,7 +8,7 @@ import time
 import uuid
 
 from runlog.reader import read_topics
-from tools.launch import private_channel, start_firmware, start_plant, stop, summary_of
+from tools.bench.launch import private_channel, start_firmware, start_plant, stop, summary_of
 
 
 def _start(tmp_path, *overrides, duration=30.0):

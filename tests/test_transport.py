@@ -17,11 +17,11 @@ from bus.transport import (
     open_udp_multicast,
     socketcan_problem,
 )
-from tools.udp_echo import REPLY, REQUEST, STREAM
+from tools.bench.udp_echo import REPLY, REQUEST, STREAM
 
 
 def _peer(mode, group, port, count):
-    p = subprocess.Popen([sys.executable, "-m", "tools.udp_echo", mode, group, str(port), str(count)],
+    p = subprocess.Popen([sys.executable, "-m", "tools.bench.udp_echo", mode, group, str(port), str(count)],
                          stdout=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "ready"
     return p

@@ -1,6 +1,6 @@
 """The bench on real SocketCAN (vcan0), with tools no one here wrote: candump and cansend.
 
-Runs where vcan0 exists — directly on such a host, or inside the VM of tools/vm_run.sh on kernels
+Runs where vcan0 exists — directly on such a host, or inside the VM of tools/bench/vm_run.sh on kernels
 without CAN (.ci/run does that). Python in the VM runs several times slower: functional checks
 only, no timing assertions.
 """
@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 from bus.transport import socketcan_problem
-from tools.launch import start_plant, stop, summary_of
+from tools.bench.launch import start_plant, stop, summary_of
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.vcan,
-              pytest.mark.skipif(socketcan_problem("vcan0") is not None, reason="no vcan0 (tools/vm_run.sh)")]
+              pytest.mark.skipif(socketcan_problem("vcan0") is not None, reason="no vcan0 (tools/bench/vm_run.sh)")]
 SOCKETCAN = ["--transport", "socketcan", "--channel", "vcan0"]
 
 

@@ -209,3 +209,21 @@ def apply_override(data: dict[str, Any], item: str) -> None:
     if not isinstance(target, dict):
         raise ScenarioError(f"override {item!r}: [{section}] is not a single table")
     target[name] = value
+
+
+def scenario_or_default(path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """The scenario file at ``path`` with ``overrides``, or the embedded default (the paper's) with them."""
+    if path:
+        return load_scenario(path, overrides)
+    data: dict[str, Any] = {}
+    for item in overrides:
+        apply_override(data, item)
+    return scenario_from_dict(data)
+
+
+def add_scenario_args(p, mode: bool = True) -> None:
+    """--scenario and --set (and --mode), as every command that runs a scenario takes them."""
+    p.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
+    if mode:
+        p.add_argument("--mode", choices=("realtime", "lockstep"))

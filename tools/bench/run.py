@@ -1,0 +1,225 @@
+"""``wmr-hil bench``: plant and firmware as two OS processes on one bus, one merged MCAP, a summary.
+
+The pair is started through the one launcher (``tools.bench.launch.Pair``), which resolves the
+transport once (``auto``: vcan0 if the kernel has it, else host-local UDP multicast on a group
+derived from the run id) and passes it to both processes; the choice is printed. Parts of a
+process that died are kept next to ``run.mcap`` and the summary says so.
+
+Stopping: SIGTERM, SIGINT (Ctrl-C) and SIGHUP do the same clean stop at any moment from the
+start of ``cmd_bench`` (the CLI holds them until ``run`` has its handlers in), bring-up
+included — the firmware zeroes the torque and disables the drives, then the plant is stopped,
+both MCAP parts are closed and merged, ``summary.json`` says ``"stopped_by_signal": "SIGTERM"``
+(etc.) and ``wmr-hil bench`` exits with 128 + the signal's number (143, 130, 129). A second
+signal stops both processes at once (SIGKILL after 5 s); whatever parts exist are still
+merged. If the bench itself is killed, its processes follow it (``tools.bench.lifetime``: at once on
+Linux, within 5 s in all).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from bus.bus_time import bus_load, cyclic_schedule
+from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
+from tools.analysis.run import post_run
+from tools.bench.launch import LaunchError, Pair, PairResult
+from tools.bench.lifetime import STOP_SIGNALS
+from tools.scenario import Scenario
+from wmr_hil_errors import WmrHilError
+
+
+class BenchError(WmrHilError, RuntimeError):
+    pass
+
+
+class _ProgressBar:
+    """The stderr progress bar, fed by the firmware's ``progress`` lines."""
+
+    def __init__(self, duration: float, show: bool) -> None:
+        self.duration, self.show = duration, show
+        self.t_start = time.monotonic()
+
+    def __call__(self, t: float, mode: str) -> None:
+        if not self.show:
+            return
+        frac = min(1.0, t / self.duration) if self.duration else 1.0
+        bar = "#" * int(frac * 30)
+        wall = time.monotonic() - self.t_start
+        sys.stderr.write(f"\r[{bar:<30}] sim {t:6.2f}/{self.duration:g} s  wall {wall:6.1f} s  {mode:<8}")
+        sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def stop_signals_to(pair: Pair):
+    """While inside: SIGTERM, SIGINT and SIGHUP ask ``pair`` for a clean stop (a second one
+    escalates); they are unblocked on entry and the mask restored on exit. Only in the main
+    thread (elsewhere signals cannot be caught: nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+
+    def handler(signum, _frame):
+        name = signal.Signals(signum).name
+        first = pair.stopped_by is None
+        pair.request_stop(name)
+        # os.write, not print: the handler may have interrupted a print to the same stream
+        os.write(2, (f"\nbench: {name}: stopping cleanly (a second signal stops at once)\n" if first
+                     else f"\nbench: {name}: stopping at once\n").encode())
+
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # held by cmd_bench since its start
+    try:
+        yield
+    finally:
+        # held again (cmd_bench: a late signal waits, unhandled, while the summary is printed)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+
+def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,
+        can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float,
+        show_progress: bool = True) -> dict:
+    """Run the bench; returns the summary document (also written to ``out_dir/summary.json``)."""
+    run_id = f"bench-{uuid.uuid4()}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bar = _ProgressBar(duration, show_progress)
+    try:
+        pair = Pair(out_dir, mode=mode, duration=duration, rate=rate, transport=transport, channel=channel,
+                    can_interface=can_interface, scenario_args=scenario_args, run_id=run_id, progress=bar)
+    except LaunchError as exc:
+        raise BenchError(str(exc)) from None
+    print(f"bench: {pair.transport.description}; mode {mode}; run {run_id}", flush=True)
+    with stop_signals_to(pair):
+        try:
+            with pair:
+                pair.wait()
+        except LaunchError as exc:
+            raise BenchError(str(exc)) from None
+        if show_progress:
+            sys.stderr.write("\n")
+        summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir)
+        summary["escalated"] = summary["escalated"] or pair.escalated  # a second signal after the stop counts too
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def _last_line(text: str) -> str:
+    return text.splitlines()[-1] if text else ""
+
+
+def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part] | None]:
+    """Merge the readable ``parts`` into ``out_dir/run.mcap``; returns (merge report, what was
+    recovered, the parts read — None when they were closed properly and merged by copying their
+    chunks, without reading a message: ``runlog.reader.copy_merge``)."""
+    present = [p for p in parts if p is not None and p.exists()]
+    if present and len(present) == len([p for p in parts if p is not None]):
+        merge = copy_merge(present, out_dir / "run.mcap")
+        if merge is not None:
+            return merge, {}, None
+    read, recovered = [], {}
+    for p in parts:
+        try:
+            part = read_part(p)
+        except RunFileError as exc:
+            recovered[p.name] = str(exc)
+            continue
+        read.append(part)
+        if not part.complete:
+            recovered[p.name] = f"cut off ({part.error}); {len(part.messages)} messages recovered"
+    return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered, read
+
+
+def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
+                  out_dir: Path) -> dict:
+    """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
+    merge, recovered, _ = merge_run(out_dir, [res.plant_part, res.firmware_part])
+    stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
+    summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
+                     "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
+                     "firmware": {"exit_status": res.firmware_status, "reason": _last_line(res.firmware_stderr),
+                                  **res.firmware},
+                     "plant": {"exit_status": res.plant_status, "reason": _last_line(res.plant_stderr),
+                               **res.plant},
+                     "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
+                     "escalated": res.escalated, "plant_died": res.plant_died}
+    fw_rate = rate or scenario.firmware.rate_hz
+    # one streamed read of the merged run: timing, tracking metrics and the log/injection records
+    timing, summary["metrics"], topics = post_run([out_dir / "run.mcap"], scenario, bitrate,
+                                             1.0 / fw_rate if mode == "lockstep" else None)
+    traj = res.firmware.get("t", 0.0)
+    cyc = timing.get("cycle_time_us")
+    if cyc and traj and timing.get("cycles"):
+        timing["real_time_factor"] = traj / (timing["cycles"] * cyc["mean"] * 1e-6)
+    timing["bus_load_model"] = {"bitrate": bitrate, "cyclic_fraction": bus_load(cyclic_schedule(fw_rate), bitrate),
+                                "cyclic_fraction_worst_stuffing": bus_load(cyclic_schedule(fw_rate), bitrate, True)}
+    summary["timing"] = timing
+    summary["faults"] = [r["message"] for r in topics.get("/plant/log", []) + topics.get("/firmware/log", [])
+                         if r["level"] >= 4]
+    kinds: dict[str, int] = {}
+    for r in topics.get("/plant/injection", []):
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    summary["injected"] = kinds
+    summary["ok"] = res.firmware_status == 0 and res.plant_status == 0 and not recovered and stopped_by is None
+    return summary
+
+
+def exit_status(summary: dict) -> int:
+    """``wmr-hil bench``'s exit status: 128 + the signal's number if a signal stopped it, 0 if the
+    run was fine, 1 otherwise (a fault, a process that failed, a part cut off)."""
+    sig = summary.get("stopped_by_signal")
+    if sig:
+        return 128 + signal.Signals[sig].value
+    return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
+
+
+def _fmt(st: dict | None, key: str = "p50") -> str:
+    return "-" if not st else f"{st[key]:.1f}"
+
+
+def print_summary(s: dict) -> None:
+    m, t = s.get("metrics", {}), s.get("timing", {})
+    fw = s["firmware"]
+    print(f"run: {s['out']}  ({s['wall_time_s']:.1f} s wall)")
+    print(f"firmware: exit {fw['exit_status']}  {fw.get('reason', '')}")
+    if s.get("stopped_by_signal"):
+        print(f"stopped by {s['stopped_by_signal']}" + (" (second signal: stopped at once)" if s["escalated"] else ""))
+    if s["recovered"]:
+        print(f"parts recovered: {s['recovered']}")
+    if "error" in m:
+        print(f"tracking: {m['error']}")
+    elif m:
+        print(f"tracking: final |e| {m['final_error_norm']:.3g}  rms|e| 2nd half {m['rms_error_tail']:.3g}  "
+              f"settle {m['settling_time_s']:.2f} s  max|τ| {m['max_abs_torque_nm']:.2f} N·m  "
+              f"k {'/'.join(f'{k:.3g}' for k in m['final_gains'])}")
+    w = t.get("wake_latency_us")
+    # lockstep: the firmware never sleeps to a deadline, so a wake latency does not exist
+    wake = ("wake latency: does not apply in lockstep  " if s.get("mode") == "lockstep" else
+            f"wake latency p50/p99/max {_fmt(w)}/{_fmt(w, 'p99')}/{_fmt(w, 'max')} µs  ")
+    print(f"timing: cycles {t.get('cycles', 0)}  cycle p50 {_fmt(t.get('cycle_time_us'))} µs  {wake}"
+          f"misses {t.get('deadline_misses', 0)} ({100 * t.get('deadline_miss_ratio', 0):.3f} %)  "
+          f"compute p99 {_fmt(t.get('compute_us'), 'p99')} µs")
+    a = t.get("sample_to_actuation_us")
+    rtf = t.get("real_time_factor")
+    print(f"latency: sample→actuation p50/p99 {_fmt(a)}/{_fmt(a, 'p99')} µs  "
+          f"TPDO response p50 {', '.join(f'{n}: {_fmt(v)}' for n, v in t.get('tpdo_response_us', {}).items())} µs"
+          + (f"  real-time factor {rtf:.2f}" if rtf else ""))
+    bl = t.get("bus_load", {})
+    if bl.get("mean") is not None:
+        print(f"bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %  max {100 * bl['max']:.1f} % "
+              f"(model: {100 * t['bus_load_model']['cyclic_fraction']:.1f} %)")
+    if s["faults"]:
+        print("faults: " + "; ".join(s["faults"][:5]))
+    if s["injected"]:
+        print(f"injected: {s['injected']}")

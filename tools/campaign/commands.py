@@ -1,0 +1,117 @@
+"""``wmr-hil campaign FILE.toml``: run a campaign, write its verdicts, tables and report.
+
+Exit status 0 when every case passed, 1 when any failed, 2 when any could not run or the file is bad
+(one line naming the key, before anything runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tools.campaign.file import Campaign
+
+# the campaign's modules are imported when a campaign runs, not when the command line is built (every
+# ``wmr-hil`` process builds it: the plant and the firmware of each case too)
+
+
+def add_parsers(sub) -> None:
+    c = sub.add_parser("campaign", help="a test campaign: a grid of cases with verdicts, JUnit, tables, report")
+    c.add_argument("file", help="campaign TOML (see scenarios/campaigns/)")
+    c.add_argument("--out", help="output directory (default: out/campaign/<name>)")
+    c.add_argument("--jobs", type=int, help="cases at a time, local executor (default: CPU count)")
+    c.add_argument("--executor", choices=("local", "ray"), default="local")
+    c.add_argument("--address", help="ray: join this cluster (auto, ray://HOST:10001); default: a local Ray")
+    c.add_argument("--force", action="store_true", help="rerun cases whose folders are complete")
+    c.add_argument("--json", help="also write campaign.json here")
+    c.add_argument("--no-report", action="store_true", help="skip report.html and its plots")
+    c.set_defaults(func=cmd_campaign)
+
+
+def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
+                 address: str | None = None, force: bool = False, progress: bool = True,
+                 report: bool = True) -> dict:
+    """Run every case and search of ``camp`` into ``out``; the campaign.json document."""
+    from tools.campaign.executors import CampaignInterruptedError, Execution, Progress, run_cases
+    from tools.campaign.file import project_version
+    from tools.campaign.outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
+    from tools.campaign.search import run_searches
+
+    out.mkdir(parents=True, exist_ok=True)
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    t0 = time.monotonic()
+    on_event = Progress(len(camp.cases)) if progress and camp.cases else None
+    interrupted = False
+    records: list[dict] | None = None
+    try:
+        ex = Execution(executor, jobs, address, force)
+        records = run_cases(camp.cases, camp, out, ex, on_event)
+        searches = run_searches(camp, out, ex) if camp.searches else []
+    except CampaignInterruptedError as exc:
+        # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
+        records, searches, interrupted = (exc.records if records is None else records), [], True
+    wall = time.monotonic() - t0
+    order = {c.case_id: i for i, c in enumerate(camp.cases)}
+    records.sort(key=lambda r: order.get(r["case_id"], len(order)))
+    ran = [r for r in records if not r.get("resumed")]
+    probes = [p for s in searches for p in s.get("probe_records", [])]
+    case_time = sum(r["run"].get("wall_s", 0.0) for r in ran + probes)
+    doc = {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
+           "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
+           "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
+           "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
+           "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
+           "speedup": case_time / wall if wall > 0 and ran else None, "interrupted": interrupted,
+           "exit_status": 130 if interrupted else exit_status(records, searches),
+           "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
+           "cases": records}
+    write_junit(out / "junit.xml", camp.name, records, searches, wall)
+    rows = result_rows(records + probes, out / "cases")
+    write_tables(out, rows)
+    if report and not interrupted:
+        from tools.campaign.report import write_report
+
+        doc["report"] = str(write_report(out, camp, records, rows, searches))
+    write_json(out, doc)
+    return doc
+
+
+def final_line(doc: dict) -> str:
+    c = doc["counts"]
+    n = sum(c.values())
+    sp = doc["speedup"]
+    speed = (f"speed-up {sp:.2f}x over one after another (sum of case times {doc['sum_case_wall_s']:.1f} s)"
+             if sp else "no case run (all resumed)")
+    extra = "".join(f"; search {s['key']}: {s['message']}" for s in doc["searches"])
+    return (f"campaign {doc['name']}: {n} cases: {c['pass']} pass, {c['fail']} fail, {c['error']} error "
+            f"({doc['cases_resumed']} resumed); wall {doc['wall_s']:.1f} s; {speed}{extra}")
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from tools.campaign.executors import RAY_HINT, ray_available
+    from tools.campaign.file import load_campaign
+
+    camp = load_campaign(args.file)
+    if args.executor == "ray" and not ray_available():
+        print(f"wmr-hil campaign: {RAY_HINT}", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.jobs < 1:
+        print("wmr-hil campaign: --jobs must be at least 1", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("out/campaign") / camp.name
+    doc = run_campaign(camp, out, args.executor, args.jobs, args.address, args.force, report=not args.no_report)
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2, default=str), encoding="utf-8")
+    for r in doc["cases"]:
+        if r["verdict"] != "pass":
+            print(f"{r['verdict'].upper()}: {r['name']}: {r['message']}")
+    print(final_line(doc))
+    if doc["interrupted"]:
+        print(f"wmr-hil campaign: interrupted; {len(doc['cases'])} finished cases kept in {out}", file=sys.stderr)
+    return doc["exit_status"]

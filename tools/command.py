@@ -1,0 +1,63 @@
+"""How a ``wmr-hil`` command ends: its errors as one line on stderr and an exit status.
+
+One table for every door (``tools.cli`` and the bench wing's ``tools.bench.commands``):
+2 bad input (a scenario, a value, a file), 3 a numerical blow-up, 130 interrupted, 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from tools.scenario import ScenarioError
+
+log = logging.getLogger("wmr_hil")
+
+
+def add_verbose(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``args.func(args)`` with logging set up; an error becomes one line and its exit status."""
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (ScenarioError, ValueError, OSError) as exc:
+        print(f"wmr-hil {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except FloatingPointError as exc:
+        print(f"wmr-hil {args.command}: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print(f"wmr-hil {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a process entry point exits with one line, never a traceback
+        log.debug("fatal error", exc_info=True)
+        print(f"wmr-hil {args.command}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
+def end_process(status: int) -> None:
+    """End a plant or firmware process (``python -m tools.bench.commands``, as ``tools.bench.launch``
+    starts them) without the interpreter's teardown of its modules: freeing them one by one takes
+    ~50 ms of CPU at every process end, which the launcher waits for. The process's outputs are
+    closed by then (MCAP part, bus, summary line); logging is shut down and the standard streams
+    are flushed. With a live view (``--live``: its server may register exit handlers of its own),
+    while a thread other than a daemon runs, or when a stream cannot be flushed, it ends the
+    ordinary way instead (which runs every handler, waits for that thread, or reports the stream)."""
+    import os
+    import threading
+
+    if "--live" in sys.argv or any(t.is_alive() and not t.daemon for t in threading.enumerate()
+                                   if t is not threading.main_thread()):
+        sys.exit(status)
+    logging.shutdown()  # the one exit handler these processes register otherwise (the standard library's)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    os._exit(status)
