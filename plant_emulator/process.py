@@ -56,6 +56,7 @@ log = logging.getLogger("wmr_hil.plant")
 
 TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
 TIMER_PERIOD_NS = int(TIMER_PERIOD_S * 1e9)
+REPORT_EVERY_NS = 250_000_000  # physics time reported to the launcher this often (wall time)
 
 
 @dataclass
@@ -85,8 +86,13 @@ class PlantProcess:
     """The world behind two CiA 402 drives, on ``bus``."""
 
     def __init__(self, setup: PlantSetup, bus: can.BusABC, runlog: RunLog | NullLog | None = None,
-                 clock: Callable[[], int] = time.monotonic_ns, notices: NoticeSender | None = None) -> None:
-        """``notices``: in lockstep, where the answer notices to the firmware go (bus/lockstep_notice.py)."""
+                 clock: Callable[[], int] = time.monotonic_ns, notices: NoticeSender | None = None,
+                 report: Callable[[str, float], None] | None = None) -> None:
+        """``notices``: in lockstep, where the answer notices to the firmware go (bus/lockstep_notice.py).
+        ``report(kind, t)``: told ``("enabled", t)`` once, at the first SYNC with every drive in
+        OPERATION ENABLED (a master's time zero), and ``("time", t)`` about every 0.25 s of wall
+        time after it, ``t`` the physics time [s] (the launcher of a device under test ends its run
+        by it)."""
         self.setup = setup
         self.cfg = setup.plant
         self.bus = bus
@@ -124,6 +130,9 @@ class PlantProcess:
         # python-can time stamps are CLOCK_REALTIME seconds (the kernel's, where the transport has
         # them); everything here runs on the monotonic clock
         self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
+        self.report = report
+        self.enabled_t: float | None = None     # physics time of the first SYNC with every drive enabled
+        self._next_report_ns = 0
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
@@ -247,6 +256,8 @@ class PlantProcess:
                 d.state == State.OPERATION_ENABLED for d in self.drives.values())):
             self.t0_ns = now_ns
             self._event("plant", "physics time 0: brake released")
+        if self.report is not None:
+            self._report_time(now_ns)
         counts = self.world.counts()
         # the latched state is the world at now_ns (real time: physics was integrated up to it), so that
         # is the sample instant the time stamp carries, however long the integration took
@@ -275,6 +286,16 @@ class PlantProcess:
             self._notify_if_answered()  # before the period's integration, which the firmware need not wait for
             self.world.advance(right.cycle_period_us * 1e-6)
 
+    def _report_time(self, now_ns: int) -> None:
+        if self.enabled_t is None:
+            if all(d.state == State.OPERATION_ENABLED for d in self.drives.values()):
+                self.enabled_t = self.world.t
+                self.report("enabled", self.world.t)
+                self._next_report_ns = now_ns + REPORT_EVERY_NS
+        elif now_ns >= self._next_report_ns:
+            self._next_report_ns = now_ns + REPORT_EVERY_NS
+            self.report("time", self.world.t)
+
     def _log_truth(self, counter, counts, sample_ns: int, latency_us: float | None, arrival_ns: int) -> None:
         p = self.world.plant
         dt = self.world.drivetrain
@@ -287,6 +308,7 @@ class PlantProcess:
             "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
             "omega": p.omega, "delta": list(self.setup.disturbance.value(p.t)),
             "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),
+            "target_permille": [self.drives[n].target_permille for n in self.cfg.nodes],
             "wheel_angle": list(phi), "sample_time_ns": sample_ns, "sync_arrival_ns": arrival_ns,
             "actuation_latency_us": latency_us,
             "drive_states": [d.state.value for d in self.drives.values()]})

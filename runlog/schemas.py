@@ -52,6 +52,8 @@ PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "delta": _arr("disturbance δ(t) [N, N·m]", 2),
     "tau_cmd": _arr("wheel torque set-points (R, L) from the drives [N·m]", 2),
     "tau_applied": _arr("wheel torques delivered after lag and friction (R, L) [N·m]", 2),
+    "target_permille": _arr("target torque 0x6071 each drive last received (R, L) [‰ of rated]; a drive "
+                            "applies it only in OPERATION ENABLED", 2),
     "counts": _arr("latched encoder counts (R, L)", 2),
     "motor_current_a": _arr("motor currents (R, L) [A] = motor torque / K_t", 2),
     "copper_loss_w": _num("i² R of both windings [W]"),

@@ -61,14 +61,16 @@ WINGS = {
     "tracking": set(),
     "live": set(),
     "analysis": {"tracking"},
-    "bench": {"tracking", "analysis", "live"},
-    "campaign": {"bench", "tracking", "analysis"},
+    "judge": {"tracking"},
+    "bench": {"tracking", "analysis", "live", "judge"},
+    "campaign": {"bench", "tracking", "analysis", "judge"},
 }
 FACES = {
     "tracking": {"metrics", "simulation", "plots"},
     "live": {"server"},
     "analysis": {"run", "formats.mcap"},
     "bench": {"commands", "launch", "lifetime", "run"},
+    "judge": {"plant_view"},
 }
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,48 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True)
+class DutConfig:
+    """``[dut]``: the device under test, a master of the user's in place of the built-in firmware
+    (``wmr-hil bench --dut``; docs/dut.md). ``command``: the program and its arguments (a list, or one
+    string split as a shell splits words) with placeholders ``{interface}`` ``{channel}`` ``{port}``
+    ``{rate}`` ``{duration}`` ``{eds}`` ``{nodes}`` ``{out}`` ``{reference}`` (and the same in
+    ``WMR_HIL_*`` variables); ``env``: more environment variables; ``cwd``: its working folder."""
+
+    command: tuple[str, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()
+    cwd: str = ""
+    ready_timeout_s: float = setting(30.0, "time from the DUT's start to every drive in OPERATION ENABLED [s]",
+                                     0.1, 3600.0)
+    stop_grace_s: float = setting(5.0, "time between SIGTERM and SIGKILL to the DUT's process group [s]",
+                                  0.0, 600.0)
+
+
+def dut_from_table(table: Any, prefix: str = "dut") -> DutConfig:
+    """``[dut]`` checked: ``command`` a non-empty list of strings or a string, ``env`` a table of strings."""
+    import shlex
+
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{prefix} must be a table")
+    table = dict(table)
+    command = table.pop("command", None)
+    if isinstance(command, str):
+        try:
+            command = shlex.split(command)
+        except ValueError as exc:
+            raise ScenarioError(f"{prefix}.command = {command!r}: {exc}") from None
+    if not isinstance(command, list) or not command or not all(isinstance(a, str) for a in command):
+        raise ScenarioError(f"{prefix}.command = {command!r} must be a non-empty list of strings or a string")
+    env = table.pop("env", {})
+    if not isinstance(env, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in env.items()):
+        raise ScenarioError(f"{prefix}.env = {env!r} must be a table of strings (NAME = \"value\")")
+    cwd = table.pop("cwd", "")
+    if not isinstance(cwd, str):
+        raise ScenarioError(f"{prefix}.cwd = {cwd!r} must be a string")
+    rest = build(DutConfig, table, prefix)
+    return replace(rest, command=tuple(command), env=tuple(sorted(env.items())), cwd=cwd)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A complete run description; each part is validated on load."""
 
@@ -66,6 +108,7 @@ class Scenario:
     motor: MotorParameters = field(default_factory=MotorParameters)
     injection: InjectionConfig = field(default_factory=InjectionConfig)
     firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
+    dut: DutConfig | None = None
 
 
 SECTIONS: dict[str, type] = {
@@ -154,7 +197,7 @@ def _check_reference(r: ReferenceConfig) -> None:
 
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     """Validate a parsed TOML document into a ``Scenario``."""
-    allowed = set(SECTIONS) | {"scenario", "disturbance"}
+    allowed = set(SECTIONS) | {"scenario", "disturbance", "dut"}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ScenarioError(f"[{unknown[0]}] is not a known section; known: {', '.join(sorted(allowed))}")
@@ -171,8 +214,9 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     for i, d in enumerate(dist):
         _check_disturbance(d, f"disturbance[{i}]")
     _check_reference(sections["reference"])
+    dut = dut_from_table(data["dut"]) if "dut" in data else None
     return Scenario(name=str(meta.get("name", "paper")), description=str(meta.get("description", "")),
-                    disturbance=dist, **sections)
+                    disturbance=dist, dut=dut, **sections)
 
 
 def read_toml(path: str | Path, error: type[Exception], what: str = "") -> dict[str, Any]:

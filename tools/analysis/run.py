@@ -119,18 +119,20 @@ def collector_paused() -> Iterator[None]:
 def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lockstep_period_s: float | None = None,
              window_s: float = 1.0, t_from_s: float | None = None, t_to_s: float | None = None,
              metrics: bool = False, period_from_metadata: bool = False, scenario=None,
-             keep_topics: Sequence[str] = ()) -> RunRead:
+             keep_topics: Sequence[str] = (), judge=None) -> RunRead:
     """Stream ``path`` (a file, or a list of part files read as one) into a :class:`RunTiming`.
     ``period_from_metadata``: take the lockstep period from the run's metadata
     (``firmware.mode``/``rate_hz``) instead of ``lockstep_period_s``. ``metrics``: also the tracking
     metrics over the whole run (``scenario``'s nominal model for F = M̄ V̇_c + δ; default: the
-    paper's). ``keep_topics``: topics whose records are returned whole (small ones only)."""
+    paper's). ``keep_topics``: topics whose records are returned whole (small ones only). ``judge``:
+    also fed the plant's frames and its ``judge.TOPICS`` (:class:`tools.judge.plant_view.PlantJudge`)."""
     from tools.analysis.series import TrackingJoin
     from tools.scenario import Scenario
     from tools.tracking.metrics import MetricsStream
 
     paths = [path] if isinstance(path, (str, Path)) else list(path)
-    wanted = set(RUN_TOPICS) | (set(METRICS_TOPICS) if metrics else set()) | set(keep_topics)
+    judge_topics = set(judge.TOPICS) if judge is not None else set()
+    wanted = set(RUN_TOPICS) | (set(METRICS_TOPICS) if metrics else set()) | set(keep_topics) | judge_topics
     stream = McapFiles(paths, wanted, keep_channel=_plant_frames)
     timing: RunTiming | None = None
     join = acc = None
@@ -148,8 +150,14 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
                 tb = _frame_table(items)
                 if tb is not None:
                     timing.add_frame_table(tb)
+                    if judge is not None:
+                        judge.add_frame_table(tb)
                     continue
             recs = _decode(items, topic)
+            if judge is not None and topic == "/can/frames":
+                judge.add_frame_records(recs)
+            if topic in judge_topics:
+                judge.add(topic, recs)
             if join is not None and topic in METRICS_TOPICS:
                 join.add(topic, recs)
             if topic in kept:
@@ -187,11 +195,14 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
 
 
 def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
-             lockstep_period_s: float | None = None) -> tuple[dict, dict, dict[str, list[dict]]]:
+             lockstep_period_s: float | None = None, judge=None,
+             metrics: bool = True) -> tuple[dict, dict, dict[str, list[dict]]]:
     """The bench's post-run analysis of a run's MCAP files (its two part files, or one merged
     ``run.mcap``): ``(timing, metrics, topics)`` — the ``timing`` object, the tracking metrics
     (``compute_metrics``' dict, or ``{"error": why}``) and the records of :data:`SUMMARY_TOPICS`.
-    Files that do not exist are left out (no readable part: an empty timing report)."""
+    Files that do not exist are left out (no readable part: an empty timing report). ``judge``: fed
+    on the same read (:func:`read_run`); ``metrics=False``: no firmware-side metrics (a run without
+    the built-in firmware's records), ``{}``."""
     from tools.analysis.timing import run_timing
 
     existing = [Path(p) for p in paths if Path(p).exists()]
@@ -199,5 +210,6 @@ def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
         return (run_timing({}, bitrate, lockstep_period_s),
                 {"error": "the run has no /plant/truth messages: cannot compute tracking metrics"},
                 {t: [] for t in SUMMARY_TOPICS})
-    run = read_run(existing, bitrate, lockstep_period_s, metrics=True, scenario=scenario, keep_topics=SUMMARY_TOPICS)
-    return run.timing.report(), run.metrics, run.topics
+    run = read_run(existing, bitrate, lockstep_period_s, metrics=metrics, scenario=scenario,
+                   keep_topics=SUMMARY_TOPICS, judge=judge)
+    return run.timing.report(), run.metrics if metrics else {}, run.topics

@@ -11,6 +11,6 @@
 - :mod:`~tools.bench.vcan`, ``vm_setup.sh``, ``vm_run.sh`` — real SocketCAN, here or in a VM;
   :mod:`~tools.bench.udp_echo` a CAN peer for transport tests.
 
-May import: ``tools.scenario``, ``tools.command``, ``tools.tracking``, the run reader of
+May import: ``tools.scenario``, ``tools.command``, ``tools.tracking``, ``tools.judge``, the run reader of
 ``tools.analysis`` (:mod:`tools.analysis.run`), and ``tools.live.server`` (the live taps).
 """

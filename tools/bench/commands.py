@@ -46,7 +46,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else sc.firmware.duration_s
     from tools.bench.preflight import check_bench
 
+    if args.dut:
+        from dataclasses import replace
+
+        from tools.scenario import DutConfig, dut_from_table
+
+        base = sc.dut or DutConfig()
+        table = {"command": args.dut, "env": dict(base.env), "cwd": base.cwd,
+                 "ready_timeout_s": base.ready_timeout_s, "stop_grace_s": base.stop_grace_s}
+        sc = replace(sc, dut=dut_from_table(table, "--dut"))
     check_bench(sc, mode, args.rate, duration, args.bitrate)  # every setting, before anything starts
+    if sc.dut is not None:
+        return _bench_dut(args, sc, scenario_args, mode, duration)
     if mode == "realtime":
         from tools.bench.doctor import one_line
 
@@ -69,6 +80,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return exit_status(summary)
+
+
+def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str, duration: float) -> int:
+    """``bench`` with a device under test in place of the built-in firmware (tools/bench/dut.py)."""
+    from tools.bench.run import dut_exit_status, print_dut_summary, run_dut
+
+    if args.live:
+        print("wmr-hil bench: --live with --dut: the live view is fed by the built-in firmware's taps; "
+              "use wmr-hil replay on the run afterwards", file=sys.stderr)
+        return 2
+    summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
+                      duration, Path(args.out), args.bitrate)
+    print_dut_summary(summary)
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return dut_exit_status(summary)
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
@@ -143,6 +170,9 @@ def add_parsers(sub) -> None:
     b.add_argument("--json", help="also write the summary here")
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--dut", metavar="COMMAND", help="a device under test in place of the built-in firmware: the "
+                   "command line of your master, with {interface} {channel} {port} {rate} {duration} {eds} "
+                   "{nodes} {out} {reference} filled in (docs/dut.md); the scenario's [dut] otherwise")
     add_live_args(b)
     add_live_wait_arg(b)
     b.set_defaults(func=cmd_bench)

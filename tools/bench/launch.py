@@ -40,7 +40,7 @@ from pathlib import Path
 from bus.transport import channel_for_run, socketcan_problem
 from runlog.reader import read_topics
 from tools.bench.lifetime import PARENT_ENV, STOP_SIGNALS
-from tools.bench.protocol import GO, PROGRESS, READY, SUMMARY, parse_line, summary_of
+from tools.bench.protocol import ENABLED, GO, PLANT_TIME, PROGRESS, READY, SUMMARY, parse_line, summary_of
 from wmr_hil_errors import WmrHilError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,8 +48,24 @@ CLI = (sys.executable, "-m", "tools.bench.commands")
 ESCALATE_GRACE_S = 5.0  # after a second stop request, SIGKILL whatever has not ended by then
 PLANT_NO_MASTER_S = 60.0  # a launched plant's own no-master limit (the launcher stops it long before)
 
-__all__ = ["CLI", "ESCALATE_GRACE_S", "LaunchError", "Pair", "PairResult", "PairRun", "Transport", "private_channel",
-           "resolve_transport", "run_pair", "start_firmware", "start_plant", "stop", "summary_of"]
+__all__ = [
+    "CLI",
+    "ESCALATE_GRACE_S",
+    "LaunchError",
+    "Pair",
+    "PairResult",
+    "PairRun",
+    "ProcessLines",
+    "Transport",
+    "private_channel",
+    "resolve_transport",
+    "run_pair",
+    "start_firmware",
+    "start_plant",
+    "start_process",
+    "stop",
+    "summary_of",
+]
 
 
 class LaunchError(WmrHilError, RuntimeError):
@@ -97,7 +113,7 @@ def private_channel(run_id: str) -> list[str]:
 
 
 # ----------------------------------------------------------------- one process
-class _Lines:
+class ProcessLines:
     """Reads a child's stdout and stderr in threads: protocol lines go to the callbacks, the rest is kept."""
 
     def __init__(self, proc: subprocess.Popen, on_progress: Callable[[float, str], None] | None = None) -> None:
@@ -106,6 +122,9 @@ class _Lines:
         self.ready = threading.Event()  # set at the ready line or at EOF
         self.got_ready = False
         self.summary: dict | None = None
+        self.enabled = threading.Event()   # the plant's ``enabled`` line: every drive in OPERATION ENABLED
+        self.enabled_t: float | None = None
+        self.plant_t: float | None = None  # the physics time the plant said last (``enabled``, ``time``)
         self.text: list[str] = []
         self.err: list[str] = []
         self._threads = [threading.Thread(target=self._out, daemon=True),
@@ -122,6 +141,11 @@ class _Lines:
             elif kind == PROGRESS:
                 if self.on_progress is not None:
                     self.on_progress(*value)
+            elif kind == ENABLED:
+                self.enabled_t = self.plant_t = value
+                self.enabled.set()
+            elif kind == PLANT_TIME:
+                self.plant_t = value
             elif kind == SUMMARY:
                 self.summary = value
             else:
@@ -159,7 +183,7 @@ def fork_children(main: Callable[[list[str]], int] | None) -> None:
     _fork_main = main
 
 
-def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None, may_fork: bool = False):
+def start_process(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None, may_fork: bool = False):
     """``wmr-hil COMMAND ARGS``: stop signals blocked until the child's handlers are in, own process group.
     A ``subprocess.Popen``, or with ``may_fork`` after ``fork_children`` a ``tools.bench.forked.ForkedProcess``."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -178,7 +202,7 @@ def _popen(command: str, args: Sequence[str], stderr=subprocess.PIPE, stdin=None
 
 def start_plant(args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen:
     """``wmr-hil plant ARGS`` alone, returned once it printed ``ready`` (its bus is open, its drives booted)."""
-    plant = _popen("plant", args, stderr)
+    plant = start_process("plant", args, stderr)
     while True:
         line = plant.stdout.readline()
         if parse_line(line)[0] == READY:
@@ -192,7 +216,7 @@ def start_plant(args: Sequence[str], stderr=subprocess.PIPE) -> subprocess.Popen
 def start_firmware(args: Sequence[str], stdin=None) -> subprocess.Popen:
     """``wmr-hil firmware ARGS`` alone, stdout and stderr piped (text); ``stdin``: as ``Popen`` takes
     it (``subprocess.PIPE`` for a firmware started with ``--wait-go``, which then waits for ``go``)."""
-    return _popen("firmware", args, stdin=stdin)
+    return start_process("firmware", args, stdin=stdin)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
@@ -267,8 +291,8 @@ class Pair:
         self.stop_timeout = stop_timeout
         self.plant: subprocess.Popen | None = None
         self.firmware: subprocess.Popen | None = None
-        self._plant_lines: _Lines | None = None
-        self._fw_lines: _Lines | None = None
+        self._plant_lines: ProcessLines | None = None
+        self._fw_lines: ProcessLines | None = None
         self.stopped_by: str | None = None
         self.escalated = False
         self._kill_at: float | None = None  # monotonic time after which SIGKILL (escalation)
@@ -307,11 +331,12 @@ class Pair:
         if self.stopped_by is not None:  # asked to stop before anything started
             return
         lockstep = self.mode == "lockstep"
-        self.plant = _popen("plant", self._plant_args, may_fork=lockstep)
-        self.firmware = _popen("firmware", [*self._fw_args, "--wait-go"], stdin=subprocess.PIPE, may_fork=lockstep)
+        self.plant = start_process("plant", self._plant_args, may_fork=lockstep)
+        self.firmware = start_process("firmware", [*self._fw_args, "--wait-go"], stdin=subprocess.PIPE,
+                                      may_fork=lockstep)
         # the readers' threads only now: with threads running, the firmware could not have been forked
-        self._plant_lines = _Lines(self.plant)
-        self._fw_lines = _Lines(self.firmware, self.progress)
+        self._plant_lines = ProcessLines(self.plant)
+        self._fw_lines = ProcessLines(self.firmware, self.progress)
         while not self._plant_lines.ready.wait(0.1):
             pass
         if not self._plant_lines.got_ready and self.stopped_by is None:

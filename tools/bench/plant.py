@@ -78,7 +78,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     from host_realtime import gc_off_hot_path, gc_restore, request_realtime
     from plant_emulator.process import PlantProcess
     from runlog.writer import NullLog, RunLog
-    from tools.bench.protocol import say_ready, say_summary
+    from tools.bench.protocol import say_plant_time, say_ready, say_summary
 
     if args.mode:
         sc = replace(sc, plant=replace(sc.plant, mode=args.mode))
@@ -100,7 +100,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
             print(f"plant: no lockstep notices: {exc}", file=sys.stderr)
     bus, desc = open_bus(transport_from_args(args))
     runlog = RunLog(args.out, "plant") if args.out else NullLog()
-    proc = PlantProcess(plant_setup(sc), bus, runlog, notices=notices)
+    proc = PlantProcess(plant_setup(sc), bus, runlog, notices=notices, report=say_plant_time)
     proc.granted = granted
     if granted:
         runlog.metadata("plant_realtime", granted)

@@ -8,6 +8,9 @@ Each process writes whole lines on its standard output, flushed at once:
   end of input instead of ``go``: the firmware ends without a bring-up).
 * ``progress T MODE`` — the firmware with ``--progress``: trajectory time ``T`` [s] and the
   firmware's safety mode, about every 0.25 s of wall time.
+* ``enabled T`` — the plant, once: the first SYNC at which every drive was in OPERATION ENABLED
+  (a master's time zero), at physics time ``T`` [s]; then ``time T`` about every 0.25 s of wall
+  time: the physics time reached (a device under test's run ends by it).
 * ``summary JSON`` — both, once, at their end: the process's own summary document.
 
 Any other line is free text (kept by the launcher, shown to no one unless asked).
@@ -23,6 +26,8 @@ READY = "ready"
 GO = "go"
 PROGRESS = "progress"
 SUMMARY = "summary"
+ENABLED = "enabled"
+PLANT_TIME = "time"
 
 
 def say_ready(out=None) -> None:
@@ -46,6 +51,11 @@ def say_progress(t: float, mode: str, out=None) -> None:
     print(f"{PROGRESS} {t:.3f} {mode}", file=out or sys.stdout, flush=True)
 
 
+def say_plant_time(kind: str, t: float, out=None) -> None:
+    """The plant's ``enabled T`` or ``time T`` (``kind``: :data:`ENABLED` or :data:`PLANT_TIME`)."""
+    print(f"{kind} {t:.6f}", file=out or sys.stdout, flush=True)
+
+
 def say_summary(doc: dict, out=None) -> None:
     """The process's summary document, its last protocol line."""
     print(f"{SUMMARY} {json.dumps(doc)}", file=out or sys.stdout, flush=True)
@@ -53,7 +63,8 @@ def say_summary(doc: dict, out=None) -> None:
 
 def parse_line(line: str) -> tuple[str, Any]:
     """``(kind, value)`` of one stdout line: ``("ready", None)``, ``("progress", (t, mode))``,
-    ``("summary", dict)`` or ``("text", line)`` for anything else (a malformed protocol line too)."""
+    ``("enabled", t)``, ``("time", t)``, ``("summary", dict)`` or ``("text", line)`` for anything
+    else (a malformed protocol line too)."""
     line = line.strip()
     if line == READY:
         return READY, None
@@ -61,6 +72,9 @@ def parse_line(line: str) -> tuple[str, Any]:
         if line.startswith(PROGRESS + " "):
             _, t, mode = line.split(" ", 2)
             return PROGRESS, (float(t), mode)
+        for kind in (ENABLED, PLANT_TIME):
+            if line.startswith(kind + " "):
+                return kind, float(line[len(kind) + 1:])
         if line.startswith(SUMMARY + " "):
             return SUMMARY, json.loads(line[len(SUMMARY) + 1:])
     except ValueError:

@@ -32,6 +32,7 @@ from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
 from tools.analysis.run import post_run
 from tools.bench.launch import LaunchError, Pair, PairResult
 from tools.bench.lifetime import STOP_SIGNALS
+from tools.judge.plant_view import PlantJudge
 from tools.scenario import Scenario
 from wmr_hil_errors import WmrHilError
 
@@ -109,10 +110,124 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
             raise BenchError(str(exc)) from None
         if show_progress:
             sys.stderr.write("\n")
-        summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir)
+        summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir, duration)
         summary["escalated"] = summary["escalated"] or pair.escalated  # a second signal after the stop counts too
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary
+
+
+def run_dut(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,
+            can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float) -> dict:
+    """The plant and a device under test (``scenario.dut``, :mod:`tools.bench.dut`) for one run; the
+    summary judged from the plant's side (also written to ``out_dir/summary.json``)."""
+    from tools.bench.dut import DutError, DutRun
+
+    rate_hz = rate or scenario.firmware.rate_hz
+    try:
+        run = DutRun(scenario, scenario.dut, out_dir, mode=mode, duration=duration, rate_hz=rate_hz,
+                     transport=transport, channel=channel, can_interface=can_interface, scenario_args=scenario_args)
+    except (DutError, LaunchError) as exc:
+        raise BenchError(str(exc)) from None
+    print(f"bench: {run.transport.description}; mode {mode}; run {run.run_id}; dut {' '.join(run.argv)}", flush=True)
+    with stop_signals_to(run):
+        try:
+            res = run.run()
+        except LaunchError as exc:
+            raise BenchError(str(exc)) from None
+    lines = run.plant_lines
+    dut_part = write_dut_log(out_dir / "dut.mcap", res.lines)
+    merge, recovered, _ = merge_run(out_dir, [run.plant_part, dut_part])
+    judge = PlantJudge(scenario, duration)
+    timing, _, topics = post_run([out_dir / "run.mcap"], scenario, bitrate, None, judge, metrics=False)
+    view = judge.verdict()
+    stopped_by = run.stopped_by if run.stopped_by in {s.name for s in STOP_SIGNALS} else None
+    plant = {"exit_status": run.plant.returncode if run.plant else None,
+             "reason": _last_line(lines.stderr if lines else ""), **((lines.summary or {}) if lines else {})}
+    summary: dict = {"run_id": run.run_id, "transport": run.transport.description, "mode": mode,
+                     "out": str(out_dir / "run.mcap"), "parts": merge.get("parts", {}), "recovered": recovered,
+                     "dut": res.summary(), "plant": plant, "metrics": view["metrics"], "plant_view": view,
+                     "timing": timing, "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
+                     "faults": [r["message"] for r in topics.get("/plant/log", []) if r["level"] >= 4]}
+    kinds: dict[str, int] = {}
+    for r in topics.get("/plant/injection", []):
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    summary["injected"] = kinds
+    summary["judged"] = res.error is None and "error" not in view["metrics"]
+    summary["verdict_reasons"] = dut_failures(summary)
+    summary["ok"] = summary["judged"] and not summary["verdict_reasons"] and not recovered and stopped_by is None
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def dut_failures(summary: dict) -> list[str]:
+    """Why a judged DUT run failed (empty: it passed): a DUT that crashed or ignored SIGTERM, torque
+    sent to a drive that was not enabled, a plant that failed."""
+    d, view = summary["dut"], summary["plant_view"]
+    out = []
+    if not d["stopped_by_bench"] and d["exit_status"] not in (0, None):
+        out.append(f"the DUT exited with status {d['exit_status']}")
+    if d["killed"]:
+        out.append("the DUT ignored SIGTERM (killed after dut.stop_grace_s)")
+    if view["torque_outside_operation_enabled"]:
+        out.append(f"nonzero torque sent to a drive not in OPERATION ENABLED at "
+                   f"{view['torque_outside_operation_enabled']} SYNC(s)")
+    if summary["plant"].get("exit_status") not in (0, None):
+        out.append(f"the plant exited with status {summary['plant']['exit_status']}")
+    return out
+
+
+def write_dut_log(path: Path, lines: list[tuple[int, str, str]]) -> Path:
+    """The DUT's output lines as ``/dut/log`` (``foxglove.Log``: stdout info, stderr warning) in an MCAP part."""
+    from runlog.writer import RunLog
+
+    log = RunLog(path, "dut")
+    try:
+        for t_ns, stream, line in lines:
+            log.log(t_ns, "info" if stream == "stdout" else "warning", line, "/dut/log")
+    finally:
+        log.close()
+    return path
+
+
+def dut_exit_status(summary: dict) -> int:
+    """``wmr-hil bench --dut``'s exit status: 128 + the signal's number if a signal stopped it, 2 if
+    the run could not be judged (the DUT never enabled the drives, crashed before, …), 1 judged and
+    failed, 0 passed."""
+    sig = summary.get("stopped_by_signal")
+    if sig:
+        return 128 + signal.Signals[sig].value
+    if not summary["judged"]:
+        return 2
+    return 0 if summary["ok"] else 1
+
+
+def print_dut_summary(s: dict) -> None:
+    d, m, v = s["dut"], s.get("metrics", {}), s["plant_view"]
+    print(f"run: {s['out']}")
+    print(f"dut: {' '.join(d['command'])}")
+    print(f"dut: exit {d['exit_status']}  {d['ended']}" + ("  (stopped by the bench)" if d["stopped_by_bench"] else "")
+          + (f"  operation enabled after {d['operation_enabled_s']:.2f} s" if d["operation_enabled_s"] is not None
+             else ""))
+    if d["error"]:
+        print(f"not judged: {d['error']}")
+        for line in d["stderr_tail"][-5:]:
+            print(f"  dut stderr: {line}")
+    if "error" in m:
+        print(f"tracking: {m['error']}")
+    elif m:
+        print(f"tracking (plant truth vs reference): final |e| {m['final_error_norm']:.3g}  "
+              f"rms|e| 2nd half {m['rms_error_tail']:.3g}  settle {m['settling_time_s']:.2f} s  "
+              f"max|τ| {m['max_abs_torque_nm']:.2f} N·m")
+    sp = v.get("sync_period_us")
+    print(f"plant view: cycles {v['cycles']}  SYNC period p50/p99/max "
+          f"{_fmt(sp)}/{_fmt(sp, 'p99')}/{_fmt(sp, 'max')} µs  cycles without RPDO {v['cycles_without_rpdo']}  "
+          f"torque outside OPERATION ENABLED {v['torque_outside_operation_enabled']}")
+    for kind, st in v["time_to_safe_state_ms"].items():
+        print(f"safe state after {kind}: " + ("never" if st["ms"] is None else f"{st['ms']:.1f} ms"))
+    for r in s["verdict_reasons"]:
+        print(f"fail: {r}")
+    if s["faults"]:
+        print("faults: " + "; ".join(s["faults"][:5]))
 
 
 def _last_line(text: str) -> str:
@@ -142,8 +257,10 @@ def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part] 
 
 
 def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
-                  out_dir: Path) -> dict:
-    """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first."""
+                  out_dir: Path, duration: float | None = None) -> dict:
+    """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first.
+    ``plant_view`` is the plant-side judge's (:mod:`tools.judge.plant_view`) over ``duration`` [s]
+    of trajectory; ``metrics`` the firmware's own account (its records joined with plant truth)."""
     merge, recovered, _ = merge_run(out_dir, [res.plant_part, res.firmware_part])
     stopped_by = res.stopped_by if res.stopped_by in {s.name for s in STOP_SIGNALS} else None
     summary: dict = {"run_id": res.run_id, "transport": res.transport, "mode": mode, "wall_time_s": res.wall_time_s,
@@ -155,9 +272,11 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
                      "interrupted": stopped_by is not None, "stopped_by_signal": stopped_by,
                      "escalated": res.escalated, "plant_died": res.plant_died}
     fw_rate = rate or scenario.firmware.rate_hz
-    # one streamed read of the merged run: timing, tracking metrics and the log/injection records
+    # one streamed read of the merged run: timing, tracking metrics, the judge and the log/injection records
+    judge = PlantJudge(scenario, duration)
     timing, summary["metrics"], topics = post_run([out_dir / "run.mcap"], scenario, bitrate,
-                                             1.0 / fw_rate if mode == "lockstep" else None)
+                                                  1.0 / fw_rate if mode == "lockstep" else None, judge)
+    summary["plant_view"] = judge.verdict()
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
