@@ -42,8 +42,8 @@ STDERR_TAIL_LINES = 20
 POLL_S = 0.02
 
 
-class DutError(WmrHilError, RuntimeError):
-    """A device under test that cannot be started (command not found, a bad placeholder)."""
+class DutError(WmrHilError, ValueError):
+    """A device under test that cannot be started (command not found, a bad placeholder): bad input."""
 
 
 @dataclass

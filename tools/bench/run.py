@@ -120,13 +120,13 @@ def run_dut(scenario: Scenario, scenario_args: list[str], mode: str, transport: 
             can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float) -> dict:
     """The plant and a device under test (``scenario.dut``, :mod:`tools.bench.dut`) for one run; the
     summary judged from the plant's side (also written to ``out_dir/summary.json``)."""
-    from tools.bench.dut import DutError, DutRun
+    from tools.bench.dut import DutRun
 
     rate_hz = rate or scenario.firmware.rate_hz
-    try:
+    try:   # a DutError (command not found, a bad placeholder) is the user's input: exit 2, as it is
         run = DutRun(scenario, scenario.dut, out_dir, mode=mode, duration=duration, rate_hz=rate_hz,
                      transport=transport, channel=channel, can_interface=can_interface, scenario_args=scenario_args)
-    except (DutError, LaunchError) as exc:
+    except LaunchError as exc:
         raise BenchError(str(exc)) from None
     print(f"bench: {run.transport.description}; mode {mode}; run {run.run_id}; dut {' '.join(run.argv)}", flush=True)
     with stop_signals_to(run):

@@ -1,0 +1,207 @@
+"""A device under test in the loop (tools/bench/dut.py) and the plant-side judge (tools/judge/).
+
+Integration tests start the real plant and a real foreign master (examples/dut_canopen.py, which
+imports nothing of this project) over udp_multicast; the bad-DUT tests assert on the exit status,
+the files left and that no process of the run is left. The judge's figures are checked against a
+trace whose timing the test writes itself.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tools.judge.plant_view import PlantJudge
+from tools.scenario import Scenario, ScenarioError, scenario_from_dict
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = "{python} examples/dut_canopen.py"
+
+
+def bench(tmp: Path, *args: str, timeout: float = 180) -> tuple[subprocess.CompletedProcess, dict | None]:
+    out = tmp / "run"
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "bench", "--transport", "udp_multicast", "--quiet",
+                        "--out", str(out), *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    summary = out / "summary.json"
+    return r, (json.loads(summary.read_text()) if summary.exists() else None)
+
+
+def processes_with(marker: str) -> list[str]:
+    """Command lines of this host's processes that contain ``marker`` (this test's own run id)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if marker in cmd and "pytest" not in cmd:
+            found.append(cmd)
+    return found
+
+
+def test_the_example_dut_is_judged_from_the_plant_side(tmp_path):
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "3", "--rate", "250", "--dut", EXAMPLE)
+    assert r.returncode == 0, r.stdout + r.stderr
+    d, v = s["dut"], s["plant_view"]
+    assert s["judged"] and s["ok"] and d["exit_status"] == 0 and not d["stopped_by_bench"]
+    assert d["operation_enabled_s"] is not None and d["error"] is None
+    # 3 s at 250 Hz after time zero, plus the SYNCs of the state walk's end and the safe stop
+    assert 750 <= v["cycles"] <= 760
+    assert v["cycles_without_rpdo"] == 0 and v["torque_outside_operation_enabled"] == 0
+    assert v["sync_period_us"]["p50"] > 0 and set(v["rpdo_after_sync_us"]) == {"1", "2"}
+    m = s["metrics"]
+    assert m["final_error_norm"] < 0.1          # it tracks: from 1.56 m off at the start
+    assert m["max_abs_torque_nm"] <= 10.0 + 1e-9
+    # the reference it was given: the paper's unit circle at the control rate, written by the bench
+    with open(tmp_path / "run" / "reference.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 250 + 1
+    t = float(rows[100]["t"])
+    assert t == pytest.approx(0.4)
+    assert float(rows[100]["x"]) == pytest.approx(math.sin(t)) and float(rows[100]["y"]) == pytest.approx(
+        1 - math.cos(t))
+    # its output in the run: a log channel of its own
+    from runlog.reader import read_topics
+
+    topics, _ = read_topics(tmp_path / "run" / "run.mcap", {"/dut/log", "/plant/truth"})
+    assert any("set up" in rec["message"] for rec in topics["/dut/log"])
+    assert (tmp_path / "run" / "dut.stdout.log").read_text().count("dut:") >= 2
+
+
+def test_the_built_in_firmware_as_a_dut_is_judged_as_the_built_in_launch_is(tmp_path):
+    """The judge against the one we trust: the same firmware, once launched by the bench and once
+    as a foreign command, gives the same plant-side metrics (lockstep: the same physics)."""
+    fw = ("{python} -m tools.cli firmware --mode lockstep --transport {interface} --channel {channel} "
+          "--port {port} --rate {rate} --duration {duration}")
+    r1, own = bench(tmp_path / "a", "--mode", "lockstep", "--duration", "3", "--rate", "250")
+    r2, dut = bench(tmp_path / "b", "--mode", "lockstep", "--duration", "3", "--rate", "250", "--dut", fw)
+    assert r1.returncode == 0 and r2.returncode == 0, r1.stdout + r2.stdout + r2.stderr
+    # the built-in run's own account (firmware records joined with plant truth) and the judge agree
+    for key in ("final_error_norm", "rms_error_tail", "settling_time_s", "max_abs_torque_nm"):
+        assert own["plant_view"]["metrics"][key] == pytest.approx(own["metrics"][key], rel=1e-6, abs=1e-9), key
+        assert dut["metrics"][key] == pytest.approx(own["plant_view"]["metrics"][key], rel=0.05, abs=2e-3), key
+
+
+def test_a_dut_command_that_does_not_exist_is_refused_before_the_plant_starts(tmp_path):
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--dut", "no-such-dut-program --x")
+    assert r.returncode == 2 and "not found" in r.stderr and "no-such-dut-program" in r.stderr
+    assert s is None and not (tmp_path / "run" / "plant.mcap").exists()
+
+
+def test_a_dut_that_crashes_is_named_with_its_status_and_stderr(tmp_path):
+    crash = "{python} -c 'import sys; print(\"dut boom\", file=sys.stderr); sys.exit(3)'"
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--dut", crash)
+    assert r.returncode == 2, r.stdout + r.stderr          # could not be judged
+    assert s["dut"]["exit_status"] == 3 and "dut boom" in s["dut"]["stderr_tail"]
+    assert "before every drive was in OPERATION ENABLED" in s["dut"]["error"]
+    assert (tmp_path / "run" / "run.mcap").exists() and s["plant"]["exit_status"] == 0
+    assert processes_with(str(tmp_path)) == []
+
+
+def test_a_dut_that_never_enables_and_ignores_sigterm_is_killed_and_named(tmp_path):
+    scenario = tmp_path / "s.toml"
+    stubborn = (f"{sys.executable} -c \"import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                f"print('{tmp_path}', flush=True); time.sleep(120)\"")
+    scenario.write_text(f"[dut]\ncommand = {json.dumps(stubborn)}\nready_timeout_s = 1.0\nstop_grace_s = 0.5\n")
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--scenario", str(scenario))
+    assert r.returncode == 2, r.stdout + r.stderr
+    d = s["dut"]
+    assert "within 1 s" in d["error"] and d["stopped_by_bench"] and d["killed"]
+    assert d["exit_status"] == -9
+    assert (tmp_path / "run" / "run.mcap").exists()
+    assert processes_with(str(tmp_path)) == []
+
+
+def test_the_dut_section_is_checked_field_by_field():
+    assert scenario_from_dict({"dut": {"command": "a {rate}"}}).dut.command == ("a", "{rate}")
+    for bad, field in (({"command": []}, "dut.command"), ({"command": "x", "env": {"A": 1}}, "dut.env"),
+                       ({"command": "x", "ready_timeout_s": 0.0}, "dut.ready_timeout_s"),
+                       ({"command": "x", "stop_grace_s": -1.0}, "dut.stop_grace_s"),
+                       ({"command": "x", "colour": 1}, "dut.colour")):
+        with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+            scenario_from_dict({"dut": bad})
+
+
+def test_an_unknown_placeholder_is_named():
+    from tools.bench.dut import DutError, fill
+
+    assert fill(["x", "{rate}", "{{literal}}"], {"rate": "500"}) == ["x", "500", "{literal}"]
+    with pytest.raises(DutError, match="unknown placeholder 'bogus'"):
+        fill(["{bogus}"], {"rate": "500"})
+
+
+# ----------------------------------------------------------------- the judge on a trace of known timing
+def _truth(t: float, ns: int, states: list[str], tau=(0.0, 0.0), target=(0, 0), pose=None) -> dict:
+    x, y, th = pose if pose is not None else (math.sin(t), 1 - math.cos(t), t)   # on the reference
+    return {"t": t, "x": x, "y": y, "theta": th, "v": 1.0, "omega": 1.0, "tau_cmd": list(tau),
+            "target_permille": list(target), "drive_states": states, "sample_time_ns": ns}
+
+
+OE, SO = "OPERATION ENABLED", "SWITCHED ON"
+
+
+def test_the_judge_measures_a_trace_whose_timing_it_was_given():
+    judge = PlantJudge(Scenario(), duration=None, nodes=(1, 2))
+    t0 = 5_000_000_000
+    syncs = [t0 + k * 1_000_000 for k in range(-2, 101)]       # 1 ms period; two before time zero
+    ids, times = [], []
+    for k, s in enumerate(syncs):
+        ids.append(0x080)
+        times.append(s)
+        if k != 50:                                           # cycle 50: no RPDO of drive 2
+            ids.append(0x202)
+            times.append(s + 300_000)
+        ids.append(0x201)
+        times.append(s + 200_000 + (k % 2) * 100_000)         # 200 or 300 µs after its SYNC
+    judge.add_frames(ids, times)
+    truth = [_truth(0.0, syncs[0], [SO, SO], target=(5, 0)), _truth(0.0, syncs[1], [SO, SO])]
+    for k in range(101):
+        t = k * 1e-3
+        states = [OE, OE] if k < 60 else [SO, SO]
+        truth.append(_truth(t, syncs[k + 2], states, tau=(1.0, -1.0) if k < 60 else (0.0, 0.0),
+                            target=(7, 7) if k < 61 else (0, 0)))
+    judge.add("/plant/truth", truth)
+    judge.add("/plant/injection", [{"kind": "drive_fault", "t": 0.055, "detail": "drive 1"},
+                                   {"kind": "drop_tx", "t": 0.01, "detail": ""}])
+    v = judge.plant_view()
+    assert v["time_zero_s"] == 0.0 and v["cycles"] == 101
+    assert v["sync_period_us"]["p50"] == pytest.approx(1000.0) and v["sync_period_us"]["std"] == pytest.approx(0.0)
+    assert v["rpdo_after_sync_us"]["1"]["max"] == pytest.approx(300.0)
+    assert v["rpdo_after_sync_us"]["1"]["p50"] in (pytest.approx(200.0), pytest.approx(300.0))
+    assert v["rpdo_after_sync_us"]["2"]["p99"] == pytest.approx(300.0)
+    assert v["cycles_without_rpdo"] == 1                     # the interval after SYNC 50 (cycle 48 from zero)
+    # target torque 7 ‰ reached the drives at the first SYNC out of OPERATION ENABLED (k = 60);
+    # the 5 ‰ before time zero is the bring-up's, not judged
+    assert v["torque_outside_operation_enabled"] == 1
+    # fault at 55 ms; safe (no drive enabled, zero torque) from 60 ms on; a frame effect is no timed fault
+    assert set(v["time_to_safe_state_ms"]) == {"drive_fault"}
+    assert v["time_to_safe_state_ms"]["drive_fault"]["ms"] == pytest.approx(5.0)
+    m = judge.metrics()
+    assert m["final_error_norm"] == pytest.approx(0.0, abs=1e-12)   # on the reference throughout
+    assert m["max_abs_torque_nm"] == pytest.approx(1.0)
+
+
+def test_the_judge_measures_the_error_against_the_reference():
+    """A robot held 0.5 m beside the start of the circle: |e| is that distance (θ on the reference)."""
+    judge = PlantJudge(Scenario(), nodes=(1, 2))
+    judge.add("/plant/truth", [_truth(k * 0.01, k, [OE, OE], pose=(0.0, -0.5, 0.0)) for k in range(3)])
+    m = judge.metrics()
+    ref_x, ref_y = math.sin(0.02), 1 - math.cos(0.02)
+    e = math.hypot(ref_x, ref_y + 0.5)
+    # at t = 0.02: θ_r = 0.02, so |e| = sqrt(e1² + e2² + e3²) with e3 = 0.02
+    assert m["final_error_norm"] == pytest.approx(math.sqrt(e * e + 0.02 ** 2))
+
+
+def test_a_run_that_never_enabled_is_not_judged():
+    judge = PlantJudge(Scenario(), nodes=(1, 2))
+    judge.add("/plant/truth", [_truth(0.0, k, [SO, OE]) for k in range(5)])
+    assert "never" in judge.metrics()["error"] and judge.plant_view()["time_zero_s"] is None
