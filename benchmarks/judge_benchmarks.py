@@ -16,7 +16,6 @@ from pathlib import Path as _Path
 _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 
 import argparse
-import json
 import statistics
 import subprocess
 import sys
