@@ -223,10 +223,17 @@ def main(argv=None) -> int:
     counter, k0, k, next_t = 0, None, 0, time.monotonic()
     torques = (0.0, 0.0)
     seen = [d.updates for d in drives]
+    safe_stop = False   # latched at a drive's fault once tracking ran: every drive shut down, none re-enabled
     while not stop.is_set():
+        if k0 is not None and not safe_stop and any(d.state in ("FAULT", "FAULT REACTION ACTIVE") for d in drives):
+            safe_stop = True
+            print(f"dut: drive fault ({[d.state for d in drives]}): safe stop, drives shut down", flush=True)
         enabled = all(d.state == "OPERATION ENABLED" for d in drives)
         for d, tau in zip(drives, torques):
-            d.send(d.next_controlword(), tau if enabled else 0.0)
+            if safe_stop:
+                d.send(State402.CW_SHUTDOWN, 0.0)
+            else:
+                d.send(d.next_controlword(), tau if enabled else 0.0)
         if not a.lockstep:
             next_t += period
             time.sleep(max(0.0, next_t - time.monotonic()))
@@ -236,8 +243,12 @@ def main(argv=None) -> int:
         wait_until = time.monotonic() + (1.0 if a.lockstep else 0.8 * period)
         while any(d.updates == s for d, s in zip(drives, seen)) and time.monotonic() < wait_until:
             time.sleep(0.00005)
-        if not all(d.state == "OPERATION ENABLED" for d in drives):
+        if safe_stop or not all(d.state == "OPERATION ENABLED" for d in drives):
             torques = (0.0, 0.0)
+            if safe_stop:   # trajectory time goes on (the run ends at its duration)
+                k += 1
+                if k * period >= a.duration:
+                    break
             continue
         if k0 is None:
             k0 = k
@@ -248,7 +259,7 @@ def main(argv=None) -> int:
         torques = tracker.torques(reference[i], w_r, w_l, period)
         k += 1
     for d in drives:   # safe stop: zero torque, out of OPERATION ENABLED, applied at one more SYNC
-        d.send(State402.CW_SHUTDOWN if hasattr(State402, "CW_SHUTDOWN") else 0x06, 0.0)
+        d.send(State402.CW_SHUTDOWN, 0.0)
     network.sync.transmit(counter % 240 + 1)
     time.sleep(0.05)
     print(f"dut: done after {k} cycles of tracking", flush=True)

@@ -257,7 +257,8 @@ def test_known_paths_cover_a_real_summary(small):
     _, out, _ = small
     case = _by_name(out)["firmware.max_torque_nm=4.0 [seed 1]"]
     summary = json.loads((out / "cases" / case["case_id"] / "summary.json").read_text())
-    leaves = numeric_leaves({k: summary[k] for k in ("metrics", "timing", "firmware", "plant", "wall_time_s")})
+    leaves = numeric_leaves({k: summary[k] for k in ("metrics", "timing", "firmware", "plant", "wall_time_s",
+                                                     "plant_view")})
     missing = [p for p in leaves if check_metric_path(p) is not None]
     assert not missing, missing
 

@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -168,7 +169,7 @@ def test_the_judge_measures_a_trace_whose_timing_it_was_given():
         t = k * 1e-3
         states = [OE, OE] if k < 60 else [SO, SO]
         truth.append(_truth(t, syncs[k + 2], states, tau=(1.0, -1.0) if k < 60 else (0.0, 0.0),
-                            target=(7, 7) if k < 61 else (0, 0)))
+                            target=(7, 7) if k < 62 else (0, 0)))
     judge.add("/plant/truth", truth)
     judge.add("/plant/injection", [{"kind": "drive_fault", "t": 0.055, "detail": "drive 1"},
                                    {"kind": "drop_tx", "t": 0.01, "detail": ""}])
@@ -179,8 +180,9 @@ def test_the_judge_measures_a_trace_whose_timing_it_was_given():
     assert v["rpdo_after_sync_us"]["1"]["p50"] in (pytest.approx(200.0), pytest.approx(300.0))
     assert v["rpdo_after_sync_us"]["2"]["p99"] == pytest.approx(300.0)
     assert v["cycles_without_rpdo"] == 1                     # the interval after SYNC 50 (cycle 48 from zero)
-    # target torque 7 ‰ reached the drives at the first SYNC out of OPERATION ENABLED (k = 60);
-    # the 5 ‰ before time zero is the bring-up's, not judged
+    # target torque 7 ‰ reached the drives at the first two SYNCs out of OPERATION ENABLED (k = 60,
+    # 61): the first was sent before the master could know (its TPDO still said enabled), the second
+    # after; the 5 ‰ before time zero is the bring-up's, not judged
     assert v["torque_outside_operation_enabled"] == 1
     # fault at 55 ms; safe (no drive enabled, zero torque) from 60 ms on; a frame effect is no timed fault
     assert set(v["time_to_safe_state_ms"]) == {"drive_fault"}
@@ -205,3 +207,66 @@ def test_a_run_that_never_enabled_is_not_judged():
     judge = PlantJudge(Scenario(), nodes=(1, 2))
     judge.add("/plant/truth", [_truth(0.0, k, [SO, OE]) for k in range(5)])
     assert "never" in judge.metrics()["error"] and judge.plant_view()["time_zero_s"] is None
+
+
+# ----------------------------------------------------------------- a campaign over a DUT
+DUT_CAMPAIGN = """
+[campaign]
+name = "dut"
+mode = "lockstep"
+rate = 250.0
+duration = 2.0
+dut = "{python} examples/dut_canopen.py"
+
+[[case]]
+name = "clean"
+
+[[case]]
+name = "drive fault"
+set = { "injection.drive_fault_node" = 1, "injection.drive_fault_time_s" = 1.0 }
+expect = "safe_stop"
+within_ms = 20.0
+
+[[case]]
+name = "drive fault, too strict"
+set = { "injection.drive_fault_node" = 2, "injection.drive_fault_time_s" = 1.0 }
+expect = "safe_stop"
+within_ms = 1.0
+
+[[criterion]]
+metric = "plant_view.cycles_without_rpdo"
+max = 0
+"""
+
+
+def test_a_campaign_judges_the_dut_case_by_case(tmp_path):
+    """At 250 Hz in lockstep a master that reacts to the fault in the next cycle is safe one period
+    (4 ms) after it: within 20 ms, not within 1 ms."""
+    camp = tmp_path / "dut.toml"
+    camp.write_text(DUT_CAMPAIGN, encoding="utf-8")
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "campaign", str(camp), "--out", str(tmp_path / "c"),
+                        "--jobs", "1", "--no-report"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    doc = json.loads((tmp_path / "c" / "campaign.json").read_text())
+    by = {c["name"]: c for c in doc["cases"]}
+    assert by["clean"]["verdict"] == "pass", by["clean"]
+    assert by["drive fault"]["verdict"] == "pass", by["drive fault"]
+    assert "drive_fault" in by["drive fault"]["message"]
+    assert by["drive fault, too strict"]["verdict"] == "fail"
+    assert "above within_ms 1" in by["drive fault, too strict"]["message"]
+    assert r.returncode == 1, r.stdout + r.stderr   # one case failed
+    assert doc["dut"] == ["{python}", "examples/dut_canopen.py"]
+    assert 'name="dut" value="{python} examples/dut_canopen.py"' in (tmp_path / "c" / "junit.xml").read_text()
+
+
+def test_a_dut_campaign_refuses_the_built_in_firmwares_fault_expectation():
+    from tools.campaign.file import CampaignError, parse_campaign
+
+    doc = {"campaign": {"name": "x", "dut": "prog"}, "case": [{"name": "f", "expect": "fault"}]}
+    with pytest.raises(CampaignError, match="safe_stop"):
+        parse_campaign(doc)
+    with pytest.raises(CampaignError, match="within_ms"):
+        parse_campaign({"campaign": {"name": "x", "dut": "prog"}, "case": [{"name": "f", "expect": "safe_stop"}]})
+    camp = parse_campaign({"campaign": {"name": "x", "dut": "prog {rate}"}, "case": [{"name": "c"}]})
+    args = camp.cases[0].bench_args(camp)
+    assert shlex.split(args[args.index("--dut") + 1]) == ["prog", "{rate}"]
+    assert camp.cases[0].scenario.dut.command == ("prog", "{rate}")   # part of the case's id

@@ -64,6 +64,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     case_time = sum(r["run"].get("wall_s", 0.0) for r in ran + probes)
     doc = {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
            "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
+           "dut": list(camp.dut) or None,
            "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
            "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
            "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
@@ -71,7 +72,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
            "exit_status": 130 if interrupted else exit_status(records, searches),
            "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
            "cases": records}
-    write_junit(out / "junit.xml", camp.name, records, searches, wall)
+    write_junit(out / "junit.xml", camp.name, records, searches, wall, " ".join(camp.dut))
     rows = result_rows(records + probes, out / "cases")
     write_tables(out, rows)
     if report and not interrupted:

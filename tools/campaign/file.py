@@ -12,15 +12,25 @@ import hashlib
 import itertools
 import json
 import math
+import shlex
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from tools.scenario import Scenario, ScenarioError, apply_override, load_scenario, read_toml, scenario_from_dict
+from tools.scenario import (
+    DutConfig,
+    Scenario,
+    ScenarioError,
+    apply_override,
+    dut_from_table,
+    load_scenario,
+    read_toml,
+    scenario_from_dict,
+)
 from wmr_hil_errors import WmrHilError
 
-EXPECTS = ("complete", "fault")
+EXPECTS = ("complete", "fault", "safe_stop")   # safe_stop: a DUT's fault case (within_ms of each timed injection)
 MODES = ("lockstep", "realtime")
 
 
@@ -84,11 +94,14 @@ class CaseSpec:
     kind: str = "grid"  # grid | case | search
     timeout_s: float | None = None  # per-case wall timeout (None: the campaign's)
     expect_cause: str = ""  # expect = "fault": a text the firmware's FAULT cause must contain
+    within_ms: float | None = None  # expect = "safe_stop": the drives safe this soon after each timed injection
 
     def bench_args(self, campaign: Campaign) -> list[str]:
         """Arguments of ``wmr-hil bench`` for this case, without ``--out``/``--json``."""
         args = ["--mode", campaign.mode, "--duration", repr(campaign.duration), "--transport", "udp_multicast",
                 "--quiet"]
+        if campaign.dut:
+            args += ["--dut", shlex.join(campaign.dut)]
         if campaign.rate:
             args += ["--rate", repr(campaign.rate)]
         if campaign.scenario_path:
@@ -113,6 +126,7 @@ class Campaign:
     timeout_s: float
     report_metrics: list[str] = field(default_factory=list)
     cases: list[CaseSpec] = field(default_factory=list)
+    dut: tuple[str, ...] = ()   # a device under test every case runs against (empty: the built-in firmware)
 
 
 def _toml_value(value: Any) -> str:
@@ -172,8 +186,10 @@ def resolve(base_path: Path | None, overrides: list[str] | tuple[str, ...], wher
 
 def case_id(scenario: Scenario, mode: str, rate: float | None, duration: float) -> str:
     """Hash of the resolved scenario, the bench settings and the project version (16 hex digits)."""
-    doc = {"scenario": dataclasses.asdict(scenario), "mode": mode, "rate": rate, "duration": duration,
-           "version": project_version()}
+    resolved = dataclasses.asdict(scenario)
+    if resolved.get("dut") is None:   # a built-in firmware case: the same id as before [dut] existed
+        resolved.pop("dut", None)
+    doc = {"scenario": resolved, "mode": mode, "rate": rate, "duration": duration, "version": project_version()}
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -199,7 +215,7 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     head = doc.get("campaign")
     if not isinstance(head, dict):
         raise CampaignError("[campaign] table is missing")
-    _only(head, {"name", "scenario", "mode", "rate", "duration", "set", "timeout_s"}, "campaign")
+    _only(head, {"name", "scenario", "mode", "rate", "duration", "set", "timeout_s", "dut"}, "campaign")
     name = head.get("name")
     if not isinstance(name, str) or not name:
         raise CampaignError("campaign.name must be a non-empty string")
@@ -211,6 +227,12 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     scenario_path = _scenario_path(head.get("scenario", "paper"), file_dir)
     base_set = _set_table(head.get("set"), "campaign.set")
     resolve(scenario_path, base_set, "campaign.set")
+    dut: tuple[str, ...] = ()
+    if "dut" in head:
+        try:
+            dut = dut_from_table({"command": head["dut"]}, "campaign.dut").command
+        except ScenarioError as exc:
+            raise CampaignError(str(exc)) from None
 
     axes: list[tuple[str, list[Any]]] = []
     for i, ax in enumerate(_tables(doc, "axis")):
@@ -240,7 +262,7 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     explicit = []
     for i, c in enumerate(_tables(doc, "case")):
         where = f"case[{i}]"
-        _only(c, {"name", "set", "expect", "expect_cause", "seed", "timeout_s"}, where)
+        _only(c, {"name", "set", "expect", "expect_cause", "seed", "timeout_s", "within_ms"}, where)
         if not isinstance(c.get("name"), str) or not c["name"]:
             raise CampaignError(f"{where}.name must be a non-empty string")
         expect = c.get("expect", "complete")
@@ -252,9 +274,15 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
         cause = c.get("expect_cause", "")
         if not isinstance(cause, str) or (cause and expect != "fault"):
             raise CampaignError(f"{where}.expect_cause must be a string, with expect = \"fault\"")
+        if expect == "fault" and dut:
+            raise CampaignError(f"{where}.expect = \"fault\" is the built-in firmware's FAULT mode; for a DUT "
+                                "write expect = \"safe_stop\" with within_ms")
+        within = _number(c, "within_ms", where, lo=0.0)
+        if (expect == "safe_stop") != (within is not None):
+            raise CampaignError(f"{where}: within_ms goes with expect = \"safe_stop\" (and it needs one)")
         explicit.append({"name": c["name"], "set": _set_table(c.get("set"), f"{where}.set"), "expect": expect,
                          "seed": seed, "timeout_s": _number(c, "timeout_s", where, lo=0.1),
-                         "expect_cause": cause})
+                         "expect_cause": cause, "within_ms": within})
 
     criteria = []
     for i, c in enumerate(_tables(doc, "criterion")):
@@ -310,7 +338,7 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     if timeout is None:  # lockstep runs at several times real time here; leave room for a loaded host
         timeout = 60.0 + 10.0 * duration
     camp = Campaign(name, scenario_path, mode, rate, duration, base_set, axes, count, first, explicit, criteria,
-                    searches, timeout, list(report_metrics))
+                    searches, timeout, list(report_metrics), dut=dut)
     camp.cases = expand(camp)
     if not camp.cases and not camp.searches:
         raise CampaignError("the campaign has no case: add an [[axis]], a [[case]] or a [[search]]")
@@ -327,11 +355,14 @@ def _tables(doc: dict, key: str) -> list[dict]:
 
 
 def make_case(camp: Campaign, name: str, params: dict, overrides: list[str], expect: str, seed: int,
-              kind: str, timeout_s: float | None = None, expect_cause: str = "") -> CaseSpec:
+              kind: str, timeout_s: float | None = None, expect_cause: str = "",
+              within_ms: float | None = None) -> CaseSpec:
     ovr = (*camp.base_set, *overrides, override("plant.seed", seed))
     sc = resolve(camp.scenario_path, ovr, name)
+    if camp.dut:   # the DUT's command is part of what the case is (its id)
+        sc = dataclasses.replace(sc, dut=dataclasses.replace(sc.dut or DutConfig(), command=camp.dut))
     return CaseSpec(name, params, tuple(ovr), expect, seed, sc, case_id(sc, camp.mode, camp.rate, camp.duration),
-                    kind, timeout_s, expect_cause)
+                    kind, timeout_s, expect_cause, within_ms)
 
 
 def expand(camp: Campaign) -> list[CaseSpec]:
@@ -347,7 +378,7 @@ def expand(camp: Campaign) -> list[CaseSpec]:
                                        [override(k, v) for k, v in params.items()], "complete", seed, "grid"))
     for c in camp.explicit:
         cases.append(make_case(camp, c["name"], {}, list(c["set"]), c["expect"], int(c["seed"]), "case",
-                               c["timeout_s"], c["expect_cause"]))
+                               c["timeout_s"], c["expect_cause"], c["within_ms"]))
     seen, unique = set(), []
     for c in cases:
         if c.case_id not in seen:

@@ -24,8 +24,10 @@ def exit_status(records: list[dict], searches: list[dict] = ()) -> int:
     return 1 if c["fail"] or any(s.get("failed") for s in searches) else 0
 
 
-def write_junit(path: Path, name: str, records: list[dict], searches: list[dict], wall_s: float) -> None:
-    """One testsuite named after the campaign, one testcase per case; parameters as properties."""
+def write_junit(path: Path, name: str, records: list[dict], searches: list[dict], wall_s: float,
+                dut: str = "") -> None:
+    """One testsuite named after the campaign, one testcase per case; parameters as properties;
+    ``dut``: the device under test's command, a property of the suite (none: the built-in firmware)."""
     c = counts(records)
     s_fail = sum(1 for s in searches if s.get("failed"))
     s_err = sum(1 for s in searches if s.get("error"))
@@ -34,6 +36,7 @@ def write_junit(path: Path, name: str, records: list[dict], searches: list[dict]
                       errors=str(c["error"] + s_err), time=f"{wall_s:.3f}")
     suite = ET.SubElement(root, "testsuite", name=name, tests=str(n), failures=str(c["fail"] + s_fail),
                           errors=str(c["error"] + s_err), skipped="0", time=f"{wall_s:.3f}")
+    ET.SubElement(ET.SubElement(suite, "properties"), "property", name="dut", value=dut or "built-in firmware")
     for r in records:
         tc = ET.SubElement(suite, "testcase", classname=name, name=r["name"], time=f"{r['run'].get('wall_s', 0):.3f}")
         props = ET.SubElement(tc, "properties")

@@ -3,6 +3,8 @@
 - ``metrics.*`` is taken from ``tools.tracking.metrics.compute_metrics`` itself, on a 10 ms in-process
   simulation (under 5 ms): the bench's ``metrics`` object is that function's result on the run, so
   the set cannot drift from the code.
+- ``plant_view.*`` (the plant-side judge, :mod:`tools.judge.plant_view`) and ``dut.*`` are a static
+  list kept here too, its tracking keys :data:`tools.judge.plant_view.METRIC_KEYS`.
 - ``timing.*``, ``firmware.*``, ``plant.*`` are a static list kept here: ``run_timing``'s keys depend
   on which topics a run logged (an empty run yields only the wire figures), and the processes'
   summaries exist only at their end. ``tests/test_campaign.py`` checks this list against the summary
@@ -54,6 +56,22 @@ PLANT = {
 }
 
 
+PLANT_VIEW_STATS = {k: "num" for k in ("mean", "p50", "p99", "max", "std")}
+
+
+def plant_view_tree(metrics: dict) -> dict:
+    from tools.judge.plant_view import METRIC_KEYS, TIMED_INJECTIONS
+
+    return {"metrics": {k: v for k, v in metrics.items() if k in METRIC_KEYS},
+            "time_zero_s": "num", "truth_records": "num", "cycles": "num", "sync_period_us": PLANT_VIEW_STATS,
+            "rpdo_after_sync_us": {NODE: {k: "num" for k in ("p50", "p99", "max")}},
+            "cycles_without_rpdo": "num", "torque_outside_operation_enabled": "num",
+            "time_to_safe_state_ms": {k: {"t_s": "num", "ms": "num"} for k in TIMED_INJECTIONS}}
+
+
+DUT = {"exit_status": "num", "operation_enabled_s": "num"}
+
+
 @cache
 def metric_shapes() -> dict:
     """``metrics`` keys → "num" or ("list", length), from compute_metrics on a 10 ms simulation."""
@@ -67,7 +85,8 @@ def metric_shapes() -> dict:
 
 def known_tree() -> dict:
     metrics = {k: "num" if s == "num" else {str(i): "num" for i in range(s[1])} for k, s in metric_shapes().items()}
-    return {"metrics": metrics, "timing": TIMING, "firmware": FIRMWARE, "plant": PLANT, "wall_time_s": "num"}
+    return {"metrics": metrics, "timing": TIMING, "firmware": FIRMWARE, "plant": PLANT, "wall_time_s": "num",
+            "plant_view": plant_view_tree(metrics), "dut": DUT}
 
 
 def check_metric_path(path: str) -> str | None:

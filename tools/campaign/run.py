@@ -232,6 +232,8 @@ def broken(run: dict, summary: dict | None) -> str | None:
         return f"bench exit {run.get('exit_status')} without a summary"
     if summary.get("stopped_by_signal"):
         return f"bench stopped by {summary['stopped_by_signal']}"
+    if "dut" in summary:
+        return _dut_broken(summary)
     if run.get("exit_status") not in (0, 1):
         return f"bench exit {run.get('exit_status')}"
     fw, plant = summary.get("firmware", {}), summary.get("plant", {})
@@ -248,13 +250,59 @@ def broken(run: dict, summary: dict | None) -> str | None:
     return None
 
 
+def _dut_broken(summary: dict) -> str | None:
+    """A DUT case that could not be judged (the DUT never enabled the drives, the plant crashed, …)."""
+    if summary["plant"].get("exit_status") != 0:
+        return f"plant crashed (exit {summary['plant'].get('exit_status')}): {summary['plant'].get('reason', '')}"
+    if summary.get("recovered"):
+        return f"parts recovered from a crash: {summary['recovered']}"
+    if not summary.get("judged"):
+        return f"not judged: {summary['dut'].get('error') or summary['metrics'].get('error', '')}"
+    return None
+
+
+def _criteria_failures(criteria: list[Criterion], summary: dict) -> list[str]:
+    failures = []
+    for c in criteria:
+        value = lookup(summary, c.metric)
+        if value is None:
+            failures.append(f"{c.metric} not measured in this run (limit {c.describe()})")
+        elif (v := c.violation(value)) is not None:
+            failures.append(v)
+    return failures
+
+
+def judge_dut(expect: str, criteria: list[Criterion], summary: dict, within_ms: float | None) -> dict:
+    """A DUT case's verdict: its own failures (crash, torque to a drive not enabled, …), then for
+    ``safe_stop`` a safe state within ``within_ms`` of every timed injection, then the criteria."""
+    failures = list(summary.get("verdict_reasons", []))
+    if expect == "safe_stop":
+        safe = summary["plant_view"]["time_to_safe_state_ms"]
+        if not safe:
+            failures.append("expected a safe stop after a timed injection; none was injected")
+        for kind, st in safe.items():
+            if st["ms"] is None:
+                failures.append(f"no safe state after {kind} at t = {st['t_s']:.3f} s")
+            elif st["ms"] > within_ms:
+                failures.append(f"safe state {st['ms']:.1f} ms after {kind}, above within_ms {within_ms:g}")
+    failures += _criteria_failures(criteria, summary)
+    if failures:
+        return {"verdict": "fail", "message": "; ".join(failures)}
+    if expect == "safe_stop":
+        return {"verdict": "pass", "message": "safe stop: " + ", ".join(
+            f"{k} {st['ms']:.1f} ms" for k, st in summary["plant_view"]["time_to_safe_state_ms"].items())}
+    return {"verdict": "pass", "message": ""}
+
+
 def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | None, case_dir: Path,
-          expect_cause: str = "") -> dict:
+          expect_cause: str = "", within_ms: float | None = None) -> dict:
     """pass / fail / error with the message naming what decided it (criterion, limit, value)."""
     why = broken(run, summary)
     if why:
         return {"verdict": "error", "message": why, "log_tail": log_tail(case_dir)}
     assert summary is not None
+    if "dut" in summary:
+        return judge_dut(expect, criteria, summary, within_ms)
     if faulted(summary):
         cause = str(summary["firmware"].get("cause") or summary["firmware"].get("reason", ""))
         if expect == "fault" and expect_cause and expect_cause not in cause:
@@ -264,20 +312,14 @@ def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | Non
         return {"verdict": "fail", "message": f"unexpected FAULT: {summary['firmware'].get('cause') or ''}".strip()}
     if expect == "fault":
         return {"verdict": "fail", "message": "expected a FAULT; the run completed"}
-    failures = []
-    for c in criteria:
-        value = lookup(summary, c.metric)
-        if value is None:
-            failures.append(f"{c.metric} not measured in this run (limit {c.describe()})")
-        elif (v := c.violation(value)) is not None:
-            failures.append(v)
+    failures = _criteria_failures(criteria, summary)
     if failures:
         return {"verdict": "fail", "message": "; ".join(failures)}
     return {"verdict": "pass", "message": ""}
 
 
 def case_record(spec: CaseSpec, camp: Campaign, run: dict, summary: dict | None, case_dir: Path) -> dict:
-    verdict = judge(spec.expect, camp.criteria, run, summary, case_dir, spec.expect_cause)
+    verdict = judge(spec.expect, camp.criteria, run, summary, case_dir, spec.expect_cause, spec.within_ms)
     return {"case_id": spec.case_id, "name": spec.name, "kind": spec.kind, "params": spec.params, "seed": spec.seed,
             "expect": spec.expect, "overrides": list(spec.overrides), "run": run, **verdict}
 

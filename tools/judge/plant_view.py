@@ -54,6 +54,7 @@ class PlantJudge:
         self.t_zero_ns: int | None = None            # monotonic time of time zero (its SYNC's latch)
         self.truth_records = 0
         self.torque_outside = 0                      # SYNCs with a nonzero target torque to a drive not enabled
+        self._was_enabled: list[bool] = []           # each drive enabled at the last truth record
         self.safe_t: list[tuple[float, bool]] = []   # (physics t, safe) per truth record after time zero
         self.injections: list[tuple[str, float, str]] = []   # the first of each timed kind: (kind, t, detail)
         self.sync_ns: list[np.ndarray] = []
@@ -106,11 +107,16 @@ class PlantJudge:
                 if states and all(enabled):
                     self.t_zero_phys, self.t_zero_ns = float(r["t"]), int(r["sample_time_ns"])
                 else:
+                    self._was_enabled = enabled
                     continue
             tau = r.get("tau_cmd") or [0.0, 0.0]
             targets = r.get("target_permille")
-            if targets is not None and any(p and not e for p, e in zip(targets, enabled)):
+            # a nonzero target to a drive the master knew was not enabled: not enabled at this SYNC
+            # and at the one before (whose TPDO told the master so before it sent this RPDO)
+            if targets is not None and any(p and not e and not was for p, e, was in
+                                           zip(targets, enabled, self._was_enabled)):
                 self.torque_outside += 1
+            self._was_enabled = enabled
             self.safe_t.append((float(r["t"]), not any(enabled) and all(x == 0 for x in tau)))
             t = float(r["t"]) - self.t_zero_phys
             if self.duration is not None and t > self.duration + 1e-9:
