@@ -67,7 +67,7 @@ elif kind == "cli":   # the whole command as a user runs it: tools.cli's parser,
         n = json.load(fh)["timing"]["frames"]
 elif kind == "parse":
     import tools.analysis.numpy_one_thread  # as analyze loads numpy
-    from tools.analysis.formats.canlog import CanLogReader
+    from tools.analysis.formats import CanLogReader
     t1 = time.perf_counter()
     n = sum(len(b) for b in CanLogReader(path))
 elif kind == "python-can":

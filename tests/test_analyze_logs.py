@@ -190,7 +190,8 @@ def test_frames_agree_with_python_cans_reader(tmp_path, suffix):
     # blocks, layouts and the RE2 path for FD lines all take part) gives the same frames
     import can
 
-    from tools.analysis.formats.canlog import ERR, EXT, FD, RTR, CanLogReader
+    from tools.analysis.formats import CanLogReader
+    from tools.analysis.formats.frames import ERR, EXT, FD, RTR
 
     path = tmp_path / f"mixed{suffix}"
     writer = {".asc": can.ASCWriter, ".blf": can.BLFWriter, ".log": can.CanutilsLogWriter}[suffix](str(path))
@@ -228,7 +229,7 @@ def test_blf_frames_and_event_data_agree_at_every_block_size(tmp_path, block_byt
     # The same frames and the data of NMT / heartbeat rows as python-can's reader
     import can
 
-    from tools.analysis.formats.canlog import CanLogReader
+    from tools.analysis.formats import CanLogReader
 
     msgs = _mixed_messages(seed=7)
     if grouped:

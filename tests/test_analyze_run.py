@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from runlog.writer import stamp
-from tools.analysis.formats.canlog import FrameBatch
+from tools.analysis.formats.frames import FrameBatch
 from tools.analysis.formats.mcap import McapFiles, McapStream
 from tools.analysis.run import post_run, read_run
 from tools.analysis.series import result_from_topics

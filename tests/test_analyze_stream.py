@@ -58,9 +58,8 @@ def test_streaming_percentiles_on_a_realistic_series():
 _PEAK = """
 import sys, tracemalloc
 import pyarrow as pa
-from tools.analysis.formats.canlog import CanLogReader
+from tools.analysis.formats import CanLogReader
 from tools.analysis.wire import WireAnalysis
-import tools.analysis.formats.canlog as cl
 tracemalloc.start()
 wa = WireAnalysis()
 for b in CanLogReader(sys.argv[1], block_bytes=1 << 18):

@@ -1,4 +1,4 @@
-"""tools.analysis.formats.canlog's numpy-checked candump and ASC paths (no regex, no pyarrow) against RE2's
+"""tools.analysis.formats.candump's and .asc's numpy-checked paths (no regex, no pyarrow) against RE2's
 captures of CANDUMP_RE / ASC_RE, the formats' definition: on lines mutated at random both take
 the same lines as frames, with the same fields and event data, and count the same lines
 unreadable, with the same first one."""
@@ -10,7 +10,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pytest
 
-from tools.analysis.formats.canlog import CANDUMP_RE, CanLogReader, _arrow_lines
+from tools.analysis.formats import CanLogReader
+from tools.analysis.formats.candump import CANDUMP_RE
+from tools.analysis.formats.text import _arrow_lines
 from tools.analysis.synthlog import candump_lines, cia402_bus, write_python_can
 
 ALPHABET = b"0123456789abcdefABCDEFgG #().R\r\t\x80\xff\x7f!_-"
@@ -79,7 +81,7 @@ def test_a_clean_log_needs_no_pyarrow(tmp_path):
 
     path = tmp_path / "c.log"
     path.write_text("".join(candump_lines([cia402_bus(200)])))
-    code = ("import sys; from tools.analysis.formats.canlog import CanLogReader; r = CanLogReader(sys.argv[1]); "
+    code = ("import sys; from tools.analysis.formats import CanLogReader; r = CanLogReader(sys.argv[1]); "
             "n = sum(len(b) for b in r); print(n, r.unreadable_lines, 'pyarrow' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["1000", "0", "False"]
@@ -126,7 +128,7 @@ def test_the_analysis_does_not_depend_on_where_a_block_ends(tmp_path):
     cut anywhere: what a block leaves open (the last SYNC's window, whose TPDOs count in it and
     may come in the next block) is carried, never closed early. SYNCs at exact 2 ms steps, windows
     of 250.1 ms: the SYNC at 250.0 ms is in window 0, its TPDOs (150 and 300 µs later) in window 1."""
-    from tools.analysis.formats.canlog import FrameBatch
+    from tools.analysis.formats.frames import FrameBatch
     from tools.analysis.wire import WireAnalysis
 
     bus = cia402_bus(400, sync_jitter_us=0, response_jitter_us=0)
@@ -154,7 +156,7 @@ def test_the_analysis_does_not_depend_on_where_blocks_end(tmp_path, fmt, monkeyp
     block here) or of a few hundred lines: what a block leaves open (the last SYNC's window, whose
     TPDOs may come in the next block) is carried, never closed early."""
     import tools.analysis.analyze as ac
-    import tools.analysis.formats.canlog as cl
+    from tools.analysis.formats import reader_for
     from tools.analysis.synthlog import Bad, write_candump
 
     bus = cia402_bus(3000, bad=Bad(1000, 1400, sync_jitter_us=500), emcy_at=(5, 1200))
@@ -162,7 +164,7 @@ def test_the_analysis_does_not_depend_on_where_blocks_end(tmp_path, fmt, monkeyp
     write_candump(path, [bus]) if fmt == ".log" else write_python_can(path, bus)
 
     def run(block_bytes):
-        monkeypatch.setattr(cl.CanLogReader.__init__, "__defaults__", (block_bytes,))
+        monkeypatch.setattr(ac, "CanLogReader", lambda p: reader_for(p)(p, block_bytes))
         return [ac._log_timing(path, 1e6, None, w, None, None) for w in (1.0, 0.25)]
 
     whole = run(8 << 20)

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import tools.analysis.numpy_one_thread  # noqa: F401  (first: numpy with one OpenBLAS thread, see there)
-from tools.analysis.formats.canlog import CanLogReader, LogReadError
+from tools.analysis.formats import BY_SUFFIX, CanLogReader, LogReadError
 from tools.analysis.histogram import ERROR_US
 from tools.analysis.timeline import worst_windows
 from tools.analysis.wire import WireAnalysis
@@ -17,7 +17,7 @@ from tools.analysis.wire import WireAnalysis
 # runlog.reader (the mcap package) is imported where a run is read: a CAN log needs neither it nor
 # pyarrow's Parquet writer. Its RunFileError is a ValueError, caught as one below.
 
-LOG_SUFFIXES = (".log", ".asc", ".blf")
+LOG_SUFFIXES = tuple(BY_SUFFIX)   # .log, .asc, .blf: a CAN log (else a run)
 
 
 def cyclictest_baseline(period_us: int, loops: int) -> dict:

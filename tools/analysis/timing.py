@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tools.analysis.formats.canlog import ERR, EXT, RTR, FrameBatch
+from tools.analysis.formats.frames import ERR, EXT, RTR, FrameBatch
 from tools.analysis.histogram import ERROR_US, StreamHistogram
 from tools.analysis.wire import WireAccumulator, WireAnalysis
 

@@ -1,5 +1,5 @@
 """What the wire tells, accumulated block by block in fixed memory: one :class:`WireAccumulator`
-per bus interface, fed :class:`tools.analysis.formats.canlog.FrameBatch` blocks in log order.
+per bus interface, fed :class:`tools.analysis.formats.frames.FrameBatch` blocks in log order.
 
 Each block is handled with numpy as a whole: a frame's *interval* is the number of SYNCs up to
 and including it, so "the TPDO of node n answering SYNC k" is the first frame with id 0x180+n in
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from bus.bus_time import frame_bits
-from tools.analysis.formats.canlog import ERR, EXT, FD, RTR, FrameBatch
+from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch
 from tools.analysis.histogram import StreamHistogram
 
 LATE_FRACTION = 0.6          # a TPDO later than this part of the SYNC period is late (firmware.tpdo_budget)
