@@ -148,3 +148,15 @@ def test_every_folder_of_tools_says_what_it_is():
         doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))) or ""
         assert "May import" in doc or init.parent == ROOT / "tools", init
         assert len(doc) > 80, init
+
+
+def test_the_log_formats_import_nothing_of_tools_but_each_other():
+    # tools/analysis/formats/__init__.py: a format knows its file, not the analysis
+    mods = _modules()
+    bad = {}
+    for path in (ROOT / "tools" / "analysis" / "formats").glob("*.py"):
+        outside = {m for m in _imports(path, set(mods))
+                   if m.startswith("tools") and not m.startswith("tools.analysis.formats")}
+        if outside:
+            bad[path.name] = sorted(outside)
+    assert bad == {}
