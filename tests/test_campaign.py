@@ -26,8 +26,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from runlog.reader import read_topics
-from tools.campaign.file import CampaignError, load_campaign, parse_campaign
-from tools.campaign.paths import check_metric_path, numeric_leaves
+from tools.campaign.file import CampaignError, Criterion, load_campaign, parse_campaign
+from tools.campaign.paths import check_metric_path, lookup, numeric_leaves
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "tools.cli"]
@@ -260,6 +260,18 @@ def test_known_paths_cover_a_real_summary(small):
     leaves = numeric_leaves({k: summary[k] for k in ("metrics", "timing", "firmware", "plant", "wall_time_s")})
     missing = [p for p in leaves if check_metric_path(p) is not None]
     assert not missing, missing
+
+
+def test_a_metric_path_is_checked_and_looked_up_key_by_key():
+    # a dotted path's keys, one by one ("part" is only ever an MCAP part file): what is wrong is named
+    assert check_metric_path("timing.sync_period_us.p99") is None
+    msg = check_metric_path("timing.sync_period_us")
+    assert msg.startswith("timing.sync_period_us is not a number; name one of its keys (") and "p99" in msg
+    assert check_metric_path("timing.nope").startswith("'nope' is not in timing (known: ")
+    assert check_metric_path("wall_time_s.x") == "wall_time_s is a number; nothing below it"
+    summary = {"plant": {"drives": [{"q": 1.5}]}, "wall_time_s": 3}
+    assert lookup(summary, "plant.drives.0.q") == 1.5 and lookup(summary, "plant.drives.1.q") is None
+    assert Criterion("wall_time_s", min=1, max=2).describe() == "wall_time_s ≥ 1 and ≤ 2"
 
 
 def test_resume_reruns_only_what_is_not_complete(small, tmp_path):

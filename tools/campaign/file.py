@@ -44,9 +44,9 @@ class Criterion:
     max: float | None = None
 
     def describe(self) -> str:
-        parts = ([f"≥ {self.min:g}"] if self.min is not None else []) + (
+        bounds = ([f"≥ {self.min:g}"] if self.min is not None else []) + (
             [f"≤ {self.max:g}"] if self.max is not None else [])
-        return f"{self.metric} {' and '.join(parts)}"
+        return f"{self.metric} {' and '.join(bounds)}"
 
     def violation(self, value: float) -> str | None:
         """None when ``value`` holds, else the message naming criterion, limit and value."""

@@ -69,8 +69,8 @@ def result_rows(records: list[dict], cases_dir: Path) -> list[dict]:
                "wall_s": r["run"].get("wall_s"), "exit_status": r["run"].get("exit_status")}
         row.update({f"param.{k}": v for k, v in r["params"].items()})
         s = read_summary(cases_dir / r["case_id"]) or {}
-        for part in ("metrics", "timing"):
-            row.update({f"{part}.{k}": v for k, v in numeric_leaves(s.get(part, {})).items()})
+        for section in ("metrics", "timing"):
+            row.update({f"{section}.{k}": v for k, v in numeric_leaves(s.get(section, {})).items()})
         rows.append(row)
     return rows
 

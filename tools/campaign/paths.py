@@ -74,31 +74,31 @@ def check_metric_path(path: str) -> str | None:
     """None if ``path`` names a number of the summary, else why not (with what is known there)."""
     node: object = known_tree()
     done: list[str] = []
-    for part in path.split("."):
+    for key in path.split("."):
         if not isinstance(node, dict):
             return f"{'.'.join(done)} is a number; nothing below it"
-        if part in node:
-            node = node[part]
-        elif NODE in node and part.isdigit():
+        if key in node:
+            node = node[key]
+        elif NODE in node and key.isdigit():
             node = node[NODE]
         else:
             known = ", ".join(sorted(k if k != NODE else "<node id>" for k in node))
             where = ".".join(done) or "the summary"
-            return f"{part!r} is not in {where} (known: {known})"
-        done.append(part)
+            return f"{key!r} is not in {where} (known: {known})"
+        done.append(key)
     if node != "num":
-        return f"{path} is not a number; name one of its parts ({', '.join(sorted(node))})"
+        return f"{path} is not a number; name one of its keys ({', '.join(sorted(node))})"
     return None
 
 
 def lookup(summary: dict, path: str) -> float | None:
     """The number at ``path`` in a summary (list elements by index), or None where the run has none."""
     node: object = summary
-    for part in path.split("."):
+    for key in path.split("."):
         if isinstance(node, dict):
-            node = node.get(part)
-        elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
-            node = node[int(part)]
+            node = node.get(key)
+        elif isinstance(node, list) and key.isdigit() and int(key) < len(node):
+            node = node[int(key)]
         else:
             return None
         if node is None:

@@ -155,7 +155,7 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
         images.append(("Explicit cases", case_verdicts(explicit, plots / "cases.png")))
     n = {v: sum(r["verdict"] == v for r in records) for v in RANK}
     esc = html.escape
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>campaign {esc(camp.name)}</title>",
+    lines = [f"<!doctype html><html><head><meta charset='utf-8'><title>campaign {esc(camp.name)}</title>",
              "<style>body{font-family:sans-serif;margin:2em}td,th{padding:2px 8px;border-bottom:1px solid #ddd;"
              "text-align:left}.pass{color:#2e7d32}.fail{color:#e65100}.error{color:#c62828}</style></head><body>",
              f"<h1>Campaign {esc(camp.name)}</h1>",
@@ -163,18 +163,18 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
              f"</span>, <span class=error>{n['error']} error</span>. Mode {esc(camp.mode)}, "
              f"{camp.duration:g} s per case, {camp.seeds} seed(s) per grid point.</p>"]
     if camp.criteria:
-        parts.append("<p>Criteria: " + "; ".join(esc(c.describe()) for c in camp.criteria) + "</p>")
+        lines.append("<p>Criteria: " + "; ".join(esc(c.describe()) for c in camp.criteria) + "</p>")
     for title, p in images:
-        parts.append(f"<h2>{esc(title)}</h2><img src='{esc(p.relative_to(out).as_posix())}'>")
+        lines.append(f"<h2>{esc(title)}</h2><img src='{esc(p.relative_to(out).as_posix())}'>")
     if searches:
-        parts.append("<h2>Searches</h2><ul>" + "".join(f"<li>{esc(s['message'])}</li>" for s in searches) + "</ul>")
-    parts.append("<h2>Cases</h2><table><tr><th>case</th><th>verdict</th><th>message</th><th>wall s</th>"
+        lines.append("<h2>Searches</h2><ul>" + "".join(f"<li>{esc(s['message'])}</li>" for s in searches) + "</ul>")
+    lines.append("<h2>Cases</h2><table><tr><th>case</th><th>verdict</th><th>message</th><th>wall s</th>"
                  "<th>folder</th></tr>")
     for r in records:
-        parts.append(f"<tr><td>{esc(r['name'])}</td><td class={r['verdict']}>{r['verdict']}</td>"
+        lines.append(f"<tr><td>{esc(r['name'])}</td><td class={r['verdict']}>{r['verdict']}</td>"
                      f"<td>{esc(r['message'])}</td><td>{r['run'].get('wall_s', 0):.1f}</td>"
                      f"<td><a href='cases/{r['case_id']}/'>{r['case_id']}</a></td></tr>")
-    parts.append("</table></body></html>")
+    lines.append("</table></body></html>")
     path = out / "report.html"
-    path.write_text("\n".join(parts), encoding="utf-8")
+    path.write_text("\n".join(lines), encoding="utf-8")
     return path

@@ -14,7 +14,7 @@ it like the plant and firmware do: ``tools.bench.lifetime``), and after a case t
 itself would have ended.
 
 A lockstep case's plant and firmware are forked from the worker, which has imported their code
-(``tools.bench.forked``): their two start-ups were the largest part of a short case's CPU.
+(``tools.bench.forked``): their two start-ups were most of a short case's CPU.
 ``WMR_HIL_FORK=0`` in the environment makes them new interpreters again, as ``wmr-hil bench`` starts.
 """
 
