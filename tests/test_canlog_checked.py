@@ -87,6 +87,18 @@ def test_a_clean_log_needs_no_pyarrow(tmp_path):
     assert out.stdout.split() == ["1000", "0", "False"]
 
 
+def test_a_block_of_only_odd_layouts_is_read_by_the_captures(tmp_path):
+    # every frame line in a layout the positions cannot cut (blanks other than one space): the
+    # captures alone (an empty fast batch raised ValueError on the empty name columns)
+    path = tmp_path / "tabs.log"
+    path.write_bytes(b"(1.000000)\tcan0 181#00\n(1.000100) can0\t701#05\n(1.000200)  can1 080#\n")
+    r = CanLogReader(path)
+    got = frames(r, list(r))
+    assert got == [(1_000_000_000, 0x181, 1, 0, "can0", None), (1_000_100_000, 0x701, 1, 0, "can0", b"\x05"),
+                   (1_000_200_000, 0x080, 0, 0, "can1", None)]
+    assert (r.lines, r.unreadable_lines) == (3, 0)
+
+
 ASC_ODD = [b"   0.001000 1  1ABCDEF0x       Rx   d 8 00 11 22 33 44 55 66 77\n",
            b"   0.001000 1  7FF             Tx   r 4\n",
            b"   0.001000 CANFD   1 Rx 181 1 0 8 8 00 00 00 00 00 00 00 00\n",

@@ -130,6 +130,8 @@ class CandumpReader(TextLogReader):
         t_ns, raw_id, id_len, dlc, fd, rtr, name_start, name_end, data_start, good = fast
         if not good.all():   # odd layout: those lines through the capture path, merged back in line order
             slow = self._candump_captures(lines.take(pa.array(rows[~good])))
+            if not good.any():   # every line (a tab after the time stamp, say): the captures alone
+                return slow, rows
             keep = np.flatnonzero(good)
             b = self._candump_batch(raw, t_ns[keep], raw_id[keep], id_len[keep], dlc[keep], fd[keep], rtr[keep],
                                     name_start[keep], name_end[keep], data_start[keep])
