@@ -104,7 +104,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         print("wmr-hil campaign: --jobs must be at least 1", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path("out/campaign") / camp.name
+    # absolute: the case workers run with the project as their working directory, not the caller's
+    out = (Path(args.out) if args.out else Path("out/campaign") / camp.name).absolute()
     doc = run_campaign(camp, out, args.executor, args.jobs, args.address, args.force, report=not args.no_report)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str), encoding="utf-8")
