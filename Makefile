@@ -6,7 +6,13 @@ STAMP := $(VENV)/.installed
 OUT ?= out/paper
 PACKAGES := bus controller firmware_sim host_realtime plant_emulator runlog tools wmr_hil_errors
 
-.PHONY: setup bytecode run simulate test bench bench-deps clean
+# the benchmarks of benchmarks/ that `make benchmarks` runs (NAME_benchmarks.py each; mutation takes
+# hours: add it by hand), where their JSON reports go, and the page they are written into
+BENCHMARKS ?= controller bus plant firmware realtime runlog mavlink live campaign analyze
+BENCH_OUT ?= out/benchmarks
+BENCH_PAGE ?= docs/benchmarks.md
+
+.PHONY: setup bytecode run simulate test bench benchmarks bench-deps clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,11 +42,21 @@ test: $(STAMP) bytecode
 bench-deps:
 	command -v cyclictest >/dev/null || (apt-get update -q && apt-get install -y -q rt-tests)
 
-bench: $(STAMP) bench-deps
-	$(BIN)/python benchmarks/controller_benchmarks.py
-	$(BIN)/python benchmarks/bus_benchmarks.py
-	$(BIN)/python benchmarks/plant_benchmarks.py
-	$(BIN)/python benchmarks/firmware_benchmarks.py
+# every benchmark prints its JSON report; benchmarks/write_page.py writes docs/benchmarks.md from
+# them (machine and date at the top; a benchmark not run keeps its earlier figures)
+benchmarks: $(STAMP) bytecode $(if $(filter firmware realtime,$(BENCHMARKS)),bench-deps)
+	@mkdir -p $(BENCH_OUT)
+	@for b in $(BENCHMARKS); do \
+	  echo "benchmark $$b → $(BENCH_OUT)/$$b.json"; \
+	  PYTHONPATH=$(CURDIR):$(CURDIR)/benchmarks $(BIN)/python benchmarks/$${b}_benchmarks.py \
+	    --json $(BENCH_OUT)/$$b.json > $(BENCH_OUT)/$$b.log || { tail -20 $(BENCH_OUT)/$$b.log; exit 1; }; \
+	done
+	$(BIN)/python benchmarks/write_page.py $(foreach b,$(BENCHMARKS),$(BENCH_OUT)/$(b).json) --out $(BENCH_PAGE) \
+	  --command 'make benchmarks$(if $(filter command line,$(origin BENCHMARKS)), BENCHMARKS="$(BENCHMARKS)")'
+
+# the four quick ones (as before `make benchmarks` existed)
+bench:
+	$(MAKE) benchmarks BENCHMARKS="controller bus plant firmware"
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
