@@ -40,8 +40,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     overrides = list(args.set or [])
     sc = scenario_or_default(args.scenario, overrides)
-    scenario_args = (["--scenario", args.scenario] if args.scenario else []) + [
-        a for o in overrides for a in ("--set", o)]
+    # paths absolute: the plant and the firmware run with the project as their working directory
+    scenario = str(Path(args.scenario).absolute()) if args.scenario and Path(args.scenario).exists() else args.scenario
+    scenario_args = (["--scenario", scenario] if scenario else []) + [a for o in overrides for a in ("--set", o)]
     mode = args.mode or sc.firmware.mode
     duration = args.duration if args.duration is not None else sc.firmware.duration_s
     from tools.bench.preflight import check_bench
@@ -56,7 +57,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     live = start_bench_live(args)  # None without --live; else the server, the processes' taps pointed at it
     try:
         summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
-                      Path(args.out), args.bitrate, show_progress=not args.quiet)
+                      Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet)
     finally:
         if live is not None:
             live_counts = live.stop()
