@@ -1,4 +1,4 @@
-"""The layout is the architecture: who may import whom (README, Layout)."""
+"""The layout is the architecture: who may import whom (docs/architecture.md)."""
 
 import ast
 from pathlib import Path
