@@ -219,3 +219,13 @@ def test_local_links_point_at_files():
             if not path.exists() and str(path.relative_to(ROOT)) not in PENDING_PAGES:
                 broken.append(f"{page.relative_to(ROOT)} → {target}")
     assert broken == []
+
+
+def test_the_readme_names_every_command():
+    import argparse
+
+    from tools.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert [c for c in sub.choices if f"`wmr-hil {c}" not in readme] == []
