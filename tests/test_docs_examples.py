@@ -16,7 +16,7 @@ Every ``sh``/``bash``/``shell``/``console`` and ``python`` block must carry ``ru
 runnable``; other fences (toml, output) need nothing. The examples of one page run in order in
 one temporary directory (a later example may use what an earlier one wrote; running one test
 alone runs the page's earlier examples first; an example that repeats another page's word for
-word runs once, there), with ``scenarios/`` of the checkout linked in,
+word runs once, there), with ``scenarios/`` and ``examples/`` of the checkout linked in,
 the checkout on ``PYTHONPATH`` and the interpreter's ``bin`` (``wmr-hil``, ``python``) first on
 ``PATH``. Durations are shortened as the test runs them: ``--duration S`` and ``--seconds S``
 above 1 become 1, so the pages can show the real commands.
@@ -38,7 +38,7 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHELL = {"sh", "bash", "shell", "console"}
 MARKED = SHELL | {"python"}
 # pages another change writes: links to them may point nowhere yet
-PENDING_PAGES = {"docs/dut.md"}
+PENDING_PAGES: set[str] = set()
 BLOCK_TIMEOUT_S = 120
 
 FENCE = re.compile(r"^```(\S*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
@@ -156,6 +156,7 @@ def _state(page: Path, factory) -> dict:
     if page not in _pages:
         d = factory.mktemp(page.stem.lower())
         (d / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+        (d / "examples").symlink_to(ROOT / "examples", target_is_directory=True)
         _pages[page] = {"dir": d, "done": set(), "failed": set()}
     return _pages[page]
 

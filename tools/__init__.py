@@ -5,6 +5,8 @@
 - :mod:`tools.command` — how a command's errors become one line and an exit status.
 - ``tools/bench/`` — a plant and a firmware (or the user's device under test) on one bus: the
   launcher, the two process entry points, their lifetime, doctor, preflight, vcan.
+- ``tools/judge/`` — a run's verdict from the plant's side, for the built-in firmware or a device
+  under test.
 - ``tools/campaign/`` — many bench cases: the campaign file, executors, verdicts, reports.
 - ``tools/analysis/`` — timing, jitter and bus-load of a run or of any CAN log; ``formats/`` holds
   one reader a log format.

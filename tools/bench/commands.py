@@ -92,7 +92,7 @@ def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str
               "use wmr-hil replay on the run afterwards", file=sys.stderr)
         return 2
     summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
-                      duration, Path(args.out), args.bitrate)
+                      duration, Path(args.out).absolute(), args.bitrate)
     print_dut_summary(summary)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")

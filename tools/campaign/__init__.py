@@ -10,6 +10,6 @@
 - :mod:`~tools.campaign.outputs`, :mod:`~tools.campaign.report` — JUnit, Parquet/CSV, HTML.
 - :mod:`~tools.campaign.pytest_plugin` — the ``hil`` pytest fixture (entry point ``pytest11``).
 
-May import: ``tools.scenario``, ``tools.command``, ``tools.bench``, ``tools.tracking``, and the MCAP
+May import: ``tools.scenario``, ``tools.command``, ``tools.bench``, ``tools.judge``, ``tools.tracking``, and the MCAP
 reader of ``tools.analysis`` (:mod:`tools.analysis.formats.mcap`).
 """

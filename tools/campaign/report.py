@@ -162,7 +162,7 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
              f"<p>{len(records)} cases: <span class=pass>{n['pass']} pass</span>, <span class=fail>{n['fail']} fail"
              f"</span>, <span class=error>{n['error']} error</span>. Mode {esc(camp.mode)}, "
              f"{camp.duration:g} s per case, {camp.seeds} seed(s) per grid point.</p>"]
-    parts.append("<p>Device under test: " + (f"<code>{esc(' '.join(camp.dut))}</code>" if camp.dut
+    lines.append("<p>Device under test: " + (f"<code>{esc(' '.join(camp.dut))}</code>" if camp.dut
                                               else "the built-in firmware") + "</p>")
     if camp.criteria:
         lines.append("<p>Criteria: " + "; ".join(esc(c.describe()) for c in camp.criteria) + "</p>")
