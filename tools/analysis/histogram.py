@@ -133,6 +133,16 @@ class StreamHistogram:
             out.append(min(max(float(reps[min(i, len(reps) - 1)]), self.min_ns), self.max_ns))
         return out
 
+    def count_above(self, threshold_ns: float) -> int:
+        """How many values exceed ``threshold_ns``: exact where every value is on one side of it,
+        else to the bin resolution (a bin counts whole when its centre is above)."""
+        if self.n == 0 or self.max_ns <= threshold_ns:
+            return 0
+        if self.min_ns > threshold_ns:
+            return self.n
+        reps, counts = self.bins()
+        return int(counts[reps > threshold_ns].sum())
+
     def stats(self) -> dict | None:
         """n, mean, p50, p99, p999, min, max in µs (as ``analysis.stats``), or None if empty."""
         if self.n == 0:

@@ -195,14 +195,15 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
 
 
 def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
-             lockstep_period_s: float | None = None, judge=None,
-             metrics: bool = True) -> tuple[dict, dict, dict[str, list[dict]]]:
+             lockstep_period_s: float | None = None, judge=None, metrics: bool = True,
+             stall_budget_ns: float | None = None) -> tuple[dict, dict, dict[str, list[dict]]]:
     """The bench's post-run analysis of a run's MCAP files (its two part files, or one merged
     ``run.mcap``): ``(timing, metrics, topics)`` — the ``timing`` object, the tracking metrics
     (``compute_metrics``' dict, or ``{"error": why}``) and the records of :data:`SUMMARY_TOPICS`.
     Files that do not exist are left out (no readable part: an empty timing report). ``judge``: fed
     on the same read (:func:`read_run`); ``metrics=False``: no firmware-side metrics (a run without
-    the built-in firmware's records), ``{}``."""
+    the built-in firmware's records), ``{}``. ``stall_budget_ns``: the timing also counts the host's
+    stalls past it (``host_stalls``, :meth:`tools.analysis.timing.RunTiming.stalls`)."""
     from tools.analysis.timing import run_timing
 
     existing = [Path(p) for p in paths if Path(p).exists()]
@@ -212,4 +213,7 @@ def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
                 {t: [] for t in SUMMARY_TOPICS})
     run = read_run(existing, bitrate, lockstep_period_s, metrics=metrics, scenario=scenario,
                    keep_topics=SUMMARY_TOPICS, judge=judge)
-    return run.timing.report(), run.metrics if metrics else {}, run.topics
+    timing = run.timing.report()
+    if stall_budget_ns is not None:
+        timing["host_stalls"] = run.timing.stalls(stall_budget_ns)
+    return timing, run.metrics if metrics else {}, run.topics

@@ -342,6 +342,15 @@ class RunTiming:
         names = self.iface_names or ["can0"]
         return {names[i] if i < len(names) else str(i): acc for i, acc in sorted(self.wire.accs.items())}
 
+    def stalls(self, budget_ns: float) -> dict:
+        """The host's stalls past ``budget_ns``, as the two processes felt them: the firmware's wake-ups
+        later than it after their deadline, and the plant's latches later than it after a SYNC's
+        arrival (``wmr-hil doctor`` measures the first with cyclictest the same way)."""
+        return {"budget_us": budget_ns / 1e3, "firmware_wake": self.wake.count_above(budget_ns),
+                "firmware_wake_max_us": self.wake.max_ns / 1e3 if self.wake.n else None,
+                "plant_latch": self.latch_spread.count_above(budget_ns),
+                "plant_latch_max_us": self.latch_spread.max_ns / 1e3 if self.latch_spread.n else None}
+
     def report(self) -> dict:
         """The ``timing`` object (call :meth:`finish` first); wire figures at top level."""
         accs = self.interfaces()

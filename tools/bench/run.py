@@ -230,6 +230,31 @@ def print_dut_summary(s: dict) -> None:
         print("faults: " + "; ".join(s["faults"][:5]))
 
 
+def stall_budget_ns(scenario: Scenario, rate_hz: float) -> float:
+    """The longest stall of the host the supervision is designed to ride through [ns]: the loss
+    window ``firmware.tpdo_loss_ms`` less two periods (a stall delays a SYNC and its answer by a
+    period each; docs/supervision.md), at least one period."""
+    period = 1e9 / rate_hz
+    return max(period, scenario.firmware.tpdo_loss_ms * 1e6 - 2 * period)
+
+
+def host_condition(stalls: dict, period_ns: float) -> dict:
+    """The ``host`` object of a real-time summary: the host's stalls past the supervision's budget
+    during the run, named; a real-time verdict taken while ``stalled`` says more of the host than
+    of the controller (a campaign calls such a failure ``error: host``)."""
+    named = []
+    if stalls["firmware_wake"]:
+        named.append(f"the firmware woke up to {stalls['firmware_wake_max_us'] / 1e3:.1f} ms late "
+                     f"({stalls['firmware_wake']} cycle(s) past {stalls['budget_us'] / 1e3:.1f} ms)")
+    if stalls["plant_latch"]:
+        named.append(f"the plant answered a SYNC up to {stalls['plant_latch_max_us'] / 1e3:.1f} ms after it arrived "
+                     f"({stalls['plant_latch']} SYNC(s) past {stalls['budget_us'] / 1e3:.1f} ms)")
+    return {"period_us": period_ns / 1e3, "stall_budget_us": stalls["budget_us"],
+            "firmware_wake_stalls": stalls["firmware_wake"], "firmware_wake_max_us": stalls["firmware_wake_max_us"],
+            "plant_latch_stalls": stalls["plant_latch"], "plant_latch_max_us": stalls["plant_latch_max_us"],
+            "stalled": bool(named), "stall": "; ".join(named) or None}
+
+
 def _last_line(text: str) -> str:
     return text.splitlines()[-1] if text else ""
 
@@ -274,9 +299,12 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
     fw_rate = rate or scenario.firmware.rate_hz
     # one streamed read of the merged run: timing, tracking metrics, the judge and the log/injection records
     judge = PlantJudge(scenario, duration)
+    budget = stall_budget_ns(scenario, fw_rate) if mode == "realtime" else None
     timing, summary["metrics"], topics = post_run([out_dir / "run.mcap"], scenario, bitrate,
-                                                  1.0 / fw_rate if mode == "lockstep" else None, judge)
+                                                  1.0 / fw_rate if mode == "lockstep" else None, judge,
+                                                  stall_budget_ns=budget)
     summary["plant_view"] = judge.verdict()
+    summary["host"] = host_condition(timing.pop("host_stalls"), 1e9 / fw_rate) if budget is not None else None
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
@@ -342,3 +370,5 @@ def print_summary(s: dict) -> None:
         print("faults: " + "; ".join(s["faults"][:5]))
     if s["injected"]:
         print(f"injected: {s['injected']}")
+    if s.get("host") and s["host"]["stalled"]:
+        print(f"host: stalled past the supervision's budget: {s['host']['stall']}")

@@ -31,12 +31,44 @@ def add_parsers(sub) -> None:
     c.add_argument("--force", action="store_true", help="rerun cases whose folders are complete")
     c.add_argument("--json", help="also write campaign.json here")
     c.add_argument("--no-report", action="store_true", help="skip report.html and its plots")
+    c.add_argument("--retry-host-errors", type=int, default=0, metavar="N",
+                   help="run the cases the host spoiled (error: host) again, up to N times each")
     c.set_defaults(func=cmd_campaign)
+
+
+def host_check(camp: Campaign) -> dict | None:
+    """``wmr-hil doctor`` once before a real-time campaign (its rate, 3 s of cyclictest where the
+    host has it): the host the verdicts were taken on, for the report. None in lockstep."""
+    if camp.mode != "realtime":
+        return None
+    from tools.bench.doctor import doctor
+
+    base = camp.cases[0].scenario if camp.cases else None
+    rate = camp.rate or (base.firmware.rate_hz if base else 1000.0)
+    window = base.firmware.tpdo_loss_ms if base else 20.0
+    return doctor(rate, 3.0, window, False)
+
+
+def retry_host_errors(records: list[dict], camp: Campaign, out: Path, ex, rounds: int, on_event=None) -> list[dict]:
+    """Run the cases whose verdict is ``error: host`` again, up to ``rounds`` times each; their
+    last record replaces the first, with ``host_retries`` saying how often it ran again."""
+    from tools.campaign.executors import run_cases
+
+    by_id = {r["case_id"]: r for r in records}
+    specs = {s.case_id: s for s in camp.cases}
+    for attempt in range(1, rounds + 1):
+        again = [specs[i] for i, r in by_id.items() if r.get("error_kind") == "host" and i in specs]
+        if not again:
+            break
+        for rec in run_cases(again, camp, out, ex, on_event):
+            rec["host_retries"] = attempt
+            by_id[rec["case_id"]] = rec
+    return list(by_id.values())
 
 
 def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int | None = None,
                  address: str | None = None, force: bool = False, progress: bool = True,
-                 report: bool = True) -> dict:
+                 report: bool = True, retry_host: int = 0) -> dict:
     """Run every case and search of ``camp`` into ``out``; the campaign.json document."""
     from tools.campaign.executors import CampaignInterruptedError, Execution, Progress, run_cases
     from tools.campaign.file import project_version
@@ -49,9 +81,16 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     on_event = Progress(len(camp.cases)) if progress and camp.cases else None
     interrupted = False
     records: list[dict] | None = None
+    host = host_check(camp)
+    if host is not None:
+        from tools.bench.doctor import one_line
+
+        print(f"campaign {camp.name}: real time on {one_line()}", file=sys.stderr)
     try:
         ex = Execution(executor, jobs, address, force)
         records = run_cases(camp.cases, camp, out, ex, on_event)
+        if retry_host:
+            records = retry_host_errors(records, camp, out, Execution(executor, jobs, address, False), retry_host)
         searches = run_searches(camp, out, ex) if camp.searches else []
     except CampaignInterruptedError as exc:
         # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
@@ -64,7 +103,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     case_time = sum(r["run"].get("wall_s", 0.0) for r in ran + probes)
     doc = {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
            "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
-           "dut": list(camp.dut) or None,
+           "dut": list(camp.dut) or None, "host": host,
            "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
            "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
            "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
@@ -78,19 +117,20 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     if report and not interrupted:
         from tools.campaign.report import write_report
 
-        doc["report"] = str(write_report(out, camp, records, rows, searches))
+        doc["report"] = str(write_report(out, camp, records, rows, searches, host))
     write_json(out, doc)
     return doc
 
 
 def final_line(doc: dict) -> str:
     c = doc["counts"]
-    n = sum(c.values())
+    n = c["pass"] + c["fail"] + c["error"]
     sp = doc["speedup"]
     speed = (f"speed-up {sp:.2f}x over one after another (sum of case times {doc['sum_case_wall_s']:.1f} s)"
              if sp else "no case run (all resumed)")
     extra = "".join(f"; search {s['key']}: {s['message']}" for s in doc["searches"])
-    return (f"campaign {doc['name']}: {n} cases: {c['pass']} pass, {c['fail']} fail, {c['error']} error "
+    host = f" ({c['host']} of them the host's)" if c.get("host") else ""
+    return (f"campaign {doc['name']}: {n} cases: {c['pass']} pass, {c['fail']} fail, {c['error']} error{host} "
             f"({doc['cases_resumed']} resumed); wall {doc['wall_s']:.1f} s; {speed}{extra}")
 
 
@@ -107,7 +147,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         return 2
     # absolute: the case workers run with the project as their working directory, not the caller's
     out = (Path(args.out) if args.out else Path("out/campaign") / camp.name).absolute()
-    doc = run_campaign(camp, out, args.executor, args.jobs, args.address, args.force, report=not args.no_report)
+    if args.retry_host_errors < 0:
+        print("wmr-hil campaign: --retry-host-errors must be at least 0", file=sys.stderr)
+        return 2
+    doc = run_campaign(camp, out, args.executor, args.jobs, args.address, args.force, report=not args.no_report,
+                       retry_host=args.retry_host_errors)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str), encoding="utf-8")
     for r in doc["cases"]:

@@ -13,7 +13,11 @@ VERDICTS = ("pass", "fail", "error")
 
 
 def counts(records: list[dict]) -> dict[str, int]:
-    return {v: sum(1 for r in records if r["verdict"] == v) for v in VERDICTS}
+    """Cases per verdict, and ``host``: the errors the host spoiled (a real-time run that failed
+    while the host stalled past the supervision's budget)."""
+    out = {v: sum(1 for r in records if r["verdict"] == v) for v in VERDICTS}
+    out["host"] = sum(1 for r in records if r.get("error_kind") == "host")
+    return out
 
 
 def exit_status(records: list[dict], searches: list[dict] = ()) -> int:
@@ -46,7 +50,8 @@ def write_junit(path: Path, name: str, records: list[dict], searches: list[dict]
         if r["verdict"] == "fail":
             ET.SubElement(tc, "failure", message=r["message"], type="criterion").text = r["message"]
         elif r["verdict"] == "error":
-            ET.SubElement(tc, "error", message=r["message"], type="case-error").text = r.get("log_tail", "")
+            ET.SubElement(tc, "error", message=r["message"],
+                          type="host" if r.get("error_kind") == "host" else "case-error").text = r.get("log_tail", "")
         ET.SubElement(tc, "system-out").text = f"cases/{r['case_id']}/"
     for s in searches:
         tc = ET.SubElement(suite, "testcase", classname=name, name=f"search {s['key']} ({s['find']})",

@@ -70,6 +70,8 @@ def plant_view_tree(metrics: dict) -> dict:
 
 
 DUT = {"exit_status": "num", "operation_enabled_s": "num"}
+HOST = {k: "num" for k in ("period_us", "stall_budget_us", "firmware_wake_stalls", "firmware_wake_max_us",
+                           "plant_latch_stalls", "plant_latch_max_us")}
 
 
 @cache
@@ -86,7 +88,7 @@ def metric_shapes() -> dict:
 def known_tree() -> dict:
     metrics = {k: "num" if s == "num" else {str(i): "num" for i in range(s[1])} for k, s in metric_shapes().items()}
     return {"metrics": metrics, "timing": TIMING, "firmware": FIRMWARE, "plant": PLANT, "wall_time_s": "num",
-            "plant_view": plant_view_tree(metrics), "dut": DUT}
+            "plant_view": plant_view_tree(metrics), "dut": DUT, "host": HOST}
 
 
 def check_metric_path(path: str) -> str | None:

@@ -137,7 +137,26 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in name)
 
 
-def write_report(out: Path, camp, records: list[dict], rows: list[dict], searches: list[dict]) -> Path:
+def host_html(host: dict | None, spoiled: int) -> str:
+    """The host the real-time verdicts were taken on (``wmr-hil doctor`` before the campaign) and how
+    many cases it spoiled (``error: host``: failed while the host stalled past the supervision's budget)."""
+    esc = html.escape
+    out = [f"<p>{spoiled} case(s) spoiled by the host (error: host).</p>"]
+    if host is not None:
+        from tools.bench.doctor import one_line
+
+        out.append(f"<p>{esc(one_line(host['checks']))}</p>")
+        lat = host.get("cyclictest") or {}
+        if "error" in lat:
+            out.append(f"<p>cyclictest: {esc(lat['error'])}</p>")
+        elif lat:
+            out.append(f"<p>cyclictest at {lat['period_us']} µs: p50 {lat['p50']:g} µs, p99 {lat['p99']:g} µs, "
+                       f"max {lat['max']:g} µs, {lat['overruns_of_one_period']} wake-ups later than a period.</p>")
+    return "".join(out)
+
+
+def write_report(out: Path, camp, records: list[dict], rows: list[dict], searches: list[dict],
+                 host: dict | None = None) -> Path:
     """Write ``out/report.html`` and its PNGs (``out/plots/``); returns the HTML's path."""
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
@@ -164,6 +183,9 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
              f"{camp.duration:g} s per case, {camp.seeds} seed(s) per grid point.</p>"]
     lines.append("<p>Device under test: " + (f"<code>{esc(' '.join(camp.dut))}</code>" if camp.dut
                                               else "the built-in firmware") + "</p>")
+    spoiled = sum(1 for r in records if r.get("error_kind") == "host")
+    if host is not None or spoiled:
+        lines.append("<h2>Host</h2>" + host_html(host, spoiled))
     if camp.criteria:
         lines.append("<p>Criteria: " + "; ".join(esc(c.describe()) for c in camp.criteria) + "</p>")
     for title, p in images:

@@ -296,13 +296,24 @@ def judge_dut(expect: str, criteria: list[Criterion], summary: dict, within_ms: 
 
 def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | None, case_dir: Path,
           expect_cause: str = "", within_ms: float | None = None) -> dict:
-    """pass / fail / error with the message naming what decided it (criterion, limit, value)."""
+    """pass / fail / error with the message naming what decided it (criterion, limit, value). A
+    real-time case that failed while the host stalled past the supervision's budget is ``error``
+    with ``error_kind = "host"``: the host, not the controller, decided it (the stall named)."""
     why = broken(run, summary)
     if why:
         return {"verdict": "error", "message": why, "log_tail": log_tail(case_dir)}
     assert summary is not None
-    if "dut" in summary:
-        return judge_dut(expect, criteria, summary, within_ms)
+    verdict = (judge_dut(expect, criteria, summary, within_ms) if "dut" in summary
+               else _judge_run(expect, criteria, summary, expect_cause))
+    host = summary.get("host") or {}
+    if verdict["verdict"] == "fail" and host.get("stalled"):
+        return {"verdict": "error", "error_kind": "host",
+                "message": f"host: {host['stall']} (the run would have been: fail: {verdict['message']})"}
+    return verdict
+
+
+def _judge_run(expect: str, criteria: list[Criterion], summary: dict, expect_cause: str) -> dict:
+    """The built-in firmware's case: its FAULT against the expectation, then the criteria."""
     if faulted(summary):
         cause = str(summary["firmware"].get("cause") or summary["firmware"].get("reason", ""))
         if expect == "fault" and expect_cause and expect_cause not in cause:
