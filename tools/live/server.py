@@ -46,6 +46,7 @@ from wmr_hil_errors import WmrHilError
 INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
 DEFAULT_PORT = 8765
 BACKLOG = 256
+STOP_TIMEOUT_S = 5.0  # the longest a bench waits for the live server to close its connections [s]
 """Messages queued per client before the oldest is dropped (foxglove-sdk's default is 1024)."""
 
 
@@ -158,8 +159,15 @@ class LiveServer:
         self.channel(topic, schema_name, schema_json).log(data, log_time=log_ns)
         self.published += 1
 
-    def stop(self) -> None:
-        self._server.stop()
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> bool:
+        """Stop serving; False when the SDK's close did not finish within ``timeout_s`` [s]. Its close
+        is graceful: a viewer that stopped reading (its socket buffers full) holds it for ever, and a
+        bench must end all the same, so the close goes on in a daemon thread and the bench does not
+        wait for it longer than this."""
+        closing = threading.Thread(target=self._server.stop, name="live-server-stop", daemon=True)
+        closing.start()
+        closing.join(timeout_s)
+        return not closing.is_alive()
 
 
 SDK_SUBPROTOCOL = "foxglove.sdk.v1"
@@ -355,9 +363,10 @@ class BenchLive:
         self.receiver.stop()
         if self.legacy is not None:
             self.legacy.stop()
-        self.server.stop()
+        closed = self.server.stop()
         r = self.receiver
         return {"url": self.server.url, "received": r.received, "published": self.server.published,
+                "closed_cleanly": closed,
                 "decimated": r.decimated, "unknown_channel": r.unknown, "malformed": r.malformed,
                 "publish_errors": r.publish_errors,
                 **({"waited_s": self.waited_s, "viewer_before_start": self.viewer_before_start}
