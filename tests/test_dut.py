@@ -270,3 +270,32 @@ def test_a_dut_campaign_refuses_the_built_in_firmwares_fault_expectation():
     args = camp.cases[0].bench_args(camp)
     assert shlex.split(args[args.index("--dut") + 1]) == ["prog", "{rate}"]
     assert camp.cases[0].scenario.dut.command == ("prog", "{rate}")   # part of the case's id
+
+
+FLOOD = r"""
+import os, can
+bus = can.Bus(interface="udp_multicast", channel=os.environ["WMR_HIL_CHANNEL"],
+              port=int(os.environ["WMR_HIL_PORT"]), hop_limit=0, fd=False)
+print("flooding", flush=True)
+while True:   # until the bench stops it: unknown ids and a malformed RPDO, as fast as it can
+    bus.send(can.Message(arbitration_id=0x123, data=b"\xff" * 8, is_extended_id=False))
+    bus.send(can.Message(arbitration_id=0x201, data=b"\x01", is_extended_id=False))
+"""
+
+
+def test_a_dut_that_floods_the_bus_leaves_the_plant_standing(tmp_path):
+    script = tmp_path / "flood.py"
+    script.write_text(FLOOD, encoding="utf-8")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f"[dut]\ncommand = [\"{{python}}\", \"{script}\"]\nready_timeout_s = 2.0\n"
+                        "stop_grace_s = 1.0\n", encoding="utf-8")
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--scenario", str(scenario))
+    assert r.returncode == 2, r.stdout + r.stderr            # never enabled a drive: not judged
+    assert "within 2 s" in s["dut"]["error"] and s["dut"]["stopped_by_bench"]
+    plant = s["plant"]
+    assert plant["exit_status"] == 0
+    assert plant["unknown_id"] > 0 and plant["malformed"] > 0   # counted and dropped, the plant stood
+    from runlog.reader import read_part
+
+    assert read_part(tmp_path / "run" / "run.mcap").complete
+    assert processes_with(str(tmp_path)) == []

@@ -88,3 +88,13 @@ def test_cansend_malformed_frames_are_counted_and_survived(tmp_path):
     summary = summary_of(out)
     assert summary["unknown_id"] == 1 and summary["malformed"] >= 3
     assert summary["drives"]["1"]["malformed"] == 1 and summary["drives"]["1"]["nmt"] == 5
+
+
+def test_a_foreign_master_on_vcan_is_judged_from_the_plant_side(tmp_path):
+    """The example DUT (canopen on a raw CAN socket, nothing of this project) as the master on vcan0."""
+    r, s = bench(tmp_path, "--duration", "1", "--dut", "{python} examples/dut_canopen.py")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert s["transport"] == "socketcan on vcan0" and s["judged"] and s["dut"]["exit_status"] == 0
+    assert 500 <= s["plant_view"]["cycles"] <= 510
+    assert s["plant_view"]["cycles_without_rpdo"] == 0
+    assert s["plant_view"]["torque_outside_operation_enabled"] == 0
