@@ -56,11 +56,11 @@ from firmware_sim.config import FirmwareConfig
 from firmware_sim.intake import LATE, Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
-from firmware_sim.records import cycle_msg, gap_msg, pose_msg, ref_msg, state_msg, tf_msg
+from firmware_sim.records import cycle_msg, gap_msg, ref_msg, state_msg
 from firmware_sim.safety import Mode, SafetyMachine
 from firmware_sim.supervisor import Gap, Supervisor
 from host_realtime import gc_off_hot_path, gc_restore, request_realtime
-from runlog.records import can_frame_record
+from runlog.records import can_frame_record, pose_msg, tf_msg
 from runlog.schemas import (
     CAN_FRAME,
     CONTROLLER_STATE,

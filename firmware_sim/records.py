@@ -1,11 +1,8 @@
 """The firmware's log records, built at drain time (``RunLog.write_later``) from the values the
-cycle captured: controller state, reference, Foxglove poses, cycle timing, gaps."""
+cycle captured: controller state, reference, cycle timing, gaps (the Foxglove
+poses are ``runlog.records``')."""
 
 from __future__ import annotations
-
-import math
-
-from runlog.writer import stamp
 
 
 def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
@@ -16,20 +13,6 @@ def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
 
 def ref_msg(t, ref) -> dict:
     return {"t": t, "x": ref.x, "y": ref.y, "theta": ref.theta, "v": ref.v, "omega": ref.omega}
-
-
-def _quat(yaw: float) -> dict:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-
-
-def pose_msg(now: int, px: float, py: float, yaw: float) -> dict:
-    return {"timestamp": stamp(now), "frame_id": "world",
-            "pose": {"position": {"x": px, "y": py, "z": 0.0}, "orientation": _quat(yaw)}}
-
-
-def tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
-    return {"timestamp": stamp(now), "parent_frame_id": "world", "child_frame_id": "robot_estimate",
-            "translation": {"x": px, "y": py, "z": 0.0}, "rotation": _quat(yaw)}
 
 
 def cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, missing,

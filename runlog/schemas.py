@@ -104,6 +104,11 @@ REFERENCE = _obj("wmr_hil/Reference", "Reference at a cycle (SI units)", {
     "t": _num("[s]"), "x": _num("[m]"), "y": _num("[m]"), "theta": _num("[rad]"),
     "v": _num("[m/s]"), "omega": _num("[rad/s]")})
 
+JUDGE_ERROR = _obj("wmr_hil/JudgeError", "The plant-side judge's tracking error as the run goes (SI units)", {
+    "t": _num("trajectory time since time zero [s]"),
+    "e": _arr("posture error (e1 [m], e2 [m], e3 [rad]) of plant truth against the reference", 3),
+    "norm": _num("|e| = sqrt(e1² + e2² + e3²)")})
+
 FOXGLOVE_LOG = _obj("foxglove.Log", "A log message", {
     "timestamp": _TIME, "level": {"type": "integer", "enum": [0, 1, 2, 3, 4, 5],
                                   "description": "0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},

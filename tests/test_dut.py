@@ -299,3 +299,31 @@ def test_a_dut_that_floods_the_bus_leaves_the_plant_standing(tmp_path):
 
     assert read_part(tmp_path / "run" / "run.mcap").complete
     assert processes_with(str(tmp_path)) == []
+
+
+def test_a_dut_run_is_live_with_the_reference_and_the_judges_error(tmp_path):
+    """--live with --dut: the plant's topics through its tap, and what the judge adds from them."""
+    pytest.importorskip("foxglove")
+    from tools.live.client import Watcher
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "bench", "--transport", "udp_multicast", "--quiet",
+                             "--mode", "lockstep", "--duration", "8", "--rate", "250", "--out", str(out),
+                             "--live", "--live-port", "0", "--live-wait", "60", "--dut", EXAMPLE],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()
+    assert first.startswith("live: "), first + proc.stderr.read()
+    url = first.split()[4]
+    assert proc.stdout.readline().startswith("live: waiting")
+    watcher = Watcher(url).start()
+    try:
+        rest, err = proc.communicate(timeout=240)
+    finally:
+        seen = watcher.stop()
+    assert proc.returncode == 0, rest + err
+    topics = {t for t, _, _ in seen["messages"]}
+    assert {"/plant/truth", "/judge/error", "/reference", "/reference/pose"} <= topics, topics
+    errors = [json.loads(p) for t, _, p in seen["messages"] if t == "/judge/error"]
+    assert errors[-1]["norm"] < 0.2                 # the example tracks: the live error ends small
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["live"]["judge_published"] >= 3 * len(errors)

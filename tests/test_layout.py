@@ -70,7 +70,7 @@ FACES = {
     "live": {"server"},
     "analysis": {"run", "formats.mcap"},
     "bench": {"commands", "launch", "lifetime", "run"},
-    "judge": {"plant_view"},
+    "judge": {"plant_view", "live"},
 }
 
 

@@ -86,14 +86,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str, duration: float) -> int:
     """``bench`` with a device under test in place of the built-in firmware (tools/bench/dut.py)."""
     from tools.bench.run import dut_exit_status, print_dut_summary, run_dut
+    from tools.live.server import start_bench_live
 
-    if args.live:
-        print("wmr-hil bench: --live with --dut: the live view is fed by the built-in firmware's taps; "
-              "use wmr-hil replay on the run afterwards", file=sys.stderr)
-        return 2
-    summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
-                      duration, Path(args.out).absolute(), args.bitrate)
+    live = start_bench_live(args)  # the plant's taps; the reference and the judge's error from its truth
+    judge = None
+    if live is not None:
+        from tools.judge.live import LiveJudge
+
+        judge = LiveJudge(sc, live.publish)
+        live.listen(judge)
+    try:
+        summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
+                          duration, Path(args.out).absolute(), args.bitrate)
+    finally:
+        if live is not None:
+            live_counts = live.stop()
+    if live is not None:
+        summary["live"] = {**live_counts, "judge_published": judge.published}
+        Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     print_dut_summary(summary)
+    if live is not None:
+        print(f"live: {live_counts['published']} messages served on {live_counts['url']} "
+              f"({live_counts['received']} received from the plant's tap)")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return dut_exit_status(summary)

@@ -342,10 +342,25 @@ class BenchLive:
         self.gate = ViewerGate()
         self.server = LiveServer(host, port, allow_remote, listener=self.gate)
         self.server.channel(BUS_LOAD_TOPIC, BUS_LOAD["title"], _BUS_LOAD_JSON)
-        self.receiver = TapReceiver(BusLoadRelay(self.server.publish, bitrate, source="plant"))
+        self._relay = BusLoadRelay(self.server.publish, bitrate, source="plant")
+        self._listeners: list[Callable[[str, int, bytes], None]] = []
+        self.receiver = TapReceiver(self._pass_on)
         self.legacy: LegacyRelay | None = None
         self.waited_s: float | None = None
         self.viewer_before_start: bool | None = None
+
+    def _pass_on(self, topic: str, schema_name: str, schema_json: bytes, log_ns: int, data: bytes) -> None:
+        self._relay(topic, schema_name, schema_json, log_ns, data)
+        for listen in self._listeners:
+            listen(topic, log_ns, data)
+
+    def listen(self, listener: Callable[[str, int, bytes], None]) -> None:
+        """Also hand ``listener(topic, log_ns, data)`` each message the taps send (in the receiver's
+        thread); it may publish on the server (``publish``)."""
+        self._listeners.append(listener)
+
+    def publish(self, topic: str, schema_name: str, schema_json: bytes, log_ns: int, data: bytes) -> None:
+        self.server.publish(topic, schema_name, schema_json, log_ns, data)
 
     def wait_for_viewer(self, timeout_s: float) -> bool:
         """Block until a viewer subscribes (True) or ``timeout_s`` [s] pass (False); both recorded."""
