@@ -69,7 +69,7 @@ FACES = {
     "tracking": {"metrics", "simulation", "plots"},
     "live": {"server"},
     "analysis": {"run", "formats.mcap"},
-    "bench": {"commands", "launch", "lifetime", "run"},
+    "bench": {"commands", "launch", "lifetime", "run", "doctor"},
     "judge": {"plant_view", "live"},
 }
 

@@ -222,14 +222,16 @@ def faulted(summary: dict) -> bool:
     return bool(fw.get("cause")) or fw.get("mode") == "FAULT" or "FAULT" in str(fw.get("reason", ""))
 
 
-def broken(run: dict, summary: dict | None) -> str | None:
-    """Why the case itself broke (verdict error), or None when the bench ran it to an outcome."""
+def broken(run: dict, summary: dict | None, case_dir: Path | None = None) -> str | None:
+    """Why the case itself broke (verdict error), or None when the bench ran it to an outcome; a
+    bench that left no summary is named with the last line of its log (its one-line reason)."""
     if run.get("task_error"):
         return f"the case's Ray task failed: {run['task_error']}"
     if run.get("timed_out"):
         return f"wall timeout after {run['timeout_s']:g} s"
     if summary is None:
-        return f"bench exit {run.get('exit_status')} without a summary"
+        last = log_tail(case_dir, 1).strip() if case_dir is not None else ""
+        return f"bench exit {run.get('exit_status')} without a summary" + (f": {last}" if last else "")
     if summary.get("stopped_by_signal"):
         return f"bench stopped by {summary['stopped_by_signal']}"
     if "dut" in summary:
@@ -299,7 +301,7 @@ def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | Non
     """pass / fail / error with the message naming what decided it (criterion, limit, value). A
     real-time case that failed while the host stalled past the supervision's budget is ``error``
     with ``error_kind = "host"``: the host, not the controller, decided it (the stall named)."""
-    why = broken(run, summary)
+    why = broken(run, summary, case_dir)
     if why:
         return {"verdict": "error", "message": why, "log_tail": log_tail(case_dir)}
     assert summary is not None
