@@ -17,11 +17,13 @@ def ref_msg(t, ref) -> dict:
 
 def cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, missing,
                age) -> dict:
-    return {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
-            "tpdo_rx_ns": list(tpdo_rx), "tpdo_stamp_us": list(tpdo_stamps), "rpdo_sent_ns": rpdo_ns,
-            "compute_ns": compute_ns,
-            "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing),
-            "sample_age_us": age}
+    msg = {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
+           "tpdo_rx_ns": list(tpdo_rx), "tpdo_stamp_us": list(tpdo_stamps), "rpdo_sent_ns": rpdo_ns,
+           "compute_ns": compute_ns,
+           "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing)}
+    if age is not None:   # lockstep, or no stamp: absent (runlog.schemas._optional)
+        msg["sample_age_us"] = age
+    return msg
 
 
 def gap_msg(record: dict) -> dict:

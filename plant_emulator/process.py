@@ -174,8 +174,10 @@ class PlantProcess:
         if self._answer is not None:
             self._answer.touched = True  # a frame of the answer dropped, corrupted, repeated or held: say so
         now = self.clock()
-        self.runlog.write(self._ch_inj, now, now, {"kind": kind, "can_id": can_id, "detail": detail,
-                                                   "t": self.plant_time(now)})
+        rec = {"kind": kind, "detail": detail, "t": self.plant_time(now)}
+        if can_id is not None:   # absent when the injection is of no frame (runlog.schemas._optional)
+            rec["can_id"] = can_id
+        self.runlog.write(self._ch_inj, now, now, rec)
 
     def plant_time(self, now_ns: int) -> float:
         return self.world.t if self.lockstep or self.t0_ns is None else (now_ns - self.t0_ns) * 1e-9
@@ -303,15 +305,20 @@ class PlantProcess:
         applied = self.world.applied_torques()
         i_r, i_l = dt.currents()
         resistance = self.setup.motor.winding_resistance
-        self.runlog.write(self._ch_truth, self.clock(), sample_ns, {
+        rec = {
             "motor_current_a": [i_r, i_l], "copper_loss_w": (i_r * i_r + i_l * i_l) * resistance,
-            "t": p.t, "sync_counter": counter, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
+            "t": p.t, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v,
             "omega": p.omega, "delta": list(self.setup.disturbance.value(p.t)),
             "tau_cmd": [dt.cmd_r, dt.cmd_l], "tau_applied": list(applied), "counts": list(counts),
             "target_permille": [self.drives[n].target_permille for n in self.cfg.nodes],
             "wheel_angle": list(phi), "sample_time_ns": sample_ns, "sync_arrival_ns": arrival_ns,
-            "actuation_latency_us": latency_us,
-            "drive_states": [d.state.value for d in self.drives.values()]})
+            "drive_states": [d.state.value for d in self.drives.values()]}
+        # unknown values are left out, never null (runlog.schemas._optional)
+        if counter is not None:
+            rec["sync_counter"] = counter
+        if latency_us is not None:
+            rec["actuation_latency_us"] = latency_us
+        self.runlog.write(self._ch_truth, self.clock(), sample_ns, rec)
 
     # ----------------------------------------------------------------- the loop
     def boot(self) -> None:

@@ -9,9 +9,11 @@ _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}
 
 
 def _obj(title: str, description: str, props: dict, required: list[str] | None = None) -> dict:
+    """An object schema; every property is required but those made with :func:`_optional`."""
+    if required is None:
+        required = [k for k, v in props.items() if not v.get("description", "").endswith(ABSENT)]
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-            "description": description, "type": "object", "properties": props,
-            "required": required if required is not None else list(props)}
+            "description": description, "type": "object", "properties": props, "required": required}
 
 
 def _num(desc: str) -> dict:
@@ -22,10 +24,19 @@ def _int(desc: str) -> dict:
     return {"type": "integer", "description": desc}
 
 
+ABSENT = "(absent when unknown)"
+
+
+def _optional(kind: str, desc: str = "") -> dict:
+    """A property left out of the message when its value is unknown (not required; never null, so a
+    strict JSON Schema reader accepts every message). One type name: Foxglove's and Lichtblick's
+    JSON-schema readers take one per field and reject the whole topic for ``[kind, "null"]``."""
+    return {"type": kind, "description": (desc + " " if desc else "") + ABSENT}
+
+
 def _nullable(kind: str, desc: str = "") -> dict:
-    """A ``kind`` that may be null. Said in the description, not as ``"type": [kind, "null"]``:
-    Foxglove's and Lichtblick's JSON-schema readers take one type name per field and reject the
-    whole topic otherwise."""
+    """An array item that may be null (a drive that did not answer), said in the description for the
+    reason of :func:`_optional`; a strict reader takes such an array's nulls as invalid."""
     return {"type": kind, "description": (desc + " " if desc else "") + "(null when absent)"}
 
 
@@ -46,7 +57,7 @@ CAN_FRAME = _obj("can_msgs/Frame", "A CAN frame as ROS can_msgs/Frame, plus wher
 
 PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "t": _num("plant time since the first SYNC [s]"),
-    "sync_counter": _nullable("integer"),
+    "sync_counter": _optional("integer", "the SYNC's counter"),
     "x": _num("X [m]"), "y": _num("Y [m]"), "theta": _num("θ [rad], unwrapped"),
     "v": _num("v [m/s]"), "omega": _num("ω [rad/s]"),
     "delta": _arr("disturbance δ(t) [N, N·m]", 2),
@@ -61,13 +72,13 @@ PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
     "sample_time_ns": _int("monotonic time of the encoder latch [ns]"),
     "sync_arrival_ns": _int("monotonic time the SYNC arrived (kernel receive time stamp where the "
                             "transport has one) [ns]"),
-    "actuation_latency_us": _nullable("number", "from the sample the applied torque was computed from to "
+    "actuation_latency_us": _optional("number", "from the sample the applied torque was computed from to "
                                                           "its application [µs]"),
     "drive_states": {"type": "array", "items": {"type": "string"}},
 })
 
 INJECTION = _obj("wmr_hil/Injection", "A fault or effect the plant injected", {
-    "kind": {"type": "string"}, "can_id": _nullable("integer"), "detail": {"type": "string"},
+    "kind": {"type": "string"}, "can_id": _optional("integer", "the frame's id"), "detail": {"type": "string"},
     "t": _num("plant time [s]"),
 })
 
@@ -79,7 +90,7 @@ FIRMWARE_CYCLE = _obj("wmr_hil/FirmwareCycle", "Timing of one control cycle (mon
     "rpdo_sent_ns": _int(""), "compute_ns": _int("estimate + control + quantise"),
     "wake_latency_ns": _int("wake − deadline"), "miss": {"type": "boolean"},
     "missing_tpdo": {"type": "array", "items": {"type": "integer"}},
-    "sample_age_us": _nullable("number", "RPDO sent − drive's latch time [µs]"),
+    "sample_age_us": _optional("number", "RPDO sent − drive's latch time [µs]"),
 })
 
 FIRMWARE_GAP = _obj("wmr_hil/FirmwareGap", "Cycles one drive's samples were predicted through", {
