@@ -115,6 +115,7 @@ class PlantProcess:
         self._latch_ns: dict[int, int] = {}     # drive → time of the last latch sent in a TPDO
         self._rpdo_basis: dict[int, int] = {}   # drive → latch time the pending RPDO was computed from
         self._ch_frames = self.runlog.channel("/can/frames", CAN_FRAME)
+        self._log_frames = self.runlog.logs("/can/frames")
         self._ch_truth = self.runlog.channel("/plant/truth", PLANT_TRUTH)
         self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
         self._own_ids = {self.codec.tpdo_ids[n] for n in nodes} | {cob_id.heartbeat(n) for n in nodes} | {
@@ -136,8 +137,9 @@ class PlantProcess:
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
-        self.runlog.write(self._ch_frames, now_ns, now_ns,
-                          can_frame_record(can_id, data, direction, now_ns, kind, "plant"))
+        if self._log_frames:   # a log level without the bus trace: not even built
+            self.runlog.write(self._ch_frames, now_ns, now_ns,
+                              can_frame_record(can_id, data, direction, now_ns, kind, "plant"))
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1

@@ -79,13 +79,37 @@ def _as_json_type(obj: Any) -> Any:
 _ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
 
+_FIRMWARE_VIEW = frozenset({"/can/frames", "/robot/pose", "/reference/pose", "/tf"})
+LOG_LEVELS: dict[str, dict[str, frozenset[str]]] = {
+    "full": {},
+    # a campaign case that needs its verdict and summary: the firmware's own copy of the bus (the
+    # analysis reads the plant's) and the Foxglove poses are left out; every figure of the summary
+    # and the judge's stays
+    "summary": {"firmware": _FIRMWARE_VIEW},
+    # the least: no bus trace at all (the wire's timing figures and the judge's bus figures go too)
+    "minimal": {"firmware": _FIRMWARE_VIEW, "plant": frozenset({"/can/frames"})},
+}
+SKIPPED = -1
+"""The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
+
+
+def check_log_level(level: str) -> str:
+    if level not in LOG_LEVELS:
+        raise ValueError(f"log level {level!r} must be one of {', '.join(LOG_LEVELS)}")
+    return level
+
+
 class RunLog:
-    """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message."""
+    """One process's MCAP part. ``channel`` registers a topic; ``write`` adds a JSON message.
+    ``level`` (:data:`LOG_LEVELS`): which of ``producer``'s topics are left out (their ``channel``
+    is :data:`SKIPPED`)."""
 
     def __init__(self, path: str | Path, producer: str, chunk_size: int = 32 * 1024,
-                 max_pending: int = 20000, tap: LiveTap | None = None) -> None:
+                 max_pending: int = 20000, tap: LiveTap | None = None, level: str = "full") -> None:
         self.path = Path(path)
         self.producer = producer
+        self.level = check_log_level(level)
+        self._skip = LOG_LEVELS[level].get(producer, frozenset())
         self._file = _RawFile(self.path)
         self._writer = ChunkWriter(self._file, chunk_size=chunk_size, level=1)
         self._writer.start(profile=PROFILE, library=f"wmr-hil {producer}")
@@ -104,6 +128,8 @@ class RunLog:
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
+        if topic in self._skip:
+            return SKIPPED
         name = schema["title"]
         sid = self._schemas.get(name)
         if sid is None:
@@ -118,6 +144,8 @@ class RunLog:
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
         """Queue one message (encoded later by ``drain``); ``message`` must not be mutated after."""
+        if channel_id == SKIPPED:
+            return
         self._pending.append((channel_id, log_ns, publish_ns, message, None))
         if len(self._pending) > self._max_pending:
             self.drain(len(self._pending))
@@ -125,6 +153,8 @@ class RunLog:
     def write_later(self, channel_id: int, log_ns: int, publish_ns: int, fmt, *args) -> None:
         """Queue ``fmt(*args)`` — the message dict is built at drain time, off the hot path.
         ``args`` must be immutable values (floats, tuples, NamedTuples)."""
+        if channel_id == SKIPPED:
+            return
         self._pending.append((channel_id, log_ns, publish_ns, fmt, args))
         if len(self._pending) > self._max_pending:
             self.drain(len(self._pending))
@@ -166,6 +196,10 @@ class RunLog:
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
 
+    def logs(self, topic: str) -> bool:
+        """Whether messages of ``topic`` are written at this level (a caller may skip building them)."""
+        return topic not in self._skip
+
     def close(self) -> None:
         """Finish the file (summary and index). Safe to call twice."""
         if self.closed:
@@ -186,6 +220,9 @@ class NullLog:
 
     def channel(self, topic: str, schema: dict) -> int:
         return 0
+
+    def logs(self, topic: str) -> bool:
+        return False
 
     def write(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
         pass

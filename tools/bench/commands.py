@@ -68,7 +68,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     live = start_bench_live(args)  # None without --live; else the server, the processes' taps pointed at it
     try:
         summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
-                      Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet)
+                      Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet, log_level=args.log)
     finally:
         if live is not None:
             live_counts = live.stop()
@@ -97,7 +97,7 @@ def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str
         live.listen(judge)
     try:
         summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
-                          duration, Path(args.out).absolute(), args.bitrate)
+                          duration, Path(args.out).absolute(), args.bitrate, log_level=args.log)
     finally:
         if live is not None:
             live_counts = live.stop()
@@ -135,6 +135,14 @@ def cmd_vcan(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_log_arg(p: argparse.ArgumentParser) -> None:
+    from runlog.writer import LOG_LEVELS
+
+    p.add_argument("--log", default="full", choices=tuple(LOG_LEVELS),
+                   help="what the MCAP holds: full (default); summary: without the firmware's copy of the bus "
+                        "and the poses (every summary figure stays); minimal: no bus trace at all")
+
+
 def add_process_parsers(sub) -> None:
     """``plant`` and ``firmware``: the two processes of a pair."""
     from tools.bench.plant import NO_MASTER_TIMEOUT_S, add_transport_args, no_master_timeout
@@ -143,6 +151,7 @@ def add_process_parsers(sub) -> None:
     pl = sub.add_parser("plant", help="run the plant emulator process (two CiA 402 drives + robot)")
     add_scenario_args(pl)
     pl.add_argument("--out", help="MCAP part to write")
+    add_log_arg(pl)
     pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
     pl.add_argument("--no-master-timeout", type=no_master_timeout, default=NO_MASTER_TIMEOUT_S, metavar="S",
                     help=f"end after S seconds without a master's frame on the bus (default {NO_MASTER_TIMEOUT_S:g}, "
@@ -155,6 +164,7 @@ def add_process_parsers(sub) -> None:
     fw.add_argument("--rate", type=float, help="control rate [Hz]")
     fw.add_argument("--duration", type=float, help="trajectory time [s]")
     fw.add_argument("--out", help="MCAP part to write")
+    add_log_arg(fw)
     fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
     fw.add_argument("--wait-go", action="store_true",
                     help="wait for a 'go' line on standard input before the bring-up (for the launcher)")
@@ -185,6 +195,7 @@ def add_parsers(sub) -> None:
     b.add_argument("--json", help="also write the summary here")
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_log_arg(b)
     b.add_argument("--dut", metavar="COMMAND", help="a device under test in place of the built-in firmware: the "
                    "command line of your master, with {interface} {channel} {port} {rate} {duration} {eds} "
                    "{nodes} {out} {reference} filled in (docs/dut.md); the scenario's [dut] otherwise")

@@ -66,8 +66,9 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
         except NoticeError as exc:  # then every wait for a dropped TPDO runs to its timeout, as before
             print(f"firmware: no lockstep notices: {exc}", file=sys.stderr)
     bus, desc = open_bus(transport_from_args(args))
-    runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap) if live else (
-        RunLog(args.out, "firmware") if args.out else NullLog())
+    level = getattr(args, "log", "full")
+    runlog = RunLog(args.out or live.scratch, "firmware", tap=live.tap, level=level) if live else (
+        RunLog(args.out, "firmware", level=level) if args.out else NullLog())
     progress = say_progress if args.progress else None
     fw = Firmware(firmware_setup(sc), bus, runlog, progress=progress, notices=notices)
     runlog.metadata("firmware", {"scenario": sc.name, "mode": sc.firmware.mode, "rate_hz": sc.firmware.rate_hz,

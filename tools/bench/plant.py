@@ -99,7 +99,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
         except NoticeError as exc:  # the firmware then waits on its timeouts, as without notices
             print(f"plant: no lockstep notices: {exc}", file=sys.stderr)
     bus, desc = open_bus(transport_from_args(args))
-    runlog = RunLog(args.out, "plant") if args.out else NullLog()
+    runlog = RunLog(args.out, "plant", level=getattr(args, "log", "full")) if args.out else NullLog()
     proc = PlantProcess(plant_setup(sc), bus, runlog, notices=notices, report=say_plant_time)
     proc.granted = granted
     if granted:

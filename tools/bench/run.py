@@ -91,14 +91,17 @@ def stop_signals_to(pair: Pair):
 
 def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,
         can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float,
-        show_progress: bool = True) -> dict:
-    """Run the bench; returns the summary document (also written to ``out_dir/summary.json``)."""
+        show_progress: bool = True, log_level: str = "full") -> dict:
+    """Run the bench; returns the summary document (also written to ``out_dir/summary.json``).
+    ``log_level``: what both processes' parts hold (``runlog.writer.LOG_LEVELS``)."""
     run_id = f"bench-{uuid.uuid4()}"
     out_dir.mkdir(parents=True, exist_ok=True)
     bar = _ProgressBar(duration, show_progress)
     try:
+        level = ["--log", log_level]
         pair = Pair(out_dir, mode=mode, duration=duration, rate=rate, transport=transport, channel=channel,
-                    can_interface=can_interface, scenario_args=scenario_args, run_id=run_id, progress=bar)
+                    can_interface=can_interface, scenario_args=scenario_args, run_id=run_id, progress=bar,
+                    plant_args=level, firmware_args=level)
     except LaunchError as exc:
         raise BenchError(str(exc)) from None
     print(f"bench: {pair.transport.description}; mode {mode}; run {run_id}", flush=True)
@@ -112,12 +115,24 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
             sys.stderr.write("\n")
         summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir, duration)
         summary["escalated"] = summary["escalated"] or pair.escalated  # a second signal after the stop counts too
+        summary["log"] = log_summary(log_level)
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary
 
 
+def log_summary(level: str) -> dict:
+    """The ``log`` object of a summary: the level and the topics it left out of the run."""
+    from runlog.writer import LOG_LEVELS
+
+    omitted = {producer: sorted(topics) for producer, topics in LOG_LEVELS[level].items()}
+    return {"level": level, "omitted": omitted,
+            "note": "no bus trace: the wire's timing figures and the judge's bus figures are absent"
+            if "/can/frames" in omitted.get("plant", ()) else ""}
+
+
 def run_dut(scenario: Scenario, scenario_args: list[str], mode: str, transport: str, channel: str | None,
-            can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float) -> dict:
+            can_interface: str, rate: float | None, duration: float, out_dir: Path, bitrate: float,
+            log_level: str = "full") -> dict:
     """The plant and a device under test (``scenario.dut``, :mod:`tools.bench.dut`) for one run; the
     summary judged from the plant's side (also written to ``out_dir/summary.json``)."""
     from tools.bench.dut import DutRun
@@ -125,7 +140,8 @@ def run_dut(scenario: Scenario, scenario_args: list[str], mode: str, transport: 
     rate_hz = rate or scenario.firmware.rate_hz
     try:   # a DutError (command not found, a bad placeholder) is the user's input: exit 2, as it is
         run = DutRun(scenario, scenario.dut, out_dir, mode=mode, duration=duration, rate_hz=rate_hz,
-                     transport=transport, channel=channel, can_interface=can_interface, scenario_args=scenario_args)
+                     transport=transport, channel=channel, can_interface=can_interface,
+                     scenario_args=[*scenario_args, "--log", log_level])
     except LaunchError as exc:
         raise BenchError(str(exc)) from None
     print(f"bench: {run.transport.description}; mode {mode}; run {run.run_id}; dut {' '.join(run.argv)}", flush=True)
@@ -152,6 +168,7 @@ def run_dut(scenario: Scenario, scenario_args: list[str], mode: str, transport: 
     for r in topics.get("/plant/injection", []):
         kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
     summary["injected"] = kinds
+    summary["log"] = log_summary(log_level)
     summary["judged"] = res.error is None and "error" not in view["metrics"]
     summary["verdict_reasons"] = dut_failures(summary)
     summary["ok"] = summary["judged"] and not summary["verdict_reasons"] and not recovered and stopped_by is None
