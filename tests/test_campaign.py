@@ -406,3 +406,32 @@ def test_parallel_realtime_cases_get_a_cpu_each():
     own = parse_campaign(tomllib.loads(HEAD.replace('"lockstep"', '"realtime"') + GRID.replace(
         "[[axis]]", '[[case]]\nname = "own cpu"\nset = { "firmware.cpu" = 0 }\n\n[[axis]]')))
     assert cpu_args(next(c for c in own.cases if c.name == "own cpu"), own, 1) == []
+
+
+def test_a_summary_log_campaign_keeps_its_verdicts_and_says_its_level(tmp_path):
+    """log = "summary": every case runs without the firmware's copy of the bus; the verdicts are the
+    full log's (a lockstep case is the same run), the summary and the report say which level."""
+    import tomllib
+
+    from tools.campaign.commands import run_campaign
+
+    text = HEAD + GRID + CRITERION
+
+    def with_log(level: str):
+        return parse_campaign(tomllib.loads(text.replace("duration = 0.25", f'duration = 0.25\nlog = "{level}"')))
+
+    full, light = parse_campaign(tomllib.loads(text)), with_log("summary")
+    assert light.log == "summary" and "--log" in light.cases[0].bench_args(light)
+    assert {c.case_id for c in full.cases}.isdisjoint({c.case_id for c in light.cases})
+    a = run_campaign(full, tmp_path / "full", jobs=2, progress=False)
+    b = run_campaign(light, tmp_path / "light", jobs=2, progress=False)
+    assert [(r["name"], r["verdict"]) for r in a["cases"]] == [(r["name"], r["verdict"]) for r in b["cases"]]
+    case = b["cases"][0]
+    s = json.loads((tmp_path / "light" / "cases" / case["case_id"] / "summary.json").read_text())
+    assert s["log"]["level"] == "summary" and "/can/frames" in s["log"]["omitted"]["firmware"]
+    part_topics = {m for m in read_topics(tmp_path / "light" / "cases" / case["case_id"] / "run.mcap")[0]}
+    assert "/can/frames" in part_topics          # the plant's trace: the analysis and the judge read it
+    page = (tmp_path / "light" / "report.html").read_text()
+    assert b["log"] == "summary" and "Log level of every case: summary" in page
+    with pytest.raises(CampaignError, match=r"campaign\.log"):
+        with_log("some")

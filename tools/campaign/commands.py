@@ -103,7 +103,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     case_time = sum(r["run"].get("wall_s", 0.0) for r in ran + probes)
     doc = {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
            "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
-           "dut": list(camp.dut) or None, "host": host,
+           "dut": list(camp.dut) or None, "host": host, "log": camp.log,
            "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
            "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
            "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,

@@ -102,6 +102,8 @@ class CaseSpec:
                 "--quiet"]
         if campaign.dut:
             args += ["--dut", shlex.join(campaign.dut)]
+        if campaign.log != "full":
+            args += ["--log", campaign.log]
         if campaign.rate:
             args += ["--rate", repr(campaign.rate)]
         if campaign.scenario_path:
@@ -127,6 +129,7 @@ class Campaign:
     report_metrics: list[str] = field(default_factory=list)
     cases: list[CaseSpec] = field(default_factory=list)
     dut: tuple[str, ...] = ()   # a device under test every case runs against (empty: the built-in firmware)
+    log: str = "full"           # the log level of every case's run (runlog.writer.LOG_LEVELS)
 
 
 def _toml_value(value: Any) -> str:
@@ -184,12 +187,15 @@ def resolve(base_path: Path | None, overrides: list[str] | tuple[str, ...], wher
         raise CampaignError(f"{where}: {exc}") from None
 
 
-def case_id(scenario: Scenario, mode: str, rate: float | None, duration: float) -> str:
-    """Hash of the resolved scenario, the bench settings and the project version (16 hex digits)."""
+def case_id(scenario: Scenario, mode: str, rate: float | None, duration: float, log: str = "full") -> str:
+    """Hash of the resolved scenario, the bench settings (the log level when not full) and the
+    project version (16 hex digits)."""
     resolved = dataclasses.asdict(scenario)
     if resolved.get("dut") is None:   # a built-in firmware case: the same id as before [dut] existed
         resolved.pop("dut", None)
     doc = {"scenario": resolved, "mode": mode, "rate": rate, "duration": duration, "version": project_version()}
+    if log != "full":   # a case of another log level is another case (what its folder holds differs)
+        doc["log"] = log
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -215,7 +221,12 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     head = doc.get("campaign")
     if not isinstance(head, dict):
         raise CampaignError("[campaign] table is missing")
-    _only(head, {"name", "scenario", "mode", "rate", "duration", "set", "timeout_s", "dut"}, "campaign")
+    _only(head, {"name", "scenario", "mode", "rate", "duration", "set", "timeout_s", "dut", "log"}, "campaign")
+    from runlog.writer import LOG_LEVELS
+
+    log = head.get("log", "full")
+    if log not in LOG_LEVELS:
+        raise CampaignError(f"campaign.log = {log!r} must be one of {', '.join(LOG_LEVELS)}")
     name = head.get("name")
     if not isinstance(name, str) or not name:
         raise CampaignError("campaign.name must be a non-empty string")
@@ -338,7 +349,7 @@ def parse_campaign(doc: dict, file_dir: Path = Path()) -> Campaign:
     if timeout is None:  # lockstep runs at several times real time here; leave room for a loaded host
         timeout = 60.0 + 10.0 * duration
     camp = Campaign(name, scenario_path, mode, rate, duration, base_set, axes, count, first, explicit, criteria,
-                    searches, timeout, list(report_metrics), dut=dut)
+                    searches, timeout, list(report_metrics), dut=dut, log=log)
     camp.cases = expand(camp)
     if not camp.cases and not camp.searches:
         raise CampaignError("the campaign has no case: add an [[axis]], a [[case]] or a [[search]]")
@@ -361,8 +372,8 @@ def make_case(camp: Campaign, name: str, params: dict, overrides: list[str], exp
     sc = resolve(camp.scenario_path, ovr, name)
     if camp.dut:   # the DUT's command is part of what the case is (its id)
         sc = dataclasses.replace(sc, dut=dataclasses.replace(sc.dut or DutConfig(), command=camp.dut))
-    return CaseSpec(name, params, tuple(ovr), expect, seed, sc, case_id(sc, camp.mode, camp.rate, camp.duration),
-                    kind, timeout_s, expect_cause, within_ms)
+    cid = case_id(sc, camp.mode, camp.rate, camp.duration, camp.log)
+    return CaseSpec(name, params, tuple(ovr), expect, seed, sc, cid, kind, timeout_s, expect_cause, within_ms)
 
 
 def expand(camp: Campaign) -> list[CaseSpec]:

@@ -183,6 +183,9 @@ def write_report(out: Path, camp, records: list[dict], rows: list[dict], searche
              f"{camp.duration:g} s per case, {camp.seeds} seed(s) per grid point.</p>"]
     lines.append("<p>Device under test: " + (f"<code>{esc(' '.join(camp.dut))}</code>" if camp.dut
                                               else "the built-in firmware") + "</p>")
+    lines.append(f"<p>Log level of every case: {esc(camp.log)}"
+                 + (" (the firmware's copy of the bus and the poses left out)" if camp.log == "summary" else
+                    " (no bus trace)" if camp.log == "minimal" else "") + "</p>")
     spoiled = sum(1 for r in records if r.get("error_kind") == "host")
     if host is not None or spoiled:
         lines.append("<h2>Host</h2>" + host_html(host, spoiled))
