@@ -26,7 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 ORDER = ("controller", "bus", "plant", "firmware", "realtime", "runlog", "mavlink", "live", "campaign",
-         "analyze", "mutation")
+         "casecpu", "judge", "analyze", "mutation")
 TITLES = {
     "controller": "controller step, digital simulation, tracking floor",
     "bus": "codecs and the udp_multicast wire",
@@ -37,6 +37,8 @@ TITLES = {
     "mavlink": "the MAVLink link under load",
     "live": "the live view's cost",
     "campaign": "campaigns",
+    "casecpu": "CPU per simulated second of a bench case, by log level",
+    "judge": "the plant-side judge's cost",
     "analyze": "streaming analysis of long captures",
     "mutation": "mutation testing",
 }
@@ -206,6 +208,26 @@ def rows_campaign(r: dict) -> list[Row]:
     out.append(("per-case overhead, median", _span(over) + " s", "target ≤ 1 s",
                 ratio(max(over), r.get("targets", {}).get("case_overhead_s_max", 1.0))))
     return out
+
+
+def rows_casecpu(r: dict) -> list[Row]:
+    sim = r["cpu_ms_per_simulated_s"]["simulate"]
+    out = [("in-process digital simulation of the same case", _span(sim) + " ms CPU / simulated s", "—", "—")]
+    for level, ratios in r["ratio_to_simulate"].items():
+        out.append((f"lockstep bench case, --log {level}", _span(r["cpu_ms_per_simulated_s"][level])
+                    + " ms CPU / simulated s", "the simulation, same round",
+                    f"{_span(ratios)}x (median {fmt(r['median_ratio_to_simulate'][level])}x; target ≤ 6x full, "
+                    "≤ 4x summary)"))
+    return out
+
+
+def rows_judge(r: dict) -> list[Row]:
+    return [(f"plant-side judge on a {fmt(r['duration_s'])} s lockstep run", fmt(r["judge_cpu_s"], "s CPU"),
+             f"the bench's wall time {fmt(r['bench_wall_s'], 's')}",
+             f"{fmt(100 * r['judge_vs_bench_wall'])} % (target < 5 %)"),
+            ("the same", fmt(r["judge_cpu_s"], "s CPU"),
+             f"the post-run read {fmt(r['post_run_cpu_s']['without_judge'], 's')}",
+             f"{fmt(100 * r['judge_vs_post_run'])} %")]
 
 
 def rows_analyze(r: dict) -> list[Row]:

@@ -7,7 +7,7 @@ cancelled by differencing a long and a short run, rounds in A B … B A order so
 shared host's speed falls on every variant alike. The figure to quote is each level's ratio to the
 simulation, measured in the same round.
 
-    python benchmarks/case_cpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--json FILE]
+    python benchmarks/casecpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--json FILE]
 """
 
 from __future__ import annotations
