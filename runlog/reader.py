@@ -15,6 +15,14 @@ log-time order within itself), as MCAP allows:
 readers in log-time order use the chunk indexes (mcap's ``make_reader(...).iter_messages()``),
 readers in file order see each part's messages in its own order. A part that is cut off or damaged
 is read record by record and everything is re-encoded in log-time order (``merge_parts``).
+
+Ties: messages of the same log time (the lockstep bench's time is shared by both
+processes, so the plant's and the firmware's ``/can/frames`` of one cycle tie) are in part order
+(the order of the parts given to the merge), then in their order within their part. Both merges
+write them so: ``merge_parts`` sorts stably, ``copy_merge`` puts a chunk of a later part after
+every chunk of an earlier part that it overlaps (``_chunk_order``). Hence mcap's log-time reader
+(ties by file position), a stable sort of the file order (:func:`read_topics`) and
+:func:`topics_of_parts` of the parts all give the same order.
 """
 
 from __future__ import annotations
@@ -245,6 +253,39 @@ def _renumbered_chunk(block: bytes, ci: ChunkIndex, schemas: dict[int, int], cha
     return chunk + bytes(indexes), len(chunk), len(packed)
 
 
+def _chunk_order(parts: list[list[ChunkIndex]]) -> list[tuple[int, ChunkIndex]]:
+    """(part, chunk) in the order of the merged file: each part's chunks in their own order, by
+    first log time across the parts — except that a chunk of a later part waits for every chunk of
+    an earlier part that starts no later than it ends. So two messages of the same log time from
+    two parts are in part order in the file (their chunks both hold that time, so they overlap), and
+    every reader breaks ties alike (module docstring, Ties)."""
+    heads = [0] * len(parts)
+    # the smallest first log time of what is left of each part (a part's chunks need not start in order)
+    rest_start = []
+    for chunks in parts:
+        suffix_min, low = [0] * len(chunks), None
+        for i in range(len(chunks) - 1, -1, -1):
+            t = chunks[i].message_start_time
+            low = t if low is None or t < low else low
+            suffix_min[i] = low
+        rest_start.append(suffix_min)
+    out: list[tuple[int, ChunkIndex]] = []
+    while True:
+        best = None
+        for k, chunks in enumerate(parts):
+            if heads[k] == len(chunks):
+                continue
+            ci = chunks[heads[k]]
+            if any(heads[i] < len(parts[i]) and rest_start[i][heads[i]] <= ci.message_end_time for i in range(k)):
+                continue   # an earlier part may still hold a message of this chunk's times
+            if best is None or ci.message_start_time < parts[best][heads[best]].message_start_time:
+                best = k
+        if best is None:   # every part done (part 0's head is never held back)
+            return out
+        out.append((best, parts[best][heads[best]]))
+        heads[best] += 1
+
+
 def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
     """Merge closed parts without decoding a message (module docstring); None when some part is not
     closed properly (then ``merge_parts`` must do it)."""
@@ -266,11 +307,10 @@ def copy_merge(paths: list[Path], out: str | Path) -> dict | None:
     body = RecordBuilder()
     Header(profile="wmr-hil", library="wmr-hil merge").write(body)
     head = MAGIC + body.end()
-    blocks = sorted(((ci.message_start_time, k, ci) for k, c in enumerate(closed) for ci in c.summary.chunk_indexes),
-                    key=lambda e: (e[0], e[1]))
+    blocks = _chunk_order([sorted(c.summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset) for c in closed])
     pieces, pos = [head], len(head)
     chunk_indexes = []
-    for _, k, ci in blocks:
+    for k, ci in blocks:
         start, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
         block, chunk_length, compressed = closed[k].data[start:end], ci.chunk_length, ci.compressed_size
         schemas, channels = maps[k]

@@ -69,8 +69,15 @@ def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_pa
     assert s.statistics.message_count == info["messages"] and s.statistics.chunk_count == len(s.chunk_indexes)
     assert {c.topic for c in s.channels.values()} == {"/plant/ref", "/plant/log", "/firmware/ref", "/firmware/log"}
     assert len(s.channels) == 4 and len(s.schemas) == len({c.schema_id for c in s.channels.values()})
-    starts = [ci.message_start_time for ci in s.chunk_indexes]
-    assert starts == sorted(starts)        # chunks in the order of their first message …
+    plant_channels = {c.id for c in s.channels.values() if c.topic.startswith("/plant")}
+    of_plant = [bool(set(ci.message_index_offsets) & plant_channels) for ci in s.chunk_indexes]
+    for part in (True, False):            # chunks in the order of their first message within each part …
+        starts = [ci.message_start_time for ci, p in zip(s.chunk_indexes, of_plant) if p == part]
+        assert starts == sorted(starts)
+    for i, ci in enumerate(s.chunk_indexes):   # … a firmware chunk after every plant chunk that starts before it ends
+        if not of_plant[i]:
+            assert all(b.message_start_time > ci.message_end_time
+                       for b, p in zip(s.chunk_indexes[i:], of_plant[i:]) if p)
     assert any(a.message_end_time > b.message_start_time for a, b in zip(s.chunk_indexes, s.chunk_indexes[1:]))
     # … and overlapping in time: the first part's compressed chunks are its own, byte for byte (its ids
     # are free); the second part numbered its ids from 1 as well, so its chunks were renumbered
@@ -122,3 +129,45 @@ def test_a_cut_off_part_takes_the_re_encoding_path(tmp_path):
     os.remove(tmp_path / "run.mcap")
     merge, recovered, parts = merge_run(tmp_path, [plant, tmp_path / "firmware_never_written.mcap"])
     assert parts is not None and "no such file" in recovered["firmware_never_written.mcap"]
+
+
+def _lockstep_part(path: Path, producer: str, chunk_size: int) -> None:
+    """A part of a lockstep run: one shared topic, a message at each bench time 0, 1, 2, … (both
+    parts log the same times) with its producer and its place in the part."""
+    log = RunLog(path, producer, chunk_size=chunk_size)
+    frames = log.channel("/can/frames", REFERENCE)
+    for i in range(N):
+        log.write(frames, i, i, {"t": i, "x": float(i), "y": 0.0, "theta": 0.0, "v": 1.0, "omega": 0.5,
+                                 "producer": producer, "n": i})
+        log.drain(8)
+    log.close()
+
+
+def test_messages_of_equal_log_time_are_in_part_order_for_every_reader(tmp_path):
+    # the two parts of a lockstep run log the same bench times; their chunks end at different
+    # messages, so a chunk of the second part starts inside one of the first. The merged run has ONE
+    # order for ties — part order (as given to the merge), then order within the part — and mcap's
+    # reader, the file order sorted by log time (read_topics), topics_of_parts and the re-encoding
+    # merge all give it (file order by chunk start put the firmware's frames of a time first in
+    # about half of the chunks)
+    from runlog.reader import topics_of_parts
+
+    plant, firmware = tmp_path / "plant.mcap", tmp_path / "firmware.mcap"
+    _lockstep_part(plant, "plant", 4096)
+    _lockstep_part(firmware, "firmware", 3000)
+    wanted = [(t, producer) for t in range(N) for producer in ("plant", "firmware")]
+    assert copy_merge([plant, firmware], tmp_path / "run.mcap") is not None
+    merged, _ = read_topics(tmp_path / "run.mcap", {"/can/frames"})
+    assert [(m["n"], m["producer"]) for m in merged["/can/frames"]] == wanted
+    got = [json.loads(data) for _, _, data in _mcap_messages(tmp_path / "run.mcap")]
+    assert [(m["n"], m["producer"]) for m in got] == wanted
+    parts = topics_of_parts([read_part(plant), read_part(firmware)], {"/can/frames"})
+    assert parts == merged
+    merge_parts([read_part(plant), read_part(firmware)], tmp_path / "re_encoded.mcap")
+    re_encoded, _ = read_topics(tmp_path / "re_encoded.mcap", {"/can/frames"})
+    assert re_encoded == merged
+    # and the other way round: the parts' order is the merge's, not the producers' names
+    assert copy_merge([firmware, plant], tmp_path / "swapped.mcap") is not None
+    swapped, _ = read_topics(tmp_path / "swapped.mcap", {"/can/frames"})
+    assert [(m["n"], m["producer"]) for m in swapped["/can/frames"]] == [(t, p) for t, p0 in wanted[::2]
+                                                                          for p in ("firmware", "plant")]
