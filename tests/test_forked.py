@@ -80,6 +80,19 @@ class Worker:
             time.sleep(0.01)
         raise AssertionError("the case's two processes never appeared")
 
+    def exec_settled(self, kids: list[int], limit: float = 60.0) -> list[bytes]:
+        """The command lines of ``kids`` once none of them shows the worker's own any more: a child
+        started by ``subprocess`` has its parent's command line from its fork until its exec (a child
+        that is gone shows an empty one). A forked child never settles: after ``limit`` (a safety net)
+        what was seen is returned, for the caller's assertion to show."""
+        own = _cmdline(self.proc.pid)
+        deadline = time.monotonic() + limit
+        while True:
+            cmds = [_cmdline(k) for k in kids]
+            if own not in cmds or time.monotonic() > deadline:
+                return cmds
+            time.sleep(0.01)
+
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.stdin.close()
@@ -158,8 +171,9 @@ def test_sigterm_stops_a_forked_case_cleanly(worker, tmp_path):
 
 def test_a_realtime_case_is_not_forked(worker, tmp_path):
     worker.run(_bench_argv(tmp_path / "rt", 0.5, mode="realtime"), tmp_path / "rt.log")
-    kids = worker.children_while_running()
-    cmds = [_cmdline(k) for k in kids]
+    # the test's view of the processes raced their exec: a child seen between its fork and its exec
+    # still had the worker's command line (`campaign worker`); what is claimed is the settled one
+    cmds = worker.exec_settled(worker.children_while_running())
     entry = b"tools.bench.commands\x00"
     assert any(entry + b"plant" in c for c in cmds) and any(entry + b"firmware" in c for c in cmds), cmds
     assert worker.answer()["exit_status"] in (0, 1)
