@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out/paper
 PACKAGES := bus controller firmware_sim host_realtime plant_emulator runlog tools wmr_hil_errors
 
-.PHONY: setup bytecode run simulate test bench bench-deps clean
+.PHONY: setup bytecode run simulate test test-stress stress-deps bench bench-deps clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,27 @@ simulate: $(STAMP)
 test: $(STAMP) bytecode
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup   # two workers: many tests wait on processes, not the CPU
+
+# the suite N times (make test-stress N=3) with a CPU hog on every CPU (stress-ng, one worker per
+# CPU), each run's results in out/stress/run-I.xml; then the failures per test over all runs
+# (tests/stress_report.py). The hog is killed at the end, also when a run fails or on ^C.
+N ?= 5
+STRESS_OUT ?= out/stress
+
+stress-deps:
+	command -v stress-ng >/dev/null || (apt-get update -q && apt-get install -y -q stress-ng)
+
+test-stress: $(STAMP) bytecode stress-deps
+	@rm -rf $(STRESS_OUT) && mkdir -p $(STRESS_OUT)
+	@stress-ng --cpu 0 --quiet & hog=$$!; \
+	trap 'kill $$hog 2>/dev/null; wait $$hog 2>/dev/null' EXIT INT TERM; \
+	for i in $$(seq $(N)); do \
+		echo "test-stress: run $$i of $(N) (CPU hog: stress-ng pid $$hog)"; \
+		$(BIN)/python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider \
+			--junitxml=$(STRESS_OUT)/run-$$i.xml >$(STRESS_OUT)/run-$$i.log 2>&1; \
+		tail -n 1 $(STRESS_OUT)/run-$$i.log; \
+	done; \
+	$(BIN)/python tests/stress_report.py $(STRESS_OUT)/run-*.xml
 
 bench-deps:
 	command -v cyclictest >/dev/null || (apt-get update -q && apt-get install -y -q rt-tests)
