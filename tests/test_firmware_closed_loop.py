@@ -46,16 +46,28 @@ def test_paper_scenario_in_lockstep_matches_the_digital_simulation(tmp_path):
     assert len(state) == 20001 and state[0]["t"] == 0.0 and state[-1]["t"] == pytest.approx(20.0)
 
 
+def _stamp_ns(record):
+    return record["header"]["stamp"]["sec"] * 10**9 + record["header"]["stamp"]["nsec"]
+
+
 def _rpdo_torques_after(run, t_fault_ns):
-    frames = run.topic(run.plant_part, "/can/frames")
+    """(controlword, torque) of each RPDO the drives received that the firmware sent after the fault.
+
+    Which RPDOs were sent after the fault is the firmware's own record (its send times and its
+    FAULT are stamped by one clock in one process); the plant's receive time cannot say it: a plant
+    the host stalls reads an RPDO sent before the fault after the firmware logged the fault (its
+    torque not zero) — a race between two processes. The plant receives each id's RPDOs in the
+    order sent, so those after the first ``sent before the fault`` of that id are the ones."""
+    sent = [f for f in run.topic(run.firmware_part, "/can/frames") if f["direction"] == "tx"]
+    received = [f for f in run.topic(run.plant_part, "/can/frames") if f["direction"] == "rx"]
     out = []
-    for f in frames:
-        if f["direction"] == "rx" and f["id"] in (0x201, 0x202):
-            t = f["header"]["stamp"]["sec"] * 10**9 + f["header"]["stamp"]["nsec"]
-            if t > t_fault_ns:
-                data = bytes(f["data"])
-                out.append((int.from_bytes(data[:2], "little"), int.from_bytes(data[2:4], "little", signed=True)))
-    return out
+    for cob_id in (0x201, 0x202):
+        before = sum(1 for f in sent if f["id"] == cob_id and _stamp_ns(f) <= t_fault_ns)
+        for f in [f for f in received if f["id"] == cob_id][before:]:
+            data = bytes(f["data"])
+            out.append((_stamp_ns(f), int.from_bytes(data[:2], "little"),
+                        int.from_bytes(data[2:4], "little", signed=True)))
+    return [(cw, torque) for _, cw, torque in sorted(out)]
 
 
 def _assert_faulted(run, cause_part):
