@@ -195,11 +195,15 @@ def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
     import signal
     import time
 
+    # the stall must fall on the cycles, not on the bring-up: it starts once the firmware reports
+    # 0.5 s of trajectory (an event; a fixed 1 s sleep fell on a bring-up that a loaded host made slow)
+    running = threading.Event()
     with Pair(tmp_path, mode="lockstep", duration=10.0, rate=1000,
-              overrides=("firmware.lockstep_answer_timeout_s=2", "firmware.lockstep_tpdo_timeout_s=2")) as pair:
-        time.sleep(1.0)
+              overrides=("firmware.lockstep_answer_timeout_s=2", "firmware.lockstep_tpdo_timeout_s=2"),
+              progress=lambda t, mode: running.set() if t >= 0.5 else None) as pair:
+        assert running.wait(120), "the firmware never reported 0.5 s of trajectory"
         os.kill(pair.plant.pid, signal.SIGSTOP)
-        time.sleep(0.7)
+        time.sleep(0.7)   # the stall under test (how long the plant is stopped), not a wait for an event
         os.kill(pair.plant.pid, signal.SIGCONT)
         assert pair.wait(120)
     run = pair.result
