@@ -164,11 +164,20 @@ def test_late_tpdos_never_pair_samples_of_different_syncs(tmp_path):
     pairs = [c["tpdo_stamp_us"] for c in topics["/firmware/cycle"]
              if start < c["sync_sent_ns"] < end and None not in c["tpdo_stamp_us"]]
     assert len(pairs) >= 50
-    # measured: with the fix 0–3 mismatched pairs in 185–611, never two in a row (an answer whose own
-    # latch came ~¾ period late can still pass once); without it 6–17 % of the pairs, in runs of 6–10
+    # what separates the fix from the bug on a loaded host (the bug: one drive one SYNC behind the
+    # other for good — 6–17 % of the pairs mismatched, in runs of 6–10). With the fix a mismatch is
+    # rare and short: an answer whose own latch came ~¾ period late can pass once, and after a host
+    # stall of the plant (seen: 66 ms, 33 cycles predicted, with the suite's other worker and a CPU
+    # hog on the 2 CPUs) two in a row can pass while the gate relearns — so "never two in a row" is
+    # not claimed: it does not hold on a loaded host. Measured with the fix: 0–3 mismatched in 185–835
+    # pairs, runs of at most 2
     mismatched = [a != b for a, b in pairs]
     assert sum(mismatched) <= 0.02 * len(pairs)
-    assert not any(x and y for x, y in zip(mismatched, mismatched[1:]))
+    runs, run = [], 0
+    for x in mismatched:
+        run = run + 1 if x else 0
+        runs.append(run)
+    assert max(runs) < 6, max(runs)   # no drive left behind: shorter than the bug's shortest run
     summary = json.loads((tmp_path / "s.json").read_text())
     assert summary["firmware"]["late_tpdo"] > 0   # the late ones were seen, counted, and not used
 
