@@ -7,24 +7,45 @@ import signal
 import time
 import uuid
 
+from bus.transport import open_udp_multicast
 from runlog.reader import read_topics
-from tools.bench.launch import private_channel, start_firmware, start_plant, stop, summary_of
+from tools.bench.launch import PLANT_NO_MASTER_S, private_channel, start_firmware, start_plant, stop, summary_of
+from tools.bench.protocol import PROGRESS, parse_line
 
 
 def _start(tmp_path, *overrides, duration=30.0):
     sets = [a for o in overrides for a in ("--set", o)]
-    common = [*private_channel(f"sup-{uuid.uuid4()}"), "--mode", "realtime", *sets]
-    plant = start_plant([*common, "--out", str(tmp_path / "plant.mcap")])
-    fw = start_firmware([*common, "--rate", "1000", "--duration", str(duration),
+    channel = private_channel(f"sup-{uuid.uuid4()}")
+    common = [*channel, "--mode", "realtime", *sets]
+    # the plant's no-master limit as the launcher sets it (a safety net): the default 10 s of wall
+    # time could run out while a loaded host is still starting the firmware's interpreter
+    plant = start_plant([*common, "--out", str(tmp_path / "plant.mcap"), "--no-master-timeout",
+                         str(PLANT_NO_MASTER_S)])
+    fw = start_firmware([*common, "--rate", "1000", "--duration", str(duration), "--progress",
                          "--out", str(tmp_path / "firmware.mcap")])
-    return plant, fw
+    return plant, fw, channel
 
 
-def _wait_running(fw):
-    """Bring-up and the enable walk take well under a second; 4 s leaves room for a loaded host. That
-    the firmware was RUNNING at the kill is asserted by the cause it gives (a loss while running)."""
-    time.sleep(4.0)
-    assert fw.poll() is None, fw.communicate()[1]
+def _wait_running(fw, t_s=1.0):
+    """Until the firmware reports ``t_s`` of trajectory while RUNNING (its progress lines: an event;
+    a fixed sleep of 4 s was outlasted by a loaded host's start-up, and the kill then fell on the
+    bring-up). That the firmware was RUNNING at the kill is asserted by the cause it gives too."""
+    while True:
+        line = fw.stdout.readline()
+        assert line, f"the firmware ended before it ran {t_s} s: {fw.communicate()[1]}"
+        kind, value = parse_line(line)
+        if kind == PROGRESS and value[1] == "RUNNING" and value[0] >= t_s:
+            return
+
+
+def _wait_emcy_of_both_drives(listener, limit_s=60.0):
+    """Until both drives sent their EMCY (their fault: an event on the bus); ``limit_s`` a safety net."""
+    deadline, seen = time.monotonic() + limit_s, set()
+    while seen != {0x081, 0x082} and time.monotonic() < deadline:
+        msg = listener.recv(0.5)
+        if msg is not None and msg.arbitration_id in (0x081, 0x082):
+            seen.add(msg.arbitration_id)
+    return seen
 
 
 # a window far above this shared host's stalls (SCHED_FIFO is throttled when the helpers' runs together
@@ -33,12 +54,11 @@ WINDOW_MS = 300.0
 
 
 def test_killed_plant_faults_at_the_first_cycle_past_the_window(tmp_path):
-    plant, fw = _start(tmp_path, f"firmware.tpdo_loss_ms={WINDOW_MS}", "firmware.sync_watchdog_ms=5000",
-                       "firmware.rpdo_watchdog_ms=200", "firmware.drive_heartbeat_timeout_ms=5000")
+    plant, fw, _ = _start(tmp_path, f"firmware.tpdo_loss_ms={WINDOW_MS}", "firmware.sync_watchdog_ms=5000",
+                          "firmware.rpdo_watchdog_ms=200", "firmware.drive_heartbeat_timeout_ms=5000")
     out = ""
     try:
         _wait_running(fw)
-        time.sleep(1.0)
         plant.send_signal(signal.SIGKILL)
         out, err = fw.communicate(timeout=60)
     finally:
@@ -68,15 +88,21 @@ def test_killed_plant_faults_at_the_first_cycle_past_the_window(tmp_path):
 
 
 def test_killed_firmware_faults_the_drives_on_their_sync_watchdog(tmp_path):
-    plant, fw = _start(tmp_path, f"firmware.sync_watchdog_ms={WINDOW_MS}", "firmware.tpdo_loss_ms=5000",
-                       "firmware.drive_heartbeat_timeout_ms=5000", "firmware.master_heartbeat_timeout_ms=5000")
+    plant, fw, channel = _start(tmp_path, f"firmware.sync_watchdog_ms={WINDOW_MS}", "firmware.tpdo_loss_ms=5000",
+                                "firmware.drive_heartbeat_timeout_ms=5000",
+                                "firmware.master_heartbeat_timeout_ms=5000")
+    listener = None
     try:
         _wait_running(fw)
-        time.sleep(1.0)
+        group, port = channel[channel.index("--channel") + 1], int(channel[channel.index("--port") + 1])
+        listener = open_udp_multicast(group, port)   # hop limit 0, as the bench's processes
         fw.send_signal(signal.SIGKILL)
         fw.wait(10)
-        time.sleep(1.0)
+        # the drives' trips are events on the bus (a fixed 1 s sleep after the kill stood for them)
+        assert _wait_emcy_of_both_drives(listener) == {0x081, 0x082}
     finally:
+        if listener is not None:
+            listener.shutdown()
         out, _ = stop(plant, 10)
         if fw.poll() is None:
             stop(fw, 5)
