@@ -26,9 +26,9 @@ pytestmark = pytest.mark.skipif(not (hasattr(os, "fork") and Path("/proc/self/st
                                 reason="needs fork and /proc")
 
 
-def _bench_argv(out: Path, duration: float, mode: str = "lockstep") -> list[str]:
+def _bench_argv(out: Path, duration: float, mode: str = "lockstep", quiet: bool = True) -> list[str]:
     return ["bench", "--mode", mode, "--rate", "500", "--duration", str(duration), "--transport", "udp_multicast",
-            "--quiet", "--out", str(out)]
+            *(["--quiet"] if quiet else []), "--out", str(out)]
 
 
 def _children(pid: int) -> list[int]:
@@ -149,14 +149,15 @@ def test_sigterm_stops_a_forked_case_cleanly(worker, tmp_path):
     """The campaign's timeout: SIGTERM to the worker's group. The bench stops its forked firmware
     cleanly (zero torque, drives disabled) and both parts are closed and merged."""
     out = tmp_path / "run"
-    worker.run(_bench_argv(out, 60.0), tmp_path / "case.log")
+    # not quiet: the bench's progress bar in the case's log says when the firmware is RUNNING (the
+    # event the stop waits for; a firmware part that exists, plus 0.5 s, was the bring-up on a
+    # loaded host, and a stop there ends the firmware "during the bring-up", not "by signal")
+    worker.run(_bench_argv(out, 60.0, quiet=False), tmp_path / "case.log")
     worker.children_while_running()
-    deadline = time.monotonic() + 60
-    while not (tmp_path / "case.log").read_text().count("RUNNING") and time.monotonic() < deadline:
-        if (out / "firmware.mcap").exists() and (out / "firmware.mcap").stat().st_size > 0:
-            break
+    deadline = time.monotonic() + 120   # a safety net
+    while "RUNNING" not in (tmp_path / "case.log").read_text() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.5)
+    assert "RUNNING" in (tmp_path / "case.log").read_text(), (tmp_path / "case.log").read_text()
     os.killpg(worker.proc.pid, signal.SIGTERM)
     assert worker.answer()["exit_status"] == 143
     s = _summary(out)
