@@ -436,14 +436,18 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     import subprocess
     import uuid
 
-    from tools.bench.launch import private_channel, start_firmware, start_plant, stop
+    from tools.bench.launch import PLANT_NO_MASTER_S, private_channel, start_firmware, start_plant, stop
     from tools.bench.protocol import GO
 
     scratch = tmp_path / "tmp"  # its own temporary directory: other runs on this host write theirs elsewhere
     scratch.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch))
     common = [*private_channel(f"fwlive-{uuid.uuid4()}"), "--mode", "lockstep"]
-    plant = start_plant(common)
+    # the plant waits for its master from its ready line on: the firmware's start-up (foxglove's
+    # import) and the viewer's connection come first, which on a loaded host outlasted the plant's
+    # default no-master limit of 10 s (the plant ended; the firmware's bring-up then found no drive).
+    # The launcher's limit, a safety net, as for every launched plant
+    plant = start_plant([*common, "--no-master-timeout", str(PLANT_NO_MASTER_S)])
     fw = None
     watcher = None
     try:
@@ -457,6 +461,7 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
         deadline = time.monotonic() + 30
         while "subprotocol" not in watcher.out and "error" not in watcher.out and time.monotonic() < deadline:
             time.sleep(0.05)
+        assert "subprotocol" in watcher.out, watcher.out.get("error", "the viewer did not connect")
         fw.stdin.write(GO + "\n")
         fw.stdin.flush()
         _, err = fw.communicate(timeout=120)
