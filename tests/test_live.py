@@ -508,3 +508,53 @@ def test_publishing_to_a_stalled_subscriber_never_blocks():
     finally:
         client.close()
         srv.stop()
+
+
+def test_the_viewer_asks_again_for_a_subscription_refused_as_to_an_unknown_channel():
+    """A server that refuses the first subscription to a channel it advertised ("Unknown channel ID",
+    as foxglove-sdk's did once for a channel advertised at the run's start) and takes the second:
+    the viewer subscribes again and gets the channel's messages."""
+    import asyncio
+
+    from websockets.asyncio.server import serve
+
+    subscribes: list[dict] = []
+    ready = threading.Event()
+    port: list[int] = []
+    stop_server = threading.Event()
+
+    async def handler(ws):
+        await ws.send(json.dumps({"op": "advertise", "channels": [
+            {"id": 3, "topic": "/firmware/cycle", "encoding": "json", "schemaName": "wmr_hil/FirmwareCycle",
+             "schema": "{}", "schemaEncoding": "jsonschema"}]}))
+        async for m in ws:
+            d = json.loads(m)
+            if d["op"] != "subscribe":
+                continue
+            subscribes.append(d)
+            if len(subscribes) == 1:
+                await ws.send(json.dumps({"op": "status", "level": 2, "message": "Unknown channel ID: 3"}))
+            else:
+                sub = d["subscriptions"][0]["id"]
+                await ws.send(b"\x01" + struct.pack("<IQ", sub, 7) + b'{"cycle": 1}')
+
+    async def main():
+        async with serve(handler, "127.0.0.1", 0, subprotocols=[SUBPROTOCOL]) as server:
+            port.append(server.sockets[0].getsockname()[1])
+            ready.set()
+            while not stop_server.is_set():
+                await asyncio.sleep(0.01)
+
+    t = threading.Thread(target=lambda: asyncio.run(main()), daemon=True)
+    t.start()
+    assert ready.wait(30)
+    watcher = Watcher(f"ws://127.0.0.1:{port[0]}").start()
+    deadline = time.monotonic() + 30   # a safety net: the event is the message's arrival
+    while not watcher.out.get("messages") and time.monotonic() < deadline:
+        time.sleep(0.01)
+    seen = watcher.stop()
+    stop_server.set()
+    t.join(10)
+    assert [(topic, payload) for topic, _, payload in seen["messages"]] == [("/firmware/cycle", b'{"cycle": 1}')]
+    assert seen["resubscribed"] == 1 and len(subscribes) == 2
+    assert subscribes[1]["subscriptions"] == subscribes[0]["subscriptions"]   # the same subscription id
