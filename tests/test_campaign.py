@@ -332,20 +332,38 @@ def test_case_id_is_the_resolved_scenario():
     assert c.cases[1].case_id != a.cases[1].case_id
 
 
+UNTIL_STOPPED = """
+[[case]]
+name = "runs until stopped"
+set = { "firmware.max_torque_nm" = 3.0 }
+"""
+
+
 def test_ctrl_c_keeps_finished_cases_and_leaves_no_process(tmp_path):
-    path = _write(tmp_path / "c.toml", HEAD, GRID.replace("[3.0, 4.0]", "[1.0, 2.0, 3.0, 4.0]"), CRITERION)
+    # the Ctrl-C must come while the second case runs: a second case of 0.25 s (~1.2 s of wall time)
+    # was over, and the whole campaign with it, before a loaded host let this test send it (exit 0).
+    # Now the run is an hour long: the first case ends by itself on its drive fault (expected, a
+    # pass), the second runs until stopped, so the signal cannot come too late
+    path = _write(tmp_path / "c.toml", HEAD.replace("duration = 0.25", "duration = 3600"), FAULT, UNTIL_STOPPED,
+                  CRITERION)
     out = tmp_path / "out"
     camp = load_campaign(path)
     proc = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "1", "--no-report"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = out / "cases" / camp.cases[0].case_id / "case.json"
     second_pid = out / "cases" / camp.cases[1].case_id / "bench.pid"
-    deadline = time.monotonic() + 120
-    while not (first.exists() and second_pid.exists()) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    bench_pid = int(second_pid.read_text())
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
+    try:
+        deadline = time.monotonic() + 120   # a safety net: the events are the two files
+        while not (first.exists() and second_pid.exists() and second_pid.read_text().strip().isdigit()) and (
+                time.monotonic() < deadline):
+            time.sleep(0.05)
+        bench_pid = int(second_pid.read_text())
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:   # the second case would run for an hour: its bench follows the campaign
+            proc.kill()
+            proc.wait()
     assert proc.returncode == 130, stdout + stderr
     assert "interrupted" in stderr
     doc = json.loads((out / "campaign.json").read_text())
