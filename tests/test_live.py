@@ -137,7 +137,13 @@ def live_run(tmp_path_factory):
     watcher = Watcher(legacy_line.split()[-1], subprotocol=LEGACY).start()
     stalled = StalledClient(host, int(port))
     try:
-        rest, err = bench.communicate(timeout=180)
+        # a safety net: 6-8 s quiet; with a CPU hog on both CPUs and the other worker's runs a lockstep
+        # run is 5-20 times slower, and 180 s ran out once in a stress run
+        rest, err = bench.communicate(timeout=600)
+    except subprocess.TimeoutExpired:
+        bench.kill()
+        rest, err = bench.communicate()
+        raise AssertionError(f"the bench was still running after 600 s: {rest[-1000:]} {err[-2000:]}") from None
     finally:
         seen = watcher.stop()
         stalled.close()
