@@ -137,7 +137,13 @@ def live_run(tmp_path_factory):
     watcher = Watcher(legacy_line.split()[-1], subprotocol=LEGACY).start()
     stalled = StalledClient(host, int(port))
     try:
-        rest, err = bench.communicate(timeout=180)
+        # a safety net: 6-8 s quiet; with a CPU hog on both CPUs and the other worker's runs a lockstep
+        # run is 5-20 times slower, and 180 s ran out once in a stress run
+        rest, err = bench.communicate(timeout=600)
+    except subprocess.TimeoutExpired:
+        bench.kill()
+        rest, err = bench.communicate()
+        raise AssertionError(f"the bench was still running after 600 s: {rest[-1000:]} {err[-2000:]}") from None
     finally:
         seen = watcher.stop()
         stalled.close()
@@ -436,14 +442,18 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
     import subprocess
     import uuid
 
-    from tools.bench.launch import private_channel, start_firmware, start_plant, stop
+    from tools.bench.launch import PLANT_NO_MASTER_S, private_channel, start_firmware, start_plant, stop
     from tools.bench.protocol import GO
 
     scratch = tmp_path / "tmp"  # its own temporary directory: other runs on this host write theirs elsewhere
     scratch.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch))
     common = [*private_channel(f"fwlive-{uuid.uuid4()}"), "--mode", "lockstep"]
-    plant = start_plant(common)
+    # the plant waits for its master from its ready line on: the firmware's start-up (foxglove's
+    # import) and the viewer's connection come first, which on a loaded host outlasted the plant's
+    # default no-master limit of 10 s (the plant ended; the firmware's bring-up then found no drive).
+    # The launcher's limit, a safety net, as for every launched plant
+    plant = start_plant([*common, "--no-master-timeout", str(PLANT_NO_MASTER_S)])
     fw = None
     watcher = None
     try:
@@ -457,6 +467,7 @@ def test_firmware_live_serves_its_own_topics_alone(tmp_path, monkeypatch):
         deadline = time.monotonic() + 30
         while "subprotocol" not in watcher.out and "error" not in watcher.out and time.monotonic() < deadline:
             time.sleep(0.05)
+        assert "subprotocol" in watcher.out, watcher.out.get("error", "the viewer did not connect")
         fw.stdin.write(GO + "\n")
         fw.stdin.flush()
         _, err = fw.communicate(timeout=120)
@@ -503,3 +514,53 @@ def test_publishing_to_a_stalled_subscriber_never_blocks():
     finally:
         client.close()
         srv.stop()
+
+
+def test_the_viewer_asks_again_for_a_subscription_refused_as_to_an_unknown_channel():
+    """A server that refuses the first subscription to a channel it advertised ("Unknown channel ID",
+    as foxglove-sdk's did once for a channel advertised at the run's start) and takes the second:
+    the viewer subscribes again and gets the channel's messages."""
+    import asyncio
+
+    from websockets.asyncio.server import serve
+
+    subscribes: list[dict] = []
+    ready = threading.Event()
+    port: list[int] = []
+    stop_server = threading.Event()
+
+    async def handler(ws):
+        await ws.send(json.dumps({"op": "advertise", "channels": [
+            {"id": 3, "topic": "/firmware/cycle", "encoding": "json", "schemaName": "wmr_hil/FirmwareCycle",
+             "schema": "{}", "schemaEncoding": "jsonschema"}]}))
+        async for m in ws:
+            d = json.loads(m)
+            if d["op"] != "subscribe":
+                continue
+            subscribes.append(d)
+            if len(subscribes) == 1:
+                await ws.send(json.dumps({"op": "status", "level": 2, "message": "Unknown channel ID: 3"}))
+            else:
+                sub = d["subscriptions"][0]["id"]
+                await ws.send(b"\x01" + struct.pack("<IQ", sub, 7) + b'{"cycle": 1}')
+
+    async def main():
+        async with serve(handler, "127.0.0.1", 0, subprotocols=[SUBPROTOCOL]) as server:
+            port.append(server.sockets[0].getsockname()[1])
+            ready.set()
+            while not stop_server.is_set():
+                await asyncio.sleep(0.01)
+
+    t = threading.Thread(target=lambda: asyncio.run(main()), daemon=True)
+    t.start()
+    assert ready.wait(30)
+    watcher = Watcher(f"ws://127.0.0.1:{port[0]}").start()
+    deadline = time.monotonic() + 30   # a safety net: the event is the message's arrival
+    while not watcher.out.get("messages") and time.monotonic() < deadline:
+        time.sleep(0.01)
+    seen = watcher.stop()
+    stop_server.set()
+    t.join(10)
+    assert [(topic, payload) for topic, _, payload in seen["messages"]] == [("/firmware/cycle", b'{"cycle": 1}')]
+    assert seen["resubscribed"] == 1 and len(subscribes) == 2
+    assert subscribes[1]["subscriptions"] == subscribes[0]["subscriptions"]   # the same subscription id
