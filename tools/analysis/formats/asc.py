@@ -1,13 +1,16 @@
 """Vector ASC logs (CANoe / CANalyzer; python-can's ``ASCWriter``): a text header, then one event
 a line, read as :class:`FrameBatch` blocks.
 
-Line kinds: a classic frame ``time ch id[x] Rx|Tx d|r dlc data…`` (``x``: an extended id; ``r``:
-a remote frame), CAN FD ``time CANFD ch Rx|Tx id[x] brs esi dlc len data…``, an error frame
-``time ch ErrorFrame``. Structure, not counted: blank lines, the header (``date``, ``base hex|dec``,
-``internal events logged``), trigger-block lines, ``//`` comments, ``Start of measurement``,
-statistics, log triggers, J1939 lines; any other line is unreadable (counted). Ids are hex unless
-the header says ``base dec``. Units: time stamps in seconds as written (9 decimals read: ns),
-relative to the measurement's start; the data length in bytes; channel numbers named ``ch1``, ``ch2``….
+Line kinds (python-can's ``ASCReader``'s): a classic frame ``time ch id[x] Rx|Tx d|r dlc data…``
+(``x``: an extended id; ``r``: a remote frame, also with no length: ``Rx r``, ``Tx r Length = …
+BitCount = … ID = …``), CAN FD ``time CANFD ch Rx|Tx id[x] [name] brs esi dlc len data…`` (a message
+name before BRS; a data length of 0 is a remote frame), an error frame ``time ch ErrorFrame …`` or
+``time CANFD ch Rx|Tx ErrorFrame …`` (any fields after it). Structure, not counted: blank lines, the
+header (``date``, ``base hex|dec``, ``internal events logged``), trigger-block lines, ``//``
+comments, ``Start of measurement``, statistics, log triggers, J1939 lines; any other line is
+unreadable (counted). Ids are hex unless the header says ``base dec``. Units: time stamps in seconds
+as written (9 decimals read: ns), relative to the measurement's start; the data length in bytes;
+channel numbers named ``ch1``, ``ch2``….
 
 Classic frames in python-can's and CANoe's fixed columns (a few layouts a block, as the time
 stamp widens) are checked and cut with numpy alone (:func:`_asc_checked`: only lines ``ASC_RE``
@@ -44,12 +47,19 @@ from tools.analysis.formats.text import (
 if TYPE_CHECKING:
     import pyarrow as pa
 
-ASC_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+(?:Rx|Tx)\s+"
-          rb"(?P<dr>[dr])\s+(?P<dlc>[0-9A-Fa-f])(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
-ASC_FD_RE = (rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)"
-             rb"\s+[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)(?P<data>(?:\s+[0-9A-Fa-f]{2})*)")
-ASC_ERR_RE = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+(?:CANFD\s+)?(?P<ch>\d+)\s+ErrorFrame"
+_T_CH = rb"^\s*(?P<sec>\d+)\.(?P<frac>\d+)\s+"
+_ID_DIR = rb"(?P<ch>\d+)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+(?:Rx|Tx)\s+"
 _DATA_GROUP = rb"(?P<data>(?:\s+[0-9A-Fa-f]{2})*)"
+_END = rb"\b"   # after the length digit no word goes on (``r BitCount = …`` is no length 0xB)
+ASC_RE = _T_CH + _ID_DIR + rb"(?P<dr>[dr])\s+(?P<dlc>[0-9A-Fa-f])" + _END + _DATA_GROUP
+# a remote frame without a length: ``Rx r`` alone or with CANoe's ``Length = … BitCount = … ID = …``
+ASC_RTR_RE = _T_CH + _ID_DIR + rb"r" + _END
+# CAN FD: an optional message name (a word that is not a number, as python-can tells it from BRS)
+# before BRS, ESI, DLC and the data length; a data length of 0 is a remote frame (python-can's rule)
+ASC_FD_RE = (_T_CH + rb"CANFD\s+(?P<ch>\d+)\s+(?:Rx|Tx)\s+(?P<id>[0-9A-Fa-f]+)(?P<x>x?)\s+"
+             rb"(?:\S*[^\s0-9]\S*\s+)?[01]\s+[01]\s+[0-9A-Fa-f]{1,2}\s+(?P<len>\d+)" + _DATA_GROUP)
+# an error frame: ``ch ErrorFrame …`` (any fields after it), CAN FD's ``CANFD ch Rx|Tx ErrorFrame …``
+ASC_ERR_RE = _T_CH + rb"(?:CANFD\s+)?(?P<ch>\d+)\s+(?:(?:Rx|Tx)\s+)?(?i:ErrorFrame)"
 
 
 def _check_re(rx: bytes) -> bytes:
@@ -60,13 +70,15 @@ def _check_re(rx: bytes) -> bytes:
     return re.sub(rb"\(\?P<\w+>", b"(?:", rx)
 
 
-_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK = (_check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE))
-ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date |base |(no )?internal events|begin triggerblock|end triggerblock|//)"
-                    r"|^\s*\d+\.\d+\s+(start of measurement|statistic:|log trigger|j1939)")
-_ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK)]   # the same, in Python's re
+_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK, _ASC_RTR_CHECK = (
+    _check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE, ASC_RTR_RE))
+ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date\s|base\s|(no\s+)?internal\s+events|begin\s+triggerblock|end\s+triggerblock|//)"
+                    r"|^\s*\d+\.\d+\s+(start\s+of\s+measurement|statistic:|log\s+trigger|j1939)")
+_ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK, _ASC_RTR_CHECK)]   # Python's re
 _ASC_PY_STRUCTURE = re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE)
 _ASC_DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*")   # ASC_RE's data group (RE2's \s: no \v)
-_ASC_HEADER = (b"date ", b"base ")
+_ASC_HEADER = re.compile(rb"(date|base)\s", re.IGNORECASE)
+_BASE_DEC = re.compile(rb"(?im)^\s*base\s+dec\b")
 _DECVAL = np.where((np.arange(256) >= 48) & (np.arange(256) < 58), np.arange(256) - 48, 0).astype(np.uint8)
 
 
@@ -88,7 +100,7 @@ class AscReader(TextLogReader):
         for line in head.split(b"\n")[:-1]:
             line = line.strip().lower()
             if line and not line.startswith(b"//"):
-                return line.startswith(_ASC_HEADER)
+                return _ASC_HEADER.match(line) is not None
         return False
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
@@ -100,7 +112,7 @@ class AscReader(TextLogReader):
         n = len(ends)
         starts = np.concatenate(([0], ends[:-1]))
         if first_line == 1:
-            self._asc_decimal = b"base dec" in buf[:int(ends[min(n, 20) - 1])]
+            self._asc_decimal = _BASE_DEC.search(buf[:int(ends[min(n, 20) - 1])]) is not None
         ok = np.zeros(n, bool)
         batches, where = [], []
         if not self._asc_decimal:
@@ -175,7 +187,7 @@ class AscReader(TextLogReader):
         frames = ok_c.copy()
         other = np.flatnonzero(~ok_c)   # few: CAN FD, error frames, the header, garbage
         if other.size:
-            frames[other] = match(_ASC_FD_CHECK, other) | match(_ASC_ERR_CHECK, other)
+            frames[other] = match(_ASC_FD_CHECK, other) | match(_ASC_ERR_CHECK, other) | match(_ASC_RTR_CHECK, other)
             other = np.flatnonzero(~frames)
             if other.size:
                 bad = np.zeros(len(lines), bool)
@@ -192,9 +204,11 @@ class AscReader(TextLogReader):
         classic = pc.extract_regex(lines, ASC_RE)
         fdm = pc.extract_regex(lines, ASC_FD_RE)
         errm = pc.extract_regex(lines, ASC_ERR_RE)
+        rtrm = pc.extract_regex(lines, ASC_RTR_RE)
         ok_c = classic.is_valid().to_numpy(zero_copy_only=False)
-        ok_f = fdm.is_valid().to_numpy(zero_copy_only=False)
-        ok_e = errm.is_valid().to_numpy(zero_copy_only=False)
+        ok_f = fdm.is_valid().to_numpy(zero_copy_only=False) & ~ok_c
+        ok_e = errm.is_valid().to_numpy(zero_copy_only=False) & ~ok_c & ~ok_f
+        ok_r = rtrm.is_valid().to_numpy(zero_copy_only=False) & ~ok_c & ~ok_f & ~ok_e
         parts = []
         radix = 10 if self._asc_decimal else 16
         if ok_c.any():
@@ -212,13 +226,20 @@ class AscReader(TextLogReader):
             ext = pc.binary_length(m.field("x")).to_numpy() > 0
             dlc = _dec(m.field("len")).astype(np.int16)
             data = pc.replace_substring(m.field("data"), b" ", b"")
+            rtr = dlc == 0   # a data length of 0: a remote frame (python-can's reading)
             parts.append((np.flatnonzero(ok_f), _time_ns(m.field("sec"), m.field("frac")), raw_id, dlc,
-                          ext * EXT | FD, m.field("ch"), data))
+                          ext * EXT | rtr * RTR | FD, m.field("ch"), data))
         if ok_e.any():
             m = errm.filter(pa.array(ok_e))
             k = len(m)
             parts.append((np.flatnonzero(ok_e), _time_ns(m.field("sec"), m.field("frac")), np.zeros(k, np.int64),
                           np.zeros(k, np.int16), np.full(k, ERR), m.field("ch"), pa.array([b""] * k, pa.binary())))
+        if ok_r.any():
+            m = rtrm.filter(pa.array(ok_r))
+            k = len(m)
+            ext = pc.binary_length(m.field("x")).to_numpy() > 0
+            parts.append((np.flatnonzero(ok_r), _time_ns(m.field("sec"), m.field("frac")), _hex(m.field("id"), radix),
+                          np.zeros(k, np.int16), ext * EXT | RTR, m.field("ch"), pa.array([b""] * k, pa.binary())))
         if not parts:
             return None
         rows = np.concatenate([p[0] for p in parts])
