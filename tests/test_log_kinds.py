@@ -138,3 +138,54 @@ def test_asc_every_kind_in_one_file_at_any_block_size(tmp_path, block_bytes):
     want = [{"data": 20, "remote": 40, "error": 20}, {"fd-data": 20, "fd-remote": 20, "error": 20}]
     got, r = ours(path, block_bytes)
     assert got == want == reference(path) and r.unreadable_lines == 0
+
+
+# ---------------------------------------------------------------- BLF: every CAN object type
+def _blf_objects(path, container: int, repeat: int = 1) -> None:
+    """A BLF log of each CAN object type python-can reads, through python-can's writer's object
+    call: CAN_MESSAGE (1), CAN_MESSAGE2 (86), CAN_FD_MESSAGE (100), CAN_FD_MESSAGE_64 (101),
+    CAN_ERROR_EXT (73); two channels."""
+    import struct
+
+    import can
+    from can.io import blf
+
+    w = can.BLFWriter(str(path), max_container_size=container)
+    t = 1.0
+    for _ in range(repeat):
+        for ch in (1, 2):
+            t += 1e-3
+            w._add_object(blf.CAN_MESSAGE, blf.CAN_MSG_STRUCT.pack(ch, 0, 8, 0x181, b"\x01" * 8), t)
+            w._add_object(blf.CAN_MESSAGE, blf.CAN_MSG_STRUCT.pack(ch, 0x80, 4, 0x181 | 0x80000000, b""), t)
+            w._add_object(blf.CAN_MESSAGE2, blf.CAN_MSG_STRUCT.pack(ch, 0, 2, 0x701, b"\x05\x00") + bytes(8), t)
+            w._add_object(blf.CAN_MESSAGE2, blf.CAN_MSG_STRUCT.pack(ch, 0x80, 0, 0x702, b""), t)
+            w._add_object(blf.CAN_FD_MESSAGE, blf.CAN_FD_MSG_STRUCT.pack(ch, 0, 9, 0x281, 0, 0, 0x3, 12,
+                                                                         b"\x02" * 12), t)
+            w._add_object(blf.CAN_FD_MESSAGE, blf.CAN_FD_MSG_STRUCT.pack(ch, 0, 8, 0x282, 0, 0, 0, 8, b"\x02" * 8), t)
+            for fdfl, n, cid in ((0x1000 | 0x2000, 64, 0x1234567 | 0x80000000), (0x1000 | 0x4000, 16, 0x301),
+                                 (0x10, 0, 0x302)):   # FD+BRS extended, FD+ESI, a classic remote frame
+                dlc = {64: 15, 16: 10, 0: 3}[n]
+                w._add_object(blf.CAN_FD_MESSAGE_64, blf.CAN_FD_MSG_64_STRUCT.pack(
+                    ch, dlc, n, 0, cid, 0, fdfl, 0, 0, 0, 0, 0, 0, 0, 0) + b"\x03" * n, t)
+            w._add_object(blf.CAN_ERROR_EXT, blf.CAN_ERROR_EXT_STRUCT.pack(ch, 0, 0, 0, 0, 0, 0, 0, 0, b""), t)
+            w._add_object(96, struct.pack("<LLL3xBLLL12x", 0, 0, 0, 0, 0, 0, 0), t)   # a marker: not a frame
+    w.stop()
+
+
+BLF_WANT = {"data": 3, "remote": 2, "remote-x": 1, "fd-data": 2, "fd-data-x": 1, "error": 1}
+
+
+@pytest.mark.parametrize("container,block_bytes", [(200, 256), (128 * 1024, 1 << 20), (8 << 20, 1 << 14)])
+def test_blf_every_can_object_type_in_containers_of_any_size(tmp_path, container, block_bytes):
+    # containers of 200 bytes (objects split across them; python-can's writer drops objects at
+    # less: its last flush writes one container), python-can's default, and one of 8 MB
+    # (larger than a block): the same counts
+    repeat = 20_000 if container > 1 << 20 else 3
+    path = tmp_path / "objects.blf"
+    _blf_objects(path, container, repeat)
+    want = [{k: v * repeat for k, v in BLF_WANT.items()}] * 2
+    got, r = ours(path, block_bytes)
+    assert got == want
+    if repeat < 100:
+        assert reference(path) == want
+    assert r.unreadable_lines == 0
