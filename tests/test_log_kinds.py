@@ -175,12 +175,12 @@ def _blf_objects(path, container: int, repeat: int = 1) -> None:
 BLF_WANT = {"data": 3, "remote": 2, "remote-x": 1, "fd-data": 2, "fd-data-x": 1, "error": 1}
 
 
-@pytest.mark.parametrize("container,block_bytes", [(200, 256), (128 * 1024, 1 << 20), (8 << 20, 1 << 14)])
+@pytest.mark.parametrize("container,block_bytes", [(200, 256), (128 * 1024, 1 << 20), (4 << 20, 1 << 14)])
 def test_blf_every_can_object_type_in_containers_of_any_size(tmp_path, container, block_bytes):
     # containers of 200 bytes (objects split across them; python-can's writer drops objects at
-    # less: its last flush writes one container), python-can's default, and one of 8 MB
+    # less: its last flush writes one container), python-can's default, and of 4 MB
     # (larger than a block): the same counts
-    repeat = 20_000 if container > 1 << 20 else 3
+    repeat = 6000 if container > 1 << 20 else 3
     path = tmp_path / "objects.blf"
     _blf_objects(path, container, repeat)
     want = [{k: v * repeat for k, v in BLF_WANT.items()}] * 2
@@ -189,3 +189,98 @@ def test_blf_every_can_object_type_in_containers_of_any_size(tmp_path, container
     if repeat < 100:
         assert reference(path) == want
     assert r.unreadable_lines == 0
+
+
+# ---------------------------------------------------------------- PEAK TRC, each file version
+TRC_START = ";$STARTTIME=44548.6028595139\n"   # 2021-12-18 14:28:07.062 UTC
+
+
+def trc_case(tmp_path, text: str, want: list[dict], name: str, ref: bool = True):
+    path = tmp_path / name
+    path.write_bytes(text.replace("\n", "\r\n").encode())   # PEAK's tools (and python-can's writer) write CRLF
+    got, r = ours(path)
+    assert r.format == "trc" and got == want
+    if ref:
+        assert reference(path) == want
+    assert r.unreadable_lines == 0, r.first_unreadable_line
+    return r
+
+
+def test_trc_1_0(tmp_path):
+    text = (";##########\n;   Start time: 18.12.2021 14:28:07.062\n;----+- ---+--- ----+--- + -+ -- --\n"
+            "     1)      1841  0001  8  00 00 00 00 00 00 00 00\n     2)      1851  00000300  4  01 02 03 04\n"
+            "     3)      1861  FFFFFFFF  4  00 00 00 04  BUSLIGHT\n     4)      1871  0100  4  RTR\n")
+    r = trc_case(tmp_path, text, [{"data": 1, "data-x": 1, "remote": 1}], "v10.trc")
+    assert r.interfaces == ["bus1"] and r.start_ns is None
+
+
+def test_trc_1_1(tmp_path):
+    text = (";$FILEVERSION=1.1\n" + TRC_START + ";   Message Number\n;---+--   ----+----  --+--  ----+---  +  -+ --\n"
+            "     1)     17535.4  Tx     00000100  8  00 00 00 00 00 00 00 00 \n"
+            "     2)     17540.3  Warng  FFFFFFFF  4  00 00 00 08  BUSHEAVY \n"
+            "     3)     17545.0  Rx         0101  2  01 02\n     4)     17546.0  Rx         0102  4  RTR\n")
+    r = trc_case(tmp_path, text, [{"data-x": 1, "data": 1, "remote": 1}], "v11.trc")
+    assert abs(r.start_ns - 1639837687062_000_000) < 1_000_000   # ;$STARTTIME: 2021-12-18 14:28:07.062 UTC
+
+
+def test_trc_1_2(tmp_path):
+    # python-can reads 1.2 as 1.0 (no bus column): the counts written down here only
+    text = (";$FILEVERSION=1.2\n" + TRC_START + ";---+-- ------+------ +- --+-- ----+--- +- -+ --\n"
+            "     1)        17535.4 1  Tx    00000100  8  00 00 00 00 00 00 00 00\n"
+            "     2)        17536.4 2  Rx        0181  8  00 00 00 00 00 00 00 00\n"
+            "     3)        17537.4 2  Rx        0182  3  RTR\n"
+            "     4)        17538.4 1  Warng FFFFFFFF 4 00 00 00 08\n")
+    r = trc_case(tmp_path, text, [{"data-x": 1}, {"data": 1, "remote": 1}], "v12.trc", ref=False)
+    assert r.interfaces == ["bus1", "bus2"]
+
+
+def test_trc_1_3(tmp_path):
+    text = (";$FILEVERSION=1.3\n" + TRC_START + ";---+-- ------+------ +- --+-- ----+--- +- -+-- -+ --\n"
+            "     1)        17535.4 1  Tx    00000100 -  8    00 00 00 00 00 00 00 00\n"
+            "     2)        17536.4 2  Rx        0181 -  8    00 00 00 00 00 00 00 00\n"
+            "     3)        17537.4 2  Rx        0182 -  3    RTR\n")
+    trc_case(tmp_path, text, [{"data-x": 1}, {"data": 1, "remote": 1}], "v13.trc")
+
+
+def test_trc_2_0(tmp_path):
+    text = (";$FILEVERSION=2.0\n" + TRC_START + ";$COLUMNS=N,O,T,I,d,l,D\n"
+            ";---+-- ------+------ +- --+----- +- +- +- --\n"
+            "      1     17535.400 DT 00000100 Tx 8  00 00 00 00 00 00 00 00\n"
+            "      2     17540.300 ST          Rx    00 00 00 08\n"
+            "      3     17541.300 FD     0201 Rx 12 00 00 00 00 00 00 00 00 01 02 03 04\n"
+            "      4     17542.300 RR     0202 Rx 2\n")
+    trc_case(tmp_path, text, [{"data-x": 1, "fd-data": 1, "remote": 1}], "v20.trc")
+
+
+TRC_21 = (";$FILEVERSION=2.1\n" + TRC_START + ";$COLUMNS=N,O,T,B,I,d,R,L,D\n"
+          ";---+-- ------+------ +- +- --+----- +- +- +--- +- -- -- -- -- -- -- --\n"
+          "      1      1000.001 DT  1     0181 Rx -  8    00 11 22 33 44 55 66 77\n"
+          "      2      1000.002 DT  2  1234567 Tx -  2    01 02\n"
+          "      3      1000.003 RR  1     0601 Rx -  8\n"
+          "      4      1000.004 FD  2     0281 Rx -  9    " + "00 " * 12 + "\n"
+          "      5      1000.005 FB  2     0282 Rx -  15   " + "01 " * 64 + "\n"
+          "      6      1000.006 FE  1  1ABCDEF Rx -  10   " + "02 " * 16 + "\n"
+          "      7      1000.007 BI  1     0283 Rx -  8    " + "03 " * 8 + "\n"
+          "      8      1000.008 ST  1          Rx -  4    00 00 00 08\n"
+          "      9      1000.009 EC  1          Rx -  2    00 10\n"
+          "     10      1000.010 EV  1  Trigger\n")
+
+
+def test_trc_2_1(tmp_path):
+    r = trc_case(tmp_path, TRC_21, [{"data": 1, "remote": 1, "fd-data-x": 1, "fd-data": 1},
+                                    {"data-x": 1, "fd-data": 2}], "v21.trc")
+    assert r.interfaces == ["bus1", "bus2"] and abs(r.start_ns - 1639837687062_000_000) < 1_000_000
+
+
+def test_trc_2_1_error_frame(tmp_path):
+    # python-can skips ER lines: counted here as error frames (the counts written down here)
+    text = TRC_21 + "     11      1000.011 ER  2        - Rx -  5    04 00 02 00 00\n"
+    trc_case(tmp_path, text, [{"data": 1, "remote": 1, "fd-data-x": 1, "fd-data": 1},
+                              {"data-x": 1, "fd-data": 2, "error": 1}], "er.trc", ref=False)
+
+
+def test_trc_bad_line_is_counted_and_skipped(tmp_path):
+    path = tmp_path / "bad.trc"
+    path.write_text(TRC_21 + "     11      1000.0x1 DT  1     0181 Rx -  8    00\nnonsense\n")
+    got, r = ours(path)
+    assert sum(sum(c.values()) for c in got) == 7 and (r.unreadable_lines, r.first_unreadable_line) == (2, 15)

@@ -5,7 +5,8 @@
 - :mod:`~tools.analysis.formats.text` — what the two text formats share: blocks of lines, the
   SWAR byte check, the RE2 (pyarrow) side.
 - :mod:`~tools.analysis.formats.candump`, :mod:`~tools.analysis.formats.asc`,
-  :mod:`~tools.analysis.formats.blf` — one reader a CAN log format, with its fast paths.
+  :mod:`~tools.analysis.formats.blf`, :mod:`~tools.analysis.formats.trc` — one reader a CAN log
+  format, with its fast paths.
 - :mod:`~tools.analysis.formats.mcap` — a run's MCAP files, topic by topic.
 
 Here: the registry of the CAN log readers, which reader serves a file (:func:`reader_for`), and
@@ -23,8 +24,10 @@ from tools.analysis.formats.asc import AscReader
 from tools.analysis.formats.blf import BlfReader
 from tools.analysis.formats.candump import CandumpReader
 from tools.analysis.formats.frames import BLOCK_BYTES, FrameBatch, FrameReader, LogReadError
+from tools.analysis.formats.trc import TrcReader
 
-READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, CandumpReader)   # the order they are sniffed in
+# the order they are sniffed in
+READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, TrcReader, CandumpReader)
 BY_SUFFIX: dict[str, type[FrameReader]] = {s: r for r in READERS for s in r.suffixes}
 HEAD_BYTES = 4096   # what a reader's sniff sees of a file
 
@@ -65,4 +68,4 @@ class CanLogReader:
 
 
 __all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpReader", "FrameBatch",
-           "FrameReader", "LogReadError", "reader_for"]
+           "FrameReader", "LogReadError", "TrcReader", "reader_for"]
