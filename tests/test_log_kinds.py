@@ -284,3 +284,55 @@ def test_trc_bad_line_is_counted_and_skipped(tmp_path):
     path.write_text(TRC_21 + "     11      1000.0x1 DT  1     0181 Rx -  8    00\nnonsense\n")
     got, r = ours(path)
     assert sum(sum(c.values()) for c in got) == 7 and (r.unreadable_lines, r.first_unreadable_line) == (2, 15)
+
+
+# ---------------------------------------------------------------- candump -L and candump's own output
+def test_candump_l_every_line_kind(tmp_path):
+    path = tmp_path / "l.log"
+    path.write_text("(1700000000.000100) can0 181#0011223344556677\n(1700000000.000200) can1 1ABCDEF0#0102\n"
+                    "(1700000000.000300) can0 123#R\n(1700000000.000400) can0 123#R4\n"
+                    "(1700000000.000500) can1 281##1" + "00" * 12 + "\n(1700000000.000600) can1 12345678##3" + "11" * 64
+                    + "\n(1700000000.000700) can0 20000080#0000000000000000\n(1700000000.000800) can0 701#05 R\n")
+    want = [{"data": 2, "remote": 2, "error": 1}, {"data-x": 1, "fd-data": 1, "fd-data-x": 1}]
+    got, r = ours(path)
+    assert got == want and r.unreadable_lines == 0
+    # python-can's canutils reader gives an error frame no channel: its counts by kind, all interfaces
+    assert sum(map(Counter, reference(path)), Counter()) == sum(map(Counter, want), Counter())
+
+
+HUMAN = ("  can0  181   [8]  00 11 22 33 44 55 66 77\n  can1  1ABCDEF0   [2]  01 02\n"
+         "  can0  123   [4]  remote request\n  can0  20000080   [8]  00 00 00 00 00 00 00 00   ERRORFRAME\n"
+         "  can1  281  [12]  00 00 00 00 00 00 00 00 00 00 00 00\n  can0  701   [1]  05\n")
+HUMAN_WANT = [{"data": 2, "remote": 1, "error": 1}, {"data-x": 1, "fd-data": 1}]
+
+
+def _human(tmp_path, stamps: list[str] | None, name: str):
+    lines = HUMAN.splitlines(keepends=True)
+    text = "".join(f" ({s}) {line}" for s, line in zip(stamps, lines)) if stamps else "".join(lines)
+    path = tmp_path / name
+    path.write_text(text)
+    got, r = ours(path)
+    assert got == HUMAN_WANT and r.unreadable_lines == 0
+    r = CanLogReader(path)
+    return r, [int(t) for b in r for t in b.t_ns]
+
+
+def test_candump_human_ta(tmp_path):
+    r, t = _human(tmp_path, [f"1700000000.{k:06d}" for k in range(0, 600, 100)], "ta.log")
+    assert r.timestamps == "absolute" and t == [1700000000_000_000_000 + k * 100_000 for k in range(6)]
+
+
+def test_candump_human_tz(tmp_path):
+    r, t = _human(tmp_path, [f"000.{k:06d}" for k in range(0, 600, 100)], "tz.log")
+    assert r.timestamps == "relative" and t == [k * 100_000 for k in range(6)]
+
+
+def test_candump_human_td(tmp_path):
+    r, t = _human(tmp_path, ["000.000000", "000.000300", "000.000100", "000.000200", "000.000100", "000.000100"],
+                  "td.log")
+    assert r.timestamps == "delta" and t == [0, 300_000, 400_000, 600_000, 700_000, 800_000]
+
+
+def test_candump_human_without_time_stamps(tmp_path):
+    r, t = _human(tmp_path, None, "none.log")
+    assert r.timestamps == "none" and t == [0] * 6

@@ -22,12 +22,13 @@ from pathlib import Path
 
 from tools.analysis.formats.asc import AscReader
 from tools.analysis.formats.blf import BlfReader
-from tools.analysis.formats.candump import CandumpReader
+from tools.analysis.formats.candump import CandumpHumanReader, CandumpReader
 from tools.analysis.formats.frames import BLOCK_BYTES, FrameBatch, FrameReader, LogReadError
 from tools.analysis.formats.trc import TrcReader
 
 # the order they are sniffed in
-READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, TrcReader, CandumpReader)
+READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, TrcReader, CandumpReader,
+                                           CandumpHumanReader)
 BY_SUFFIX: dict[str, type[FrameReader]] = {s: r for r in READERS for s in r.suffixes}
 HEAD_BYTES = 4096   # what a reader's sniff sees of a file
 
@@ -52,7 +53,7 @@ def reader_for(path: str | Path) -> type[FrameReader]:
             return reader
     reader = BY_SUFFIX.get(p.suffix.lower())
     if reader is None:
-        known = ", ".join(f"{r.title} ({'/'.join(r.suffixes)})" for r in READERS)
+        known = ", ".join(f"{r.title} ({'/'.join(r.suffixes) or 'by its lines'})" for r in READERS)
         raise LogReadError(f"{p}: not a CAN log of a format known here, by its first bytes or its suffix: {known}")
     return reader
 
@@ -67,5 +68,5 @@ class CanLogReader:
         return reader_for(path)(path, block_bytes)
 
 
-__all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpReader", "FrameBatch",
-           "FrameReader", "LogReadError", "TrcReader", "reader_for"]
+__all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpHumanReader", "CandumpReader",
+           "FrameBatch", "FrameReader", "LogReadError", "TrcReader", "reader_for"]

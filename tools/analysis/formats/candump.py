@@ -14,6 +14,9 @@ stamp width, interface name and id column): those are checked and cut with numpy
 fields (tests/test_canlog_checked.py holds it to RE2's captures). The others (CAN FD, remote and
 error frames, other layouts, garbage) go to RE2 (one match without captures, then positions cut
 with numpy, and the captures for odd layouts).
+
+candump's own output without ``-L`` (``candump -ta`` / ``-td`` / ``-tz`` / no time stamp) is read by
+:class:`CandumpHumanReader` (RE2 captures only; what timing each gives: there).
 """
 
 from __future__ import annotations
@@ -423,3 +426,82 @@ def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_
         except ValueError:
             events.append((r, b""))
     return events
+
+
+# ---------------------------------------------------------------- candump's human format
+HUMAN_RE = (rb"^\s*(?:\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+)?(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
+            rb"(?P<id>[0-9A-Fa-f]{1,8})\s+\[(?P<len>\d{1,2})\](?P<rest>[^\r\n]*)")
+_HUMAN_SNIFF = re.compile(HUMAN_RE)
+
+
+class CandumpHumanReader(TextLogReader):
+    """candump's own output (no ``-L``): ``[(stamp)] iface id [len] data…``, as ``candump -ta``
+    (epoch stamps), ``-tz`` (from the start), ``-td`` (the delta to the line before) or without a
+    time stamp prints it. ``remote request``: a remote frame; ``ERRORFRAME`` (or the error flag in
+    an 8-digit id): an error frame; a two-digit length (``[08]``, ``[64]``, candump's ``%02d``): CAN FD;
+    more than 3 id digits: extended.
+
+    Timing: ``-ta``/``-tz`` stamps are used as written; ``-td`` deltas are summed into a time from
+    the first frame (told from ``-tz`` by the first block: stamps that ever go back are deltas);
+    without stamps every frame gets time 0 (``timestamps == "none"``): frames can be counted by
+    kind, id and interface, but no period, jitter, response time or bus load can be measured."""
+
+    format = "candump"
+    title = "candump (human format)"
+    suffixes = ()
+    iface_prefix = ""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.timestamps: str | None = None   # "absolute", "relative", "delta", "none"
+        self._t_delta = 0
+
+    @staticmethod
+    def sniff(head: bytes) -> bool:
+        """The first non-blank line a frame by ``HUMAN_RE``."""
+        line = next((x for x in head.split(b"\n")[:-1] if x.strip()), None)
+        return line is not None and _HUMAN_SNIFF.match(line) is not None
+
+    def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        pa, pc = _arrow()
+        lines = _arrow_lines(buf, ends)
+        m = pc.extract_regex(lines, HUMAN_RE)
+        ok = m.is_valid().to_numpy(zero_copy_only=False)
+        if not ok.all():
+            blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
+            self._count_bad(~ok & ~blank, first_line)
+            if not ok.any():
+                return None
+            m = m.filter(pa.array(ok))
+        sec = m.field("sec")
+        stamped = pc.binary_length(sec).to_numpy() > 0
+        t_ns = np.zeros(len(m), np.int64)
+        if stamped.any():
+            t_ns = np.where(stamped, _time_ns(pc.if_else(pa.array(stamped), sec, pa.scalar(b"0")),
+                                              pc.if_else(pa.array(stamped), m.field("frac"), pa.scalar(b"0"))), 0)
+        if self.timestamps is None:
+            if not stamped.any():
+                self.timestamps = "none"
+            elif int(t_ns[stamped][0]) >= 100_000_000 * 1_000_000_000:
+                self.timestamps = "absolute"
+            else:
+                self.timestamps = "relative" if (np.diff(t_ns[stamped]) >= 0).all() else "delta"
+        if self.timestamps == "delta":
+            t_ns = np.cumsum(t_ns) + self._t_delta
+            self._t_delta = int(t_ns[-1])
+        id_txt = m.field("id")
+        raw_id = _hex(id_txt)
+        ext = pc.binary_length(id_txt).to_numpy() > 3
+        rest = pc.utf8_upper(m.field("rest").cast(pa.string()))
+        rtr = pc.match_substring(rest, "REMOTE REQUEST").to_numpy(zero_copy_only=False)
+        err = pc.match_substring(rest, "ERRORFRAME").to_numpy(zero_copy_only=False) | (
+            ext & ((raw_id & CAN_ERR_FLAG) != 0))
+        length = m.field("len")
+        fd = pc.binary_length(length).to_numpy() == 2
+        dlc = pc.cast(length.cast(pa.string()), pa.int64()).to_numpy()
+        dlc = np.where(err, 0, np.clip(dlc, 0, 64)).astype(np.int16)
+        kind = np.where(err, ERR, ext * EXT | rtr * RTR | fd * FD).astype(np.uint8)
+        can_id = np.where(err, 0, raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        data = pc.replace_substring_regex(pc.extract_regex(m.field("rest"), rb"^(?P<d>(?:\s+[0-9A-Fa-f]{2})*)")
+                                          .field("d"), rb"\s", b"")
+        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_ids(m.field("iface")), _events(can_id, kind, data))
