@@ -336,3 +336,45 @@ def test_candump_human_td(tmp_path):
 def test_candump_human_without_time_stamps(tmp_path):
     r, t = _human(tmp_path, None, "none.log")
     assert r.timestamps == "none" and t == [0] * 6
+
+
+# ---------------------------------------------------------------- compressed logs
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc"])
+@pytest.mark.parametrize("comp", ["gz", "zst"])
+def test_compressed_and_plain_copies_give_the_same_report(tmp_path, suffix, comp):
+    import gzip
+
+    import zstandard
+
+    from tools.analysis.analyze import analyze
+    from tools.analysis.synthlog import cia402_bus, write_python_can
+
+    plain = write_python_can(tmp_path / f"bus{suffix}", cia402_bus(300))
+    raw = plain.read_bytes()
+    packed = gzip.compress(raw) if comp == "gz" else zstandard.ZstdCompressor().compress(raw)
+    for name in (f"c{suffix}.{comp}", f"magic{suffix}"):   # by its suffix, and by its magic bytes alone
+        path = tmp_path / name
+        path.write_bytes(packed)
+        a, b = analyze(str(plain), 1e6, None, None), analyze(str(path), 1e6, None, None)
+        assert a["timing"]["frames"] > 0
+        assert {k: v for k, v in a.items() if k != "source"} == {k: v for k, v in b.items() if k != "source"}
+
+
+def _candump_file(path) -> None:
+    from tools.analysis.synthlog import cia402_bus, write_candump
+
+    write_candump(path, [cia402_bus(300)])
+
+
+def test_truncated_compressed_log_is_read_up_to_the_break(tmp_path):
+    import gzip
+
+    path = tmp_path / "t.log"
+    _candump_file(path)
+    raw = path.read_bytes()
+    whole, _ = ours(path)
+    cut = tmp_path / "cut.log.gz"
+    cut.write_bytes(gzip.compress(raw)[: len(gzip.compress(raw)) // 2])
+    got, r = ours(cut, 1 << 14)
+    assert 0 < sum(got[0].values()) < sum(whole[0].values())
+    assert r.unreadable_lines >= 1 and r.stream_error is not None

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import tools.analysis.numpy_one_thread  # noqa: F401  (first: numpy with one OpenBLAS thread, see there)
-from tools.analysis.formats import BY_SUFFIX, CanLogReader, LogReadError
+from tools.analysis.formats import BY_SUFFIX, CanLogReader, LogReadError, log_suffix
 from tools.analysis.histogram import ERROR_US
 from tools.analysis.timeline import worst_windows
 from tools.analysis.wire import WireAnalysis
@@ -17,7 +17,7 @@ from tools.analysis.wire import WireAnalysis
 # runlog.reader (the mcap package) is imported where a run is read: a CAN log needs neither it nor
 # pyarrow's Parquet writer. Its RunFileError is a ValueError, caught as one below.
 
-LOG_SUFFIXES = tuple(BY_SUFFIX)   # .log, .asc, .blf: a CAN log (else a run)
+LOG_SUFFIXES = tuple(BY_SUFFIX)   # .log, .asc, .blf, .trc (also .gz / .zst after them): a CAN log (else a run)
 
 
 def cyclictest_baseline(period_us: int, loops: int) -> dict:
@@ -72,7 +72,7 @@ def _log_timing(p: Path, bitrate: float, channel: str | None, window_s: float, t
 def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, channel: str | None = None,
             t_from: float | None = None, t_to: float | None = None, window_s: float = 1.0) -> dict:
     p = Path(path)
-    if p.suffix.lower() in LOG_SUFFIXES:
+    if log_suffix(p) in LOG_SUFFIXES:
         try:
             timing, rows = _log_timing(p, bitrate, channel, window_s, t_from, t_to)
         except LogReadError as exc:

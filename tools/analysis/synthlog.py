@@ -111,10 +111,11 @@ def write_candump(path: str | Path, buses: list[Bus]) -> Path:
 
 
 def write_python_can(path: str | Path, bus: Bus) -> Path:
-    """ASC or BLF (by suffix) through python-can's writers."""
+    """ASC, BLF, TRC (2.1) or candump -L (by suffix) through python-can's writers."""
     import can
 
-    cls = {".asc": can.ASCWriter, ".blf": can.BLFWriter, ".log": can.CanutilsLogWriter}[Path(path).suffix]
+    cls = {".asc": can.ASCWriter, ".blf": can.BLFWriter, ".log": can.CanutilsLogWriter,
+           ".trc": can.TRCWriter}[Path(path).suffix]
     w = cls(str(path), channel=1) if cls is not can.CanutilsLogWriter else cls(str(path), channel=bus.iface)
     try:
         for ti, ci, di in zip(bus.t_us.tolist(), bus.can_id.tolist(), bus.dlc.tolist()):

@@ -13,7 +13,7 @@ Here: the registry of the CAN log readers, which reader serves a file (:func:`re
 :class:`CanLogReader`, the one door: ``CanLogReader(path)`` is that reader, opened.
 
 May import: nothing of ``tools`` but its own modules (a format knows its file, not the analysis);
-numpy, pyarrow, ``wmr_hil_errors`` (and ``runlog.reader``'s error, for MCAP).
+numpy, pyarrow, zstandard (a compressed log), ``wmr_hil_errors`` (and ``runlog.reader``'s error, for MCAP).
 """
 
 from __future__ import annotations
@@ -23,7 +23,15 @@ from pathlib import Path
 from tools.analysis.formats.asc import AscReader
 from tools.analysis.formats.blf import BlfReader
 from tools.analysis.formats.candump import CandumpHumanReader, CandumpReader
-from tools.analysis.formats.frames import BLOCK_BYTES, FrameBatch, FrameReader, LogReadError
+from tools.analysis.formats.frames import (
+    BLOCK_BYTES,
+    FrameBatch,
+    FrameReader,
+    LogReadError,
+    compression,
+    log_suffix,
+    open_log,
+)
 from tools.analysis.formats.trc import TrcReader
 
 # the order they are sniffed in
@@ -35,7 +43,7 @@ HEAD_BYTES = 4096   # what a reader's sniff sees of a file
 
 def _head(path: Path) -> bytes:
     try:
-        with open(path, "rb") as fh:
+        with open_log(path) as fh:   # a gzip or zstd file: its decompressed first bytes
             return fh.read(HEAD_BYTES)
     except OSError:   # a directory, no permission: the reader (by the suffix) says so when it reads
         return b""
@@ -43,7 +51,9 @@ def _head(path: Path) -> bytes:
 
 def reader_for(path: str | Path) -> type[FrameReader]:
     """The reader of a CAN log: the format its first bytes are (BLF's ``LOGG``, an ASC header, a
-    candump frame line), else the one of its suffix; a file that is neither: :class:`LogReadError`."""
+    TRC ``;$FILEVERSION=``, a candump frame line; decompressed first if the file is gzip or zstd),
+    else the one of its suffix (``.gz`` / ``.zst`` put aside); a file that is neither:
+    :class:`LogReadError`."""
     p = Path(path)
     if not p.exists():
         raise LogReadError(f"{p}: no such file")
@@ -51,10 +61,11 @@ def reader_for(path: str | Path) -> type[FrameReader]:
     for reader in READERS:
         if reader.sniff(head):
             return reader
-    reader = BY_SUFFIX.get(p.suffix.lower())
+    reader = BY_SUFFIX.get(log_suffix(p))
     if reader is None:
         known = ", ".join(f"{r.title} ({'/'.join(r.suffixes) or 'by its lines'})" for r in READERS)
-        raise LogReadError(f"{p}: not a CAN log of a format known here, by its first bytes or its suffix: {known}")
+        raise LogReadError(f"{p}: not a CAN log of a format known here, by its first bytes or its suffix: {known}"
+                           " (each also gzip- or zstd-compressed)")
     return reader
 
 
@@ -69,4 +80,5 @@ class CanLogReader:
 
 
 __all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpHumanReader", "CandumpReader",
-           "FrameBatch", "FrameReader", "LogReadError", "TrcReader", "reader_for"]
+           "FrameBatch", "FrameReader", "LogReadError", "TrcReader", "compression", "log_suffix", "open_log",
+           "reader_for"]

@@ -41,12 +41,12 @@ class BlfReader(FrameReader):
         return head.startswith(MAGIC)
 
     def __iter__(self) -> Iterator[FrameBatch]:
-        with open(self.path, "rb") as fh:
+        with self._open() as fh:
             head = fh.read(144)
             if len(head) < 8 or head[:4] != b"LOGG":
                 raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
             header_size = struct.unpack_from("<I", head, 4)[0]
-            fh.seek(header_size)
+            fh.read(max(0, header_size - len(head)))   # no seek: a compressed stream reads on
             tail = b""
             pending: list[bytes] = []
             size_pending = 0
@@ -86,6 +86,7 @@ class BlfReader(FrameReader):
                 batch, tail, objects = self._blf_block(data, objects)
                 if batch is not None:
                     yield batch
+            self._stream_end(fh)
         self.lines = objects
 
     def _blf_block(self, data: bytes, objects: int) -> tuple[FrameBatch | None, bytes, int]:

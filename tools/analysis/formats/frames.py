@@ -9,9 +9,12 @@ the file's start), ``dlc`` the data length in bytes (CAN FD up to 64), ``can_id`
 
 from __future__ import annotations
 
+import gzip
+import io
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -65,6 +68,75 @@ class LogReadError(WmrHilError, ValueError):
     """A file that is no readable CAN log; one line."""
 
 
+GZIP_MAGIC, ZSTD_MAGIC = b"\x1f\x8b", b"\x28\xb5\x2f\xfd"
+COMPRESSED_SUFFIXES = (".gz", ".gzip", ".zst", ".zstd")
+
+
+def compression(path: str | Path) -> str | None:
+    """``"gzip"`` or ``"zstd"`` by the file's magic bytes (whatever its suffix), else None."""
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError:
+        return None
+    if magic[:2] == GZIP_MAGIC:
+        return "gzip"
+    if magic == ZSTD_MAGIC:
+        return "zstd"
+    return None
+
+
+def log_suffix(path: str | Path) -> str:
+    """The suffix that names a log's format, a compression suffix put aside (``x.asc.gz``: ``.asc``)."""
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    while suffixes and suffixes[-1] in COMPRESSED_SUFFIXES:
+        suffixes.pop()
+    return suffixes[-1] if suffixes else ""
+
+
+class _Stream(io.RawIOBase):
+    """A decompressing stream whose errors (a truncated or corrupt file) end it: ``error`` says
+    what happened; the reader counts it as one unreadable line and keeps what it read."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.error: str | None = None
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        if self.error is not None:
+            return 0
+        try:   # read1: what one step decompresses, so a break loses none of what came before it
+            data = self.inner.read1(min(len(b), 1 << 16))
+        except Exception as exc:   # gzip's EOFError / BadGzipFile, zstandard's ZstdError, zlib.error
+            self.error = f"{type(exc).__name__}: {exc}"
+            return 0
+        b[:len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        self.inner.close()
+        super().close()
+
+
+def open_log(path: str | Path) -> BinaryIO:
+    """The bytes of a log, decompressed as it is read when it is gzip or zstd (by its magic
+    bytes; streaming: memory bounded by the reader's block). A compressed stream's ``raw.error``
+    tells a truncated or corrupt end."""
+    kind = compression(path)
+    if kind is None:
+        return open(path, "rb")
+    if kind == "gzip":
+        inner = gzip.open(path, "rb")
+    else:
+        import zstandard  # a core dependency already (MCAP's chunk compression)
+
+        inner = zstandard.ZstdDecompressor().stream_reader(open(path, "rb"), read_across_frames=True, closefd=True)
+    return io.BufferedReader(_Stream(inner), 1 << 20)
+
+
 class FrameReader:
     """Iterate :class:`FrameBatch` blocks of one log format's file; counts as it goes.
 
@@ -90,6 +162,8 @@ class FrameReader:
         self.first_unreadable_line: int | None = None
         self.interfaces: list[str] = []
         self._iface_index: dict[str, int] = {}
+        self.compression = compression(self.path)   # "gzip", "zstd" or None
+        self.stream_error: str | None = None
 
     @staticmethod
     def sniff(head: bytes) -> bool:
@@ -98,3 +172,16 @@ class FrameReader:
 
     def __iter__(self) -> Iterator[FrameBatch]:
         raise NotImplementedError
+
+    def _open(self) -> BinaryIO:
+        """The file's bytes, decompressed if it is gzip or zstd (:func:`open_log`)."""
+        return open_log(self.path)
+
+    def _stream_end(self, fh: BinaryIO) -> None:
+        """After reading ``fh``: a compressed stream that broke off counts as one unreadable line."""
+        error = getattr(getattr(fh, "raw", None), "error", None)
+        if error is not None:
+            self.unreadable_lines += 1
+            if self.first_unreadable_line is None:
+                self.first_unreadable_line = self.lines + 1
+            self.stream_error = error

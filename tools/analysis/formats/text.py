@@ -56,12 +56,13 @@ class TextLogReader(FrameReader):
 
     def _blocks(self) -> Iterator[bytes]:
         """The file in blocks of whole lines (the last one given a newline if it has none)."""
-        with open(self.path, "rb") as fh:
+        with self._open() as fh:
             tail = b""
             while True:
                 chunk = fh.read(self.block_bytes)
                 buf = tail + chunk if tail else chunk
                 if not buf:
+                    self._stream_end(fh)
                     return
                 if chunk:
                     cut = buf.rfind(b"\n") + 1
@@ -75,6 +76,7 @@ class TextLogReader(FrameReader):
                         buf += b"\n"
                 yield buf
                 if not chunk:
+                    self._stream_end(fh)
                     return
 
     def _count_bad(self, bad: np.ndarray, first_line: int | np.ndarray) -> None:

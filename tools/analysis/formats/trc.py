@@ -109,7 +109,7 @@ class TrcReader(TextLogReader):
         return re.search(rb"(?m)^\s*;\$FILEVERSION=", head) is not None
 
     def _head(self) -> bytes:
-        with open(self.path, "rb") as fh:
+        with self._open() as fh:
             return fh.read(1 << 16)
 
     def _directives(self, text: bytes) -> None:
