@@ -4,7 +4,11 @@ in A B B A order (each measurement its own process, so its peak RSS is its own).
 
 Files (generated under /tmp/wmr_analyze_bench, reused when present, never committed):
 - candump logs of a 500 Hz two-drive bus (5 frames a cycle): 1.5 M lines (10 min) and 6 M lines
-  (40 min); ASC and BLF of 1 M frames (python-can's writers are slow);
+  (40 min); ASC, BLF and PEAK TRC (2.1) of 1 M frames (``--frames N`` for other sizes; python-can's
+  writers are slow), all through python-can's writers but the candump log;
+- compressed copies (``--only gz`` / ``--only zst``): the candump, ASC, BLF and TRC logs of the first
+  ``--frames`` size gzip- and zstd-compressed (``bus_300k.asc.gz``); python-can reads the ``.gz``
+  (its LogReader decompresses by that suffix), and the plain file for ``.zst`` (it reads no zstd);
 - MCAP runs of 60 s and 300 s at 1 kHz written with the project's run logger: every topic of a
   bench run at its rate (``/can/frames`` from both processes, cycle, truth, state, reference at
   1 kHz, poses and tf at 100 Hz, 14.3 messages a millisecond as a real run has), each message a
@@ -12,6 +16,8 @@ Files (generated under /tmp/wmr_analyze_bench, reused when present, never commit
 
     python benchmarks/analyze_benchmarks.py --template out/paper/run.mcap [--rounds 2] [--only candump]
     python benchmarks/analyze_benchmarks.py --only mcap --runs out/r60 out/r300   # real bench runs, no synthetic
+    python benchmarks/analyze_benchmarks.py --only candump --only asc --only blf --only trc --only gz --only zst \
+        --lines 300000 --frames 300000 --rounds 2    # issue 29's 300 k-frame measurement
 
 Real runs: ``wmr-hil bench --mode lockstep --rate 1000 --duration 60 --out out/r60`` (and 300): their
 run.mcap against the mcap reader (ABBA), and ``tools.analysis.run.post_run`` on the merged file and on
@@ -95,6 +101,8 @@ print(t2 - t0, t2 - t1, ru.ru_maxrss / 1024, n, ru.ru_utime + ru.ru_stime)
 
 
 def measure(kind: str, path: Path | str, *extra: str) -> dict:
+    if kind == "python-can" and str(path).endswith(".zst"):   # python-can reads no zstd: the plain file
+        path = str(path)[:-4]
     r = subprocess.run([sys.executable, "-c", CHILD, kind, str(path), *extra], cwd=ROOT, capture_output=True,
                        text=True, check=True)
     wall, work, rss, n, cpu = r.stdout.split()
@@ -151,6 +159,25 @@ def candump(lines: int) -> Path:
     if not path.exists():
         write_candump(path, [cia402_bus(lines // 5)])
     return path
+
+
+def compressed(path: Path, kind: str) -> Path:
+    """A gzip (``gz``) or zstd (``zst``) copy of ``path`` next to it (``x.asc.gz``), streamed."""
+    import gzip
+    import shutil
+
+    import zstandard
+
+    out = path.with_name(f"{path.name}.{kind}")
+    if not out.exists():
+        with open(path, "rb") as src:
+            if kind == "gz":
+                with gzip.open(out, "wb", compresslevel=6) as dst:
+                    shutil.copyfileobj(src, dst, 1 << 20)
+            else:
+                with open(out, "wb") as dst:
+                    zstandard.ZstdCompressor(level=3).copy_stream(src, dst)
+    return out
 
 
 def python_can_log(suffix: str, frames: int = 1_000_000) -> Path:
@@ -249,8 +276,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=2, help="A B rounds (alternating order)")
     ap.add_argument("--template", help="a bench run.mcap whose messages the synthetic runs copy")
-    ap.add_argument("--only", choices=("candump", "asc", "blf", "mcap"), action="append")
+    ap.add_argument("--only", choices=("candump", "asc", "blf", "trc", "gz", "zst", "mcap"), action="append")
     ap.add_argument("--lines", type=int, action="append", help="candump sizes (default 1.5 M and 6 M lines)")
+    ap.add_argument("--frames", type=int, action="append", help="ASC/BLF/TRC sizes (default 1 M frames)")
     ap.add_argument("--runs", nargs="+", default=[], help="bench run directories (run.mcap, plant.mcap, firmware.mcap"
                     ", summary.json): analyze vs mcap on run.mcap, and the bench's post-run analysis (post_run)")
     ap.add_argument("--json")
@@ -261,15 +289,23 @@ def main() -> None:
     # with PYTHONDONTWRITEBYTECODE set every child would compile them again (~40 ms of CPU)
     for package in ("tools", "bus", "runlog", "wmr_hil_errors"):
         compileall.compile_dir(ROOT / package, quiet=1)
-    only = set(args.only or ("candump", "asc", "blf", "mcap"))
+    only = set(args.only or ("candump", "asc", "blf", "trc", "mcap"))
+    sizes = args.frames or [1_000_000]
     report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
     t_start = time.time()
     if "candump" in only:
         for lines in args.lines or (1_500_000, 6_000_000):
             report["results"].append(abba(candump(lines), "python-can", args.rounds))
-    for suffix in (".asc", ".blf"):
+    for suffix in (".asc", ".blf", ".trc"):
         if suffix[1:] in only:
-            report["results"].append(abba(python_can_log(suffix), "python-can", args.rounds))
+            for frames in sizes:
+                report["results"].append(abba(python_can_log(suffix, frames), "python-can", args.rounds))
+    for kind in ("gz", "zst"):
+        if kind in only:
+            plain = [candump((args.lines or [1_500_000])[0])] + [python_can_log(s, sizes[0])
+                                                                   for s in (".asc", ".blf", ".trc")]
+            for path in plain:
+                report["results"].append(abba(compressed(path, kind), "python-can", args.rounds))
     if "mcap" in only and (args.template or not args.runs):
         if not args.template:
             ap.error("--template RUN.mcap is needed for the MCAP runs (a bench run: wmr-hil bench --rate 1000)")

@@ -378,3 +378,61 @@ def test_truncated_compressed_log_is_read_up_to_the_break(tmp_path):
     got, r = ours(cut, 1 << 14)
     assert 0 < sum(got[0].values()) < sum(whole[0].values())
     assert r.unreadable_lines >= 1 and r.stream_error is not None
+
+
+def _mutate(line: bytes, rng) -> bytes:
+    b = bytearray(line)
+    for _ in range(rng.randrange(1, 3)):
+        op, i = rng.randrange(4), rng.randrange(max(1, len(b) - 1))
+        if op == 0:
+            b[i] = rng.choice(b" \t-.0123456789ABCDEFRTxrx;)\x0b\xff")
+        elif op == 1:
+            del b[i]
+        elif op == 2:
+            b.insert(i, rng.choice(b" 0F.R"))
+        else:
+            b[i:i] = b" RTR"
+    return bytes(b)
+
+
+@pytest.mark.parametrize("version", ["1.0", "1.1", "1.2", "1.3", "2.0", "2.1"])
+def test_trc_token_cut_reads_what_the_regex_captures_read(tmp_path, version):
+    # the numpy cut of frame lines (tokens) against RE2's captures of the version's regex, the
+    # format's definition, on lines mutated at random: the same frames, fields and event data
+    import random
+
+    import numpy as np
+
+    from tools.analysis.formats.text import _arrow_lines
+
+    body = {"1.0": "     {n})      {t}  {i}  {l}  {d}\n", "1.1": "     {n})     {t}.{f}  Rx     {i}  {l}  {d}\n",
+            "1.2": "     {n})     {t}.{f} {b}  Rx     {i}  {l}  {d}\n",
+            "1.3": "     {n})     {t}.{f} {b}  Tx     {i} -  {l}  {d}\n",
+            "2.0": "     {n}     {t}.{f} DT {i} Rx {l}  {d}\n",
+            "2.1": "     {n}     {t}.{f} DT {b}  {i} Rx -  {l}  {d}\n"}
+    head = "" if version == "1.0" else f";$FILEVERSION={version}\n" + TRC_START
+    rng = random.Random(version)
+    lines = []
+    for n in range(1, 3000):
+        cid = rng.choice([0x000, 0x081, 0x701, 0x181, 0x1ABCDEF0])
+        width = 8 if cid > 0x7FF else 4
+        dlc = rng.randrange(9)
+        line = body[version].format(n=n, t=1000 + n, f=rng.randrange(1000), b=rng.randrange(1, 3),
+                                    i=f"{cid:0{width}X}", l=dlc, d=" ".join(f"{rng.randrange(256):02X}"
+                                                                             for _ in range(dlc)))
+        lines.append(_mutate(line.encode(), rng) if rng.random() < 0.3 else line.encode())
+    text = head.encode() + b"".join(lines)
+    path = tmp_path / "m.trc"
+    path.write_bytes(text)
+    fast = CanLogReader(path)
+
+    def rows(r, batches):
+        return [(int(b.t_ns[i]), int(b.can_id[i]), int(b.dlc[i]), int(b.kind[i]), r.interfaces[b.iface[i]],
+                 dict(b.events).get(i)) for b in batches for i in range(len(b))]
+
+    got = rows(fast, list(fast))
+    ref = CanLogReader(path)
+    ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
+    want = rows(ref, [ref._captures(_arrow_lines(text, ends))])
+    assert len(want) > 2000 and fast.unreadable_lines > 50
+    assert got == want

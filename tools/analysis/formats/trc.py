@@ -23,8 +23,10 @@ Differences from python-can's ``TRCReader`` (the reference): it reads 1.2 files 
 columns) and skips ``ER`` and ``Error`` lines; here they are read as written (1.2's bus column,
 error frames counted as error frames).
 
-Every line goes through RE2 (pyarrow's compute kernels), one regex a file version (for 2.x built
-from its columns): a match, its captures.
+Every line goes through one RE2 match (pyarrow's compute kernels, no captures), the regex of its
+file version (for 2.x built from its columns); the fields of the frame lines are then cut with
+numpy from the lines' whitespace-separated tokens (the regex's columns are exactly those tokens;
+tests/test_log_kinds.py holds the cut to RE2's captures).
 """
 
 from __future__ import annotations
@@ -34,16 +36,17 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 
-from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch
-from tools.analysis.formats.text import TextLogReader, _arrow, _arrow_lines, _events, _hex
+from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, _event_id
+from tools.analysis.formats.text import _HEXVAL0, TextLogReader, _arrow, _arrow_lines, _events, _hex
 
 _EPOCH_1899 = datetime(1899, 12, 30, tzinfo=UTC)
 _DLC_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int16)
-_DATA = rb"(?P<data>(?:\s+[0-9A-Fa-f]{2})*)"
+# the data bytes, then a blank or the line's end: so the column before them is a whole token
+_DATA = rb"(?P<data>(?:\s+[0-9A-Fa-f]{2})*)(?:\s|$)"
 _TIME = rb"(?P<ms>\d+)(?:\.(?P<frac>\d+))?"
 _N1 = rb"^\s*\d+\)\s+" + _TIME + rb"\s+"
 _ID = rb"(?P<id>[0-9A-Fa-f]{1,8})"
-_TAIL1 = rb"\s+(?P<dlc>\d+)(?:\s+(?P<rtr>RTR)\b)?" + _DATA
+_TAIL1 = rb"\s+(?P<dlc>\d+)(?:\s+(?P<rtr>RTR))?" + _DATA   # RTR a whole token: _DATA ends with a blank
 V1_RE = {
     "1.0": _N1 + rb"(?P<t>)" + _ID + _TAIL1,
     "1.1": _N1 + rb"(?P<t>Rx|Tx|Error)\s+" + _ID + _TAIL1,
@@ -58,6 +61,15 @@ _V2_COLUMN = {"N": rb"\d+", "O": _TIME, "T": rb"(?P<t>" + V2_FRAME_TYPES + rb")"
               "I": rb"(?P<id>[0-9A-Fa-f]{1,8}|-)", "d": rb"(?:Rx|Tx|-)", "R": rb"\S+", "L": rb"(?P<dlc>\d+)",
               "l": rb"(?P<len>\d+)"}
 _DEFAULT_COLUMNS = {"2.0": "N,O,T,I,d,l,D", "2.1": "N,O,T,B,I,d,R,L,D"}
+# 1.x: the token of each field in a frame line (0: "N)"), "D": the first after the length (RTR or data)
+V1_TOKENS = {"1.0": {"O": 1, "I": 2, "L": 3, "D": 4}, "1.1": {"O": 1, "T": 2, "I": 3, "L": 4, "D": 5},
+             "1.2": {"O": 1, "B": 2, "T": 3, "I": 4, "L": 5, "D": 6},
+             "1.3": {"O": 1, "B": 2, "T": 3, "I": 4, "L": 6, "D": 7}}
+_SPACE = np.zeros(256, bool)
+_SPACE[[9, 10, 12, 13, 32]] = True   # RE2's \s: the regexes' columns are exactly these tokens
+_DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*(?=[\t\n\f\r ]|$)")   # _DATA's group, in re
+_POW10 = 10 ** np.arange(19, dtype=np.int64)
+_NUM_W = 18   # digits a number token may have (a longer one: the line is unreadable)
 
 
 def v2_regex(columns: str) -> bytes | None:
@@ -75,7 +87,7 @@ def v2_regex(columns: str) -> bytes | None:
         if c not in _V2_COLUMN:
             return None
         parts.append(_V2_COLUMN[c])
-    return rb"^\s*" + rb"\s+".join(parts) + _DATA
+    return rb"^\s*" + rb"\s+".join(parts) + rb"(?:\s|$)"
 
 
 def _start_ns(value: bytes) -> int | None:
@@ -101,6 +113,8 @@ class TrcReader(TextLogReader):
         self.columns: str | None = None
         self.start_ns: int | None = None
         self._regex: bytes | None = None
+        self._check: bytes | None = None
+        self._tokens: dict[str, int] = {}
         self._directives(self._head())
 
     @staticmethod
@@ -123,11 +137,20 @@ class TrcReader(TextLogReader):
             else:
                 self.columns = value.decode("ascii", "replace")
         if self.version.startswith("2"):
-            self._regex = v2_regex(self.columns or _DEFAULT_COLUMNS.get(self.version, _DEFAULT_COLUMNS["2.1"]))
+            cols = [c.strip() for c in (self.columns or _DEFAULT_COLUMNS.get(self.version, _DEFAULT_COLUMNS["2.1"]))
+                    .split(",")]
+            self._regex = v2_regex(",".join(cols))
+            self._tokens = {c: i for i, c in enumerate(cols)}
         else:
-            self._regex = V1_RE.get(self.version, V1_RE["1.0"] if self.version in ("", "1.0") else None)
+            version = self.version if self.version in V1_RE else "1.0" if self.version in ("", "1.0") else None
+            self._regex = None if version is None else V1_RE[version]
+            self._tokens = {} if version is None else V1_TOKENS[version]
+        self._check = None if self._regex is None else re.sub(rb"\(\?P<\w+>", b"(?:", self._regex)
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
+        """A block of TRC lines: which are frames by one RE2 match of the version's regex (no
+        captures: fast), their fields cut with numpy from the lines' whitespace-separated tokens
+        (the regex's columns are exactly those tokens); the other lines structure or unreadable."""
         pa, pc = _arrow()
         lines = _arrow_lines(buf, ends)
         numbers = np.arange(first_line, first_line + len(ends))
@@ -136,25 +159,119 @@ class TrcReader(TextLogReader):
             bad = ~pc.match_substring_regex(lines, structure).to_numpy(zero_copy_only=False)
             self._count_bad(bad, numbers)
             return None
+        ok = pc.match_substring_regex(lines, self._check).to_numpy(zero_copy_only=False)
+        rest = np.flatnonzero(~ok)
+        bad = np.zeros(len(ends), bool)
+        if rest.size:
+            bad[rest] = ~pc.match_substring_regex(lines.take(pa.array(rest)), structure).to_numpy(zero_copy_only=False)
+        rows = np.flatnonzero(ok)
+        batch = None
+        if rows.size:
+            batch, long = self._tokens_batch(buf, ends, rows)
+            bad[rows[long]] = True
+        self._count_bad(bad, numbers)
+        return batch
+
+    def _tokens_batch(self, buf: bytes, ends: np.ndarray, rows: np.ndarray) -> tuple[FrameBatch | None, np.ndarray]:
+        """The frames of the lines ``rows`` (each matched the version's regex), cut from their
+        tokens; and which rows are unreadable after all (a number longer than 18 digits)."""
+        raw = np.frombuffer(buf, np.uint8)
+        sp = _SPACE[raw]   # the block ends with a newline: every token ends before it
+        edges = np.flatnonzero(sp[1:] != sp[:-1]) + 1   # alternately a token's start and its end
+        if not sp[0]:
+            edges = np.concatenate(([0], edges))
+        tok_s, tok_e = edges[0::2], edges[1::2]
+        starts = np.concatenate(([0], ends[:-1]))[rows]
+        first = np.searchsorted(tok_s, starts)
+        n_tok = np.searchsorted(tok_s, ends[rows]) - first
+        rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), raw))
+        tk = self._tokens
+
+        def tok(col: str) -> tuple[np.ndarray, np.ndarray]:
+            i = first + tk[col]
+            return tok_s[i], tok_e[i]
+
+        o_s, o_e = tok("O")
+        ms, dec = _decimal(rawp, o_s, o_e)
+        length_col = "l" if "l" in tk else "L"
+        l_s, l_e = tok(length_col)
+        dlc, _ = _decimal(rawp, l_s, l_e)
+        long = (o_e - o_s > _NUM_W) | (l_e - l_s > _NUM_W)
+        i_s, i_e = tok("I")
+        id_len = i_e - i_s
+        dash = raw[i_s] == 45   # '-': an ER line's id
+        raw_id = np.where(dash, 0, _hexval(rawp, i_s, i_e))
+        k = len(rows)
+        if "T" in tk:
+            t_s, _ = tok("T")
+            typ = raw[t_s].astype(np.uint16) << 8 | raw[np.minimum(t_s + 1, len(raw) - 1)]
+        else:
+            typ = np.full(k, _code(b"DT"), np.uint16)
+        is_err = (typ == _code(b"ER")) | (typ == _code(b"Er"))    # 2.x ER, 1.x Error
+        fd = np.isin(typ, [_code(b"FD"), _code(b"FB"), _code(b"FE"), _code(b"BI")])
+        rtr = typ == _code(b"RR")
+        d_at = first + tk.get("D", 10 ** 6)
+        has_d = n_tok > tk.get("D", 10 ** 6)
+        if not self.version.startswith("2") and has_d.any():   # 1.x: a token RTR after the length
+            j = np.flatnonzero(has_d)
+            ds, de = tok_s[d_at[j]], tok_e[d_at[j]]
+            last = len(raw) - 1
+            rtr[j] = (de - ds == 3) & (raw[ds] == 82) & (raw[np.minimum(ds + 1, last)] == 84) & (
+                raw[np.minimum(ds + 2, last)] == 82)
+        info = np.zeros(k, bool) if self.version.startswith("2") else (id_len == 8) & (raw_id == 0xFFFFFFFF)
+        if fd.any() and length_col == "L":
+            dlc = np.where(fd, _DLC_LEN[np.clip(dlc, 0, 15)], dlc)
+        ext = (id_len > 4) & ~is_err & ~dash
+        dlc = np.where(is_err, 0, np.clip(dlc, 0, 64)).astype(np.int16)
+        kind = np.where(is_err, ERR, ext * EXT | rtr * RTR | fd * FD).astype(np.uint8)
+        can_id = np.where(is_err, 0, raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
+        scale = np.where(dec <= 6, _POW10[np.clip(6 - dec, 0, 18)], 1)
+        t_ns = np.where(dec <= 6, ms * scale, ms // _POW10[np.clip(dec - 6, 0, 18)])
+        if "B" in tk:
+            b_s, b_e = tok("B")
+            bus, _ = _decimal(rawp, b_s, b_e)
+            long |= b_e - b_s > _NUM_W
+        else:
+            bus = np.ones(k, np.int64)
+        keep = ~long & ~info
+        if not keep.any():
+            return None, long
+        if not keep.all():
+            t_ns, can_id, dlc, kind, bus, d_at, has_d, rows = (
+                a[keep] for a in (t_ns, can_id, dlc, kind, bus, d_at, has_d, rows))
+        events = []
+        for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
+            if not has_d[r]:
+                events.append((r, b""))
+                continue
+            a = int(tok_s[d_at[r]])
+            text = _DATA_PY.match(b" " + buf[a:int(ends[rows[r]])]).group(0)
+            events.append((r, bytes.fromhex(text.decode())))
+        return FrameBatch(t_ns, can_id, dlc, kind, self._buses(bus), events), long
+
+    def _buses(self, bus: np.ndarray) -> np.ndarray:
+        """Interface indices of bus numbers (named ``bus1``…)."""
+        if (bus == bus[0]).all():
+            uniq, inv = bus[:1], np.zeros(len(bus), np.int64)
+        else:
+            uniq, inv = np.unique(bus, return_inverse=True)
+        local = [self._iface_index.setdefault(f"{self.iface_prefix}{int(u)}", len(self._iface_index)) for u in uniq]
+        self.interfaces = list(self._iface_index)
+        return np.asarray(local, np.int16)[inv.ravel()]
+
+    def _captures(self, lines) -> FrameBatch | None:
+        """The same lines read by RE2's captures alone (the regex's definition; for the tests)."""
+        pa, pc = _arrow()
         m = pc.extract_regex(lines, self._regex)
         ok = m.is_valid().to_numpy(zero_copy_only=False)
-        rest = np.flatnonzero(~ok)
-        if rest.size:
-            bad = np.zeros(len(ends), bool)
-            bad[rest] = ~pc.match_substring_regex(lines.take(pa.array(rest)), structure).to_numpy(zero_copy_only=False)
-            self._count_bad(bad, numbers)
         if not ok.any():
             return None
-        if not ok.all():
-            m = m.filter(pa.array(ok))
-        ids = m.field("id")
+        m = m.filter(pa.array(ok))
         if not self.version.startswith("2"):   # 1.x: id FFFFFFFF is bus information, not a frame
-            info = pc.equal(pc.utf8_upper(ids.cast(pa.string())), pa.scalar("FFFFFFFF")).to_numpy(zero_copy_only=False)
-            if info.any():
-                m = m.filter(pa.array(~info))
-                if len(m) == 0:
-                    return None
-                return self._frames(m)
+            info = pc.equal(pc.utf8_upper(m.field("id").cast(pa.string())), pa.scalar("FFFFFFFF"))
+            m = m.filter(pc.invert(info))
+            if len(m) == 0:
+                return None
         return self._frames(m)
 
     def _frames(self, m) -> FrameBatch:
@@ -178,14 +295,53 @@ class TrcReader(TextLogReader):
         if fd.any() and "len" not in names:
             dlc = np.where(fd, _DLC_LEN[np.clip(dlc, 0, 15)], dlc)
         rtr = typ == b"RR"
+        ext &= ~pc.equal(ids, pa.scalar(b"-")).to_numpy(zero_copy_only=False)
         if "rtr" in names:
             rtr |= pc.is_valid(m.field("rtr")).to_numpy(zero_copy_only=False) & (
                 pc.binary_length(pc.fill_null(m.field("rtr"), b"")).to_numpy() > 0)
         dlc = np.where(is_err, 0, np.clip(dlc, 0, 64)).astype(np.int16)
         kind = np.where(is_err, ERR, ext * EXT | rtr * RTR | fd * FD).astype(np.uint8)
         can_id = (raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
-        bus = m.field("bus") if "bus" in names else pa.array([b"1"] * k, pa.binary())
-        bus = pc.if_else(pc.equal(pc.binary_length(bus), 0), pa.scalar(b"1"), bus)
-        data = pc.replace_substring(m.field("data"), b" ", b"")
-        data = pc.replace_substring(pc.replace_substring(data, b"\t", b""), b"\r", b"")
-        return FrameBatch(t_ns, can_id, dlc, kind, self._iface_ids(bus), _events(can_id, kind, data))
+        bus = (pc.cast(m.field("bus").cast(pa.string()), pa.int64()).to_numpy() if "bus" in names
+               else np.ones(k, np.int64))
+        data = pc.replace_substring_regex(m.field("data"), rb"\s", b"")
+        return FrameBatch(t_ns, can_id, dlc, kind, self._buses(bus), _events(can_id, kind, data))
+
+
+def _code(code: bytes) -> int:
+    return code[0] << 8 | code[1]
+
+
+def _cells(rawp: np.ndarray, s: np.ndarray, e: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The last ``width`` bytes of each token ``raw[s:e]`` right-aligned ((n, width), one gather of
+    rows of a strided view; ``rawp`` is raw with _NUM_W zero bytes before it) and which cells lie
+    inside the token."""
+    win = np.lib.stride_tricks.sliding_window_view(rawp, width)
+    cells = win[e - width + _NUM_W]
+    inside = np.arange(width) >= (width - (e - s))[:, None]
+    return cells, inside
+
+
+def _decimal(rawp: np.ndarray, s: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Decimal tokens (digits, maybe one '.'; the regex checked them): their digits' value and the
+    number of digits after the dot."""
+    width = int(min(_NUM_W, (e - s).max()))
+    cells, inside = _cells(rawp, s, e, width)
+    dot = inside & (cells == 46)
+    has_dot = dot.any(axis=1)
+    dec = np.where(has_dot, width - 1 - np.argmax(dot, axis=1), 0)
+    digit = np.where(inside & ~dot, cells.astype(np.int64) - 48, 0)
+    if not has_dot.any():
+        return digit @ _POW10[width - 1::-1], dec
+    # a cell's power of ten: its place from the right, one less left of the dot
+    left = (np.arange(width)[None, :] < (width - 1 - dec)[:, None]) & has_dot[:, None]
+    place = np.arange(width - 1, -1, -1)[None, :] - left
+    return (digit * _POW10[np.clip(place, 0, 18)]).sum(axis=1), dec
+
+
+def _hexval(rawp: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Hex tokens of up to 8 digits (the regex checked them) to their value."""
+    width = int(min(8, (e - s).max()))
+    cells, inside = _cells(rawp, s, e, width)
+    nib = np.where(inside, _HEXVAL0[cells], 0).astype(np.int64)
+    return nib @ (16 ** np.arange(width - 1, -1, -1, dtype=np.int64))
