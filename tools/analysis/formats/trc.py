@@ -36,7 +36,7 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 
-from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, _event_id
+from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, _concat, _event_id
 from tools.analysis.formats.text import _HEXVAL0, TextLogReader, _arrow, _arrow_lines, _events, _hex
 
 _EPOCH_1899 = datetime(1899, 12, 30, tzinfo=UTC)
@@ -69,6 +69,7 @@ _SPACE = np.zeros(256, bool)
 _SPACE[[9, 10, 12, 13, 32]] = True   # RE2's \s: the regexes' columns are exactly these tokens
 _DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*(?=[\t\n\f\r ]|$)")   # _DATA's group, in re
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
+_CONTROL = bytes(c for c in range(32) if c not in (9, 10, 12, 13))
 _NUM_W = 18   # digits a number token may have (a longer one: the line is unreadable)
 
 
@@ -167,15 +168,115 @@ class TrcReader(TextLogReader):
         rows = np.flatnonzero(ok)
         batch = None
         if rows.size:
-            batch, long = self._tokens_batch(buf, ends, rows)
-            bad[rows[long]] = True
+            batch = self._frames_of(buf, ends, rows, bad)
         self._count_bad(bad, numbers)
         return batch
 
-    def _tokens_batch(self, buf: bytes, ends: np.ndarray, rows: np.ndarray) -> tuple[FrameBatch | None, np.ndarray]:
-        """The frames of the lines ``rows`` (each matched the version's regex), cut from their
-        tokens; and which rows are unreadable after all (a number longer than 18 digits)."""
+    def _frames_of(self, buf: bytes, ends: np.ndarray, rows: np.ndarray, bad: np.ndarray) -> FrameBatch | None:
+        """The frames of the lines ``rows`` (each matched the version's regex): the lines laid out
+        like one of them (the same blanks in the same bytes up to the first data byte: PEAK's and
+        python-can's fixed columns; a few layouts a block) cut at that line's token positions, the
+        rest from their own tokens; merged back in line order. Sets ``bad`` of rows unreadable
+        after all (a number of more than 18 digits)."""
         raw = np.frombuffer(buf, np.uint8)
+        rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), raw, np.zeros(256, np.uint8)))
+        starts = np.concatenate(([0], ends[:-1]))
+        exact = len(buf.translate(None, _CONTROL)) != len(buf)   # control bytes: blanks told exactly
+        todo = np.arange(len(rows))
+        parts, where = [], []
+        for _ in range(8):
+            if todo.size < 64:
+                break
+            got = self._layout(buf, rawp, starts[rows[todo]], ends[rows[todo]], exact)
+            if got is None:
+                break
+            match, fields = got
+            sel = todo[match]
+            b, long = self._assemble(buf, ends, rows[sel], *fields)
+            bad[rows[sel[long]]] = True
+            if b is not None:
+                parts.append(b)
+                where.append(sel[~long])
+            todo = todo[~match]
+            if todo.size == 0:
+                break
+        if todo.size:
+            b, long = self._tokens_batch(buf, ends, rows[todo], raw, rawp)
+            bad[rows[todo[long]]] = True
+            if b is not None:
+                parts.append(b)
+                where.append(todo[~long])
+        if not parts:
+            return None
+        if len(parts) == 1:
+            return parts[0]
+        return _concat(parts, np.argsort(np.concatenate(where), kind="stable"))
+
+    def _layout(self, buf: bytes, rawp: np.ndarray, st: np.ndarray, en: np.ndarray, exact: bool):
+        """The lines ``buf[st:en]`` laid out like the first of them (the same blanks in the same
+        bytes through its first data token, or through its end if it has none): (which, their
+        fields as :meth:`_assemble` takes them), or None when the first line is no layout to use.
+        ``exact``: the block has control bytes, so blanks are RE2's \\s exactly (else any byte ≤ 32:
+        one comparison)."""
+        tk = self._tokens
+        line = buf[int(st[0]):int(en[0])]
+        toks = [(m.start(), m.end()) for m in re.finditer(rb"[^\t\n\f\r ]+", line)]
+        need = [tk[c] for c in ("O", "T", "B", "I", "L", "l") if c in tk]
+        if len(toks) <= max(need):
+            return None
+        d = tk.get("D")
+        has_d = d is not None and len(toks) > d
+        width = toks[d][1] + 1 if has_d else len(line)   # through a blank after the first data token
+        if width > len(line) or width > 160 or any(toks[i][1] - toks[i][0] > 15 for i in need):
+            return None
+        win = np.lib.stride_tricks.sliding_window_view(rawp, width)
+        cells = win[st + _NUM_W]
+        blank = _SPACE[cells] if exact else cells <= 32
+        packed = np.packbits(blank, axis=1)
+        match = (packed == packed[0]).all(axis=1)
+        match &= (en - st >= width) if has_d else (en - st == width)
+        o0, o1 = toks[tk["O"]]
+        dot = line.find(b".", o0, o1)
+        if dot >= 0:   # the time stamp's dot where the layout has it (the regex allows one)
+            match &= cells[:, dot] == 46
+        else:
+            match &= ~(cells[:, o0:o1] == 46).any(axis=1)
+        cells = cells[match]
+        k = len(cells)
+        m_st = st[match]
+
+        def number(col: str, skip: int = -1) -> np.ndarray:
+            a, b = toks[tk[col]]
+            cols = [j for j in range(a, b) if j != skip]
+            w = 10.0 ** np.arange(len(cols) - 1, -1, -1)
+            return np.rint((cells[:, cols] - 48.0) @ w).astype(np.int64)
+
+        ms = number("O", dot)
+        dec = np.full(k, 0 if dot < 0 else o1 - dot - 1)
+        dlc = number("l" if "l" in tk else "L")
+        i0, i1 = toks[tk["I"]]
+        dash = cells[:, i0] == 45
+        nib = _HEXVAL0[cells[:, i0:i1]].astype(np.float64)
+        raw_id = np.where(dash, 0, np.rint(nib @ (16.0 ** np.arange(i1 - i0 - 1, -1, -1))).astype(np.int64))
+        if "T" in tk:
+            t0 = toks[tk["T"]][0]
+            typ = cells[:, t0].astype(np.uint16) << 8 | cells[:, t0 + 1]
+        else:
+            typ = np.full(k, _code(b"DT"), np.uint16)
+        rtr_token = np.zeros(k, bool)
+        if has_d and not self.version.startswith("2"):
+            d0, d1 = toks[d]
+            if d1 - d0 == 3:
+                rtr_token = (cells[:, d0] == 82) & (cells[:, d0 + 1] == 84) & (cells[:, d0 + 2] == 82)
+        bus = number("B") if "B" in tk else np.ones(k, np.int64)
+        d_s = m_st + (toks[d][0] if has_d else 0)
+        fields = (ms, dec, dlc, raw_id, np.full(k, i1 - i0), dash, typ, rtr_token, bus, np.zeros(k, bool),
+                  np.full(k, has_d), d_s)
+        return match, fields
+
+    def _tokens_batch(self, buf: bytes, ends: np.ndarray, rows: np.ndarray, raw: np.ndarray,
+                      rawp: np.ndarray) -> tuple[FrameBatch | None, np.ndarray]:
+        """The frames of the lines ``rows`` cut from their own tokens (:meth:`_cut`)."""
         sp = _SPACE[raw]   # the block ends with a newline: every token ends before it
         edges = np.flatnonzero(sp[1:] != sp[:-1]) + 1   # alternately a token's start and its end
         if not sp[0]:
@@ -184,67 +285,84 @@ class TrcReader(TextLogReader):
         starts = np.concatenate(([0], ends[:-1]))[rows]
         first = np.searchsorted(tok_s, starts)
         n_tok = np.searchsorted(tok_s, ends[rows]) - first
-        rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), raw))
         tk = self._tokens
+        spans = {}
+        for c, i in tk.items():
+            if c == "D":
+                at = np.minimum(first + i, len(tok_s) - 1)
+                spans[c] = (tok_s[at], tok_e[at])
+            else:
+                spans[c] = (tok_s[first + i], tok_e[first + i])
+        has_d = n_tok > tk.get("D", 10 ** 6)
+        return self._cut(buf, raw, rawp, ends, rows, spans, has_d)
 
-        def tok(col: str) -> tuple[np.ndarray, np.ndarray]:
-            i = first + tk[col]
-            return tok_s[i], tok_e[i]
-
-        o_s, o_e = tok("O")
+    def _cut(self, buf: bytes, raw: np.ndarray, rawp: np.ndarray, ends: np.ndarray, rows: np.ndarray, spans: dict,
+             has_d: np.ndarray) -> tuple[FrameBatch | None, np.ndarray]:
+        """The frames of the lines ``rows`` from their columns' token spans (``spans[col]``: start
+        and end arrays; ``has_d``: a token after the length); and which rows are unreadable after
+        all (a number of more than 18 digits)."""
+        tk = self._tokens
+        k = len(rows)
+        o_s, o_e = spans["O"]
         ms, dec = _decimal(rawp, o_s, o_e)
-        length_col = "l" if "l" in tk else "L"
-        l_s, l_e = tok(length_col)
+        l_s, l_e = spans["l" if "l" in tk else "L"]
         dlc, _ = _decimal(rawp, l_s, l_e)
         long = (o_e - o_s > _NUM_W) | (l_e - l_s > _NUM_W)
-        i_s, i_e = tok("I")
-        id_len = i_e - i_s
+        i_s, i_e = spans["I"]
         dash = raw[i_s] == 45   # '-': an ER line's id
         raw_id = np.where(dash, 0, _hexval(rawp, i_s, i_e))
-        k = len(rows)
+        last = len(raw) - 1
         if "T" in tk:
-            t_s, _ = tok("T")
-            typ = raw[t_s].astype(np.uint16) << 8 | raw[np.minimum(t_s + 1, len(raw) - 1)]
+            t_s, _ = spans["T"]
+            typ = raw[t_s].astype(np.uint16) << 8 | raw[np.minimum(t_s + 1, last)]
         else:
             typ = np.full(k, _code(b"DT"), np.uint16)
-        is_err = (typ == _code(b"ER")) | (typ == _code(b"Er"))    # 2.x ER, 1.x Error
-        fd = np.isin(typ, [_code(b"FD"), _code(b"FB"), _code(b"FE"), _code(b"BI")])
-        rtr = typ == _code(b"RR")
-        d_at = first + tk.get("D", 10 ** 6)
-        has_d = n_tok > tk.get("D", 10 ** 6)
+        d_s, d_e = spans.get("D", (np.zeros(k, np.int64), np.zeros(k, np.int64)))
+        rtr_token = np.zeros(k, bool)
         if not self.version.startswith("2") and has_d.any():   # 1.x: a token RTR after the length
             j = np.flatnonzero(has_d)
-            ds, de = tok_s[d_at[j]], tok_e[d_at[j]]
-            last = len(raw) - 1
-            rtr[j] = (de - ds == 3) & (raw[ds] == 82) & (raw[np.minimum(ds + 1, last)] == 84) & (
+            ds, de = d_s[j], d_e[j]
+            rtr_token[j] = (de - ds == 3) & (raw[ds] == 82) & (raw[np.minimum(ds + 1, last)] == 84) & (
                 raw[np.minimum(ds + 2, last)] == 82)
-        info = np.zeros(k, bool) if self.version.startswith("2") else (id_len == 8) & (raw_id == 0xFFFFFFFF)
-        if fd.any() and length_col == "L":
+        if "B" in tk:
+            b_s, b_e = spans["B"]
+            bus, _ = _decimal(rawp, b_s, b_e)
+            long |= b_e - b_s > _NUM_W
+        else:
+            bus = np.ones(k, np.int64)
+        return self._assemble(buf, ends, rows, ms, dec, dlc, raw_id, i_e - i_s, dash, typ, rtr_token, bus, long,
+                              has_d, d_s)
+
+    def _assemble(self, buf, ends, rows, ms, dec, dlc, raw_id, id_len, dash, typ, rtr_token, bus, long, has_d,
+                  d_s) -> tuple[FrameBatch | None, np.ndarray]:
+        """The FrameBatch of the fields cut from lines ``rows`` (both cuts end here)."""
+        is_err = (typ == _code(b"ER")) | (typ == _code(b"Er"))    # 2.x ER, 1.x Error
+        fd = np.isin(typ, [_code(b"FD"), _code(b"FB"), _code(b"FE"), _code(b"BI")])
+        rtr = (typ == _code(b"RR")) | rtr_token
+        info = np.zeros(len(rows), bool) if self.version.startswith("2") else (id_len == 8) & (raw_id == 0xFFFFFFFF)
+        if fd.any() and "l" not in self._tokens:
             dlc = np.where(fd, _DLC_LEN[np.clip(dlc, 0, 15)], dlc)
         ext = (id_len > 4) & ~is_err & ~dash
         dlc = np.where(is_err, 0, np.clip(dlc, 0, 64)).astype(np.int16)
         kind = np.where(is_err, ERR, ext * EXT | rtr * RTR | fd * FD).astype(np.uint8)
         can_id = np.where(is_err, 0, raw_id & np.where(ext, 0x1FFFFFFF, 0x7FF)).astype(np.uint32)
-        scale = np.where(dec <= 6, _POW10[np.clip(6 - dec, 0, 18)], 1)
-        t_ns = np.where(dec <= 6, ms * scale, ms // _POW10[np.clip(dec - 6, 0, 18)])
-        if "B" in tk:
-            b_s, b_e = tok("B")
-            bus, _ = _decimal(rawp, b_s, b_e)
-            long |= b_e - b_s > _NUM_W
+        if (dec == 3).all():   # 2.x: µs
+            t_ns = ms * 1000
         else:
-            bus = np.ones(k, np.int64)
+            scale = np.where(dec <= 6, _POW10[np.clip(6 - dec, 0, 18)], 1)
+            t_ns = np.where(dec <= 6, ms * scale, ms // _POW10[np.clip(dec - 6, 0, 18)])
         keep = ~long & ~info
         if not keep.any():
             return None, long
         if not keep.all():
-            t_ns, can_id, dlc, kind, bus, d_at, has_d, rows = (
-                a[keep] for a in (t_ns, can_id, dlc, kind, bus, d_at, has_d, rows))
+            t_ns, can_id, dlc, kind, bus, d_s, has_d, rows = (
+                a[keep] for a in (t_ns, can_id, dlc, kind, bus, d_s, has_d, rows))
         events = []
         for r in np.flatnonzero(_event_id(can_id) & (kind == 0)).tolist():
             if not has_d[r]:
                 events.append((r, b""))
                 continue
-            a = int(tok_s[d_at[r]])
+            a = int(d_s[r])
             text = _DATA_PY.match(b" " + buf[a:int(ends[rows[r]])]).group(0)
             events.append((r, bytes.fromhex(text.decode())))
         return FrameBatch(t_ns, can_id, dlc, kind, self._buses(bus), events), long
