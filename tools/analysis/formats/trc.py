@@ -23,10 +23,12 @@ Differences from python-can's ``TRCReader`` (the reference): it reads 1.2 files 
 columns) and skips ``ER`` and ``Error`` lines; here they are read as written (1.2's bus column,
 error frames counted as error frames).
 
-Every line goes through one RE2 match (pyarrow's compute kernels, no captures), the regex of its
-file version (for 2.x built from its columns); the fields of the frame lines are then cut with
-numpy from the lines' whitespace-separated tokens (the regex's columns are exactly those tokens;
-tests/test_log_kinds.py holds the cut to RE2's captures).
+The regex of a file version (for 2.x built from its columns) defines a frame line. Lines laid out
+like a frame line of their block (PEAK's and python-can's fixed columns) are checked column by
+column and cut with numpy alone; the other lines get one RE2 match (pyarrow's compute kernels, no
+captures; a header's few lines Python's ``re``) and are cut from their own whitespace-separated
+tokens (the regex's columns are exactly those tokens). A clean log never imports pyarrow;
+tests/test_log_kinds.py holds both cuts to RE2's captures on randomly mutated lines.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ V1_RE = {
 # not frames, not unreadable: comments, blank lines, bus warnings / information, status lines
 V1_STRUCTURE = rb"^\s*(;|$)|^\s*\d+\)\s+\S+\s+(?:\d+\s+)?(?:Warng\s|FFFFFFFF\s)"
 V2_FRAME_TYPES = rb"DT|RR|FD|FB|FE|BI|ER"
+_V2_TYPES = tuple(t.encode() for t in V2_FRAME_TYPES.decode().split("|"))
 V2_STRUCTURE = rb"^\s*(;|$)|^\s*\d+\s+\S+\s+(?:ST|EC|EV)\b"
 _V2_COLUMN = {"N": rb"\d+", "O": _TIME, "T": rb"(?P<t>" + V2_FRAME_TYPES + rb")", "B": rb"(?P<bus>\d+)",
               "I": rb"(?P<id>[0-9A-Fa-f]{1,8}|-)", "d": rb"(?:Rx|Tx|-)", "R": rb"\S+", "L": rb"(?P<dlc>\d+)",
@@ -70,6 +73,8 @@ _SPACE[[9, 10, 12, 13, 32]] = True   # RE2's \s: the regexes' columns are exactl
 _DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*(?=[\t\n\f\r ]|$)")   # _DATA's group, in re
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
 _CONTROL = bytes(c for c in range(32) if c not in (9, 10, 12, 13))
+_IS_DIGIT = (np.arange(256) >= 48) & (np.arange(256) <= 57)
+_IS_HEX = _IS_DIGIT | (((np.arange(256) | 0x20) >= 97) & ((np.arange(256) | 0x20) <= 102))
 _NUM_W = 18   # digits a number token may have (a longer one: the line is unreadable)
 
 
@@ -149,51 +154,45 @@ class TrcReader(TextLogReader):
         self._check = None if self._regex is None else re.sub(rb"\(\?P<\w+>", b"(?:", self._regex)
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
-        """A block of TRC lines: which are frames by one RE2 match of the version's regex (no
-        captures: fast), their fields cut with numpy from the lines' whitespace-separated tokens
-        (the regex's columns are exactly those tokens); the other lines structure or unreadable."""
-        pa, pc = _arrow()
-        lines = _arrow_lines(buf, ends)
-        numbers = np.arange(first_line, first_line + len(ends))
+        """A block of TRC lines. Lines laid out like a frame line of the block (the same blanks in
+        the same bytes through its first data token: PEAK's and python-can's fixed columns; a few
+        layouts a block) are checked column by column and cut at that line's token positions with
+        numpy alone (:meth:`_layout`: only lines the version's regex takes, with the same fields);
+        the other lines get one RE2 match (no captures), their frames cut from their own tokens
+        (the regex's columns are exactly those tokens), the rest structure or unreadable."""
+        n = len(ends)
+        numbers = np.arange(first_line, first_line + n)
         structure = V2_STRUCTURE if self.version.startswith("2") else V1_STRUCTURE
+        starts = np.concatenate(([0], ends[:-1]))
         if self._regex is None:   # a version or columns not known here: every non-structure line unreadable
-            bad = ~pc.match_substring_regex(lines, structure).to_numpy(zero_copy_only=False)
+            pa, pc = _arrow()
+            bad = ~pc.match_substring_regex(_arrow_lines(buf, ends), structure).to_numpy(zero_copy_only=False)
             self._count_bad(bad, numbers)
             return None
-        ok = pc.match_substring_regex(lines, self._check).to_numpy(zero_copy_only=False)
-        rest = np.flatnonzero(~ok)
-        bad = np.zeros(len(ends), bool)
-        if rest.size:
-            bad[rest] = ~pc.match_substring_regex(lines.take(pa.array(rest)), structure).to_numpy(zero_copy_only=False)
-        rows = np.flatnonzero(ok)
-        batch = None
-        if rows.size:
-            batch = self._frames_of(buf, ends, rows, bad)
-        self._count_bad(bad, numbers)
-        return batch
-
-    def _frames_of(self, buf: bytes, ends: np.ndarray, rows: np.ndarray, bad: np.ndarray) -> FrameBatch | None:
-        """The frames of the lines ``rows`` (each matched the version's regex): the lines laid out
-        like one of them (the same blanks in the same bytes up to the first data byte: PEAK's and
-        python-can's fixed columns; a few layouts a block) cut at that line's token positions, the
-        rest from their own tokens; merged back in line order. Sets ``bad`` of rows unreadable
-        after all (a number of more than 18 digits)."""
         raw = np.frombuffer(buf, np.uint8)
         rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), raw, np.zeros(256, np.uint8)))
-        starts = np.concatenate(([0], ends[:-1]))
         exact = len(buf.translate(None, _CONTROL)) != len(buf)   # control bytes: blanks told exactly
-        todo = np.arange(len(rows))
+        check_py = re.compile(self._check)   # Python's re: the same lines as RE2 but for a \v (then: RE2)
+        bad = np.zeros(n, bool)
+        todo = np.arange(n)
         parts, where = [], []
         for _ in range(8):
             if todo.size < 64:
                 break
-            got = self._layout(buf, rawp, starts[rows[todo]], ends[rows[todo]], exact)
+            # the sample from the last lines: right-aligned columns widen as a log goes on (the
+            # message number, the time), so the last layout is the most common, then the one before
+            probe = todo[-64:][::-1].tolist()
+            sample = next((r for r in probe if b"\x0b" not in (line := buf[int(starts[r]):int(ends[r])])
+                           and check_py.match(line)), None)
+            if sample is None:
+                break
+            got = self._layout(buf, rawp, int(starts[sample]), int(ends[sample]), starts[todo], ends[todo], exact)
             if got is None:
                 break
             match, fields = got
             sel = todo[match]
-            b, long = self._assemble(buf, ends, rows[sel], *fields)
-            bad[rows[sel[long]]] = True
+            b, long = self._assemble(buf, ends, sel, *fields)
+            bad[sel[long]] = True
             if b is not None:
                 parts.append(b)
                 where.append(sel[~long])
@@ -201,25 +200,42 @@ class TrcReader(TextLogReader):
             if todo.size == 0:
                 break
         if todo.size:
-            b, long = self._tokens_batch(buf, ends, rows[todo], raw, rawp)
-            bad[rows[todo[long]]] = True
-            if b is not None:
-                parts.append(b)
-                where.append(todo[~long])
+            few = [buf[int(starts[r]):int(ends[r])] for r in todo[:257].tolist()]
+            if todo.size <= 256 and not any(b"\x0b" in line for line in few):   # a header: no pyarrow
+                ok = np.array([check_py.match(line) is not None for line in few], bool)
+                structure_py = re.compile(structure)
+                bad[todo[~ok]] = [structure_py.match(line) is None for line in np.array(few, object)[~ok]]
+            else:
+                pa, pc = _arrow()
+                lines = _arrow_lines(buf, ends).take(pa.array(todo))
+                ok = pc.match_substring_regex(lines, self._check).to_numpy(zero_copy_only=False)
+                if not ok.all():
+                    bad[todo[~ok]] = ~pc.match_substring_regex(lines.filter(pa.array(~ok)), structure).to_numpy(
+                        zero_copy_only=False)
+            rows = todo[ok]
+            if rows.size:
+                b, long = self._tokens_batch(buf, ends, rows, raw, rawp)
+                bad[rows[long]] = True
+                if b is not None:
+                    parts.append(b)
+                    where.append(rows[~long])
+        self._count_bad(bad, numbers)
         if not parts:
             return None
         if len(parts) == 1:
             return parts[0]
         return _concat(parts, np.argsort(np.concatenate(where), kind="stable"))
 
-    def _layout(self, buf: bytes, rawp: np.ndarray, st: np.ndarray, en: np.ndarray, exact: bool):
-        """The lines ``buf[st:en]`` laid out like the first of them (the same blanks in the same
-        bytes through its first data token, or through its end if it has none): (which, their
-        fields as :meth:`_assemble` takes them), or None when the first line is no layout to use.
-        ``exact``: the block has control bytes, so blanks are RE2's \\s exactly (else any byte ≤ 32:
-        one comparison)."""
+    def _layout(self, buf: bytes, rawp: np.ndarray, s0: int, e0: int, st: np.ndarray, en: np.ndarray, exact: bool):
+        """The lines ``buf[st:en]`` laid out like line ``buf[s0:e0]`` (a frame by the regex): the
+        same blanks in the same bytes through its first data token (through its end if it has
+        none), and each column's bytes of the column's kind (digits, hex, a type the version
+        has…), so just the lines the regex takes. (which, their fields as :meth:`_assemble` takes
+        them), or None when the line is no layout to use. ``exact``: the block has control bytes,
+        so blanks are RE2's \\s exactly (else any byte ≤ 32: one comparison)."""
         tk = self._tokens
-        line = buf[int(st[0]):int(en[0])]
+        v2 = self.version.startswith("2")
+        line = buf[s0:e0]
         toks = [(m.start(), m.end()) for m in re.finditer(rb"[^\t\n\f\r ]+", line)]
         need = [tk[c] for c in ("O", "T", "B", "I", "L", "l") if c in tk]
         if len(toks) <= max(need):
@@ -231,16 +247,54 @@ class TrcReader(TextLogReader):
             return None
         win = np.lib.stride_tricks.sliding_window_view(rawp, width)
         cells = win[st + _NUM_W]
+        own = win[s0 + _NUM_W]
         blank = _SPACE[cells] if exact else cells <= 32
         packed = np.packbits(blank, axis=1)
-        match = (packed == packed[0]).all(axis=1)
+        mine = np.packbits(_SPACE[own] if exact else own <= 32)
+        match = packed[:, 0] == mine[0]
+        for j in range(1, len(mine)):
+            match &= packed[:, j] == mine[j]
         match &= (en - st >= width) if has_d else (en - st == width)
         o0, o1 = toks[tk["O"]]
         dot = line.find(b".", o0, o1)
-        if dot >= 0:   # the time stamp's dot where the layout has it (the regex allows one)
-            match &= cells[:, dot] == 46
+        i0, i1 = toks[tk["I"]]
+        if dot == o0 or dot == o1 - 1 or i1 - i0 > 8:
+            return None
+
+        def kind_of(a: int, b: int, table: np.ndarray) -> np.ndarray:   # column by column: 1-D, fast
+            ok = table[cells[:, a]]
+            for j in range(a + 1, b):
+                ok &= table[cells[:, j]]
+            return ok
+
+        def code_in(a: int, b: int, codes: tuple[bytes, ...]) -> np.ndarray:
+            ok = np.zeros(len(cells), bool)
+            for c in codes:
+                if len(c) == b - a:
+                    hit = cells[:, a] == c[0]
+                    for j in range(1, b - a):
+                        hit &= cells[:, a + j] == c[j]
+                    ok |= hit
+            return ok
+
+        n0, n1 = toks[tk.get("N", 0)]   # the message number: digits (1.x: then a ')')
+        if v2:
+            if "N" in tk:
+                match &= kind_of(n0, n1, _IS_DIGIT)
         else:
-            match &= ~(cells[:, o0:o1] == 46).any(axis=1)
+            match &= kind_of(n0, n1 - 1, _IS_DIGIT) & (cells[:, n1 - 1] == 41) & (n1 - n0 >= 2)
+        if dot >= 0:   # the time stamp: digits, its dot where the layout has it (the regex allows one)
+            match &= kind_of(o0, dot, _IS_DIGIT) & kind_of(dot + 1, o1, _IS_DIGIT) & (cells[:, dot] == 46)
+        else:
+            match &= kind_of(o0, o1, _IS_DIGIT)
+        for col in ("B", "L", "l"):
+            if col in tk:
+                match &= kind_of(*toks[tk[col]], _IS_DIGIT)
+        match &= kind_of(i0, i1, _IS_HEX) | (code_in(i0, i1, (b"-",)) if v2 else False)
+        if "T" in tk:
+            match &= code_in(*toks[tk["T"]], _V2_TYPES if v2 else (b"Rx", b"Tx", b"Error"))
+        if "d" in tk:
+            match &= code_in(*toks[tk["d"]], (b"Rx", b"Tx", b"-"))
         cells = cells[match]
         k = len(cells)
         m_st = st[match]
