@@ -110,3 +110,47 @@ def test_trc_written_by_python_can_reads_the_same(msgs):
 @given(frames())
 def test_candump_written_by_python_can_reads_the_same(msgs):
     _roundtrip(msgs, ".log")
+
+
+# ---------------------------------------------------------------- never a crash on a bad line
+def _seed_logs() -> dict[str, bytes]:
+    from test_log_kinds import ASC_HEAD, DATA, HUMAN, TRC_21
+
+    return {".asc": (ASC_HEAD + DATA * 3 + "   0.040000 CANFD   1 Rx   126  Name  1 0 8  8 01 02 03 04 05 06 07 08\n"
+                     "   0.060000 CANFD   1 Rx ErrorFrame\n   0.070000 1  124   Rx   r\n").encode(),
+            ".trc": TRC_21.encode(), ".log": HUMAN.encode(),
+            ".log ": b"(1700000000.000100) can0 181#0011223344556677\n(1700000000.000300) can0 123#R\n",
+            ".trc ": b";$FILEVERSION=1.3\n     1)        17535.4 1  Tx    00000100 -  8    00 00 00 00 00 00 00 00\n"}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(sorted(_seed_logs())), st.randoms(use_true_random=False),
+       st.sampled_from(["plain", "gz", "gz cut", "zst cut"]), st.sampled_from([64, 1 << 20]))
+def test_a_mutated_log_is_read_without_a_crash(fmt, rnd, packing, block_bytes):
+    # lines mutated at random (bytes changed, dropped, inserted; garbage appended), maybe
+    # compressed and cut: the reader counts and skips what it cannot read, and never raises
+    # anything but LogReadError (a file that is no log of a known format)
+    import gzip
+
+    import zstandard
+    from test_log_kinds import _mutate
+
+    from tools.analysis.formats import LogReadError
+
+    lines = _seed_logs()[fmt].splitlines(keepends=True) * rnd.randrange(1, 20)
+    data = b"".join(_mutate(x, rnd) if rnd.random() < 0.4 else x for x in lines)
+    if rnd.random() < 0.2:
+        data += bytes(rnd.randrange(256) for _ in range(rnd.randrange(100)))
+    if packing != "plain":
+        data = gzip.compress(data) if packing.startswith("gz") else zstandard.ZstdCompressor().compress(data)
+        if packing.endswith("cut"):
+            data = data[:rnd.randrange(1, len(data) + 1)]
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / f"m{fmt.strip()}"
+        path.write_bytes(data)
+        try:
+            r = CanLogReader(path, block_bytes=block_bytes)
+            frames = sum(len(b) for b in r)
+        except LogReadError:
+            return
+    assert frames + r.unreadable_lines <= r.lines + 1   # + 1: a broken compressed stream

@@ -56,7 +56,7 @@ class BlfReader(FrameReader):
                 if len(hdr) < 16:
                     break
                 sig, _hs, _hv, size, otype = struct.unpack("<4sHHII", hdr)
-                if sig != b"LOBJ":
+                if sig != b"LOBJ" or size < 16:   # no object, or one shorter than its own header
                     self._blf_bad(objects + 1)
                     break
                 body = fh.read(size - 16)
@@ -65,6 +65,9 @@ class BlfReader(FrameReader):
                     self._blf_bad(objects + 1)
                     break
                 if otype != 10:   # LOG_CONTAINER
+                    continue
+                if len(body) < 16:   # a container without its own header
+                    self._blf_bad(objects + 1)
                     continue
                 method = struct.unpack_from("<H", body, 0)[0]
                 payload = body[16:]

@@ -492,9 +492,9 @@ class CandumpHumanReader(TextLogReader):
         id_txt = m.field("id")
         raw_id = _hex(id_txt)
         ext = pc.binary_length(id_txt).to_numpy() > 3
-        rest = pc.utf8_upper(m.field("rest").cast(pa.string()))
-        rtr = pc.match_substring(rest, "REMOTE REQUEST").to_numpy(zero_copy_only=False)
-        err = pc.match_substring(rest, "ERRORFRAME").to_numpy(zero_copy_only=False) | (
+        rest = m.field("rest")   # binary: what follows need not be UTF-8
+        rtr = pc.match_substring_regex(rest, "remote request", ignore_case=True).to_numpy(zero_copy_only=False)
+        err = pc.match_substring_regex(rest, "ERRORFRAME", ignore_case=True).to_numpy(zero_copy_only=False) | (
             ext & ((raw_id & CAN_ERR_FLAG) != 0))
         length = m.field("len")
         fd = pc.binary_length(length).to_numpy() == 2

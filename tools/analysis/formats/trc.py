@@ -98,10 +98,9 @@ def v2_regex(columns: str) -> bytes | None:
 
 def _start_ns(value: bytes) -> int | None:
     try:
-        days = float(value.strip())
-    except ValueError:
+        return round((_EPOCH_1899 + timedelta(days=float(value.strip()))).timestamp() * 1e9)
+    except (ValueError, OverflowError):   # not a number, or no date
         return None
-    return round((_EPOCH_1899 + timedelta(days=days)).timestamp() * 1e9)
 
 
 class TrcReader(TextLogReader):
