@@ -5,14 +5,15 @@
 - :mod:`~tools.analysis.formats.text` — what the two text formats share: blocks of lines, the
   SWAR byte check, the RE2 (pyarrow) side.
 - :mod:`~tools.analysis.formats.candump`, :mod:`~tools.analysis.formats.asc`,
-  :mod:`~tools.analysis.formats.blf` — one reader a CAN log format, with its fast paths.
+  :mod:`~tools.analysis.formats.blf`, :mod:`~tools.analysis.formats.trc` — one reader a CAN log
+  format, with its fast paths.
 - :mod:`~tools.analysis.formats.mcap` — a run's MCAP files, topic by topic.
 
 Here: the registry of the CAN log readers, which reader serves a file (:func:`reader_for`), and
 :class:`CanLogReader`, the one door: ``CanLogReader(path)`` is that reader, opened.
 
 May import: nothing of ``tools`` but its own modules (a format knows its file, not the analysis);
-numpy, pyarrow, ``wmr_hil_errors`` (and ``runlog.reader``'s error, for MCAP).
+numpy, pyarrow, zstandard (a compressed log), ``wmr_hil_errors`` (and ``runlog.reader``'s error, for MCAP).
 """
 
 from __future__ import annotations
@@ -21,17 +22,28 @@ from pathlib import Path
 
 from tools.analysis.formats.asc import AscReader
 from tools.analysis.formats.blf import BlfReader
-from tools.analysis.formats.candump import CandumpReader
-from tools.analysis.formats.frames import BLOCK_BYTES, FrameBatch, FrameReader, LogReadError
+from tools.analysis.formats.candump import CandumpHumanReader, CandumpReader
+from tools.analysis.formats.frames import (
+    BLOCK_BYTES,
+    FrameBatch,
+    FrameReader,
+    LogReadError,
+    compression,
+    log_suffix,
+    open_log,
+)
+from tools.analysis.formats.trc import TrcReader
 
-READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, CandumpReader)   # the order they are sniffed in
+# the order they are sniffed in
+READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, TrcReader, CandumpReader,
+                                           CandumpHumanReader)
 BY_SUFFIX: dict[str, type[FrameReader]] = {s: r for r in READERS for s in r.suffixes}
 HEAD_BYTES = 4096   # what a reader's sniff sees of a file
 
 
 def _head(path: Path) -> bytes:
     try:
-        with open(path, "rb") as fh:
+        with open_log(path) as fh:   # a gzip or zstd file: its decompressed first bytes
             return fh.read(HEAD_BYTES)
     except OSError:   # a directory, no permission: the reader (by the suffix) says so when it reads
         return b""
@@ -39,7 +51,9 @@ def _head(path: Path) -> bytes:
 
 def reader_for(path: str | Path) -> type[FrameReader]:
     """The reader of a CAN log: the format its first bytes are (BLF's ``LOGG``, an ASC header, a
-    candump frame line), else the one of its suffix; a file that is neither: :class:`LogReadError`."""
+    TRC ``;$FILEVERSION=``, a candump frame line; decompressed first if the file is gzip or zstd),
+    else the one of its suffix (``.gz`` / ``.zst`` put aside); a file that is neither:
+    :class:`LogReadError`."""
     p = Path(path)
     if not p.exists():
         raise LogReadError(f"{p}: no such file")
@@ -47,10 +61,11 @@ def reader_for(path: str | Path) -> type[FrameReader]:
     for reader in READERS:
         if reader.sniff(head):
             return reader
-    reader = BY_SUFFIX.get(p.suffix.lower())
+    reader = BY_SUFFIX.get(log_suffix(p))
     if reader is None:
-        known = ", ".join(f"{r.title} ({'/'.join(r.suffixes)})" for r in READERS)
-        raise LogReadError(f"{p}: not a CAN log of a format known here, by its first bytes or its suffix: {known}")
+        known = ", ".join(f"{r.title} ({'/'.join(r.suffixes) or 'by its lines'})" for r in READERS)
+        raise LogReadError(f"{p}: not a CAN log of a format known here, by its first bytes or its suffix: {known}"
+                           " (each also gzip- or zstd-compressed)")
     return reader
 
 
@@ -64,5 +79,6 @@ class CanLogReader:
         return reader_for(path)(path, block_bytes)
 
 
-__all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpReader", "FrameBatch",
-           "FrameReader", "LogReadError", "reader_for"]
+__all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpHumanReader", "CandumpReader",
+           "FrameBatch", "FrameReader", "LogReadError", "TrcReader", "compression", "log_suffix", "open_log",
+           "reader_for"]

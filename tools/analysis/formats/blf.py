@@ -41,12 +41,12 @@ class BlfReader(FrameReader):
         return head.startswith(MAGIC)
 
     def __iter__(self) -> Iterator[FrameBatch]:
-        with open(self.path, "rb") as fh:
+        with self._open() as fh:
             head = fh.read(144)
             if len(head) < 8 or head[:4] != b"LOGG":
                 raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
             header_size = struct.unpack_from("<I", head, 4)[0]
-            fh.seek(header_size)
+            fh.read(max(0, header_size - len(head)))   # no seek: a compressed stream reads on
             tail = b""
             pending: list[bytes] = []
             size_pending = 0
@@ -56,7 +56,7 @@ class BlfReader(FrameReader):
                 if len(hdr) < 16:
                     break
                 sig, _hs, _hv, size, otype = struct.unpack("<4sHHII", hdr)
-                if sig != b"LOBJ":
+                if sig != b"LOBJ" or size < 16:   # no object, or one shorter than its own header
                     self._blf_bad(objects + 1)
                     break
                 body = fh.read(size - 16)
@@ -65,6 +65,9 @@ class BlfReader(FrameReader):
                     self._blf_bad(objects + 1)
                     break
                 if otype != 10:   # LOG_CONTAINER
+                    continue
+                if len(body) < 16:   # a container without its own header
+                    self._blf_bad(objects + 1)
                     continue
                 method = struct.unpack_from("<H", body, 0)[0]
                 payload = body[16:]
@@ -86,6 +89,7 @@ class BlfReader(FrameReader):
                 batch, tail, objects = self._blf_block(data, objects)
                 if batch is not None:
                     yield batch
+            self._stream_end(fh)
         self.lines = objects
 
     def _blf_block(self, data: bytes, objects: int) -> tuple[FrameBatch | None, bytes, int]:
