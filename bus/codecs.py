@@ -270,18 +270,19 @@ class FrameCodec:
         return self._sdo(can_id, node, data, False)
 
 
-def codecs_from_od(od, nodes: tuple[int, ...]) -> FrameCodec:
+def codecs_from_od(od, nodes: tuple[int, ...], strict: bool = True) -> FrameCodec:
     """A ``FrameCodec`` whose PDO codecs come from ``od``'s RPDO1/TPDO1 mapping and COB-IDs.
 
     ``od`` is the dictionary of the first node; the mapping is assumed the same on every node
-    (true for the emulated drives; pass one ``FrameCodec`` per drive type otherwise).
+    (true for the emulated drives; pass one ``FrameCodec`` per drive type otherwise). ``strict``
+    (a master): RPDO1 must map 0x6071 and TPDO1 0x6064; the emulated drive takes any mapping.
     """
     from bus.object_dictionary import RPDO1_MAP, TPDO1_MAP, mapped_objects
 
     rpdo = PdoCodec(mapped_objects(od, RPDO1_MAP), RPDO1_FIELDS)
     tpdo = PdoCodec(mapped_objects(od, TPDO1_MAP), TPDO1_FIELDS)
-    if not rpdo.is_mapped(TARGET_TORQUE):
+    if strict and not rpdo.is_mapped(TARGET_TORQUE):
         raise ValueError("RPDO1 does not map target torque 0x6071: not a torque-mode mapping")
-    if not tpdo.is_mapped(POSITION_ACTUAL):
+    if strict and not tpdo.is_mapped(POSITION_ACTUAL):
         raise ValueError("TPDO1 does not map position actual value 0x6064")
     return FrameCodec(nodes, rpdo, tpdo)

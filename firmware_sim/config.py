@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 from controller.settings import setting
 
@@ -65,7 +66,8 @@ class FirmwareConfig:
                        "there are two or more and SCHED_FIFO was granted, the plant takes another; -1: do not "
                        "pin)", -2, 1023)
     lock_memory: bool = setting(True, "mlockall(MCL_CURRENT | MCL_FUTURE) in realtime mode")
-    eds: str = setting("", "EDS of the drives ('': the emulated drive's bus/wmr_drive.eds)")
+    eds: str = setting("", "EDS of the drives ('': on the bench plant.eds, else the emulated drive's "
+                       "bus/wmr_drive.eds)")
     require_arm: bool = setting(False, "operator mode: wait in READY for MAVLink arm + mission start, and stay "
                                 "in FAULT until a reset command (false: start at once, shut down after a fault)")
     mavlink: bool = setting(False, "run the MAVLink 2 link (telemetry, parameters, commands)")
@@ -82,6 +84,8 @@ class FirmwareConfig:
                                      "time on (-1: never)", -1.0, 1e6)
 
     def check(self) -> None:
+        if self.eds and not Path(self.eds).is_file():
+            raise ValueError(f"firmware.eds = {self.eds!r}: no such file")
         if 0 in self.polarity:
             raise ValueError("firmware.polarity entries must be +1 or -1")
         if self.nodes[0] == self.nodes[1]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from plant_emulator.settings import setting
 
@@ -20,6 +21,10 @@ class PlantConfig:
     nodes: tuple[int, int] = setting((1, 2), "CANopen node ids of the (right, left) wheel drives", 1, 127,
                                      length=2)
     counts_per_rev: int = setting(4096, "encoder increments per motor revolution (0x608F default)", 1, 2**24)
+    eds: str = setting("", "EDS of the drives the plant emulates ('': bus/wmr_drive.eds): their object "
+                       "dictionary, PDOs and optional objects; its 0x608F and 0x6091 are then the encoder and "
+                       "the gearbox (in place of counts_per_rev and motor.gear_ratio); the firmware brings "
+                       "it up too unless firmware.eds names another")
     encoder_noise_counts: float = setting(0.0, "std. dev. of integer count noise added at each latch",
                                           0.0, 1e4)
     seed: int = setting(1, "seed of encoder noise and of every random injection", 0, 2**32 - 1)
@@ -35,6 +40,10 @@ class PlantConfig:
     hold_until_enabled: bool = setting(True, "holding brake engaged until both drives are in OPERATION "
                                        "ENABLED (physics time 0 = that SYNC); false: from the first "
                                        "SYNC in NMT operational")
+
+    def check(self) -> None:
+        if self.eds and not Path(self.eds).is_file():
+            raise ValueError(f"plant.eds = {self.eds!r}: no such file")
 
 
 @dataclass(frozen=True)

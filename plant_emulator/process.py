@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 
@@ -38,7 +38,14 @@ from bus.codecs import (
     codecs_from_od,
 )
 from bus.lockstep_notice import NoticeSender
-from bus.object_dictionary import load_od
+from bus.object_dictionary import (
+    EDS_PATH,
+    ENCODER_RESOLUTION,
+    GEAR_RATIO,
+    drive_features,
+    load_od,
+    od_default,
+)
 from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
 from plant_emulator.drive import EmulatedDrive
@@ -100,14 +107,32 @@ class PlantProcess:
         self.runlog = runlog or NullLog()
         self.lockstep = self.cfg.mode == "lockstep"
         nodes = self.cfg.nodes
-        self.codec = codecs_from_od(load_od(nodes[0]), nodes)
+        self.eds = self.cfg.eds or EDS_PATH
+        od = load_od(nodes[0], self.eds)  # EdsError (one line) for a file that is not an EDS
+        self.features = drive_features(od)
+        # the drive decodes its RPDO in its own (current) mapping; this codec classifies the frames
+        self.codec = codecs_from_od(od, nodes, strict=False)
         self.network = network_on(bus)
         self.wire = PlantWire(bus, setup.injection, self.cfg.seed, self._on_injection, self._on_sent, self._on_lost)
-        self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event) for n in nodes}
+        self.drives = {n: EmulatedDrive(n, self.codec, self.network, self._send, self._event, self.eds)
+                       for n in nodes}
         self.injections = TimedEffects(setup.injection, self.drives, self.wire.babbler, self._on_injection)
-        self.world = World(setup.robot, setup.initial, setup.disturbance, setup.motor, self.cfg.counts_per_rev,
+        motor, counts_per_rev = setup.motor, self.cfg.counts_per_rev
+        if self.cfg.eds:
+            # the drive's EDS describes its encoder and gearbox: the counts and the torque at the wheel
+            # are the ones the master computes from 0x608F and 0x6091 (what it lacks: the scenario's)
+            inc, revs = od_default(od, ENCODER_RESOLUTION, 1), od_default(od, ENCODER_RESOLUTION, 2, 1)
+            if inc and revs:
+                counts_per_rev = inc / revs
+            num, den = od_default(od, GEAR_RATIO, 1), od_default(od, GEAR_RATIO, 2)
+            if num and den:
+                motor = replace(motor, gear_ratio=num / den)
+        self.scaling = {"counts_per_motor_rev": counts_per_rev, "gear_ratio": motor.gear_ratio}
+        self.world = World(setup.robot, setup.initial, setup.disturbance, motor, counts_per_rev,
                            setup.integrator_step, self.cfg.encoder_noise_counts, self.cfg.seed)
-        self.gear = setup.motor.gear_ratio
+        self.gear = motor.gear_ratio
+        self._rpdo_node = {d.rpdo_cob: n for n, d in self.drives.items() if d.rpdo_cob is not None}
+        self._rpdo_node.update({self.codec.rpdo_ids[n]: n for n in nodes})
         self.t0_ns: int | None = None  # monotonic time of physics t = 0 (first SYNC in operational)
         self.syncs = 0
         self.counters = {"frames_rx": 0, "frames_tx": 0, "unknown_id": 0, "malformed": 0, "echo": 0, "spin_rx": 0}
@@ -117,7 +142,8 @@ class PlantProcess:
         self._ch_frames = self.runlog.channel("/can/frames", CAN_FRAME)
         self._ch_truth = self.runlog.channel("/plant/truth", PLANT_TRUTH)
         self._ch_inj = self.runlog.channel("/plant/injection", INJECTION)
-        self._own_ids = {self.codec.tpdo_ids[n] for n in nodes} | {cob_id.heartbeat(n) for n in nodes} | {
+        self._own_ids = {self.codec.tpdo_ids[n] for n in nodes} | {
+            t.cob_id for d in self.drives.values() for t in d.tpdos} | {cob_id.heartbeat(n) for n in nodes} | {
             cob_id.emcy(n) for n in nodes} | {cob_id.sdo_tx(n) for n in nodes}
         if setup.injection.babble_id:
             self._own_ids.add(setup.injection.babble_id)
@@ -191,8 +217,14 @@ class PlantProcess:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self._bad(can_id, bytes(msg.data), now_ns, "error, remote or extended frame")
             return
-        frame = self.codec.decode(can_id, msg.data)
         data = bytes(msg.data)
+        node = self._rpdo_node.get(can_id)
+        if node is not None:  # RPDO1 in the drive's own current mapping (as the master wrote it)
+            values = self.drives[node].decode_rpdo(data)
+            frame = (RxPdo1(node, *values) if values is not None
+                     else Undecodable(can_id, f"RPDO1 with {len(data)} bytes"))
+        else:
+            frame = self.codec.decode(can_id, msg.data)
         kind = type(frame).__name__
         if isinstance(frame, (Sync, RxPdo1, NmtCommand, Heartbeat)) or (isinstance(frame, SdoFrame)
                                                                          and frame.to_server):
@@ -266,6 +298,7 @@ class PlantProcess:
         right, left = (self.drives[n] for n in self.cfg.nodes)
         self.world.command(right.torque_nm() * self.gear, left.torque_nm() * self.gear)
         inj = self.injections
+        self.syncs += 1
         for n, count in zip(self.cfg.nodes, counts):
             if inj.tpdo_stopped(n):
                 continue
@@ -273,12 +306,11 @@ class PlantProcess:
             if stale is not None:
                 self.wire.send(self.codec.tpdo_ids[n], stale, self.clock())
                 continue
-            data = self.drives[n].tpdo(count, stamp_us)
-            if data is not None:
-                self._latch_ns[n] = sample_ns
-                inj.tpdo_sent(n, data)
-                self.wire.send(self.codec.tpdo_ids[n], data, self.clock())
-        self.syncs += 1
+            for number, can_id, data in self.drives[n].due_tpdos(count, stamp_us, self.syncs):
+                if number == 1:
+                    self._latch_ns[n] = sample_ns
+                    inj.tpdo_sent(n, data)
+                self.wire.send(can_id, data, self.clock())
         if self.syncs % self.cfg.truth_every == 0:
             self._log_truth(counter, counts, sample_ns, max(latency) if latency else None,
                             arrival_ns if arrival_ns is not None else now_ns)
@@ -446,6 +478,7 @@ class PlantProcess:
     def summary(self) -> dict:
         notices = {"sent": self.notices.sent, "failed": self.notices.failed} if self.notices else None
         return {"syncs": self.syncs, "physics_time_s": self.world.t, **self.counters, "realtime": self.granted,
+                "eds": str(self.eds), "drive_features": self.features, "scaling": self.scaling,
                 "lockstep_notices": notices,
                 "drives": {n: {"state": d.state.value, "nmt": d.nmt_state, **d.diagnostics}
                            for n, d in self.drives.items()},

@@ -20,16 +20,26 @@ from tools.scenario import add_scenario_args, scenario_or_default
 PROCESS_COMMANDS = ("plant", "firmware")
 
 
+def eds_overrides(eds: str | None, *sections: str) -> list[str]:
+    """``--eds FILE`` as ``SECTION.eds="/abs/FILE"`` overrides (absolute: the processes of a bench run
+    in the project's folder)."""
+    if not eds:
+        return []
+    path = json.dumps(str(Path(eds).absolute()))  # a TOML basic string
+    return [f"{section}.eds={path}" for section in sections]
+
+
 def cmd_plant(args: argparse.Namespace) -> int:
     from tools.bench.plant import run_plant
 
-    return run_plant(scenario_or_default(args.scenario, args.set or []), args)
+    return run_plant(scenario_or_default(args.scenario, [*(args.set or []), *eds_overrides(args.eds, "plant")]), args)
 
 
 def cmd_firmware(args: argparse.Namespace) -> int:
     from tools.bench.firmware import run_firmware
 
-    return run_firmware(scenario_or_default(args.scenario, args.set or []), args)
+    overrides = [*(args.set or []), *eds_overrides(args.eds, "firmware")]
+    return run_firmware(scenario_or_default(args.scenario, overrides), args)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -38,7 +48,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGTERM, signal.SIGINT, signal.SIGHUP))  # see bench.run
     from tools.bench.run import exit_status, print_summary, run
 
-    overrides = list(args.set or [])
+    # --eds: both sides (the plant emulates the drive it describes, the firmware brings it up with it)
+    overrides = [*(args.set or []), *eds_overrides(args.eds, "plant", "firmware")]
     sc = scenario_or_default(args.scenario, overrides)
     # paths absolute: the plant and the firmware run with the project as their working directory
     scenario = str(Path(args.scenario).absolute()) if args.scenario and Path(args.scenario).exists() else args.scenario
@@ -143,6 +154,8 @@ def add_process_parsers(sub) -> None:
     pl = sub.add_parser("plant", help="run the plant emulator process (two CiA 402 drives + robot)")
     add_scenario_args(pl)
     pl.add_argument("--out", help="MCAP part to write")
+    pl.add_argument("--eds", metavar="FILE", help="emulate the drives this EDS describes (plant.eds; default: "
+                    "bus/wmr_drive.eds)")
     pl.add_argument("--max-wall", type=float, help="stop after this many seconds of wall time")
     pl.add_argument("--no-master-timeout", type=no_master_timeout, default=NO_MASTER_TIMEOUT_S, metavar="S",
                     help=f"end after S seconds without a master's frame on the bus (default {NO_MASTER_TIMEOUT_S:g}, "
@@ -155,6 +168,8 @@ def add_process_parsers(sub) -> None:
     fw.add_argument("--rate", type=float, help="control rate [Hz]")
     fw.add_argument("--duration", type=float, help="trajectory time [s]")
     fw.add_argument("--out", help="MCAP part to write")
+    fw.add_argument("--eds", metavar="FILE", help="the drives' EDS (firmware.eds; default: plant.eds, else "
+                    "bus/wmr_drive.eds)")
     fw.add_argument("--progress", action="store_true", help="print 'progress T MODE' lines (for the launcher)")
     fw.add_argument("--wait-go", action="store_true",
                     help="wait for a 'go' line on standard input before the bring-up (for the launcher)")
@@ -183,6 +198,8 @@ def add_parsers(sub) -> None:
     b.add_argument("--duration", type=float, help="trajectory time [s] (default: the scenario's, 20 s)")
     b.add_argument("--out", default="out/bench", help="directory for run.mcap, the parts and summary.json")
     b.add_argument("--json", help="also write the summary here")
+    b.add_argument("--eds", metavar="FILE", help="the drives' EDS on both sides: the plant emulates that drive, the "
+                   "firmware brings it up with it (plant.eds and firmware.eds)")
     b.add_argument("--bitrate", type=float, default=1e6, help="bit rate for bus-load figures [bit/s]")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("--dut", metavar="COMMAND", help="a device under test in place of the built-in firmware: the "

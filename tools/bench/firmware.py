@@ -34,6 +34,8 @@ def with_firmware_args(sc: Scenario, args: argparse.Namespace) -> Scenario:
     from firmware_sim.config import FirmwareConfig
 
     table = {f.name: getattr(sc.firmware, f.name) for f in fields(FirmwareConfig)}
+    if not table["eds"] and sc.plant.eds:  # on the bench the firmware speaks to the drive the plant emulates
+        table["eds"] = sc.plant.eds
     if args.mode:
         table["mode"] = args.mode
     if args.rate:
