@@ -46,7 +46,7 @@ from bus.codecs import (
     encode_sync,
 )
 from bus.lockstep_notice import NoticeReceiver
-from bus.object_dictionary import EDS_PATH, load_od
+from bus.object_dictionary import EDS_PATH, drive_features, load_od
 from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
 from controller.model import RobotModel
@@ -109,7 +109,14 @@ class Firmware:
         self._answered: frozenset[int] | None = None  # the TPDOs the plant says answer this SYNC
         self._answers_in: set[int] = set()            # those of this SYNC's TPDOs received (not late)
         eds = Path(cfg.eds) if cfg.eds else EDS_PATH
-        self.codec = codecs_from_od(load_od(self.nodes[0], eds), self.nodes)
+        od = load_od(self.nodes[0], eds)
+        self.eds = eds
+        # what this drive's EDS lacks, this run does without (docs/real-drives.md), named in the summary
+        self.features = drive_features(od)
+        self.codec = codecs_from_od(od, self.nodes)
+        # the drives' other PDOs (TPDO2…4 of the predefined connection set): sent by drives that map
+        # velocity or torque there, not used by this firmware, counted apart from unknown frames
+        self._other_pdo_ids = frozenset(base + n for n in self.nodes for base in (0x280, 0x380, 0x480))
         self.network = network_on(bus)
         self.remotes: dict[int, canopen.RemoteNode] = {}
         for n in self.nodes:
@@ -123,7 +130,7 @@ class Firmware:
         self.scaling: dict[int, DriveScaling] = {}
         self.exit_reason = ""
         self.counters = {"cycles": 0, "misses": 0, "skipped": 0, "predicted": 0,
-                         "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0,
+                         "emcy": 0, "malformed": 0, "unknown_id": 0, "echo": 0, "other_pdo": 0,
                          # TPDO waits that ended with a drive missing: at the deadline, or (lockstep) on
                          # the plant's word that it sent no more (bus/lockstep_notice.py)
                          "tpdo_wait_timeouts": 0, "tpdo_waits_ended_by_notice": 0}
@@ -311,6 +318,8 @@ class Firmware:
                     self.supervisor.report(f"drive {frame.node} rebooted (boot-up message)")
             else:
                 self.counters["echo"] += 1  # our own heartbeat back from udp_multicast
+        elif isinstance(frame, Undecodable) and msg.arbitration_id in self._other_pdo_ids:
+            self.counters["other_pdo"] += 1
         elif isinstance(frame, Undecodable):
             self.counters["unknown_id" if frame.reason == "unknown id" else "malformed"] += 1
             if not early:  # a corrupted TPDO still answered this SYNC
@@ -633,5 +642,6 @@ class Firmware:
                 "lockstep_notices": ({"received": self.notices.received, "malformed": self.notices.malformed}
                                      if self.notices else None),
                 "realtime": self.granted,
+                "eds": str(self.eds), "drive_features": self.features,
                 "drives": {n: (decode_state(d.statusword).value if decode_state(d.statusword) else hex(d.statusword))
                            for n, d in self.supervisor.drives.items()}}

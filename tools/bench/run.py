@@ -344,6 +344,10 @@ def print_summary(s: dict) -> None:
         print(f"stopped by {s['stopped_by_signal']}" + (" (second signal: stopped at once)" if s["escalated"] else ""))
     if s["recovered"]:
         print(f"parts recovered: {s['recovered']}")
+    features = fw.get("drive_features") or {}
+    off = [name for name, state in features.items() if state != "on"]
+    if off:  # the drive's EDS lacks them: what this run did without (summary.json: why)
+        print(f"drive: {Path(str(fw.get('eds', ''))).name}: off for this drive: {', '.join(off)}")
     if "error" in m:
         print(f"tracking: {m['error']}")
     elif m:
