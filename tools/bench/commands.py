@@ -1,4 +1,4 @@
-"""The bench wing's commands: ``plant``, ``firmware``, ``bench``, ``doctor``, ``vcan``.
+"""The bench wing's commands: ``plant``, ``firmware``, ``bench``, ``doctor``, ``vcan``, ``eds check``.
 
 ``wmr-hil`` (``tools.cli``) adds them with :func:`add_parsers`; :func:`main` is the wing's own door,
 the one the launcher starts its two processes with (``python -m tools.bench.commands plant|firmware
@@ -188,6 +188,10 @@ def add_parsers(sub) -> None:
     v.set_defaults(func=cmd_vcan)
 
     add_process_parsers(sub)
+
+    from tools.bench.eds import add_eds_parser
+
+    add_eds_parser(sub)
 
     b = sub.add_parser("bench", help="run plant and firmware as two processes; merged MCAP and a summary")
     add_scenario_args(b)
