@@ -141,8 +141,9 @@ class DutRun:
         for old in ("plant.mcap", "firmware.mcap", "dut.mcap", "run.mcap"):
             (out_dir / old).unlink(missing_ok=True)
         self.reference = write_reference(scenario, rate_hz, duration, out_dir / "reference.csv")
+        eds = Path(scenario.plant.eds) if scenario.plant.eds else EDS_PATH   # the drive the plant emulates
         self.values = dut_values(self.transport.args, rate_hz, duration, scenario.plant.nodes, out_dir.resolve(),
-                                 self.reference.resolve(), scenario.initial.pose)
+                                 self.reference.resolve(), scenario.initial.pose, eds.resolve())
         self.argv = fill(dut.command, self.values)
         self.program = resolve_program(self.argv, self.cwd)   # before the plant starts
         self.plant_part = out_dir / "plant.mcap"
