@@ -324,6 +324,8 @@ def test_a_dut_run_is_live_with_the_reference_and_the_judges_error(tmp_path):
     topics = {t for t, _, _ in seen["messages"]}
     assert {"/plant/truth", "/judge/error", "/reference", "/reference/pose"} <= topics, topics
     errors = [json.loads(p) for t, _, p in seen["messages"] if t == "/judge/error"]
-    assert errors[-1]["norm"] < 0.2                 # the example tracks: the live error ends small
+    # the example tracks: from 1.56 m off at the start the live error comes down (the taps forward
+    # about 50 a second of wall time, so a fast lockstep run shows a few points of its path)
+    assert errors[-1]["t"] > errors[0]["t"] and errors[-1]["norm"] < 0.5 * errors[0]["norm"], errors
     summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["judge_published"] >= 3 * len(errors)

@@ -81,17 +81,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
         summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
                       Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet, log_level=args.log)
     finally:
-        if live is not None:
-            live_counts = live.stop()
-    if live is not None:
-        summary["live"] = live_counts
-    print_summary(summary)
-    if live is not None:
+        live_counts = live.stop() if live is not None else None
+    return _finish(args, summary, live_counts, print_summary, exit_status, "the taps")
+
+
+def _finish(args: argparse.Namespace, summary: dict, live_counts: dict | None, show, status, taps: str) -> int:
+    """The end of a bench: the live view's counts into the summary, the summary shown and written."""
+    if live_counts is not None:
+        summary["live"] = {**summary.get("live", {}), **live_counts}
+        Path(summary["out"]).with_name("summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    show(summary)
+    if live_counts is not None:
         print(f"live: {live_counts['published']} messages served on {live_counts['url']} "
-              f"({live_counts['received']} received from the taps)")
+              f"({live_counts['received']} received from {taps})")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    return exit_status(summary)
+    return status(summary)
 
 
 def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str, duration: float) -> int:
@@ -110,18 +115,10 @@ def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str
         summary = run_dut(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate,
                           duration, Path(args.out).absolute(), args.bitrate, log_level=args.log)
     finally:
-        if live is not None:
-            live_counts = live.stop()
-    if live is not None:
-        summary["live"] = {**live_counts, "judge_published": judge.published}
-        Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    print_dut_summary(summary)
-    if live is not None:
-        print(f"live: {live_counts['published']} messages served on {live_counts['url']} "
-              f"({live_counts['received']} received from the plant's tap)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    return dut_exit_status(summary)
+        live_counts = live.stop() if live is not None else None
+    if judge is not None:
+        summary["live"] = {"judge_published": judge.published}
+    return _finish(args, summary, live_counts, print_dut_summary, dut_exit_status, "the plant's tap")
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:

@@ -229,12 +229,8 @@ def print_dut_summary(s: dict) -> None:
         print(f"not judged: {d['error']}")
         for line in d["stderr_tail"][-5:]:
             print(f"  dut stderr: {line}")
-    if "error" in m:
-        print(f"tracking: {m['error']}")
-    elif m:
-        print(f"tracking (plant truth vs reference): final |e| {m['final_error_norm']:.3g}  "
-              f"rms|e| 2nd half {m['rms_error_tail']:.3g}  settle {m['settling_time_s']:.2f} s  "
-              f"max|τ| {m['max_abs_torque_nm']:.2f} N·m")
+    if m:
+        print(tracking_line(m, "tracking (plant truth vs reference)"))
     sp = v.get("sync_period_us")
     print(f"plant view: cycles {v['cycles']}  SYNC period p50/p99/max "
           f"{_fmt(sp)}/{_fmt(sp, 'p99')}/{_fmt(sp, 'max')} µs  cycles without RPDO {v['cycles_without_rpdo']}  "
@@ -348,6 +344,14 @@ def exit_status(summary: dict) -> int:
     return 0 if summary["ok"] and summary["firmware"].get("mode") != "FAULT" else 1
 
 
+def tracking_line(m: dict, label: str, extra: str = "") -> str:
+    """The tracking metrics in one line (or why there are none)."""
+    if "error" in m:
+        return f"{label}: {m['error']}"
+    return (f"{label}: final |e| {m['final_error_norm']:.3g}  rms|e| 2nd half {m['rms_error_tail']:.3g}  "
+            f"settle {m['settling_time_s']:.2f} s  max|τ| {m['max_abs_torque_nm']:.2f} N·m{extra}")
+
+
 def _fmt(st: dict | None, key: str = "p50") -> str:
     return "-" if not st else f"{st[key]:.1f}"
 
@@ -365,12 +369,9 @@ def print_summary(s: dict) -> None:
     off = [name for name, state in features.items() if state != "on"]
     if off:  # the drive's EDS lacks them: what this run did without (summary.json: why)
         print(f"drive: {Path(str(fw.get('eds', ''))).name}: off for this drive: {', '.join(off)}")
-    if "error" in m:
-        print(f"tracking: {m['error']}")
-    elif m:
-        print(f"tracking: final |e| {m['final_error_norm']:.3g}  rms|e| 2nd half {m['rms_error_tail']:.3g}  "
-              f"settle {m['settling_time_s']:.2f} s  max|τ| {m['max_abs_torque_nm']:.2f} N·m  "
-              f"k {'/'.join(f'{k:.3g}' for k in m['final_gains'])}")
+    if m:
+        print(tracking_line(m, "tracking", f"  k {'/'.join(f'{k:.3g}' for k in m['final_gains'])}"
+                            if "final_gains" in m else ""))
     w = t.get("wake_latency_us")
     # lockstep: the firmware never sleeps to a deadline, so a wake latency does not exist
     wake = ("wake latency: does not apply in lockstep  " if s.get("mode") == "lockstep" else

@@ -42,7 +42,7 @@ FIRMWARE = {
     "exit_status": "num", "t": "num", "cycles": "num", "misses": "num", "skipped": "num", "missing_tpdo": "num",
     "stale_tpdo": "num", "predicted": "num", "late_tpdo": "num", "latch_relearn": "num", "emcy": "num",
     "malformed": "num", "unknown_id": "num", "echo": "num", "fault_cycle": "num",
-    "tpdo_wait_timeouts": "num", "tpdo_waits_ended_by_notice": "num",
+    "tpdo_wait_timeouts": "num", "tpdo_waits_ended_by_notice": "num", "other_pdo": "num",
     "lockstep_notices": {"received": "num", "malformed": "num"},
     "wake_latency_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "compute_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
@@ -53,6 +53,7 @@ PLANT = {
     "unknown_id": "num", "malformed": "num", "echo": "num", "spin_rx": "num",
     "lockstep_notices": {"sent": "num", "failed": "num"},
     "drives": {NODE: {k: "num" for k in ("nmt", "malformed", "rejected", "watchdog_trips", "saturated")}},
+    "scaling": {"counts_per_motor_rev": "num", "gear_ratio": "num"},
 }
 
 
