@@ -329,3 +329,42 @@ def test_a_dut_run_is_live_with_the_reference_and_the_judges_error(tmp_path):
     assert errors[-1]["t"] > errors[0]["t"] and errors[-1]["norm"] < 0.5 * errors[0]["norm"], errors
     summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["judge_published"] >= 3 * len(errors)
+
+
+def test_a_dut_run_replays_with_the_plants_topics_and_the_duts_log(tmp_path):
+    """``wmr-hil replay`` of a DUT run: the plant's topics and the DUT's own log channel."""
+    pytest.importorskip("foxglove")
+    from tools.live.client import Watcher
+
+    r, _ = bench(tmp_path, "--mode", "lockstep", "--duration", "2", "--rate", "250", "--dut", EXAMPLE)
+    assert r.returncode == 0, r.stdout + r.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", str(tmp_path / "run" / "run.mcap"),
+                             "--speed", "4", "--live-port", "0", "--wait", "30"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith("replay: "), line + proc.stderr.read()
+    watcher = Watcher(line.split(" on ")[1].split(",")[0]).start()
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        seen = watcher.stop()
+    assert proc.returncode == 0, err
+    topics = {c["topic"] for c in seen["channels"].values()}
+    assert {"/plant/truth", "/can/frames", "/dut/log"} <= topics, topics
+    assert not topics & {"/firmware/cycle", "/controller/state"}   # no built-in firmware in this run
+
+
+def test_the_example_dut_imports_nothing_of_this_project():
+    """examples/dut_canopen.py is what a user brings: canopen, python-can and the standard library."""
+    import ast
+
+    tree = ast.parse((ROOT / "examples" / "dut_canopen.py").read_text(encoding="utf-8"))
+    roots = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            roots |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            roots.add(node.module.split(".")[0])
+    project = {p.name for p in ROOT.iterdir() if (p / "__init__.py").exists()}
+    assert project and not roots & project, roots & project
+    assert {"canopen", "can"} <= roots
