@@ -3,7 +3,8 @@
 The standard campaign case (paper scenario, 500 Hz, lockstep) at each log level, and the in-process
 digital simulation of the same case (``wmr-hil simulate --mode digital``, the same controller and
 physics, no CAN, no log): CPU of every process the command starts (``RUSAGE_CHILDREN``), start-up
-cancelled by differencing a long and a short run, rounds in A B … B A order so that a drift of the
+cancelled by differencing a long and a short run (the simulation's long one ten times longer: it
+costs ~1/20 as much), rounds in A B … B A order so that a drift of the
 shared host's speed falls on every variant alike. The figure to quote is each level's ratio to the
 simulation, measured in the same round.
 
@@ -68,7 +69,10 @@ def main() -> None:
             this = {}
             for v in order:
                 make = simulate if v == "simulate" else (lambda d, v=v: bench(v, d, Path(tmp) / v))
-                this[v] = per_sim_second(make, a.long, a.short)
+                # the simulation costs ~1/20 of a case: ten times the simulated time, so that its
+                # difference stands well above the start-ups' noise (±0.1 s CPU)
+                long_s = a.long * 10 if v == "simulate" else a.long
+                this[v] = per_sim_second(make, long_s, a.short)
                 got[v].append(this[v])
             for v in LEVELS:
                 ratios[v].append(this[v] / this["simulate"])
