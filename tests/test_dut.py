@@ -168,7 +168,8 @@ def test_the_judge_measures_a_trace_whose_timing_it_was_given():
     for k in range(101):
         t = k * 1e-3
         states = [OE, OE] if k < 60 else [SO, SO]
-        truth.append(_truth(t, syncs[k + 2], states, tau=(1.0, -1.0) if k < 60 else (0.0, 0.0),
+        # zero torque from k = 56 while still enabled: safe only once no drive is enabled either (k = 60)
+        truth.append(_truth(t, syncs[k + 2], states, tau=(1.0, -1.0) if k < 56 else (0.0, 0.0),
                             target=(7, 7) if k < 62 else (0, 0)))
     judge.add("/plant/truth", truth)
     judge.add("/plant/injection", [{"kind": "drive_fault", "t": 0.055, "detail": "drive 1"},
