@@ -17,6 +17,7 @@ in a part of their own, merged into ``run.mcap`` with the plant's.
 
 from __future__ import annotations
 
+import collections
 import csv
 import os
 import shutil
@@ -156,6 +157,7 @@ class DutRun:
         self.plant = self.proc = None
         self.plant_lines: ProcessLines | None = None
         self._threads: list[threading.Thread] = []
+        self._tail: collections.deque[str] = collections.deque(maxlen=STDERR_TAIL_LINES)
 
     # ------------------------------------------------------------------ start and watch
     def _env(self) -> dict[str, str]:
@@ -173,7 +175,7 @@ class DutRun:
                 if len(self.result.lines) < 200_000:   # a flooding DUT: the files keep everything
                     self.result.lines.append((now, name, line))
                 if name == "stderr":
-                    self.result.stderr_tail = ([*self.result.stderr_tail, line])[-STDERR_TAIL_LINES:]
+                    self._tail.append(line)
 
     def _start_dut(self) -> None:
         self.proc = subprocess.Popen([self.program, *self.argv[1:]], cwd=self.cwd, env=self._env(),
@@ -275,6 +277,7 @@ class DutRun:
             res.exit_status = self.proc.returncode
             for t in self._threads:
                 t.join(5.0)
+            res.stderr_tail = list(self._tail)
         if self.plant is not None:
             if self.plant.poll() is None:
                 self.plant.send_signal(signal.SIGTERM)
