@@ -16,6 +16,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -143,3 +144,16 @@ def open_bus(cfg: TransportConfig, in_process: bool = False, **kwargs) -> tuple[
         bus = can.Bus(interface="virtual", channel="wmr-hil", **kwargs)
         return bus, "virtual (auto: " + "; ".join(reasons) + ")"
     raise TransportError("no transport available: " + "; ".join(reasons))
+
+
+def data_sender(bus: can.BusABC) -> Callable[[int, bytes], None]:
+    """``send(can_id, data)`` for 11-bit classic data frames on ``bus``: the bus's own short way
+    where it has one (``UdpMulticastBus.send_data``), else ``bus.send`` of a ``can.Message``."""
+    short = getattr(bus, "send_data", None)
+    if short is not None:
+        return short
+
+    def send(can_id: int, data: bytes) -> None:
+        bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+    return send

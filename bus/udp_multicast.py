@@ -15,6 +15,11 @@ the other node computes. Where the filter cannot be attached, the same datagrams
 after their receive, before unpacking.
 
 Receive times are the kernel's (``SO_TIMESTAMPNS``), as in python-can.
+
+A bench cycle takes some ten frames through this bus, so its two hot calls are kept short: a
+``recv`` with no filters set takes a queued datagram without python-can's generic receive loop
+(filters set: that loop, as python-can's buses do), and ``send_data`` packs an 11-bit data frame
+from a reused field map without a ``can.Message``. The datagrams are the same either way.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import struct
 import time
 
 import can
+import msgpack
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
 _TIMESPEC = struct.Struct("@ll")
@@ -95,6 +101,16 @@ class UdpMulticastBus(can.BusABC):
         self.kernel_filter = kernel_filter and _attach_filter(rx, _drop_from(self._own))
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
         self.own_dropped = 0  # our own datagrams that passed the kernel's filter (or all, without it)
+        # pack_message's field map for an 11-bit data frame, reused by send_data (only three fields change)
+        self._data_frame = {"timestamp": 0.0, "arbitration_id": 0, "is_extended_id": False, "is_remote_frame": False,
+                            "is_error_frame": False, "channel": None, "dlc": 0, "data": b"", "is_fd": False,
+                            "bitrate_switch": False, "error_state_indicator": False}
+
+    def _apply_filters(self, filters) -> None:
+        """python-can's hook for filters in hardware: here they stay in software (``BusABC.recv``),
+        and ``recv`` takes its short way only while none is set."""
+        self._filtered = bool(filters)
+        raise NotImplementedError
 
     def _take(self) -> tuple[bytes, float] | None:
         """One datagram from another node with its receive time [s since the epoch], or None
@@ -113,6 +129,25 @@ class UdpMulticastBus(can.BusABC):
                     return data, sec + nsec * 1e-9
             return data, time.time()
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """python-can's ``recv``: a datagram already queued is returned at once (no filters set);
+        else python-can's loop waits for one."""
+        if not self._filtered:
+            taken = self._take()
+            if taken is not None:
+                msg = self._message(*taken)
+                if msg is not None:
+                    return msg
+        return super().recv(timeout)
+
+    def _message(self, data: bytes, stamp: float) -> can.Message | None:
+        """The frame in a datagram received at ``stamp``; None for an FD frame on a classic bus."""
+        try:
+            msg = unpack_message(data, replace={"timestamp": stamp}, check=True)
+        except Exception as exc:  # whatever a datagram that is not a frame makes msgpack or Message raise
+            raise can.CanOperationError(f"could not unpack received message: {exc}") from exc
+        return None if msg.is_fd and not self._fd else msg
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         taken = self._take()
         if taken is None:
@@ -130,20 +165,25 @@ class UdpMulticastBus(can.BusABC):
                 if not ready:
                     return None, False
                 taken = self._take()
-        data, stamp = taken
-        try:
-            msg = unpack_message(data, replace={"timestamp": stamp}, check=True)
-        except Exception as exc:  # whatever a datagram that is not a frame makes msgpack or Message raise
-            raise can.CanOperationError(f"could not unpack received message: {exc}") from exc
-        if msg.is_fd and not self._fd:
-            return None, False
-        return msg, False
+        return self._message(*taken), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
         try:
             self._tx.send(pack_message(msg))
+        except OSError as exc:
+            raise can.CanOperationError(f"udp_multicast: send failed: {exc}") from exc
+
+    def send_data(self, can_id: int, data: bytes) -> None:
+        """Send an 11-bit classic data frame: the datagram ``send(can.Message(arbitration_id=can_id,
+        data=data, is_extended_id=False))`` sends, without building the message."""
+        if not 0 <= can_id < 0x800 or len(data) > 8:
+            raise can.CanOperationError(f"not an 11-bit classic data frame: id 0x{can_id:X}, {len(data)} bytes")
+        fields = self._data_frame
+        fields["arbitration_id"], fields["dlc"], fields["data"] = can_id, len(data), data
+        try:
+            self._tx.send(msgpack.packb(fields, use_bin_type=True))
         except OSError as exc:
             raise can.CanOperationError(f"udp_multicast: send failed: {exc}") from exc
 

@@ -47,6 +47,7 @@ from bus.codecs import (
 )
 from bus.lockstep_notice import NoticeReceiver
 from bus.object_dictionary import EDS_PATH, drive_features, load_od
+from bus.transport import data_sender
 from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
 from controller.model import RobotModel
@@ -101,6 +102,7 @@ class Firmware:
         self.setup = setup
         self.cfg = cfg = setup.firmware
         self.bus = bus
+        self._send_data = data_sender(bus)
         self.clock = clock
         self.runlog = runlog or NullLog()
         self.realtime = cfg.mode == "realtime"
@@ -252,7 +254,7 @@ class Firmware:
                                 "firmware")
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
-        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        self._send_data(can_id, data)
         t = self.clock()
         self.runlog.write_later(self._ch["frames"], t, t, can_frame_record, can_id, data, "tx", t, kind, "firmware")
         return t

@@ -21,6 +21,7 @@ from typing import NamedTuple
 import can
 
 from bus.bus_time import frame_bits
+from bus.transport import data_sender
 from plant_emulator.config import InjectionConfig
 from plant_emulator.injection import Babbler, FrameEffects, Report
 
@@ -41,6 +42,7 @@ class PlantWire:
                  on_lost: Callable[[can.Message], None] | None = None) -> None:
         """``on_sent``: each frame that went out; ``on_lost``: each received frame the wire dropped."""
         self.bus = bus
+        self._send_data = data_sender(bus)
         self.on_lost = on_lost
         self.cfg = cfg
         self.effects = FrameEffects(cfg, seed, on_injection)
@@ -58,7 +60,7 @@ class PlantWire:
 
     def _transmit(self, can_id: int, data: bytes, now_ns: int) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            self._send_data(can_id, data)
         except can.CanError as exc:
             self.on_injection("send_error", can_id, str(exc))
             return

@@ -58,8 +58,9 @@ class ChunkWriter:
     """Write an MCAP file to ``stream`` (anything with ``write`` and ``tell``), in zstd chunks of
     about ``chunk_size`` bytes (uncompressed) at zstd ``level``."""
 
-    def __init__(self, stream: BinaryIO, chunk_size: int = 1024 * 1024, level: int = 3) -> None:
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1024 * 1024, level: int = 3, id_base: int = 0) -> None:
         self._stream = stream
+        self._id_base = id_base  # schema and channel ids are id_base + 1, + 2, …
         self._chunk_size = chunk_size
         self._zstd = zstandard.ZstdCompressor(level=level)
         self._records = RecordBuilder()
@@ -83,16 +84,16 @@ class ChunkWriter:
         self._flush()
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        """A new schema, in the open chunk; returns its id (1, 2, …)."""
-        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        """A new schema, in the open chunk; returns its id (id_base + 1, + 2, …)."""
+        schema = Schema(id=self._id_base + len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas[schema.id] = schema
         self._in_chunk(schema)
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
                          metadata: dict[str, str] | None = None) -> int:
-        """A new channel, in the open chunk; returns its id (1, 2, …)."""
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+        """A new channel, in the open chunk; returns its id (id_base + 1, + 2, …)."""
+        channel = Channel(id=self._id_base + len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels[channel.id] = channel
         self._in_chunk(channel)

@@ -89,6 +89,10 @@ LOG_LEVELS: dict[str, dict[str, frozenset[str]]] = {
     # the least: no bus trace at all (the wire's timing figures and the judge's bus figures go too)
     "minimal": {"firmware": _FIRMWARE_VIEW, "plant": frozenset({"/can/frames"})},
 }
+# the first schema and channel id of each producer's part less one: the parts of a run never share an
+# id, so that merging them copies every chunk byte for byte (runlog.reader.copy_merge renumbers
+# only ids two parts share: a decompression, a rewrite and a compression of every chunk of one part)
+ID_BASES = {"plant": 0, "firmware": 0x1000, "dut": 0x2000}
 SKIPPED = -1
 """The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
 
@@ -111,7 +115,7 @@ class RunLog:
         self.level = check_log_level(level)
         self._skip = LOG_LEVELS[level].get(producer, frozenset())
         self._file = _RawFile(self.path)
-        self._writer = ChunkWriter(self._file, chunk_size=chunk_size, level=1)
+        self._writer = ChunkWriter(self._file, chunk_size=chunk_size, level=1, id_base=ID_BASES.get(producer, 0))
         self._writer.start(profile=PROFILE, library=f"wmr-hil {producer}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

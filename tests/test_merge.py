@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
 
 from runlog.reader import copy_merge, merge_parts, read_part, read_topics
@@ -41,10 +42,10 @@ def _write_part(path: Path, producer: str, offset: int) -> list[tuple[str, int, 
     return written
 
 
-def _two_parts(tmp_path: Path):
-    plant, firmware = tmp_path / "plant.mcap", tmp_path / "firmware.mcap"
-    written = _write_part(plant, "plant", 0) + _write_part(firmware, "firmware", 1)
-    return plant, firmware, written
+def _two_parts(tmp_path: Path, second: str = "firmware"):
+    plant, other = tmp_path / "plant.mcap", tmp_path / f"{second}.mcap"
+    written = _write_part(plant, "plant", 0) + _write_part(other, second, 1)
+    return plant, other, written
 
 
 def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
@@ -52,22 +53,26 @@ def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
         return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages(log_time_order=True)]
 
 
-def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_path):
-    plant, firmware, written = _two_parts(tmp_path)
+@pytest.mark.parametrize("second", ["firmware", "bench"])
+def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_path, second):
+    """``second``: the firmware's part numbers its ids above the plant's (runlog.writer.ID_BASES),
+    so both parts are copied byte for byte; a producer without a base ("bench") numbers them from 1
+    as the plant does, and its chunks are renumbered."""
+    plant, firmware, written = _two_parts(tmp_path, second)
     info = copy_merge([plant, firmware], tmp_path / "run.mcap")
     assert info is not None and info["messages"] == 2 * N + 2 * (N // 500)
     got = _mcap_messages(tmp_path / "run.mcap")
     refs = [(topic, t) for topic, t, _ in got if topic.endswith("/ref")]
     assert refs == sorted(((topic, t) for topic, t, _ in written), key=lambda e: e[1])  # 0, 1, 2, … alternate parts
-    for ref in ("/plant/ref", "/firmware/ref"):   # each message under its own part's (renumbered) channel
+    for ref in ("/plant/ref", f"/{second}/ref"):   # each message under its own part's (renumbered) channel
         assert [json.loads(d) for topic, _, d in got if topic == ref] == [m for tp, _, m in written if tp == ref]
     with open(tmp_path / "run.mcap", "rb") as fh:
         reader = make_reader(fh)
         s = reader.get_summary()
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert meta == {"plant": {"rate_hz": "500"}, "firmware": {"rate_hz": "500"}}
+    assert meta == {"plant": {"rate_hz": "500"}, second: {"rate_hz": "500"}}
     assert s.statistics.message_count == info["messages"] and s.statistics.chunk_count == len(s.chunk_indexes)
-    assert {c.topic for c in s.channels.values()} == {"/plant/ref", "/plant/log", "/firmware/ref", "/firmware/log"}
+    assert {c.topic for c in s.channels.values()} == {"/plant/ref", "/plant/log", f"/{second}/ref", f"/{second}/log"}
     assert len(s.channels) == 4 and len(s.schemas) == len({c.schema_id for c in s.channels.values()})
     plant_channels = {c.id for c in s.channels.values() if c.topic.startswith("/plant")}
     of_plant = [bool(set(ci.message_index_offsets) & plant_channels) for ci in s.chunk_indexes]
@@ -80,7 +85,7 @@ def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_pa
                        for b, p in zip(s.chunk_indexes[i:], of_plant[i:]) if p)
     assert any(a.message_end_time > b.message_start_time for a, b in zip(s.chunk_indexes, s.chunk_indexes[1:]))
     # … and overlapping in time: the first part's compressed chunks are its own, byte for byte (its ids
-    # are free); the second part numbered its ids from 1 as well, so its chunks were renumbered
+    # are free); the second part's too where its ids are its own, else its chunks were renumbered
     plant_bytes, firmware_bytes = plant.read_bytes(), firmware.read_bytes()
     run_bytes = (tmp_path / "run.mcap").read_bytes()
     with open(plant, "rb") as fh:
@@ -88,9 +93,11 @@ def test_copy_merge_gives_every_message_in_log_time_order_to_mcaps_reader(tmp_pa
     assert plant_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] in run_bytes
     with open(firmware, "rb") as fh:
         fs = make_reader(fh).get_summary()
-    assert {c.id for c in fs.channels.values()} & {c.id for c in s.channels.values() if c.topic.startswith("/plant")}
+    shared = {c.id for c in fs.channels.values()} & {c.id for c in s.channels.values() if c.topic.startswith("/plant")}
+    assert bool(shared) == (second == "bench")
     ci = fs.chunk_indexes[3]
-    assert firmware_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] not in run_bytes
+    copied = firmware_bytes[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length] in run_bytes
+    assert copied == (second == "firmware")
 
 
 def test_copy_merge_reads_back_as_the_re_encoding_merge(tmp_path):

@@ -4,11 +4,13 @@ never hears its own frames (as on SocketCAN), whatever is queued behind them."""
 from __future__ import annotations
 
 import socket
+import struct
 import sys
 import time
 
 import can
 import pytest
+from can.interfaces.udp_multicast.utils import pack_message
 
 from bus.udp_multicast import UdpMulticastBus
 
@@ -125,3 +127,58 @@ def test_nothing_queued_gives_none(group):
         assert a.recv(0.05) is None
     finally:
         a.shutdown()
+
+
+def _listener(group) -> socket.socket:
+    """A plain socket on the group: the datagrams as they travel."""
+    g, port = group
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    s.bind(("", port))
+    membership = socket.inet_aton(g) + struct.pack("@I", socket.INADDR_ANY)
+    s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, membership)
+    s.settimeout(2.0)
+    return s
+
+
+@pytest.mark.parametrize("can_id, data", [(0x000, b""), (0x080, b"\x01"), (0x181, bytes(range(8))),
+                                          (0x7FF, b"\xff" * 5)])
+def test_send_data_sends_the_datagram_of_send(group, can_id, data):
+    """The short way and python-can's (pack_message of a can.Message): the same bytes on the wire."""
+    bus, raw = _open(group), _listener(group)
+    try:
+        bus.send(_frame(can_id, data))
+        bus.send_data(can_id, data)
+        assert raw.recv(4096) == raw.recv(4096) == pack_message(_frame(can_id, data))
+    finally:
+        bus.shutdown()
+        raw.close()
+
+
+@pytest.mark.parametrize("can_id, data", [(0x800, b""), (-1, b""), (0x181, bytes(9))])
+def test_send_data_refuses_what_is_no_11_bit_classic_frame(group, can_id, data):
+    bus = _open(group)
+    try:
+        with pytest.raises(can.CanOperationError, match="not an 11-bit classic data frame"):
+            bus.send_data(can_id, data)
+    finally:
+        bus.shutdown()
+
+
+def test_filters_still_apply_on_the_short_receive(group):
+    """A filter set (python-can's software filtering) is honoured by ``recv`` whether a frame is
+    already queued or comes while it waits."""
+    a, b = _open(group), _open(group)
+    try:
+        b.set_filters([{"can_id": 0x181, "can_mask": 0x7FF}])
+        a.send(_frame(0x201))
+        a.send(_frame(0x181, b"\x01"))
+        got = b.recv(2.0)
+        assert got.arbitration_id == 0x181 and b.recv(0.1) is None
+        b.set_filters(None)
+        a.send(_frame(0x201))
+        assert b.recv(2.0).arbitration_id == 0x201
+    finally:
+        a.shutdown()
+        b.shutdown()
