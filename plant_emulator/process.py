@@ -63,6 +63,9 @@ log = logging.getLogger("wmr_hil.plant")
 
 TIMER_PERIOD_S = 0.002  # watchdogs and heartbeats are checked at least this often
 TIMER_PERIOD_NS = int(TIMER_PERIOD_S * 1e9)
+# the drives' heartbeats and watchdogs (periods and timeouts of milliseconds) run at every SYNC and
+# at least this often in between; the plant's loop passes its timers some three times a cycle
+DRIVE_TIMER_NS = 500_000
 REPORT_EVERY_NS = 250_000_000  # physics time reported to the launcher this often (wall time)
 
 
@@ -159,6 +162,7 @@ class PlantProcess:
         self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
         self.report = report
         self.enabled_t: float | None = None     # physics time of the first SYNC with every drive enabled
+        self._drive_timers_ns, self._drive_timers_sync = 0, -1   # the drives' timers: next pass, SYNC of the last
         self._next_report_ns = 0
 
     # ----------------------------------------------------------------- logging
@@ -366,10 +370,14 @@ class PlantProcess:
         return round(self.world.t * 1e9) if self.lockstep else None
 
     def timers(self, now_ns: int) -> None:
-        plant_ns = self._plant_ns()
-        for drive in self.drives.values():
-            drive.heartbeat_due(now_ns)
-            drive.check_watchdogs(now_ns, plant_ns)
+        """The wire's due frames and the answer notice at every call; the drives' heartbeats and
+        watchdogs at a new SYNC or ``DRIVE_TIMER_NS`` after their last pass."""
+        if now_ns >= self._drive_timers_ns or self.syncs != self._drive_timers_sync:
+            self._drive_timers_ns, self._drive_timers_sync = now_ns + DRIVE_TIMER_NS, self.syncs
+            plant_ns = self._plant_ns()
+            for drive in self.drives.values():
+                drive.heartbeat_due(now_ns)
+                drive.check_watchdogs(now_ns, plant_ns)
         for msg in self.wire.pump(now_ns):
             self.handle(msg, self.clock())
         self._notify_if_answered()
