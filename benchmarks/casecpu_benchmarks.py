@@ -6,7 +6,15 @@ physics, no CAN, no log): CPU of every process the command starts (``RUSAGE_CHIL
 cancelled by differencing a long and a short run (the simulation's long one ten times longer: it
 costs ~1/20 as much), rounds in A B … B A order so that a drift of the
 shared host's speed falls on every variant alike. The figure to quote is each level's ratio to the
-simulation, measured in the same round.
+simulation, measured in the same round. Each bench case's CPU is also split by process (the
+summary's ``cpu_s``: plant, firmware, launcher), differenced the same way.
+
+The transport's floor, measured in the same run: two processes exchange a lockstep cycle's five
+frames (SYNC and two RPDOs one way, two TPDOs back) for ``--floor-cycles`` cycles, each frame sent
+and received (a) by python-can's own ``UdpMulticastBus`` with a ``can.Message`` each, (b) by this
+project's bus (``bus.udp_multicast``: the short receive and ``send_data``), (c) as raw datagrams
+of the same size with no message at all; CPU of both processes per cycle, and per simulated
+second at 500 Hz.
 
     python benchmarks/casecpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--json FILE]
 """
@@ -19,11 +27,13 @@ from pathlib import Path as _Path
 _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 
 import argparse
+import json
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from report import emit
@@ -32,11 +42,113 @@ ROOT = Path(__file__).resolve().parent.parent
 LEVELS = ("full", "summary", "minimal")
 
 
+PROCESSES = ("plant", "firmware", "launcher")
+
+
 def cpu_s(cmd: list[str]) -> float:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def bench_cpu_s(cmd: list[str], summary: Path) -> tuple[float, dict[str, float]]:
+    """The command's CPU [s] and the bench summary's split of it by process."""
+    total = cpu_s([*cmd, "--json", str(summary)])
+    split = json.loads(summary.read_text())["cpu_s"]
+    return total, {p: split[p] for p in PROCESSES}
+
+
+def _floor_peer(kind: str, group: str, port: int, cycles: int, first: bool, out) -> None:
+    """One end of the floor's exchange: ``first`` sends 3 frames and awaits 2, the other the reverse."""
+    import os
+    import socket
+
+    import can
+
+    from bus.udp_multicast import UdpMulticastBus
+
+    sends, takes = (3, 2) if first else (2, 3)
+    if kind == "python-can":
+        bus = can.Bus(interface="udp_multicast", channel=group, port=port, hop_limit=0, receive_own_messages=False)
+        msg = can.Message(arbitration_id=0x181 if first else 0x201, data=bytes(8), is_extended_id=False)
+        own = 0x181 if first else 0x201
+
+        def send() -> None:
+            bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data, is_extended_id=False))
+
+        def take() -> None:
+            while True:   # python-can hands a node its own frames back (#1349): skip them
+                got = bus.recv(5.0)
+                if got is None:
+                    raise RuntimeError("floor: no frame within 5 s")
+                if got.arbitration_id != own:
+                    return
+    elif kind == "project":
+        bus = UdpMulticastBus(group, port)
+        can_id = 0x181 if first else 0x201
+        data = bytes(8)
+
+        def send() -> None:
+            bus.send_data(can_id, data)
+
+        def take() -> None:
+            if bus.recv(5.0) is None:
+                raise RuntimeError("floor: no frame within 5 s")
+    else:
+        bus = UdpMulticastBus(group, port)   # its sockets and filter; raw datagrams through them
+        payload = b"\0" * 120   # a python-can datagram's size
+        tx, rx = bus._tx, bus._rx   # the floor below the bus API, on purpose
+        rx.setblocking(True)
+        rx.settimeout(5.0)
+
+        def send() -> None:
+            tx.send(payload)
+
+        def take() -> None:
+            rx.recv(4096)
+    out.put("ready")
+    start = os.times()
+    for _ in range(cycles):
+        if first:
+            for _ in range(sends):
+                send()
+            for _ in range(takes):
+                take()
+        else:
+            for _ in range(takes):
+                take()
+            for _ in range(sends):
+                send()
+    end = os.times()
+    out.put((end.user - start.user) + (end.system - start.system))
+    bus.shutdown()
+    _ = socket
+
+
+def transport_floor(cycles: int) -> dict:
+    """CPU per cycle [µs] of both ends of the five-frame exchange, by how frames are handled."""
+    import multiprocessing as mp
+
+    from bus.transport import channel_for_run
+
+    ctx = mp.get_context("fork")
+    out = {}
+    for kind in ("python-can", "project", "raw"):
+        group, port = channel_for_run(f"casecpu-floor-{kind}-{time.time_ns()}")
+        q = ctx.Queue()
+        second = ctx.Process(target=_floor_peer, args=(kind, group, port, cycles, False, q))
+        second.start()
+        assert q.get(timeout=30) == "ready"
+        first = ctx.Process(target=_floor_peer, args=(kind, group, port, cycles, True, q))
+        first.start()
+        assert q.get(timeout=30) == "ready"
+        cpu = q.get(timeout=600) + q.get(timeout=600)
+        first.join()
+        second.join()
+        out[kind] = {"cpu_us_per_cycle": round(cpu / cycles * 1e6, 1),
+                     "cpu_ms_per_simulated_s_at_500_hz": round(cpu / cycles * 500 * 1e3, 1)}
+    return out
 
 
 def bench(level: str, duration: float, out: Path) -> list[str]:
@@ -53,33 +165,48 @@ def per_sim_second(make, long_s: float, short_s: float) -> float:
     return (cpu_s(make(long_s)) - cpu_s(make(short_s))) / (long_s - short_s)
 
 
+def bench_per_sim_second(level: str, long_s: float, short_s: float, out: Path) -> tuple[float, dict[str, float]]:
+    """A bench case's CPU per simulated second [s/s], in total and by process."""
+    (lt, lp), (st, sp) = (bench_cpu_s(bench(level, d, out / f"{d:g}"), out / f"{d:g}.json") for d in (long_s, short_s))
+    span = long_s - short_s
+    return (lt - st) / span, {p: (lp[p] - sp[p]) / span for p in PROCESSES}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--long", type=float, default=12.0)
     ap.add_argument("--short", type=float, default=2.0)
+    ap.add_argument("--floor-cycles", type=int, default=20000)
     ap.add_argument("--json")
     a = ap.parse_args()
     variants = ["simulate", *LEVELS]
     got: dict[str, list[float]] = {v: [] for v in variants}
     ratios: dict[str, list[float]] = {v: [] for v in LEVELS}
+    by_process: dict[str, dict[str, list[float]]] = {v: {p: [] for p in PROCESSES} for v in LEVELS}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(a.rounds):
             order = variants if r % 2 == 0 else variants[::-1]
             this = {}
             for v in order:
-                make = simulate if v == "simulate" else (lambda d, v=v: bench(v, d, Path(tmp) / v))
-                # the simulation costs ~1/20 of a case: ten times the simulated time, so that its
-                # difference stands well above the start-ups' noise (±0.1 s CPU)
-                long_s = a.long * 10 if v == "simulate" else a.long
-                this[v] = per_sim_second(make, long_s, a.short)
+                if v == "simulate":
+                    # the simulation costs ~1/20 of a case: ten times the simulated time, so that its
+                    # difference stands well above the start-ups' noise (±0.1 s CPU)
+                    this[v] = per_sim_second(simulate, a.long * 10, a.short)
+                else:
+                    this[v], split = bench_per_sim_second(v, a.long, a.short, Path(tmp) / v)
+                    for p in PROCESSES:
+                        by_process[v][p].append(split[p])
                 got[v].append(this[v])
             for v in LEVELS:
                 ratios[v].append(this[v] / this["simulate"])
     emit({"case": "paper scenario, 500 Hz, lockstep", "long_s": a.long, "short_s": a.short, "rounds": a.rounds,
           "cpu_ms_per_simulated_s": {v: [round(x * 1e3, 1) for x in xs] for v, xs in got.items()},
           "ratio_to_simulate": {v: [round(x, 1) for x in xs] for v, xs in ratios.items()},
-          "median_ratio_to_simulate": {v: round(statistics.median(xs), 1) for v, xs in ratios.items()}}, a.json)
+          "median_ratio_to_simulate": {v: round(statistics.median(xs), 1) for v, xs in ratios.items()},
+          "cpu_ms_per_simulated_s_by_process": {v: {p: [round(x * 1e3, 1) for x in xs] for p, xs in ps.items()}
+                                                for v, ps in by_process.items()},
+          "transport_floor": transport_floor(a.floor_cycles)}, a.json)
 
 
 if __name__ == "__main__":

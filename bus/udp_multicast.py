@@ -97,6 +97,7 @@ class UdpMulticastBus(can.BusABC):
             tx.close()
             raise can.CanInitializationError(f"udp_multicast on {channel}:{port}: {exc}") from exc
         self._rx, self._tx = rx, tx
+        self._rx_list = [rx]
         self._own = tx.getsockname()
         self.kernel_filter = kernel_filter and _attach_filter(rx, _drop_from(self._own))
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
@@ -130,15 +131,34 @@ class UdpMulticastBus(can.BusABC):
             return data, time.time()
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """python-can's ``recv``: a datagram already queued is returned at once (no filters set);
-        else python-can's loop waits for one."""
-        if not self._filtered:
+        """python-can's ``recv`` [timeout in s; None: for ever]. With no filters set, its own loop:
+        take what is queued, else wait on the socket (``select``: microseconds, where ``poll``
+        would round a timeout up to the next millisecond) — without python-can's generic loop
+        around ``_recv_internal``, which cost a cycle of the bench some 50 µs of CPU."""
+        if self._filtered:
+            return super().recv(timeout)
+        deadline = None
+        while True:
             taken = self._take()
             if taken is not None:
                 msg = self._message(*taken)
                 if msg is not None:
                     return msg
-        return super().recv(timeout)
+                continue  # an FD frame on a classic bus: dropped, look again
+            left = None
+            if timeout is not None:
+                now = time.monotonic()
+                if deadline is None:
+                    deadline = now + timeout
+                left = deadline - now
+                if left <= 0:
+                    return None
+            try:
+                ready, _, _ = select.select(self._rx_list, [], [], left)
+            except OSError as exc:
+                raise can.CanOperationError(f"udp_multicast: wait for a frame failed: {exc}") from exc
+            if not ready:
+                return None
 
     def _message(self, data: bytes, stamp: float) -> can.Message | None:
         """The frame in a datagram received at ``stamp``; None for an FD frame on a classic bus."""

@@ -13,6 +13,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import resource
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
@@ -83,3 +84,10 @@ def gc_off_hot_path() -> None:
 def gc_restore() -> None:
     gc.enable()
     gc.unfreeze()
+
+
+def cpu_seconds() -> dict[str, float]:
+    """CPU time this process has used so far [s], in user space and in the kernel (a forked child
+    counts from its fork)."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return {"user": round(r.ru_utime, 4), "system": round(r.ru_stime, 4)}

@@ -3,6 +3,7 @@ export round trips, bad input."""
 
 import json
 import random
+import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -31,10 +32,27 @@ def lockstep_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
     # a lockstep run equals the digital simulation while no TPDO wait times out; the default 0.1 s
     # wait is outlasted by a stalled process on a loaded host (then that cycle is predicted through)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = cli("bench", "--mode", "lockstep", "--rate", "1000", "--duration", "4", "--out", str(out), "--json",
             str(out / "s.json"), "--quiet", "--set", "firmware.lockstep_tpdo_timeout_s=2.0")
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert r.returncode == 0, r.stdout + r.stderr
+    children = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    (out / "children_cpu_s").write_text(repr(children))   # the command's CPU as the kernel counted it
     return out, json.loads((out / "s.json").read_text()), r.stdout
+
+
+def test_the_summary_accounts_the_cpu_of_each_process(lockstep_run):
+    """Each process's CPU time as it reported it; together no more than the kernel counted for the
+    whole command (which also holds the launcher's start-up, before its account begins)."""
+    out, summary, stdout = lockstep_run
+    cpu = summary["cpu_s"]
+    assert cpu["plant"] > 0 and cpu["firmware"] > 0 and cpu["launcher"] > 0
+    assert cpu["total"] == pytest.approx(cpu["plant"] + cpu["firmware"] + cpu["launcher"], abs=1e-3)
+    assert cpu["total"] <= float((out / "children_cpu_s").read_text()) + 0.02   # rusage's rounding
+    for p in ("plant", "firmware"):
+        assert summary[p]["cpu_s"]["user"] + summary[p]["cpu_s"]["system"] == pytest.approx(cpu[p], abs=1e-3)
+    assert f"cpu: {cpu['total']:.2f} s (plant {cpu['plant']:.2f}, firmware {cpu['firmware']:.2f}" in stdout
 
 
 def test_topics_of_the_parts_are_those_of_the_merged_run(lockstep_run):

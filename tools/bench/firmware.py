@@ -16,6 +16,7 @@ from dataclasses import replace
 
 from bus.transport import open_bus
 from firmware_sim.firmware import Firmware, FirmwareSetup
+from host_realtime import cpu_seconds
 from runlog.writer import NullLog, RunLog
 from tools.bench.lifetime import PARENT_GONE, StopFlag, StopNow
 from tools.bench.plant import transport_from_args
@@ -101,7 +102,7 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
             notices.close()
         if live:
             live.stop(keep=bool(args.out))
-    say_summary(fw.summary())
+    say_summary({**fw.summary(), "cpu_s": cpu_seconds()})
     reason = fw.exit_reason or ("stopped by " + stop.signal if stop.signal else "done")
     print(f"firmware: {reason}", file=sys.stderr)
     return status

@@ -75,7 +75,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()  # first: a stop asked for during start-up is kept, not lost
     from bus.transport import open_bus
-    from host_realtime import gc_off_hot_path, gc_restore, request_realtime
+    from host_realtime import cpu_seconds, gc_off_hot_path, gc_restore, request_realtime
     from plant_emulator.process import PlantProcess
     from runlog.writer import NullLog, RunLog
     from tools.bench.protocol import say_plant_time, say_ready, say_summary
@@ -125,7 +125,7 @@ def run_plant(sc: Scenario, args: argparse.Namespace) -> int:
         bus.shutdown()
         if notices is not None:
             notices.close()
-    say_summary(proc.summary())
+    say_summary({**proc.summary(), "cpu_s": cpu_seconds()})
     reason = f"stopped by {stop.signal}" if stop.signal and ended == "stopped" else ended
     print(f"plant: {reason}", file=sys.stderr)
     return 0

@@ -28,6 +28,7 @@ import uuid
 from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
+from host_realtime import cpu_seconds
 from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
 from tools.analysis.run import post_run
 from tools.bench.launch import LaunchError, Pair, PairResult
@@ -97,6 +98,7 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
     run_id = f"bench-{uuid.uuid4()}"
     out_dir.mkdir(parents=True, exist_ok=True)
     bar = _ProgressBar(duration, show_progress)
+    launcher_from = cpu_seconds()
     try:
         level = ["--log", log_level]
         pair = Pair(out_dir, mode=mode, duration=duration, rate=rate, transport=transport, channel=channel,
@@ -116,6 +118,7 @@ def run(scenario: Scenario, scenario_args: list[str], mode: str, transport: str,
         summary = build_summary(pair.result, scenario, mode, rate, bitrate, out_dir, duration)
         summary["escalated"] = summary["escalated"] or pair.escalated  # a second signal after the stop counts too
         summary["log"] = log_summary(log_level)
+        summary["cpu_s"] = cpu_summary(summary, launcher_from)
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary
 
@@ -294,6 +297,20 @@ def merge_run(out_dir: Path, parts: list[Path]) -> tuple[dict, dict, list[Part] 
     return (merge_parts(read, out_dir / "run.mcap") if read else {}), recovered, read
 
 
+def cpu_summary(summary: dict, launcher_from: dict[str, float]) -> dict[str, float | None]:
+    """CPU time of the run by process [s, user + system]: the plant's and the firmware's as they
+    reported it (None when one did not), the launcher's since ``launcher_from`` (its start-up,
+    the wait and the summary's analysis), and their total."""
+    def total(cpu: dict | None) -> float | None:
+        return round(cpu["user"] + cpu["system"], 4) if isinstance(cpu, dict) else None
+
+    now = cpu_seconds()
+    out = {"plant": total(summary["plant"].get("cpu_s")), "firmware": total(summary["firmware"].get("cpu_s")),
+           "launcher": round(now["user"] - launcher_from["user"] + now["system"] - launcher_from["system"], 4)}
+    out["total"] = None if None in out.values() else round(sum(out.values()), 4)
+    return out
+
+
 def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | None, bitrate: float,
                   out_dir: Path, duration: float | None = None) -> dict:
     """The bench's summary document of a pair's run: merges its parts into ``run.mcap`` first.
@@ -394,3 +411,7 @@ def print_summary(s: dict) -> None:
         print(f"injected: {s['injected']}")
     if s.get("host") and s["host"]["stalled"]:
         print(f"host: stalled past the supervision's budget: {s['host']['stall']}")
+    cpu = s.get("cpu_s")
+    if cpu and cpu.get("total") is not None:
+        print(f"cpu: {cpu['total']:.2f} s (plant {cpu['plant']:.2f}, firmware {cpu['firmware']:.2f}, "
+              f"launcher {cpu['launcher']:.2f})")
