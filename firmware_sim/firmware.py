@@ -56,7 +56,7 @@ from firmware_sim.config import FirmwareConfig
 from firmware_sim.intake import LATE, Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
-from firmware_sim.records import cycle_msg, gap_msg, ref_msg, state_msg
+from firmware_sim.records import cycle_msg, frame_msg, gap_msg, ref_msg, state_msg
 from firmware_sim.safety import Mode, SafetyMachine
 from firmware_sim.supervisor import Gap, Supervisor
 from host_realtime import gc_off_hot_path, gc_restore, request_realtime
@@ -135,6 +135,10 @@ class Firmware:
                          # the plant's word that it sent no more (bus/lockstep_notice.py)
                          "tpdo_wait_timeouts": 0, "tpdo_waits_ended_by_notice": 0}
         self.granted: dict[str, str] = {}
+        # python-can receive stamps are CLOCK_REALTIME seconds; the records' clock is the monotonic one
+        self._rt_offset_ns = time.time_ns() - time.monotonic_ns()
+        self._late: tuple = ()   # this cycle's late TPDOs (SampleIntake.late_taken), for its record
+        self.late_only_cycles = {n: 0 for n in self.nodes}   # cycles a drive gave late answers only
         # per RUNNING cycle, kept without logging (for logging on/off comparisons) [ns]
         self._wake_lat = array("q")
         self._compute = array("q")
@@ -247,9 +251,10 @@ class Firmware:
         self.safety.go(Mode.READY, "reset: walking the drives to OPERATION ENABLED")
 
     # ----------------------------------------------------------------- read
-    def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str) -> None:
-        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, can_frame_record, can_id, data, direction, t_ns, kind,
-                                "firmware")
+    def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str, rx_stamp: float = 0.0) -> None:
+        """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``."""
+        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, frame_msg, can_id, data, direction, t_ns, kind,
+                                rx_stamp, self._rt_offset_ns)
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
         self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
@@ -300,9 +305,9 @@ class Firmware:
         """One received frame (``early``: taken before this cycle's SYNC went out, so no sample of it)."""
         frame = self.codec.decode(msg.arbitration_id, msg.data)
         if isinstance(frame, TxPdo1):
-            self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "TxPdo1")
+            self._frame(msg.arbitration_id, bytes(msg.data), "rx", now, "TxPdo1", msg.timestamp)
             judged = self.intake.offer(frame.node, frame.statusword, frame.position, frame.sample_time_us, now,
-                                       running, early)
+                                       running, early, msg.timestamp)
             if not early and judged != LATE:  # an answer to this SYNC (fresh, stale or repeated)
                 self._answers_in.add(msg.arbitration_id)
         elif isinstance(frame, Emergency):
@@ -373,6 +378,9 @@ class Firmware:
         t = sync_ns if self.realtime else self._bench_ns
         self.supervisor.check(samples, intake.late_seen, intake.stale_seen, t, sync_ns, k, self.clock(),
                               intake.late_fault, self._bench_time())
+        self._late = tuple(intake.late_taken)
+        for n in intake.late_seen.difference(samples):
+            self.late_only_cycles[n] += 1
         intake.end()
 
     def _update(self, samples: dict[int, Sample], k: int) -> None:
@@ -525,7 +533,8 @@ class Firmware:
             self._wake_lat.append(wake_ns - deadline_ns)
             self._compute.append(compute_ns)
         self.runlog.write_later(self._ch["cycle"], rpdo_ns, wake_ns, cycle_msg, k, deadline_ns, wake_ns, sync_ns,
-                                tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, tuple(missing), age)
+                                tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, tuple(missing), age,
+                                self._late, self._rt_offset_ns)
 
     # ----------------------------------------------------------------- the run
     def _stopped(self) -> bool:
@@ -637,6 +646,7 @@ class Firmware:
                 else "does not apply (lockstep: each cycle starts when the last is done)")
         return {"mode": self.safety.mode.value, "cause": self.safety.cause, "fault_cycle": self.safety.fault_cycle,
                 "t": self.t_traj, **self.counters, **self.supervisor.counters, **self.intake.counters,
+                "late_only_cycles": dict(self.late_only_cycles),
                 "gaps": self._gap_summary(), "mavlink": self.mav.counters if self.mav else None,
                 "wake_latency_us": wake, "compute_us": self._pct_us(self._compute),
                 "lockstep_notices": ({"received": self.notices.received, "malformed": self.notices.malformed}

@@ -97,6 +97,8 @@ class SampleIntake:
         self._judged_late_run = {n: 0 for n in self.nodes}
         self._sync_us = 0
         self._early: set[int] = set()
+        # every TPDO judged late since the last ``end``: (node, read [ns], python-can receive stamp [s], stamp [µs])
+        self.late_taken: list[tuple[int, int, float, int | None]] = []
 
     def begin_early(self) -> None:
         """Frames taken before a SYNC goes out follow: a drive's late TPDO among them counts once."""
@@ -112,9 +114,11 @@ class SampleIntake:
         return len(self.fresh) == len(self.nodes)
 
     def offer(self, node: int, statusword: int, position: int, stamp_us: int | None, arrival_ns: int,
-              running: bool, early: bool = False) -> str:
-        """One TPDO1 of ``node``; returns FRESH (taken as this cycle's sample), DUPLICATE, STALE or LATE."""
+              running: bool, early: bool = False, rx_stamp_s: float = 0.0) -> str:
+        """One TPDO1 of ``node``; returns FRESH (taken as this cycle's sample), DUPLICATE, STALE or LATE.
+        ``rx_stamp_s``: the frame's receive time stamp (python-can's, 0: none), kept for a late one."""
         if early:
+            self.late_taken.append((node, arrival_ns, rx_stamp_s, stamp_us))
             if node not in self._early:
                 self._early.add(node)
                 self.counters["late_tpdo"] += 1
@@ -131,6 +135,7 @@ class SampleIntake:
             gate = self.gates[node]
             offset = gate.offset(stamp_us, self._sync_us)
             if running and gate.is_late(offset):
+                self.late_taken.append((node, arrival_ns, rx_stamp_s, stamp_us))
                 self.counters["late_tpdo"] += 1
                 self.late_seen.add(node)  # not a sample of this cycle: predicted through
                 self._judged_late.add(node)
@@ -160,6 +165,7 @@ class SampleIntake:
         self.late_seen.clear()
         self.late_fault.clear()
         self._judged_late.clear()
+        self.late_taken = []
 
     def mark_used(self, samples: dict[int, Sample]) -> None:
         """The control step used these samples: their stamps are the ones a stale TPDO repeats."""

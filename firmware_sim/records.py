@@ -4,6 +4,8 @@ poses are ``runlog.records``')."""
 
 from __future__ import annotations
 
+from runlog.records import can_frame_record, kernel_rx_ns
+
 
 def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
     return {"t": t, "e": [out.e1, out.e2, out.e3], "k": [out.k1, out.k2, out.k3], "v_c": [out.v_c, out.omega_c],
@@ -16,14 +18,34 @@ def ref_msg(t, ref) -> dict:
 
 
 def cycle_msg(k, deadline_ns, wake_ns, sync_ns, tpdo_rx, tpdo_stamps, rpdo_ns, compute_ns, miss, missing,
-               age) -> dict:
+              age, late=(), rt_offset_ns=0) -> dict:
+    """``late``: the TPDOs the cycle judged late, (node, read [ns], python-can receive stamp [s] (0:
+    none), sample stamp [µs] or None) (``SampleIntake.late_taken``); ``rt_offset_ns``: realtime −
+    monotonic, for the receive stamps."""
     msg = {"cycle": k, "deadline_ns": deadline_ns, "wake_ns": wake_ns, "sync_sent_ns": sync_ns,
            "tpdo_rx_ns": list(tpdo_rx), "tpdo_stamp_us": list(tpdo_stamps), "rpdo_sent_ns": rpdo_ns,
            "compute_ns": compute_ns,
            "wake_latency_ns": wake_ns - deadline_ns, "miss": miss, "missing_tpdo": list(missing)}
     if age is not None:   # lockstep, or no stamp: absent (runlog.schemas._optional)
         msg["sample_age_us"] = age
+    if late:   # absent when none (runlog.schemas._optional)
+        msg["late_tpdo"] = [_late_tpdo(node, rx, rx_stamp, stamp, rt_offset_ns) for node, rx, rx_stamp, stamp in late]
     return msg
+
+
+def _late_tpdo(node: int, rx_ns: int, rx_stamp: float, stamp_us: int | None, rt_offset_ns: int) -> dict:
+    rec = {"node": node, "rx_ns": rx_ns}
+    if rx_stamp:
+        rec["kernel_rx_ns"] = kernel_rx_ns(rx_stamp, rt_offset_ns)
+    if stamp_us is not None:
+        rec["stamp_us"] = stamp_us
+    return rec
+
+
+def frame_msg(can_id, data, direction, t_ns, kind, rx_stamp, rt_offset_ns) -> dict:
+    """The firmware's ``/can/frames`` record of a frame it received (``rx_stamp``: python-can's
+    receive time stamp [s], 0: none; ``rt_offset_ns``: realtime − monotonic)."""
+    return can_frame_record(can_id, data, direction, t_ns, kind, "firmware", kernel_rx_ns(rx_stamp, rt_offset_ns))
 
 
 def gap_msg(record: dict) -> dict:

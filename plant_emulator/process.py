@@ -54,7 +54,7 @@ from plant_emulator.injection import TimedEffects
 from plant_emulator.robot import InitialState, RobotParameters
 from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
-from runlog.records import can_frame_record
+from runlog.records import can_frame_record, kernel_rx_ns
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
 from runlog.writer import NullLog, RunLog
 
@@ -162,10 +162,13 @@ class PlantProcess:
         self._next_report_ns = 0
 
     # ----------------------------------------------------------------- logging
-    def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str) -> None:
+    def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str,
+                      rx_stamp: float = 0.0) -> None:
+        """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``."""
         if self._log_frames:   # a log level without the bus trace: not even built
             self.runlog.write(self._ch_frames, now_ns, now_ns,
-                              can_frame_record(can_id, data, direction, now_ns, kind, "plant"))
+                              can_frame_record(can_id, data, direction, now_ns, kind, "plant",
+                                               kernel_rx_ns(rx_stamp, self._rt_offset_ns)))
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
@@ -233,7 +236,8 @@ class PlantProcess:
         if isinstance(frame, (Sync, RxPdo1, NmtCommand, Heartbeat)) or (isinstance(frame, SdoFrame)
                                                                          and frame.to_server):
             self.last_master_ns = now_ns
-        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason)
+        self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason,
+                           msg.timestamp)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             if self.notices is not None:

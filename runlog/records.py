@@ -23,9 +23,21 @@ def tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
             "translation": {"x": px, "y": py, "z": 0.0}, "rotation": _quat(yaw)}
 
 
-def can_frame_record(can_id: int, data: bytes, direction: str, t_ns: int, kind: str, source: str) -> dict:
+def can_frame_record(can_id: int, data: bytes, direction: str, t_ns: int, kind: str, source: str,
+                     kernel_rx_ns: int | None = None) -> dict:
     """A CAN frame as ROS can_msgs/Frame (11-bit data frame) seen at ``t_ns`` [ns] by ``source``
-    ("plant" or "firmware"), ``direction`` "rx"/"tx" from that process, ``kind`` the decoded type."""
-    return {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
-            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
-            "direction": direction, "source": source, "kind": kind}
+    ("plant" or "firmware"), ``direction`` "rx"/"tx" from that process, ``kind`` the decoded type;
+    ``kernel_rx_ns``: of a received frame, when it was queued in the process's socket (the kernel's
+    receive time stamp on the process's monotonic clock), left out when unknown."""
+    rec = {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
+           "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
+           "direction": direction, "source": source, "kind": kind}
+    if kernel_rx_ns is not None:   # never null (runlog.schemas._optional)
+        rec["kernel_rx_ns"] = kernel_rx_ns
+    return rec
+
+
+def kernel_rx_ns(timestamp: float, rt_offset_ns: int) -> int | None:
+    """A python-can receive time stamp (CLOCK_REALTIME seconds: the kernel's where the transport has
+    one) on the monotonic clock, ``rt_offset_ns`` = realtime − monotonic; None for no stamp (0)."""
+    return int(timestamp * 1e9) - rt_offset_ns if timestamp else None

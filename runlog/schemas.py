@@ -53,6 +53,8 @@ CAN_FRAME = _obj("can_msgs/Frame", "A CAN frame as ROS can_msgs/Frame, plus wher
     "direction": {"type": "string", "enum": ["rx", "tx"], "description": "as seen by the logging process"},
     "source": {"type": "string", "description": "logging process: plant or firmware"},
     "kind": {"type": "string", "description": "decoded frame type, or the decode error"},
+    "kernel_rx_ns": _optional("integer", "received frames: the kernel's receive time stamp (SO_TIMESTAMPNS, "
+                                         "socketcan's), on the logging process's monotonic clock [ns]"),
 })
 
 PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {
@@ -91,6 +93,13 @@ FIRMWARE_CYCLE = _obj("wmr_hil/FirmwareCycle", "Timing of one control cycle (mon
     "wake_latency_ns": _int("wake − deadline"), "miss": {"type": "boolean"},
     "missing_tpdo": {"type": "array", "items": {"type": "integer"}},
     "sample_age_us": _optional("number", "RPDO sent − drive's latch time [µs]"),
+    "late_tpdo": {"type": "array", "items": {"type": "object", "properties": {
+        "node": _int("drive node id"), "rx_ns": _int("read by the firmware (monotonic) [ns]"),
+        "kernel_rx_ns": _optional("integer", "in the firmware's socket (kernel receive time stamp, monotonic) [ns]"),
+        "stamp_us": _optional("integer", "its sample time stamp 0x2001 (µs, mod 2^16)")},
+        "required": ["node", "rx_ns"]},
+        "description": "the TPDOs this cycle's supervision judged late (answers to earlier SYNCs); a drive in "
+                       "it and in missing_tpdo had late answers only " + ABSENT},
 })
 
 FIRMWARE_GAP = _obj("wmr_hil/FirmwareGap", "Cycles one drive's samples were predicted through", {
