@@ -62,7 +62,8 @@ def _frame_schema():
     return pa.schema([("header", pa.struct([("stamp", pa.struct([("sec", pa.int64()), ("nsec", pa.int64())])),
                                             ("frame_id", pa.string())])),
                       ("id", pa.int64()), ("dlc", pa.int64()), ("is_rtr", pa.bool_()), ("is_extended", pa.bool_()),
-                      ("is_error", pa.bool_()), ("source", pa.string())])
+                      ("is_error", pa.bool_()), ("source", pa.string()), ("direction", pa.string()),
+                      ("kernel_rx_ns", pa.int64())])
 
 
 def _frame_table(items: list[tuple[int, bytes]]):
@@ -213,6 +214,7 @@ def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
                 {t: [] for t in SUMMARY_TOPICS})
     run = read_run(existing, bitrate, lockstep_period_s, metrics=metrics, scenario=scenario,
                    keep_topics=SUMMARY_TOPICS, judge=judge)
+    run.timing.stall_budget_ns = stall_budget_ns
     timing = run.timing.report()
     if stall_budget_ns is not None:
         timing["host_stalls"] = run.timing.stalls(stall_budget_ns)

@@ -18,6 +18,7 @@ import numpy as np
 
 from tools.analysis.formats.frames import ERR, EXT, RTR, FrameBatch
 from tools.analysis.histogram import ERROR_US, StreamHistogram
+from tools.analysis.late import LateStreaks
 from tools.analysis.wire import WireAccumulator, WireAnalysis
 
 
@@ -155,6 +156,8 @@ class RunTiming:
         self.gap_causes: dict[str, int] = {}
         self.gap_nodes: dict[str, int] = {}
         self.gap_windows: dict[int, list[int]] = {}
+        self.late = LateStreaks()   # late streaks, attributed (real time)
+        self.stall_budget_ns: float | None = None   # set: each late streak says whether the host stalled then
 
     # --------------------------------------------------------------- records
     def add(self, topic: str, records: list[dict]) -> None:
@@ -164,11 +167,17 @@ class RunTiming:
     def add_frames(self, records: list[dict]) -> None:
         t, ids, dlc, kind, iface = self._frames
         src = self.source
+        late_t, late_id, late_rx, late_k = [], [], [], []
         for r in records:
             if src is not None and r.get("source") != src:
                 continue
             st = r["header"]["stamp"]
             t.append(st["sec"] * 1_000_000_000 + st["nsec"])
+            if r.get("source", "plant") == "plant":
+                late_t.append(t[-1])
+                late_id.append(r["id"])
+                late_rx.append(r.get("direction") == "rx")
+                late_k.append(r.get("kernel_rx_ns"))
             ids.append(r["id"])
             dlc.append(r["dlc"])
             kind.append(EXT * bool(r.get("is_extended")) | ERR * bool(r.get("is_error"))
@@ -177,6 +186,8 @@ class RunTiming:
             if name not in self.iface_names:
                 self.iface_names.append(name)
             iface.append(self.iface_names.index(name) if len(self.iface_names) > 1 else 0)
+        if late_t:
+            self.late.add_plant_frames(late_t, late_id, late_rx, late_k)
         if t and self.wire.origin is None:
             self.wire.origin = t[0]   # windows and --from/--to count from the first frame
         if len(t) >= FRAME_BLOCK:
@@ -210,8 +221,17 @@ class RunTiming:
         iface = local[names.indices.to_numpy(zero_copy_only=False)]
         if self.wire.origin is None:
             self.wire.origin = int(t[0])   # windows and --from/--to count from the first frame
-        self.wire.add(FrameBatch(t, col(tb["id"].combine_chunks(), 0).astype(np.uint32),
-                                 col(tb["dlc"].combine_chunks(), 0).astype(np.int16), kind, iface))
+        ids = col(tb["id"].combine_chunks(), 0).astype(np.uint32)
+        self.wire.add(FrameBatch(t, ids, col(tb["dlc"].combine_chunks(), 0).astype(np.int16), kind, iface))
+        names = tb.column_names
+        if self.source in (None, "plant") and "direction" in names and "kernel_rx_ns" in names:
+            rx = col(pc.equal(tb["direction"], "rx").combine_chunks(), False)
+            sel = (ids == 0x080) & rx | (ids > 0x180) & (ids < 0x200) & ~rx   # SYNC in, TPDO1 out
+            if self.source is None:
+                sel &= col(pc.equal(tb["source"], "plant").combine_chunks(), False)
+            if sel.any():
+                krx = col(tb["kernel_rx_ns"].combine_chunks(), -1).astype(np.int64)
+                self.late.add_plant_frames(t[sel].tolist(), ids[sel].tolist(), rx[sel].tolist(), krx[sel].tolist())
 
     def _flush_frames(self) -> None:
         t, ids, dlc, kind, iface = self._frames
@@ -254,9 +274,13 @@ class RunTiming:
                 self.missing_tpdo_cycles += 1
         self._ages.extend([np.nan if c.get("sample_age_us") is None else c["sample_age_us"]
                            for c in cycles if c.get("miss") is not None])
+        if not self.lockstep:
+            self.late.add_cycles(cycles)
 
     def add_truth(self, truth: list[dict]) -> None:
         truth = [r for r in truth if self._inside(r.get("sample_time_ns"))]
+        if not self.lockstep:
+            self.late.add_truth(truth)
         lat = [r["actuation_latency_us"] for r in truth if r.get("actuation_latency_us") is not None]
         self.actuation.add(np.rint(np.array(lat, float) * 1000).astype(np.int64))
         self.latch_spread.add(np.array([r["sample_time_ns"] - r["sync_arrival_ns"] for r in truth
@@ -337,6 +361,7 @@ class RunTiming:
     def finish(self) -> None:
         self._flush_frames()
         self.wire.finish()
+        self.late.finish()
 
     def interfaces(self) -> dict[str, WireAccumulator]:
         names = self.iface_names or ["can0"]
@@ -370,6 +395,8 @@ class RunTiming:
                 "tpdo_to_rpdo_us": self.tpdo_to_rpdo.stats(),
                 "missing_tpdo_cycles": self.missing_tpdo_cycles,
             })
+            if not self.lockstep:
+                out["late_streaks"] = self.late.report(self.stall_budget_ns)
         if self.actuation.n:
             out["sample_to_actuation_us"] = self.actuation.stats()
         if self.latch_spread.n:

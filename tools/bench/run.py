@@ -29,6 +29,7 @@ from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
 from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
+from tools.analysis.late import fault_streak, streak_line
 from tools.analysis.run import post_run
 from tools.bench.launch import LaunchError, Pair, PairResult
 from tools.bench.lifetime import STOP_SIGNALS
@@ -324,6 +325,11 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
         timing["real_time_factor"] = traj / (timing["cycles"] * cyc["mean"] * 1e-6)
     timing["bus_load_model"] = {"bitrate": bitrate, "cyclic_fraction": bus_load(cyclic_schedule(fw_rate), bitrate),
                                 "cyclic_fraction_worst_stuffing": bus_load(cyclic_schedule(fw_rate), bitrate, True)}
+    late = timing.get("late_streaks")
+    if late is not None:   # a FAULT on a late streak: which leg it was
+        fault = fault_streak(late, summary["firmware"].get("cause"), summary["firmware"].get("fault_cycle"))
+        if fault is not None:
+            late["fault"] = fault
     summary["timing"] = timing
     summary["faults"] = [r["message"] for r in topics.get("/plant/log", []) + topics.get("/firmware/log", [])
                          if r["level"] >= 4]
@@ -388,6 +394,17 @@ def print_summary(s: dict) -> None:
     if bl.get("mean") is not None:
         print(f"bus load at {bl['bitrate'] / 1e3:g} kbit/s: mean {100 * bl['mean']:.1f} %  max {100 * bl['max']:.1f} % "
               f"(model: {100 * t['bus_load_model']['cyclic_fraction']:.1f} %)")
+    late = t.get("late_streaks")
+    if late:
+        for rec in late["streaks"]:
+            print(streak_line(rec))
+        if late["count"] > late["listed"]:
+            print(f"late streaks: {late['count']} in all ({late['late_cycles']} cycles), "
+                  f"by leg {late['by_dominant_leg']}")
+        if "fault" in late:
+            f = late["fault"]
+            print(f"fault cause: drive {f['drive']} answered late for {f['streak']['cycles']} cycles: "
+                  + (f"the {f['leg']}" if "leg" in f else "no leg attributable (not in the log)"))
     if s["faults"]:
         print("faults: " + "; ".join(s["faults"][:5]))
     if s["injected"]:
