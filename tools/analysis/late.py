@@ -45,6 +45,7 @@ KEEP_NS = 1_000_000_000     # plant events kept behind what may still need them
 STAMP_WRAP_NS = 65_536_000  # the 16-bit µs sample stamp wraps
 SYNC_MATCH_SLACK_NS = 200_000  # a plant kernel stamp may read a little before the firmware's send (two clocks' offsets)
 PRUNE_AT = 20_000
+ABSENT_AFTER_NS = 10_000_000_000   # a plant topic not seen 10 s into the other's: not in the log
 
 
 def _int(v) -> int | None:
@@ -199,8 +200,15 @@ class LateStreaks:
 
     # --------------------------------------------------------------- attribution
     def _horizon(self) -> int | None:
+        """Up to when the plant's side is in: its frames' and its truth's (each fed in log order, but
+        one topic's block may come before the other's); a topic not seen by ABSENT_AFTER_NS after
+        the other's is taken as absent from the log."""
         seen = [t for t in (self._frames_t, self._truth_t) if t is not None]
-        return min(seen) if seen else None
+        if not seen:
+            return None
+        if len(seen) == 1:
+            return seen[0] - ABSENT_AFTER_NS
+        return min(seen)
 
     def _progress(self, final: bool = False) -> None:
         horizon = self._horizon()
@@ -256,14 +264,14 @@ class LateStreaks:
         return keys[i] if i >= 0 else None
 
     def _fw_sync(self, ref: int, counter: int | None) -> int | None:
-        """The firmware's send time of the SYNC the plant took in at ``ref`` (with ``counter``)."""
+        """The index of the firmware's SYNC that the plant took in at ``ref`` (with ``counter``)."""
         ts, cs = self._fw_t, self._fw_cycle
         i = bisect_right(ts, ref + (SYNC_MATCH_SLACK_NS if counter is not None else 0)) - 1
         if counter is None:
-            return ts[i] if i >= 0 else None
+            return i if i >= 0 else None
         for j in range(i, max(-1, i - 480), -1):
             if cs[j] % 240 + 1 == counter:
-                return ts[j]
+                return j
         return None
 
     def _attribute(self, e: dict) -> None:
@@ -278,7 +286,9 @@ class LateStreaks:
             # on loopback the frame may be in the firmware's socket before the plant's send returned (its
             # logged send time): the transport leg then reads a few µs below zero
             tx = times[j] if j < len(times) and times[j] <= rx else None
-            sent = self._fw_sync(arrival if arrival is not None else h, counter)
+            j = self._fw_sync(arrival if arrival is not None else h, counter)
+            if j is not None:
+                sent, e["sync_cycle"] = self._fw_t[j], self._fw_cycle[j]
             if arrival is not None:
                 legs["plant_wake_up"] = h - arrival
                 if sent is not None:
@@ -318,6 +328,8 @@ class LateStreaks:
                "legs_us": legs}
         if resp:
             rec["response_us"] = _median_max(resp)
+        if st.entries and "sync_cycle" in st.entries[0]:
+            rec["answers_from_cycle"] = st.entries[0]["sync_cycle"]   # the SYNC its first late answer answered
         if legs:
             dominant = max(legs, key=lambda leg: legs[leg]["p50"])
             rec["dominant"] = LEG_NAMES[dominant]
