@@ -102,7 +102,7 @@ def test_legs_and_dominant_leg_of_a_hand_built_log():
     assert (b["cycle"], b["cycles"], b["answers_from_cycle"]) == (7, 3, 6)
     assert b["legs_us"]["firmware_read"] == {"p50": 1250.0, "max": 1300.0, "n": 3}
     assert b["legs_us"]["plant_compute"] == {"p50": 80.0, "max": 90.0, "n": 3}
-    assert b["dominant"] == "firmware read"
+    assert b["dominant"] == "firmware read" and ls["longest"] == b
     assert ls["by_dominant_leg"] == {"plant wake-up": 1, "firmware read": 1}
     # every late TPDO, the one beside a fresh sample too
     assert ls["late_tpdos"]["count"] == 7
@@ -153,7 +153,7 @@ def test_the_list_is_capped_the_count_is_not(monkeypatch):
     ls = run_timing(build(45, late, reads))["late_streaks"]
     assert ls["count"] == 13 and ls["listed"] == 3 and len(ls["streaks"]) == 3
     assert [r["cycle"] for r in ls["streaks"]] == [2, 5, 8]
-    assert ls["last_by_drive"]["2"]["cycle"] == 38
+    assert ls["last_by_drive"]["2"]["cycle"] == 38 and ls["longest"]["cycle"] == 2
     assert ls["by_dominant_leg"] == {"plant wake-up": 13}
 
 

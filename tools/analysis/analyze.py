@@ -205,6 +205,13 @@ def cmd_analyze(args) -> int:
         print(f"  predicted gaps: {g['count']}, length p50 {g['length_p50_us']:.1f} µs, "
               f"max {g['length_max_us']:.1f} µs, "
               f"{g['cycles_predicted']} cycles predicted")
+    ls = t.get("late_streaks")
+    if ls and ls["count"]:
+        from tools.analysis.late import streak_line
+
+        print(f"  late streaks: {ls['count']} ({ls['late_cycles']} cycles), by leg {ls['by_dominant_leg']}")
+        for rec in ls["streaks"]:
+            print(f"    {streak_line(rec)}")
     worst = doc["timeline"]["worst"]
     if worst and worst[0].get("sync_jitter_p99_us"):
         w = worst[0]

@@ -91,6 +91,7 @@ class LateStreaks:
         self.late_cycles: dict[int, int] = {}
         self.by_dominant: dict[str, int] = {}
         self.first: list[dict] = []
+        self.longest: dict | None = None
         self.last: dict[int, deque] = {}
         # every late TPDO, in a streak or not (a late answer beside a fresh one, say): its legs
         self.tpdos = 0
@@ -338,6 +339,8 @@ class LateStreaks:
             rec["firmware_wake_max_us"] = st.wake_max / 1e3
         if len(self.first) < STREAKS_LISTED:
             self.first.append(rec)
+        if self.longest is None or rec["cycles"] > self.longest["cycles"]:
+            self.longest = rec
         self.last.setdefault(st.node, deque(maxlen=LAST_KEPT)).append(rec)
 
     def finish(self) -> None:
@@ -355,18 +358,20 @@ class LateStreaks:
 
     def report(self, stall_budget_ns: float | None = None) -> dict:
         """``count``, late-only cycles (total and by drive), streaks by dominant leg, the first
-        :data:`STREAKS_LISTED` (``streaks``) and each drive's last (``last_by_drive``), sorted by
-        start; with ``stall_budget_ns``, each streak says whether the host stalled past it then
+        :data:`STREAKS_LISTED` (``streaks``, sorted by start), each drive's last (``last_by_drive``)
+        and the ``longest`` (absent without streaks), every late TPDO's legs (``late_tpdos``); with
+        ``stall_budget_ns``, each streak says whether the host stalled past it then
         (the firmware's wake-up or the plant's, the summary's ``host`` figures)."""
         first = sorted(self.first, key=lambda r: r["t_ns"])
         last = {str(n): d[-1] for n, d in sorted(self.last.items())}
         if stall_budget_ns is not None:
-            for rec in [*first, *last.values()]:
+            for rec in [*first, *last.values(), *([self.longest] if self.longest else [])]:
                 _host(rec, stall_budget_ns)
         return {"count": self.count, "late_cycles": sum(self.late_cycles.values()),
                 "late_cycles_by_drive": {str(n): c for n, c in sorted(self.late_cycles.items())},
                 "by_dominant_leg": dict(self.by_dominant), "listed": len(first), "streaks": first,
-                "last_by_drive": last, "late_tpdos": self.tpdo_report()}
+                "last_by_drive": last, **({"longest": self.longest} if self.longest else {}),
+                "late_tpdos": self.tpdo_report()}
 
     def tpdo_report(self) -> dict:
         """Every late TPDO of the run (in a streak or not): how many, by its longest leg, the legs' figures."""

@@ -400,11 +400,13 @@ def print_summary(s: dict) -> None:
             print(streak_line(rec))
         if late["count"] > late["listed"]:
             print(f"late streaks: {late['count']} in all ({late['late_cycles']} cycles), "
-                  f"by leg {late['by_dominant_leg']}")
+                  f"by leg {late['by_dominant_leg']}; the longest: {streak_line(late['longest'])}")
         if "fault" in late:
             f = late["fault"]
+            wake = f["streak"].get("firmware_wake_max_us")
             print(f"fault cause: drive {f['drive']} answered late for {f['streak']['cycles']} cycles: "
-                  + (f"the {f['leg']}" if "leg" in f else "no leg attributable (not in the log)"))
+                  + (f"the {f['leg']}" if "leg" in f else "no leg attributable (not in the log)")
+                  + (f"; the firmware woke up to {wake / 1e3:.1f} ms late then" if wake and wake > 1e3 else ""))
     if s["faults"]:
         print("faults: " + "; ".join(s["faults"][:5]))
     if s["injected"]:
