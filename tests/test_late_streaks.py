@@ -99,6 +99,11 @@ def test_legs_and_dominant_leg_of_a_hand_built_log():
     assert a["response_us"] == {"p50": 10 + 1100 + 120 + 5 + 20.0, "max": 1255.0, "n": 2}
     assert a["dominant"] == "plant wake-up"
     assert a["firmware_wake_max_us"] == 2.0   # cycle 4 woke 2 µs late
+    assert a["firmware_sync_to_rpdo_max_us"] == 400.0
+    late_mod._host(a, 1e6)   # a stall budget of 1 ms: the plant's 1.1 ms wake-up is past it
+    assert a["host_stalled"] and a["host_stall"] == "the plant took a SYNC in 1.1 ms after it arrived"
+    late_mod._host(b, 1e6)
+    assert b["host_stalled"] is False and "host_stall" not in b
     assert (b["cycle"], b["cycles"], b["answers_from_cycle"]) == (7, 3, 6)
     assert b["legs_us"]["firmware_read"] == {"p50": 1250.0, "max": 1300.0, "n": 3}
     assert b["legs_us"]["plant_compute"] == {"p50": 80.0, "max": 90.0, "n": 3}

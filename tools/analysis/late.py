@@ -58,7 +58,8 @@ def _median_max(values: list[int]) -> dict:
 
 
 class _Streak:
-    __slots__ = ("cycle", "cycles", "ended", "entries", "last_cycle", "last_t", "next_t", "node", "t_ns", "wake_max")
+    __slots__ = ("busy_max", "cycle", "cycles", "ended", "entries", "last_cycle", "last_t", "next_t", "node", "t_ns",
+                 "wake_max")
 
     def __init__(self, node: int, cycle: int, t_ns: int) -> None:
         self.node, self.cycle, self.t_ns = node, cycle, t_ns
@@ -67,6 +68,7 @@ class _Streak:
         self.ended = True
         self.entries: list[dict] = []
         self.wake_max: int | None = None
+        self.busy_max: int | None = None   # the firmware's SYNC sent → RPDOs sent (held past its budget: stalled)
 
 
 class LateStreaks:
@@ -85,6 +87,7 @@ class LateStreaks:
         self._truth_t: int | None = None
         self._cycle_t: int | None = None
         self._prev_cycle: int | None = None
+        self._prev_host: tuple[int | None, int | None] = (None, None)   # the cycle before: wake latency, SYNC → RPDO
         self._period_ns: float | None = None
         self.origin_ns: int | None = None     # the first cycle's SYNC
         self.count = 0
@@ -173,6 +176,8 @@ class LateStreaks:
                     and _int(e.get("node")) is not None and _int(e.get("rx_ns")) is not None]
             missing = set(c.get("missing_tpdo") or ())
             only = {e["node"] for e in late} & missing
+            wake, rpdo = _int(c.get("wake_latency_ns")), _int(c.get("rpdo_sent_ns"))
+            host = (wake, rpdo - s if rpdo is not None else None)
             for n in [n for n in self._open if n not in only]:
                 self._close(n, s)
             entries = {}
@@ -183,15 +188,18 @@ class LateStreaks:
                 self._pending.append(entry)
             for n in sorted(only):
                 st = self._open.get(n)
-                if st is None:
+                if st is None:   # the host then: from the cycle before (whose SYNC the first late answer answers)
                     st = self._open[n] = _Streak(n, k, s)
+                    st.wake_max, st.busy_max = self._prev_host
                 st.cycles += 1
                 st.last_cycle, st.last_t = k, s
-                wake = _int(c.get("wake_latency_ns"))
-                if wake is not None:
-                    st.wake_max = wake if st.wake_max is None else max(st.wake_max, wake)
+                if host[0] is not None:
+                    st.wake_max = host[0] if st.wake_max is None else max(st.wake_max, host[0])
+                if host[1] is not None:
+                    st.busy_max = host[1] if st.busy_max is None else max(st.busy_max, host[1])
                 self.late_cycles[n] = self.late_cycles.get(n, 0) + 1
                 st.entries.extend(entries[n])
+            self._prev_host = host
         self._progress()
 
     def _close(self, node: int, next_t: int | None, ended: bool = True) -> None:
@@ -337,6 +345,8 @@ class LateStreaks:
             self.by_dominant[rec["dominant"]] = self.by_dominant.get(rec["dominant"], 0) + 1
         if st.wake_max is not None:
             rec["firmware_wake_max_us"] = st.wake_max / 1e3
+        if st.busy_max is not None:
+            rec["firmware_sync_to_rpdo_max_us"] = st.busy_max / 1e3
         if len(self.first) < STREAKS_LISTED:
             self.first.append(rec)
         if self.longest is None or rec["cycles"] > self.longest["cycles"]:
@@ -390,6 +400,9 @@ def _host(rec: dict, budget_ns: float) -> None:
     wake = rec.get("firmware_wake_max_us")
     if wake is not None and wake * 1e3 > budget_ns:
         named.append(f"the firmware woke up {wake / 1e3:.1f} ms late")
+    busy = rec.get("firmware_sync_to_rpdo_max_us")
+    if busy is not None and busy * 1e3 > budget_ns:
+        named.append(f"the firmware was held {busy / 1e3:.1f} ms in a cycle (SYNC → RPDO)")
     plant = rec["legs_us"].get("plant_wake_up")
     if plant is not None and plant["max"] * 1e3 > budget_ns:
         named.append(f"the plant took a SYNC in {plant['max'] / 1e3:.1f} ms after it arrived")
