@@ -202,6 +202,16 @@ def test_the_fault_names_its_leg():
     assert fault_streak(ls, cause, None) is None
 
 
+def test_the_campaigns_paths_know_the_legs():
+    from tools.campaign import paths
+
+    assert paths.LEG_NAMES == late_mod.LEG_NAMES
+    for path in ("timing.late_streaks.count", "timing.late_streaks.late_cycles_by_drive.2",
+                 "timing.late_streaks.by_dominant_leg.plant wake-up", "timing.late_streaks.longest.cycles",
+                 "timing.late_streaks.late_tpdos.legs_us.plant_wake_up.p99", "firmware.late_only_cycles.1"):
+        assert paths.check_metric_path(path) is None, path
+
+
 def test_a_late_cycle_record_validates_against_its_schema():
     import jsonschema
 

@@ -20,6 +20,8 @@ from pathlib import Path
 import orjson
 
 from tools.analysis.formats.mcap import McapFiles
+from tools.analysis.late import fault_streak as fault_streak  # the bench's summary: re-exported here
+from tools.analysis.late import streak_line as streak_line
 from tools.analysis.timing import RUN_TOPICS, RunTiming
 
 METRICS_TOPICS = ("/controller/state", "/plant/truth", "/reference")

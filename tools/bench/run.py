@@ -29,8 +29,7 @@ from pathlib import Path
 
 from bus.bus_time import bus_load, cyclic_schedule
 from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
-from tools.analysis.late import fault_streak, streak_line
-from tools.analysis.run import post_run
+from tools.analysis.run import fault_streak, post_run, streak_line
 from tools.bench.launch import LaunchError, Pair, PairResult
 from tools.bench.lifetime import STOP_SIGNALS
 from tools.judge.plant_view import PlantJudge

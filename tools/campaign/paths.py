@@ -17,6 +17,9 @@ from functools import cache
 
 STATS = {"n": "num", "mean": "num", "p50": "num", "p99": "num", "p999": "num", "min": "num", "max": "num"}
 NODE = "*"  # any drive node id
+# tools.analysis.late.LEG_NAMES (tests/test_late_streaks.py holds them equal)
+LEG_NAMES = {"sync_transport": "SYNC transport", "plant_wake_up": "plant wake-up", "plant_compute": "plant compute",
+             "transport": "transport", "firmware_read": "firmware read"}
 
 TIMING = {
     "frames": "num", "error_frames": "num", "cycles": "num",
@@ -37,6 +40,12 @@ TIMING = {
     "events": {k: "num" for k in ("emcy", "nmt", "bootup")},
     "percentile_error": {"linear_us": "num", "relative_above_65536_us": "num"},
     "gaps": {k: "num" for k in ("count", "length_p50_us", "length_max_us", "cycles_predicted")},
+    "late_streaks": {   # real time only (tools/analysis/late.py); the listed streaks are not paths
+        "count": "num", "late_cycles": "num", "listed": "num", "late_cycles_by_drive": {NODE: "num"},
+        "by_dominant_leg": {name: "num" for name in LEG_NAMES.values()},
+        "longest": {k: "num" for k in ("drive", "cycle", "t_s", "cycles", "length_ms", "late_tpdos")},
+        "late_tpdos": {"count": "num", "by_longest_leg": {name: "num" for name in LEG_NAMES.values()},
+                       "legs_us": {leg: {k: "num" for k in ("n", "p50", "p99", "max")} for leg in LEG_NAMES}}},
 }
 FIRMWARE = {
     "exit_status": "num", "t": "num", "cycles": "num", "misses": "num", "skipped": "num", "missing_tpdo": "num",
@@ -47,6 +56,7 @@ FIRMWARE = {
     "wake_latency_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "compute_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "gaps": {k: "num" for k in ("count", "cycles_predicted", "max_us", "window_ms")},
+    "late_only_cycles": {NODE: "num"},
 }
 PLANT = {
     "exit_status": "num", "syncs": "num", "physics_time_s": "num", "frames_rx": "num", "frames_tx": "num",
