@@ -45,6 +45,7 @@ KEEP_NS = 1_000_000_000     # plant events kept behind what may still need them
 STAMP_WRAP_NS = 65_536_000  # the 16-bit µs sample stamp wraps
 SYNC_MATCH_SLACK_NS = 200_000  # a plant kernel stamp may read a little before the firmware's send (two clocks' offsets)
 PRUNE_AT = 20_000
+LATCH_SLACK_NS = 200_000   # the latch (stamp, truth's sample time) may come this long after the SYNC's frame record
 ABSENT_AFTER_NS = 10_000_000_000   # a plant topic not seen 10 s into the other's: not in the log
 
 
@@ -138,6 +139,11 @@ class LateStreaks:
             if h is None:
                 continue
             entry = sync.get(h)
+            if entry is None:   # the SYNC's frame record, if the latch came a little after it
+                i = bisect_right(keys, h) - 1
+                if i >= 0 and h - keys[i] <= LATCH_SLACK_NS:
+                    h = keys[i]
+                    entry = sync[h]
             if entry is None:
                 entry = sync[h] = [None, None]
                 if not keys or h > keys[-1]:
@@ -258,10 +264,11 @@ class LateStreaks:
     def _sync_for(self, e: dict) -> int | None:
         """The plant's handling time of the SYNC the late TPDO ``e`` answered."""
         keys, rx = self._sync_keys, e["rx"]
-        if e["stamp"] is not None:
+        if e["stamp"] is not None:   # the latest SYNC handled at most LATCH_SLACK_NS before the stamp
+            slack = LATCH_SLACK_NS // 1000
             i = bisect_right(keys, rx) - 1
             while i >= 0 and keys[i] >= rx - STAMP_WRAP_NS:
-                if (keys[i] // 1000) & 0xFFFF == e["stamp"]:
+                if (e["stamp"] - keys[i] // 1000) & 0xFFFF <= slack:
                     return keys[i]
                 i -= 1
             return None
