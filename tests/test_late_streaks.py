@@ -111,7 +111,7 @@ def test_legs_and_dominant_leg_of_a_hand_built_log():
     assert ls["by_dominant_leg"] == {"plant wake-up": 1, "firmware read": 1}
     # every late TPDO, the one beside a fresh sample too
     assert ls["late_tpdos"]["count"] == 7
-    assert ls["late_tpdos"]["by_longest_leg"] == {"plant wake-up": 3, "firmware read": 4}
+    assert ls["late_tpdos"]["by_leg"] == {"plant wake-up": 3, "firmware read": 4}
     assert "null" not in json.dumps(ls)
     line = streak_line(a)
     assert line.startswith("late streak: drive 2 at 0.003 s, 2 cycle(s) (2.0 ms): plant wake-up")
@@ -140,6 +140,16 @@ def test_the_legs_add_up_to_the_response():
         assert sum(entry["legs"].values()) == entry["response"]
     assert sorted(entry["response"] for entry in seen) == sorted(
         1000 * sum(LATE[j]) for j in (2, 3, 6, 7, 8))
+
+
+def test_a_tpdo_that_came_after_its_cycle_stopped_waiting_is_not_the_firmware_reads():
+    """In the firmware's socket after its cycle's TPDO wait (at RPDO sent − compute, 350 µs here): the
+    firmware read, however long, is its wait for the next look; the longest leg before it is named."""
+    late = {2: (10, 300, 400, 5, 900), 3: (10, 300, 420, 5, 900)}
+    ls = run_timing(build(6, late, {3: [2], 4: [3]}))["late_streaks"]
+    (a,) = ls["streaks"]
+    assert a["legs_us"]["firmware_read"]["p50"] == 900.0 and a["dominant"] == "plant compute"
+    assert ls["late_tpdos"]["by_leg"] == {"plant compute": 2}
 
 
 def test_a_streak_that_is_still_open_at_the_end():

@@ -81,6 +81,7 @@ class LateStreaks:
         self._tx: dict[int, list[int]] = {}   # node → the plant's TPDO1 send times
         self._fw_t: list[int] = []            # firmware SYNC send times, with their cycles
         self._fw_cycle: list[int] = []
+        self._fw_wait_end: list[int | None] = []   # when the cycle stopped waiting for TPDOs (RPDO sent − compute)
         self._open: dict[int, _Streak] = {}
         self._closing: list[_Streak] = []
         self._pending: deque[dict] = deque()  # late TPDOs not yet attributed, in order
@@ -178,6 +179,9 @@ class LateStreaks:
             self._prev_cycle, self._cycle_t = k, s
             self._fw_t.append(s)
             self._fw_cycle.append(k)
+            compute = _int(c.get("compute_ns"))
+            rpdo = _int(c.get("rpdo_sent_ns"))
+            self._fw_wait_end.append(rpdo - compute if rpdo is not None and compute is not None else None)
             late = [e for e in (c.get("late_tpdo") or ()) if isinstance(e, dict)
                     and _int(e.get("node")) is not None and _int(e.get("rx_ns")) is not None]
             missing = set(c.get("missing_tpdo") or ())
@@ -260,6 +264,7 @@ class LateStreaks:
         j = bisect_left(self._fw_t, limit)
         del self._fw_t[:j]
         del self._fw_cycle[:j]
+        del self._fw_wait_end[:j]
 
     def _sync_for(self, e: dict) -> int | None:
         """The plant's handling time of the SYNC the late TPDO ``e`` answered."""
@@ -305,6 +310,9 @@ class LateStreaks:
             j = self._fw_sync(arrival if arrival is not None else h, counter)
             if j is not None:
                 sent, e["sync_cycle"] = self._fw_t[j], self._fw_cycle[j]
+                wait_end = self._fw_wait_end[j]
+                if krx is not None and wait_end is not None:
+                    e["in_wait"] = krx <= wait_end   # in the socket while its cycle still waited for it
             if arrival is not None:
                 legs["plant_wake_up"] = h - arrival
                 if sent is not None:
@@ -321,9 +329,10 @@ class LateStreaks:
         self.tpdos += 1
         for leg, v in legs.items():
             self.tpdo_legs[leg].add(np.array([v], np.int64))
-        if legs:
-            name = LEG_NAMES[max(legs, key=legs.get)]
-            self.tpdo_dominant[name] = self.tpdo_dominant.get(name, 0) + 1
+        cause = _cause(e)
+        if cause is not None:
+            e["cause"] = cause
+            self.tpdo_dominant[LEG_NAMES[cause]] = self.tpdo_dominant.get(LEG_NAMES[cause], 0) + 1
 
     # --------------------------------------------------------------- summaries
     def _summarise(self, st: _Streak) -> None:
@@ -346,8 +355,12 @@ class LateStreaks:
             rec["response_us"] = _median_max(resp)
         if st.entries and "sync_cycle" in st.entries[0]:
             rec["answers_from_cycle"] = st.entries[0]["sync_cycle"]   # the SYNC its first late answer answered
-        if legs:
-            dominant = max(legs, key=lambda leg: legs[leg]["p50"])
+        causes: dict[str, int] = {}
+        for e in st.entries:
+            if "cause" in e:
+                causes[e["cause"]] = causes.get(e["cause"], 0) + 1
+        if causes:   # the commonest cause among its late TPDOs, ties to the leg with the larger median
+            dominant = max(causes, key=lambda leg: (causes[leg], legs[leg]["p50"]))
             rec["dominant"] = LEG_NAMES[dominant]
             self.by_dominant[rec["dominant"]] = self.by_dominant.get(rec["dominant"], 0) + 1
         if st.wake_max is not None:
@@ -397,7 +410,26 @@ class LateStreaks:
             st = self.tpdo_legs[leg].stats()
             if st is not None:
                 legs[leg] = {k: st[k] for k in ("n", "p50", "p99", "max")}
-        return {"count": self.tpdos, "by_longest_leg": dict(self.tpdo_dominant), "legs_us": legs}
+        return {"count": self.tpdos, "by_leg": dict(self.tpdo_dominant), "legs_us": legs}
+
+
+UPSTREAM = LEGS[:4]   # the legs before the firmware's socket
+
+
+def _cause(e: dict) -> str | None:
+    """Where a late TPDO's time went: the firmware's read if it was in the firmware's socket while its
+    cycle still waited for it (the firmware looked too late); else, when it came in after that wait,
+    the longest leg on its way there (the firmware read is then only the wait for its next look);
+    the longest leg of all when the log cannot tell which."""
+    legs = e["legs"]
+    if not legs:
+        return None
+    if e.get("in_wait") is True:
+        return "firmware_read"
+    up = {leg: v for leg, v in legs.items() if leg in UPSTREAM}
+    if e.get("in_wait") is False and up:
+        return max(up, key=up.get)
+    return max(legs, key=legs.get)
 
 
 def _host(rec: dict, budget_ns: float) -> None:

@@ -44,7 +44,7 @@ TIMING = {
         "count": "num", "late_cycles": "num", "listed": "num", "late_cycles_by_drive": {NODE: "num"},
         "by_dominant_leg": {name: "num" for name in LEG_NAMES.values()},
         "longest": {k: "num" for k in ("drive", "cycle", "t_s", "cycles", "length_ms", "late_tpdos")},
-        "late_tpdos": {"count": "num", "by_longest_leg": {name: "num" for name in LEG_NAMES.values()},
+        "late_tpdos": {"count": "num", "by_leg": {name: "num" for name in LEG_NAMES.values()},
                        "legs_us": {leg: {k: "num" for k in ("n", "p50", "p99", "max")} for leg in LEG_NAMES}}},
 }
 FIRMWARE = {
