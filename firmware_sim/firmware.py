@@ -276,7 +276,12 @@ class Firmware:
             if rest_ns is not None and intake.fresh:
                 deadline_ns, rest_ns = min(deadline_ns, now + rest_ns), None
             if now >= deadline_ns:
-                self.counters["tpdo_wait_timeouts"] += 1
+                # what the socket holds now is the cycle's too, as a controller reads its receive FIFO at
+                # its deadline: a TPDO that came while the loop encoded a log chunk (or lost its CPU) is
+                # in time, only not yet read
+                self._take_queued(running)
+                if not intake.complete:
+                    self.counters["tpdo_wait_timeouts"] += 1
                 break
             timeout = (deadline_ns - now) * 1e-9
             if runlog.drain(2):
@@ -296,6 +301,21 @@ class Firmware:
             if msg is not None:
                 self._on_frame(msg, self.clock(), running)
         return intake.fresh
+
+    def _take_queued(self, running: bool, limit: int = 32) -> None:
+        """The frames queued on the bus now, without waiting (at most ``limit``: a babbling node
+        cannot hold the cycle), until every drive's sample is in."""
+        for _ in range(limit):
+            if self.intake.complete:
+                return
+            try:
+                msg = self.bus.recv(0.0)
+            except can.CanError:
+                self.counters["malformed"] += 1
+                continue
+            if msg is None:
+                return
+            self._on_frame(msg, self.clock(), running)
 
     def _take_notices(self) -> None:
         """The plant's answer notices queued now; the one for this cycle's SYNC is kept."""
