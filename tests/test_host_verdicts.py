@@ -13,6 +13,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -56,6 +57,27 @@ def test_the_host_condition_names_each_process_that_stalled():
     plant_only = host_condition({"budget_us": 18000.0, "firmware_wake": 0, "firmware_wake_max_us": 100.0,
                                  "plant_latch": 3, "plant_latch_max_us": 40000.0}, 1e6)
     assert plant_only["stalled"] and "firmware" not in plant_only["stall"]
+
+
+CALM = {"budget_us": 18000.0, "firmware_wake": 0, "firmware_wake_max_us": 900.0, "plant_latch": 0,
+        "plant_latch_max_us": 300.0}
+
+
+@pytest.mark.parametrize("leg, hosts", [("firmware read", True), ("plant wake-up", True), ("SYNC transport", True),
+                                        ("transport", True), ("plant compute", False), (None, False)])
+def test_a_late_streak_fault_is_the_hosts_when_a_host_leg_made_it(leg, hosts):
+    """A FAULT's late streak whose delays were mostly the processes' wake-ups and reads or the
+    kernel's delivery is the host's; one whose delays were the plant's work (where an injected TPDO
+    delay falls) or that has no leg is the controller's to answer for."""
+    fault = {"drive": 2, "cycle": 700, "streak": {"cycles": 11}}
+    if leg is not None:
+        fault["leg"] = leg
+    host = host_condition(CALM, 2e6, fault)
+    assert host["stalled"] is hosts
+    if hosts:
+        assert host["stall"] == (f"drive 2 answered late for 11 cycles, most of each delay in the {leg} "
+                                 "(the host's scheduling, not the plant's work)")
+    assert not host_condition(CALM, 2e6, None)["stalled"]
 
 
 def _summary(stalled: bool, max_torque: float, mode: str = "RUNNING") -> dict:

@@ -37,6 +37,9 @@ from tools.analysis.histogram import StreamHistogram
 LEGS = ("sync_transport", "plant_wake_up", "plant_compute", "transport", "firmware_read")
 LEG_NAMES = {"sync_transport": "SYNC transport", "plant_wake_up": "plant wake-up", "plant_compute": "plant compute",
              "transport": "transport", "firmware_read": "firmware read"}
+# the legs that are the host's scheduling and its kernel, not the plant's work or an injected delay
+# (which falls in the plant's compute leg): a fault's late streak dominated by one of them is the host's
+HOST_LEGS = ("sync_transport", "plant_wake_up", "transport", "firmware_read")
 SYNC_ID = 0x080
 TPDO1_BASE = 0x180          # TPDO1 of node n: 0x180 + n (the predefined connection set)
 STREAKS_LISTED = 20         # the first streaks listed in full (all are counted)
@@ -485,3 +488,8 @@ def fault_streak(report: dict, cause: str | None, fault_cycle: int | None) -> di
                 out["leg"] = rec["dominant"]
             return out
     return None
+
+
+def host_made(fault: dict | None) -> bool:
+    """Whether the late streak of a fault (:func:`fault_streak`) was dominated by a host leg."""
+    return fault is not None and fault.get("leg") in {LEG_NAMES[leg] for leg in HOST_LEGS}

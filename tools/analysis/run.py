@@ -21,6 +21,7 @@ import orjson
 
 from tools.analysis.formats.mcap import McapFiles
 from tools.analysis.late import fault_streak as fault_streak  # the bench's summary: re-exported here
+from tools.analysis.late import host_made as host_made
 from tools.analysis.late import streak_line as streak_line
 from tools.analysis.timing import RUN_TOPICS, RunTiming
 

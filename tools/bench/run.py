@@ -30,7 +30,7 @@ from pathlib import Path
 from bus.bus_time import bus_load, cyclic_schedule
 from host_realtime import cpu_seconds
 from runlog.reader import Part, RunFileError, copy_merge, merge_parts, read_part
-from tools.analysis.run import fault_streak, post_run, streak_line
+from tools.analysis.run import fault_streak, host_made, post_run, streak_line
 from tools.bench.launch import LaunchError, Pair, PairResult
 from tools.bench.lifetime import STOP_SIGNALS
 from tools.judge.plant_view import PlantJudge
@@ -254,11 +254,18 @@ def stall_budget_ns(scenario: Scenario, rate_hz: float) -> float:
     return max(period, scenario.firmware.tpdo_loss_ms * 1e6 - 2 * period)
 
 
-def host_condition(stalls: dict, period_ns: float) -> dict:
+def host_condition(stalls: dict, period_ns: float, late_fault: dict | None = None) -> dict:
     """The ``host`` object of a real-time summary: the host's stalls past the supervision's budget
     during the run, named; a real-time verdict taken while ``stalled`` says more of the host than
-    of the controller (a campaign calls such a failure ``error: host``)."""
+    of the controller (a campaign calls such a failure ``error: host``). ``late_fault``: the late
+    streak a FAULT came from (``tools.analysis.late.fault_streak``); one that a host leg dominated
+    (the processes' wake-ups and reads, the kernel's delivery: not the plant's work, where an
+    injected delay falls) is the host's as well, however short each of its delays."""
     named = []
+    if host_made(late_fault):
+        streak = late_fault["streak"]
+        named.append(f"drive {late_fault['drive']} answered late for {streak['cycles']} cycles, most of each delay in "
+                     f"the {late_fault['leg']} (the host's scheduling, not the plant's work)")
     if stalls["firmware_wake"]:
         named.append(f"the firmware woke up to {stalls['firmware_wake_max_us'] / 1e3:.1f} ms late "
                      f"({stalls['firmware_wake']} cycle(s) past {stalls['budget_us'] / 1e3:.1f} ms)")
@@ -334,7 +341,6 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
                                                   1.0 / fw_rate if mode == "lockstep" else None, judge,
                                                   stall_budget_ns=budget)
     summary["plant_view"] = judge.verdict()
-    summary["host"] = host_condition(timing.pop("host_stalls"), 1e9 / fw_rate) if budget is not None else None
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
     if cyc and traj and timing.get("cycles"):
@@ -342,10 +348,13 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
     timing["bus_load_model"] = {"bitrate": bitrate, "cyclic_fraction": bus_load(cyclic_schedule(fw_rate), bitrate),
                                 "cyclic_fraction_worst_stuffing": bus_load(cyclic_schedule(fw_rate), bitrate, True)}
     late = timing.get("late_streaks")
+    late_fault = None
     if late is not None:   # a FAULT on a late streak: which leg it was
-        fault = fault_streak(late, summary["firmware"].get("cause"), summary["firmware"].get("fault_cycle"))
-        if fault is not None:
-            late["fault"] = fault
+        late_fault = fault_streak(late, summary["firmware"].get("cause"), summary["firmware"].get("fault_cycle"))
+        if late_fault is not None:
+            late["fault"] = late_fault
+    stalls = timing.pop("host_stalls", None)
+    summary["host"] = host_condition(stalls, 1e9 / fw_rate, late_fault) if budget is not None else None
     summary["timing"] = timing
     summary["faults"] = [r["message"] for r in topics.get("/plant/log", []) + topics.get("/firmware/log", [])
                          if r["level"] >= 4]
