@@ -149,6 +149,10 @@ class Supervisor:
         running = self.safety.mode == Mode.RUNNING
         for n in self.nodes:
             d = self.drives[n]
+            if running and n in late_fault:
+                # a fault a late answer reports is a fault all the same, also when the drive's answer
+                # to this SYNC (without the bit) came too: CiA 402 leaves FAULT only on a fault reset
+                self.safety.fault(f"drive {n} statusword fault bit set (in a late TPDO)", cycle)
             sample = fresh.get(n)
             if sample is not None:
                 d.answered(t)
@@ -161,8 +165,6 @@ class Supervisor:
                 # a late answer is not a sample: predicted through, and the loss goes on growing, so a
                 # drive that only ever answers late faults after the window like a silent one
                 cause = LATE
-                if running and n in late_fault:
-                    self.safety.fault(f"drive {n} statusword fault bit set (in a late TPDO)", cycle)
             else:
                 self.counters["missing_tpdo"] += 1
                 cause = STALE if n in stale else MISSING
