@@ -368,3 +368,19 @@ def test_either_drive_not_enabled_in_time_faults(drives, node):
     k = d.k
     rpdos = d.cycle(statusword=stuck)
     _faulted_with_zero_torque(d, rpdos, "drives not enabled after 3 cycles", k)
+
+
+# ----------------------------------------------------------------- bring-up (its steps: tests/test_bring_up_checks.py)
+def test_a_failed_bring_up_is_a_fault_and_no_drive_is_enabled(drives, monkeypatch):
+    import firmware_sim.firmware as firmware_module
+    from firmware_sim.bring_up import BringUpError
+
+    def failing(*args):
+        raise BringUpError("drive 2: 0x6061 does not show mode 10 after writing 0x6060")
+
+    monkeypatch.setattr(firmware_module, "bring_up", failing)
+    d = drives()
+    assert d.fw.run(lambda: False) == 1
+    assert d.fw.safety.mode == Mode.FAULT
+    assert d.fw.safety.cause == "bring-up: drive 2: 0x6061 does not show mode 10 after writing 0x6060"
+    assert d.rpdos() == {}   # not one RPDO (let alone an enable) went out
