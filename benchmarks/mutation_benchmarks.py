@@ -59,7 +59,8 @@ MODULES = {
                                     "tests/test_observer.py", "tests/test_gain_tuner.py",
                                     "tests/test_estimation.py", "tests/test_reference.py",
                                     "tests/test_digital_step.py", "tests/test_controller_step.py",
-                                    "tests/test_controller_units.py"]),
+                                    "tests/test_controller_units.py", "tests/test_spline_short_loop.py",
+                                    "tests/test_safety_checks_parts.py"]),
 }
 SOURCE_PACKAGES = ["bus", "controller", "plant_emulator", "firmware_sim", "runlog", "tools"]
 
