@@ -245,6 +245,101 @@ def rows_mutation(r: dict) -> list[Row]:
              fmt(m.get("score_percent"), "%")) for m in r["mutation"]]
 
 
+MUTATION_NOTES = ROOT / "benchmarks" / "mutation_notes.md"
+_SURVIVOR = re.compile(r"^(?P<mod>[\w.]+?)\.x(?:_(?P<func>\w+)|ǁ(?P<cls>\w+)ǁ(?P<meth>\w+))__mutmut_(?P<n>\d+)$")
+_NAMED = re.compile(r"`(?P<name>[A-Za-z_][\w.]*)`(?P<nums>(?:[\s,]*\d+(?:\s*[–-]\s*\d+)?)*)")
+
+
+def survivor_key(name: str) -> tuple[str, str | None, str, int] | None:
+    """mutmut's ``controller.digital_step.xǁDigitalControlStepǁ__init____mutmut_43`` → (module
+    ``digital_step``, class, function, number); None for a name of another shape."""
+    m = _SURVIVOR.match(name)
+    if m is None:
+        return None
+    module = m["mod"].rsplit(".", 1)[-1]
+    return module, m["cls"], m["func"] or m["meth"], int(m["n"])
+
+
+def _label(key: tuple[str, str | None, str, int]) -> str:
+    module, cls, func, _ = key
+    return ".".join(p for p in (module, cls, func) if p)
+
+
+def notes_section(target: str, notes: str) -> list[str]:
+    """The bullets of mutation_notes.md's "Equivalent survivors" subsection for ``target``
+    (``controller/*`` → ``### controller/``), each joined onto one line."""
+    _, _, rest = notes.partition("## Equivalent survivors")
+    heading = target.rstrip("*")
+    bullets: list[str] = []
+    inside = False
+    for line in rest.splitlines():
+        if line.startswith("#"):
+            inside = line.strip("# ").strip().strip("`") == heading
+            continue
+        if not inside:
+            continue
+        if line.startswith("- "):
+            bullets.append(line[2:].strip())
+        elif line.startswith("  ") and bullets:
+            bullets[-1] += " " + line.strip()
+    return bullets
+
+
+def judged(bullet: str, default_module: str | None) -> set[tuple[str | None, str | None, str, int]]:
+    """The mutants a bullet judges: each `name` followed by its numbers (``5–8`` a range); a name
+    without a module takes the one of the name before it in the bullet (or ``default_module``)."""
+    out = set()
+    module = default_module
+    for m in _NAMED.finditer(bullet):
+        parts = m["name"].split(".")
+        nums = re.findall(r"(\d+)(?:\s*[–-]\s*(\d+))?", m["nums"])
+        if not nums or not all(p.isidentifier() for p in parts):
+            continue
+        if len(parts) >= 2:
+            module = parts[0]
+            parts = parts[1:]
+        cls = parts[0] if len(parts) == 2 else None
+        for a, b in nums:
+            for n in range(int(a), int(b or a) + 1):
+                out.add((module, cls, parts[-1], n))
+    return out
+
+
+def survivors_text(r: dict, notes_path: Path = MUTATION_NOTES) -> str:
+    """Under the mutation table: each module's survivors and why each is equivalent (from
+    benchmarks/mutation_notes.md); a survivor the notes do not judge is named as such."""
+    notes = notes_path.read_text(encoding="utf-8") if notes_path.is_file() else ""
+    out = []
+    for m in r["mutation"]:
+        names = m.get("survivors") or []
+        if not names:
+            continue
+        keys = [k for k in map(survivor_key, names) if k is not None]
+        single = m["target"].rsplit("/", 1)[-1].removesuffix(".py") if m["target"].endswith(".py") else None
+        bullets = notes_section(m["target"], notes)
+        claimed = set().union(*(judged(b, single) for b in bullets)) if bullets else set()
+
+        groups: dict[str, list[int]] = {}
+        for k in keys:
+            groups.setdefault(_label(k), []).append(k[3])
+        listing = "; ".join(f"`{label}` {', '.join(map(str, sorted(ns)))}" for label, ns in sorted(groups.items()))
+        out.append(f"Survivors of `{m['target']}` in this run ({len(names)}): {listing}.")
+        missing = [k for k in keys if k not in claimed and (k[0], None, k[2], k[3]) not in claimed]
+        if bullets:
+            out.append("")
+            out.append("Each judged equivalent (`benchmarks/mutation_notes.md`), with why:")
+            out.append("")
+            out += [f"- {b}" for b in bullets]
+        out.append("")
+        out.append("Not judged in the notes: " + (", ".join(f"`{_label(k)}` {k[3]}" for k in missing) + "."
+                                                  if missing else "none."))
+        out.append("")
+    return "\n".join(out).rstrip()
+
+
+EXTRA: dict[str, Callable[[dict], str]] = {"mutation": survivors_text}
+
+
 FORMATTERS: dict[str, Callable[[dict], list[Row]]] = {
     name: globals()[f"rows_{name}"] for name in ORDER}
 
@@ -275,7 +370,11 @@ def section(name: str, report: dict) -> str:
     head = f"## {name} — {TITLES.get(name, name)}\n\n`{command}`"
     if speed is not None:
         head += f" (this run's `python_speed_us`: {fmt(speed)})"
-    return f"{head}\n\n{table(rows)}\n"
+    try:
+        extra = EXTRA[name](report) if name in EXTRA else ""
+    except (KeyError, TypeError, ValueError) as e:
+        extra = f"(the survivors could not be listed: {type(e).__name__} {e})"
+    return f"{head}\n\n{table(rows)}\n" + (f"\n{extra}\n" if extra else "")
 
 
 def carried_sections(path: Path) -> tuple[str, dict[str, str]]:
