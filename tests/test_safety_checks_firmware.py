@@ -201,7 +201,7 @@ def test_the_same_run_without_a_bad_value_keeps_running(drives):
     assert rpdos[1] == (ENABLE_OPERATION, 250)   # 0.25 N·m of a 1 N·m rated drive
 
 
-UPSTREAM = ("k1", "k2", "k3", "f1", "f2", "x", "y", "theta")
+UPSTREAM = ("k1", "k2", "k3", "f1", "f2", "x", "y", "theta", "ref.v", "ref.omega", "ref.x", "ref.theta")
 
 
 def _bad_upstream(d: Drives, name: str) -> None:
@@ -212,6 +212,11 @@ def _bad_upstream(d: Drives, name: str) -> None:
         setattr(ctrl.gains, name, math.nan)
     elif name in ("f1", "f2"):
         setattr(ctrl.observer, name, math.nan)
+    elif name.startswith("ref."):   # e.g. a waypoint loop A, B, A: zero speed at its knots, ω_r = 0/0
+        trajectory = step.trajectory
+        real = trajectory.sample
+        field = name.removeprefix("ref.")
+        step.trajectory = type("Bad", (), {"sample": staticmethod(lambda t: real(t)._replace(**{field: math.nan}))})()
     else:
         i = ("x", "y", "theta").index(name)
         measure = step.measure
@@ -225,8 +230,8 @@ def _bad_upstream(d: Drives, name: str) -> None:
 
 
 @pytest.mark.parametrize("value", UPSTREAM)
-def test_a_non_finite_gain_estimate_or_pose_reaches_the_check_through_the_torque_law(drives, value):
-    # gains, observer estimate and pose are read by the check through what they make (τ, e):
+def test_a_non_finite_gain_estimate_pose_or_reference_reaches_the_check_through_the_torque_law(drives, value):
+    # gains, observer estimate, pose and reference are read by the check through what they make (τ, e):
     # the real controller, nothing replaced, carries a NaN in any of them into the checked values
     d = drives()
     d.running()
