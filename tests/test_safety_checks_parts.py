@@ -232,8 +232,11 @@ def test_quantise_clips_each_way(sign):
 
 @pytest.mark.parametrize("sign", (1, -1))
 def test_the_activation_slope_stays_finite_each_way(sign):
-    # cosh overflows a float past |x| ≈ 710: the argument is clamped (ġ is 0 to double precision there)
-    assert activation_slope(sign * 1e6, 1.0) == 1.0 / math.cosh(350.0) ** 2
+    # cosh overflows a float past |x| ≈ 710 (OverflowError): ġ = sech²(ax) must come out finite, and
+    # sech²(10⁶) is 0 to double precision (4e^(−2·10⁶)); where the clamp sits is no claim of this test
+    for a in (1.0, 1e3):
+        slope = activation_slope(sign * 1e6, a)
+        assert math.isfinite(slope) and 0.0 <= slope < 1e-300
 
 
 @pytest.mark.parametrize(("polarity", "sign"), list(itertools.product((1, -1), (1, -1))))
