@@ -241,8 +241,10 @@ def rows_analyze(r: dict) -> list[Row]:
 
 
 def rows_mutation(r: dict) -> list[Row]:
-    return [(f"`{m['target']}`", f"{m.get('killed', '—')} killed of {m.get('total', '—')}", "all mutants",
-             fmt(m.get("score_percent"), "%")) for m in r["mutation"]]
+    def killed(m: dict) -> str:
+        timeouts = f" + {m['timeout']} timeout" if m.get("timeout") else ""
+        return f"{m.get('killed', '—')} killed{timeouts} of {m.get('total', '—')}"
+    return [(f"`{m['target']}`", killed(m), "all mutants", fmt(m.get("score_percent"), "%")) for m in r["mutation"]]
 
 
 MUTATION_NOTES = ROOT / "benchmarks" / "mutation_notes.md"
