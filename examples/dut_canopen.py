@@ -86,7 +86,9 @@ class Drive:
         self.updates = 0
         self.cw = 0
 
-    def set_up(self, period_us: int, max_torque_nm: float) -> None:
+    def set_up(self, period_us: int, max_torque_nm: float, sync_window_us: int | None = None) -> None:
+        """``sync_window_us``: the drive's SYNC watchdog window (0x2003, where it has one) to write;
+        None keeps the drive's own."""
         sdo = self.node.sdo
         if sdo[0x1000].raw & 0xFFFF != 402:
             raise SystemExit(f"drive {self.node.id}: not a CiA 402 drive")
@@ -101,6 +103,8 @@ class Drive:
         if sdo[0x6061].raw != 10:
             raise SystemExit(f"drive {self.node.id}: mode 10 not accepted")
         sdo[0x1006].raw = period_us
+        if sync_window_us is not None and 0x2003 in self.node.object_dictionary:
+            sdo[0x2003].raw = sync_window_us
         for pdo in (self.node.rpdo[1], self.node.tpdo[1]):  # the EDS's mapping, written over SDO
             pdo.read(from_od=True)
             pdo.save()
@@ -213,8 +217,12 @@ def main(argv=None) -> int:
     if booted != set(nodes):
         print(f"dut: no boot-up from drive(s) {sorted(set(nodes) - booted)}", file=sys.stderr)
         return 3
+    # lockstep: the next SYNC waits for the answers to the last, so a SYNC may come late by however
+    # long the host holds a process; the drives' SYNC watchdog (0x2003) must not take that for a
+    # lost master (the built-in firmware writes firmware.lockstep_sync_watchdog_ms = 1 s likewise)
+    window = 1_000_000 if a.lockstep else None
     for d in drives:
-        d.set_up(round(period * 1e6), a.max_torque)
+        d.set_up(round(period * 1e6), a.max_torque, window)
     network.nmt.send_command(0x01)   # start (all)
     print(f"dut: drives {nodes} set up, {a.rate:g} Hz, {'lockstep' if a.lockstep else 'real time'}", flush=True)
 

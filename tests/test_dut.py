@@ -288,11 +288,13 @@ def test_a_dut_that_floods_the_bus_leaves_the_plant_standing(tmp_path):
     script = tmp_path / "flood.py"
     script.write_text(FLOOD, encoding="utf-8")
     scenario = tmp_path / "s.toml"
-    scenario.write_text(f"[dut]\ncommand = [\"{{python}}\", \"{script}\"]\nready_timeout_s = 2.0\n"
+    # the DUT floods from its start until the bench gives up on it: 10 s, many times its start-up
+    # (python and python-can: ~0.3 s on a quiet host, seconds on a loaded one, when 2 s saw no frame)
+    scenario.write_text(f"[dut]\ncommand = [\"{{python}}\", \"{script}\"]\nready_timeout_s = 10.0\n"
                         "stop_grace_s = 1.0\n", encoding="utf-8")
     r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--scenario", str(scenario))
     assert r.returncode == 2, r.stdout + r.stderr            # never enabled a drive: not judged
-    assert "within 2 s" in s["dut"]["error"] and s["dut"]["stopped_by_bench"]
+    assert "within 10 s" in s["dut"]["error"] and s["dut"]["stopped_by_bench"]
     plant = s["plant"]
     assert plant["exit_status"] == 0
     assert plant["unknown_id"] > 0 and plant["malformed"] > 0   # counted and dropped, the plant stood
