@@ -8,10 +8,10 @@ from pathlib import Path
 
 from tools import command
 from tools.analysis import commands as analysis_commands
-from tools.bench import commands as bench_commands
-from tools.campaign import commands as campaign_commands
-from tools.live import commands as live_commands
-from tools.tracking import commands as tracking_commands
+
+# the other wings' parsers are built (their modules imported) only for a command that is not the
+# analysis wing's: ``wmr-hil analyze LOG`` pays for its own parser alone (the bench wing's pulls in
+# the live server, the EDS checker and the run logger: ~0.1 s of a 0.3 s analysis of a log)
 
 
 def cmd_dbc(args: argparse.Namespace) -> int:
@@ -29,10 +29,20 @@ def cmd_dbc(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(analysis_only: bool = False) -> argparse.ArgumentParser:
+    """The whole ``wmr-hil`` parser; ``analysis_only``: only the analysis wing's commands (``analyze``,
+    ``plot``, ``export``: :data:`tools.analysis.commands.COMMANDS`), which import nothing of the others."""
     p = argparse.ArgumentParser(prog="wmr-hil", description="HIL bench for WMR trajectory tracking over CAN")
     command.add_verbose(p)
     sub = p.add_subparsers(dest="command", required=True)
+    if analysis_only:
+        analysis_commands.add_parsers(sub)
+        return p
+    from tools.bench import commands as bench_commands
+    from tools.campaign import commands as campaign_commands
+    from tools.live import commands as live_commands
+    from tools.tracking import commands as tracking_commands
+
     tracking_commands.add_parsers(sub)
     d = sub.add_parser("dbc", help="write a DBC of the cyclic frames")
     d.add_argument("-o", "--output", default="-", help="file (default: standard output)")
@@ -46,12 +56,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command_word(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names (its first word after ``-v``), or None."""
+    words = [a for a in argv if a not in ("-v", "--verbose")]
+    return words[0] if words else None
+
+
 def main(argv: list[str] | None = None) -> int:
-    return command.run(build_parser().parse_args(argv))
+    argv = sys.argv[1:] if argv is None else argv
+    return command.run(build_parser(_command_word(argv) in analysis_commands.COMMANDS).parse_args(argv))
 
 
 if __name__ == "__main__":
     _status = main()
-    if sys.argv[1:2] and sys.argv[1] in bench_commands.PROCESS_COMMANDS:
-        command.end_process(_status)
+    if sys.argv[1:2] and sys.argv[1] not in analysis_commands.COMMANDS:
+        from tools.bench.commands import PROCESS_COMMANDS  # imported already: its parsers were built
+
+        if sys.argv[1] in PROCESS_COMMANDS:
+            command.end_process(_status)
     sys.exit(_status)

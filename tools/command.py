@@ -10,8 +10,6 @@ import argparse
 import logging
 import sys
 
-from tools.scenario import ScenarioError
-
 log = logging.getLogger("wmr_hil")
 
 
@@ -25,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ScenarioError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:   # a ScenarioError too (a ValueError): tools.scenario not imported here
         print(f"wmr-hil {args.command}: {exc}", file=sys.stderr)
         return 2
     except FloatingPointError as exc:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+COMMANDS = ("analyze", "plot", "export")   # tools.cli builds only these parsers for one of them
+
 
 def _later(name: str):
     def run(args: argparse.Namespace) -> int:
