@@ -36,6 +36,8 @@ def _mutate(b: bytearray, rng: random.Random) -> bytes:
 def mutated(seed: int, n: int = 3000) -> bytes:
     rng = random.Random(seed)
     base = candump_lines([cia402_bus(n // 5, seed=seed, emcy_at=(3, 7))])
+    if seed % 2:   # python-can's CanutilsLogWriter: a direction after the data, " R" or " T"
+        base = [line[:-1] + (" R\n" if i % 3 else " T\n") for i, line in enumerate(base)]
     base += ["(1700000000.123456) vcan0 1ABCDEF0#DEADBEEF\n", "(1700000000.123456) can0 123##1001122\n",
              "(1700000000.123456) can0 123#R\n", "(1700000000.1234) can0 7FF#R3\n", "(1.5) c 1#\n",
              "(1700000000.12345678) can0 080#00 T\n", "(1.000001) can0 701#05\r\n", "(2.5) can0 181#0011  \n",
@@ -75,12 +77,17 @@ def test_the_checked_path_takes_what_the_regex_takes(tmp_path, seed):
     assert fast.lines == len(ends)
 
 
-def test_a_clean_log_needs_no_pyarrow(tmp_path):
+@pytest.mark.parametrize("writer", ["synthlog", "python-can"])
+def test_a_clean_log_needs_no_pyarrow(tmp_path, writer):
     import subprocess
     import sys
 
     path = tmp_path / "c.log"
-    path.write_text("".join(candump_lines([cia402_bus(200)])))
+    if writer == "python-can":   # its lines end in a direction: "(1000.000019) can1 080#00 R"
+        write_python_can(path, cia402_bus(200))
+        assert path.read_text().splitlines()[0].endswith(" R")
+    else:
+        path.write_text("".join(candump_lines([cia402_bus(200)])))
     code = ("import sys; from tools.analysis.formats import CanLogReader; r = CanLogReader(sys.argv[1]); "
             "n = sum(len(b) for b in r); print(n, r.unreadable_lines, 'pyarrow' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)

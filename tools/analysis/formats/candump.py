@@ -272,7 +272,7 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     fd = nxt == 35
     rtr = nxt == 82
     data_start = np.where(fd, h + 3, h + 1)
-    dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
+    dlc = np.where(rtr, 0, (_data_end(raw, en, data_start) - data_start) // 2)
     good &= ~rtr & ~(fd & (raw[np.clip(h + 3, 0, top)] == 82))   # remote frames (also FD 'R'): the
     # capture path (how 'R', a length digit and data split is the regex's)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
@@ -339,13 +339,31 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     fd = nxt == 35
     rtr = nxt == 82
     data_start = st + np.where(fd, h + 3, h + 1)
-    e = en - 1                                   # the newline; before it maybe '\r' and ' R' / ' T'
-    e = np.where(raw[e - 1] == 13, e - 1, e)
-    e = np.where(raw[e - 2] == 32, e - 2, e)
-    dlc = np.where(rtr, 0, (e - data_start) // 2)
+    dlc = np.where(rtr, 0, (_data_end(raw, en, data_start) - data_start) // 2)
     rtr |= fd & (raw[st + h + 3] == 82)
     return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
             ~rtr)   # remote frames: the capture path, as in _candump_fast
+
+
+_BLANK = np.zeros(256, bool)
+_BLANK[[9, 10, 12, 13, 32]] = True   # RE2's \s
+
+
+def _data_end(raw: np.ndarray, en: np.ndarray, data_start: np.ndarray) -> np.ndarray:
+    """Where the data of regex-checked lines ending at ``en`` ends: before the newline blanks,
+    maybe a direction ``R`` / ``T`` with blanks before it (``\\s+[RT]``), maybe blanks again."""
+    e = _strip_blanks(raw, en - 1, data_start)
+    direction = ((raw[e - 1] == 82) | (raw[e - 1] == 84)) & _BLANK[raw[e - 2]] & (e - 2 >= data_start)
+    return _strip_blanks(raw, np.where(direction, e - 1, e), data_start)
+
+
+def _strip_blanks(raw: np.ndarray, e: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """``e`` moved back over the blanks before it (not before ``floor``)."""
+    while True:
+        back = _BLANK[raw[e - 1]] & (e > floor)
+        if not back.any():
+            return e
+        e = e - back
 
 
 def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
@@ -362,7 +380,8 @@ def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
 def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int],
                      crlf: bool = True):
     """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_layout`) that are plain classic data
-    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in LF or CR LF —
+    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, maybe `` R`` or `` T`` after
+    them (python-can's direction), ending in LF or CR LF —
     checked byte by byte with numpy (:func:`_swar_check`), and cut: (ok, (t_ns, raw_id, id_len,
     dlc, name words)) for the ``ok`` rows, or (ok, None) if none. Every line this accepts matches
     ``CANDUMP_RE`` (with the same fields), so no regex needs to see it; the others take the regex
@@ -382,10 +401,12 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     base = np.where(col > P + h, 0, spec.need[0])
     spec.need = np.stack([np.where((col > P + h) & (col <= P + h + k), 0x80, base) for k in range(17)])
     table = spec.need_words()
-    length = en - st
-    dl = length - (h + 2)                                # data characters before the line end: LF
+    end = en - 1                                         # the line end: LF
     if crlf:                                             # or CR LF
-        dl -= raw[en - 2] == 13
+        end = end - (raw[en - 2] == 13)
+    # python-can's direction after the data, one blank before it: `` R`` / `` T`` (CanutilsLogWriter)
+    direction = (raw[end - 2] == 32) & ((raw[end - 1] == 82) | (raw[end - 1] == 84))
+    dl = end - st - (h + 1) - 2 * direction              # data characters
     cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0),
                             skip=P // 8)
     ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
