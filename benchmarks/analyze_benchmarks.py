@@ -28,6 +28,18 @@ gives its process's CPU time (``cpu_s``; ``median_cpu_ratio``): on a machine sha
 the two ratios. Every measurement is a fresh process timed from its start, imports included; python-can's is
 ``import can`` and ``can.LogReader`` iterating every message (nothing of ours in that process). The project's modules
 are byte-compiled first, as an installed command's are.
+
+Issue 29's figures (``--only speed``, ``report["speed"]``): the wall time of the whole ``wmr-hil analyze
+LOG --json F`` process (the console script's body, ``tools.cli.main``: interpreter start, imports,
+reading, the report printed and written, the interpreter's end) over that of python-can's reference
+``can.LogReader`` alone iterating the same file, each timed from its spawn to its exit by this process,
+with the child's max RSS (``wait4``), in A B B A order; candump, ASC, BLF and TRC logs of 300 k and
+1.5 M frames (``--speed-frames``) written by python-can's own writers (``CanutilsLogWriter``, ``ASCWriter``,
+``BLFWriter``, ``TRCWriter``). Per file: every round's ratio, their min and median, the goal (≤ 0.2;
+ASC and BLF of 1.5 M frames ≤ 0.1; max RSS ≤ 300 MB) and whether the median meets it, and whether
+both processes counted the same frames::
+
+    python benchmarks/analyze_benchmarks.py --only speed --rounds 4 --json out/benchmarks/analyze.json
 """
 
 from __future__ import annotations
@@ -146,6 +158,71 @@ def abba(path: Path, reference: str, rounds: int) -> dict:
             f"{reference}_peak_rss_mb": max(r["peak_rss_mb"] for r in runs[reference])}
 
 
+# issue 29: wall of the whole `wmr-hil analyze` run over python-can's LogReader alone, by frames and format
+SPEED_GOALS = {300_000: {"candump": 0.2, "asc": 0.2, "blf": 0.2, "trc": 0.2},
+               1_500_000: {"candump": 0.2, "asc": 0.1, "blf": 0.1, "trc": 0.2}}
+RSS_GOAL_MB = 300.0
+SPEED_SUFFIX = {"candump": ".log", "asc": ".asc", "blf": ".blf", "trc": ".trc"}
+CONSOLE_SCRIPT = "import sys; from tools.cli import main; sys.exit(main())"   # what the wmr-hil script runs
+REFERENCE = "import sys, can\nn = 0\nfor _ in can.LogReader(sys.argv[1]):\n    n += 1\nprint(n)"
+
+
+def timed(argv: list[str]) -> dict:
+    """One process, timed from its spawn to its exit (wall [s]), its max RSS [MB] (``wait4``), its
+    standard output."""
+    import tempfile
+
+    with tempfile.TemporaryFile() as out:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(argv, cwd=ROOT, stdout=out, stderr=subprocess.DEVNULL)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        if p.returncode:
+            raise RuntimeError(f"{argv[2:]}: exit status {p.returncode}")
+        out.seek(0)
+        text = out.read().decode()
+    return {"wall_s": wall, "max_rss_mb": ru.ru_maxrss / 1024, "cpu_s": ru.ru_utime + ru.ru_stime,
+            "load": os.getloadavg()[0], "stdout": text}
+
+
+def speed_figure(fmt: str, frames: int, rounds: int) -> dict:
+    """Issue 29's figure of one log: ``wmr-hil analyze LOG --json F`` vs python-can's LogReader, ABBA."""
+    import json
+    import tempfile
+
+    path = python_can_log(SPEED_SUFFIX[fmt], frames)
+    with open(path, "rb") as fh:   # in the page cache for every measurement, the first one included
+        while fh.read(1 << 24):
+            pass
+    report_json = Path(tempfile.mkdtemp()) / "report.json"
+    argv = {"analyze": [sys.executable, "-c", CONSOLE_SCRIPT, "analyze", str(path), "--json", str(report_json)],
+            "python-can": [sys.executable, "-c", REFERENCE, str(path)]}
+    runs: dict[str, list[dict]] = {"analyze": [], "python-can": []}
+    counts = {}
+    for i in range(rounds):
+        for kind in (("analyze", "python-can") if i % 2 == 0 else ("python-can", "analyze")):
+            r = timed(argv[kind])
+            out = r.pop("stdout")
+            counts[kind] = (json.loads(report_json.read_text())["timing"]["frames"] if kind == "analyze"
+                            else int(out.split()[-1]))
+            runs[kind].append(r)
+            print(f"  speed {path.name} {kind}: {r}", file=sys.stderr, flush=True)
+    ratios = [a["wall_s"] / b["wall_s"] for a, b in zip(runs["analyze"], runs["python-can"])]
+    goal = SPEED_GOALS.get(frames, {}).get(fmt, 0.2)
+    rss = max(r["max_rss_mb"] for r in runs["analyze"])
+    return {"format": fmt, "frames": frames, "file": str(path), "size_mb": path.stat().st_size / 1e6,
+            "writer": "python-can", "reference": "python-can", "rounds": rounds,
+            "analyze_wall_s": [r["wall_s"] for r in runs["analyze"]],
+            "reference_wall_s": [r["wall_s"] for r in runs["python-can"]],
+            "wall_ratios": ratios, "min_wall_ratio": min(ratios), "median_wall_ratio": statistics.median(ratios),
+            "goal_wall_ratio": goal, "meets_goal": statistics.median(ratios) <= goal and rss <= RSS_GOAL_MB,
+            "analyze_max_rss_mb": rss, "reference_max_rss_mb": max(r["max_rss_mb"] for r in runs["python-can"]),
+            "goal_max_rss_mb": RSS_GOAL_MB, "frames_analyze": counts["analyze"],
+            "frames_python_can": counts["python-can"], "counts_agree": counts["analyze"] == counts["python-can"],
+            "runs": runs}
+
+
 def set_dir(d: Path) -> None:
     global DIR
     DIR = d
@@ -183,7 +260,8 @@ def compressed(path: Path, kind: str) -> Path:
 def python_can_log(suffix: str, frames: int = 1_000_000) -> Path:
     from tools.analysis.synthlog import cia402_bus, write_python_can
 
-    path = DIR / f"bus_{frames // 1000}k{suffix}"
+    # a candump log by python-can's writer: named apart from candump()'s (the project's writer)
+    path = DIR / f"bus_{frames // 1000}k{'_python_can' if suffix == '.log' else ''}{suffix}"
     if not path.exists():
         write_python_can(path, cia402_bus(frames // 5))
     return path
@@ -276,7 +354,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=2, help="A B rounds (alternating order)")
     ap.add_argument("--template", help="a bench run.mcap whose messages the synthetic runs copy")
-    ap.add_argument("--only", choices=("candump", "asc", "blf", "trc", "gz", "zst", "mcap"), action="append")
+    ap.add_argument("--only", choices=("candump", "asc", "blf", "trc", "gz", "zst", "mcap", "speed"), action="append")
+    ap.add_argument("--speed-frames", type=int, action="append",
+                    help="issue 29's sizes (--only speed; default 300 k and 1.5 M frames)")
     ap.add_argument("--lines", type=int, action="append", help="candump sizes (default 1.5 M and 6 M lines)")
     ap.add_argument("--frames", type=int, action="append", help="ASC/BLF/TRC sizes (default 1 M frames)")
     ap.add_argument("--runs", nargs="+", default=[], help="bench run directories (run.mcap, plant.mcap, firmware.mcap"
@@ -289,10 +369,17 @@ def main() -> None:
     # with PYTHONDONTWRITEBYTECODE set every child would compile them again (~40 ms of CPU)
     for package in ("tools", "bus", "runlog", "wmr_hil_errors"):
         compileall.compile_dir(ROOT / package, quiet=1)
-    only = set(args.only or ("candump", "asc", "blf", "trc", "mcap"))
+    only = set(args.only or ("speed", "candump", "asc", "blf", "trc", "mcap"))
     sizes = args.frames or [1_000_000]
     report: dict = {"uptime_load_start": os.getloadavg(), "cpus": os.cpu_count(), "results": []}
     t_start = time.time()
+    if "speed" in only:
+        figures = [speed_figure(fmt, frames, max(args.rounds, 2)) for frames in args.speed_frames or SPEED_GOALS
+                   for fmt in SPEED_SUFFIX]
+        report["speed"] = {"what": "wall of `wmr-hil analyze LOG --json F` / wall of python-can's LogReader alone, "
+                                   "each a fresh process timed from spawn to exit, ABBA",
+                           "all_meet_goals": all(f["meets_goal"] and f["counts_agree"] for f in figures),
+                           "figures": figures}
     if "candump" in only:
         for lines in args.lines or (1_500_000, 6_000_000):
             report["results"].append(abba(candump(lines), "python-can", args.rounds))
@@ -307,10 +394,13 @@ def main() -> None:
             for path in plain:
                 report["results"].append(abba(compressed(path, kind), "python-can", args.rounds))
     if "mcap" in only and (args.template or not args.runs):
-        if not args.template:
+        if not args.template and not args.only:   # the default run (make benchmarks): no bench run to copy
+            print("analyze_benchmarks: no --template RUN.mcap: the MCAP runs skipped", file=sys.stderr)
+        elif not args.template:
             ap.error("--template RUN.mcap is needed for the MCAP runs (a bench run: wmr-hil bench --rate 1000)")
-        for seconds in (60, 300):
-            report["results"].append(abba(synth_run(seconds, Path(args.template)), "mcap", args.rounds))
+        else:
+            for seconds in (60, 300):
+                report["results"].append(abba(synth_run(seconds, Path(args.template)), "mcap", args.rounds))
     for d in map(Path, args.runs):
         report["results"].append(abba(d / "run.mcap", "mcap", args.rounds))
         report["results"].append(post_run_figures(d, args.rounds))
