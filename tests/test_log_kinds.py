@@ -395,8 +395,9 @@ def _mutate(line: bytes, rng) -> bytes:
     return bytes(b)
 
 
+@pytest.mark.parametrize("rate", [0.3, 0.004])   # 0.004: a few odd lines a block, cut apart from it
 @pytest.mark.parametrize("version", ["1.0", "1.1", "1.2", "1.3", "2.0", "2.1"])
-def test_trc_token_cut_reads_what_the_regex_captures_read(tmp_path, version):
+def test_trc_token_cut_reads_what_the_regex_captures_read(tmp_path, version, rate):
     # the numpy cut of frame lines (tokens) against RE2's captures of the version's regex, the
     # format's definition, on lines mutated at random: the same frames, fields and event data
     import random
@@ -413,14 +414,16 @@ def test_trc_token_cut_reads_what_the_regex_captures_read(tmp_path, version):
     head = "" if version == "1.0" else f";$FILEVERSION={version}\n" + TRC_START
     rng = random.Random(version)
     lines = []
-    for n in range(1, 3000):
-        cid = rng.choice([0x000, 0x081, 0x701, 0x181, 0x1ABCDEF0])
+    for n in range(1, 3000) if rate > 0.1 else range(10000, 22000):   # (fixed: numbers of one width)
+        fixed = rate < 0.1   # PEAK's and python-can's fixed columns: a block's lines a few layouts
+        cid = rng.choice([0x000, 0x081, 0x701, 0x181] + ([] if fixed else [0x1ABCDEF0]))
         width = 8 if cid > 0x7FF else 4
-        dlc = rng.randrange(9)
-        line = body[version].format(n=n, t=1000 + n, f=rng.randrange(1000), b=rng.randrange(1, 3),
+        dlc = rng.randrange(1 if fixed else 0, 9)
+        f = rng.randrange(1000)
+        line = body[version].format(n=n, t=1000 + n, f=f"{f:03d}" if fixed else f, b=rng.randrange(1, 3),
                                     i=f"{cid:0{width}X}", l=dlc, d=" ".join(f"{rng.randrange(256):02X}"
                                                                              for _ in range(dlc)))
-        lines.append(_mutate(line.encode(), rng) if rng.random() < 0.3 else line.encode())
+        lines.append(_mutate(line.encode(), rng) if rng.random() < rate else line.encode())
     text = head.encode() + b"".join(lines)
     path = tmp_path / "m.trc"
     path.write_bytes(text)
@@ -428,11 +431,11 @@ def test_trc_token_cut_reads_what_the_regex_captures_read(tmp_path, version):
 
     def rows(r, batches):
         return [(int(b.t_ns[i]), int(b.can_id[i]), int(b.dlc[i]), int(b.kind[i]), r.interfaces[b.iface[i]],
-                 dict(b.events).get(i)) for b in batches for i in range(len(b))]
+                 ev.get(i)) for b in batches for ev in (dict(b.events),) for i in range(len(b))]
 
     got = rows(fast, list(fast))
     ref = CanLogReader(path)
     ends = np.flatnonzero(np.frombuffer(text, np.uint8) == 10) + 1
     want = rows(ref, [ref._captures(_arrow_lines(text, ends))])
-    assert len(want) > 2000 and fast.unreadable_lines > 50
+    assert len(want) > 2000 and fast.unreadable_lines > (50 if rate > 0.1 else 0)
     assert got == want

@@ -40,6 +40,7 @@ from tools.analysis.formats.text import (
     _swar_check,
     _swar_hex8,
     _time_ns,
+    _word_at,
 )
 
 if TYPE_CHECKING:
@@ -425,14 +426,6 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     if nlen > 8:
         names.append(_word_at(cells, P + s1 + 9, 0, nlen - 8, 0))
     return ok, (sec * 1_000_000_000 + frac, raw_id, id_len, (dl // 2).astype(np.int16), np.stack(names, axis=1))
-
-
-def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
-    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
-    outside [keep_from, keep_to) replaced by ``fill``."""
-    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
-    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
-    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
 
 
 def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_start: np.ndarray,

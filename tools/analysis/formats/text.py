@@ -146,6 +146,14 @@ def _swar_hex8(w: np.ndarray) -> np.ndarray:
         np.int64)
 
 
+def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
+    outside [keep_from, keep_to) replaced by ``fill``."""
+    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
+
+
 class _Spec:
     """Per byte of a line: the allowed values as up to two ranges [lo, hi] (after ``| fold``), for
     :func:`_swar_check`. Bytes left unspecified are not checked."""
@@ -221,6 +229,46 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
             any_bad |= bad[:, j]
         ok[a:b] = any_bad == 0
     return cells, ok
+
+
+def _u64_at(raw: np.ndarray) -> np.ndarray:
+    """``raw`` (uint8) as overlapping little-endian uint64 words, one at every byte:
+    ``_u64_at(raw)[pos]`` gathers the 8 bytes at each of ``pos`` as one word (a 1-D gather)."""
+    return np.ndarray((len(raw) - 7,), "<u8", raw, 0, (1,))
+
+
+def _swar_ok(words: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need: np.ndarray) -> np.ndarray:
+    """Which of the lines at ``st`` have every byte marked in ``need`` (uint64 words, 0x80 per
+    byte checked; (n_words,) for every line alike, or (n, n_words) a line) within its allowed
+    ranges — :func:`_swar_check`'s test, one word column at a time: each a 1-D gather from
+    ``words`` (:func:`_u64_at` of the buffer) and a few operations on a scalar constant (long
+    inner loops: a row of a few words broadcast is several times slower)."""
+    add_lo, add_hi, fold, add_lo2, add_hi2 = consts
+    H = np.uint64(_H)
+    bad_any = np.zeros(len(st), np.uint64)
+    for j in range(len(add_lo)):
+        nj = need[..., j]
+        if nj.ndim == 0 and nj == 0:
+            continue
+        x = words[st + 8 * j]
+        bad = x & H                                      # not ASCII
+        r = x + add_lo[j]
+        r &= ~(x + add_hi[j])
+        f = x | fold[j]
+        r2 = f + add_lo2[j]
+        r2 &= ~(f + add_hi2[j])
+        r |= r2
+        bad |= ~r
+        bad &= nj
+        bad_any |= bad
+    return bad_any == 0
+
+
+def _word(words: np.ndarray, pos: np.ndarray, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at each of ``pos`` (``words``: :func:`_u64_at`) as a little-endian uint64, the
+    bytes outside [keep_from, keep_to) replaced by ``fill``."""
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (words[pos] & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
 
 
 _HEXVAL = np.full(256, -1, np.int64)

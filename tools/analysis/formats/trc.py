@@ -39,7 +39,20 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 
 from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, _concat, _event_id
-from tools.analysis.formats.text import _HEXVAL0, TextLogReader, _arrow, _arrow_lines, _events, _hex
+from tools.analysis.formats.text import (
+    _HEXVAL0,
+    TextLogReader,
+    _arrow,
+    _arrow_lines,
+    _events,
+    _hex,
+    _Spec,
+    _swar8,
+    _swar_hex8,
+    _swar_ok,
+    _u64_at,
+    _word,
+)
 
 _EPOCH_1899 = datetime(1899, 12, 30, tzinfo=UTC)
 _DLC_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int16)
@@ -72,9 +85,7 @@ _SPACE = np.zeros(256, bool)
 _SPACE[[9, 10, 12, 13, 32]] = True   # RE2's \s: the regexes' columns are exactly these tokens
 _DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*(?=[\t\n\f\r ]|$)")   # _DATA's group, in re
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
-_CONTROL = bytes(c for c in range(32) if c not in (9, 10, 12, 13))
-_IS_DIGIT = (np.arange(256) >= 48) & (np.arange(256) <= 57)
-_IS_HEX = _IS_DIGIT | (((np.arange(256) | 0x20) >= 97) & ((np.arange(256) | 0x20) <= 102))
+_PAD = 16   # _layout's cells: bytes before the line (≤ _NUM_W, the zeros before the block)
 _NUM_W = 18   # digits a number token may have (a longer one: the line is unreadable)
 
 
@@ -170,7 +181,7 @@ class TrcReader(TextLogReader):
             return None
         raw = np.frombuffer(buf, np.uint8)
         rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), raw, np.zeros(256, np.uint8)))
-        exact = len(buf.translate(None, _CONTROL)) != len(buf)   # control bytes: blanks told exactly
+        vtab = b"\x0b" in buf
         check_py = re.compile(self._check)   # Python's re: the same lines as RE2 but for a \v (then: RE2)
         bad = np.zeros(n, bool)
         todo = np.arange(n)
@@ -185,7 +196,8 @@ class TrcReader(TextLogReader):
                            and check_py.match(line)), None)
             if sample is None:
                 break
-            got = self._layout(buf, rawp, int(starts[sample]), int(ends[sample]), starts[todo], ends[todo], exact)
+            got = self._layout(buf, rawp, int(starts[sample]), int(ends[sample]), starts[todo], ends[todo],
+                               vtab)
             if got is None:
                 break
             match, fields = got
@@ -225,13 +237,17 @@ class TrcReader(TextLogReader):
             return parts[0]
         return _concat(parts, np.argsort(np.concatenate(where), kind="stable"))
 
-    def _layout(self, buf: bytes, rawp: np.ndarray, s0: int, e0: int, st: np.ndarray, en: np.ndarray, exact: bool):
+    def _layout(self, buf: bytes, rawp: np.ndarray, s0: int, e0: int, st: np.ndarray, en: np.ndarray,
+                vtab: bool):
         """The lines ``buf[st:en]`` laid out like line ``buf[s0:e0]`` (a frame by the regex): the
         same blanks in the same bytes through its first data token (through its end if it has
         none), and each column's bytes of the column's kind (digits, hex, a type the version
         has…), so just the lines the regex takes. (which, their fields as :meth:`_assemble` takes
-        them), or None when the line is no layout to use. ``exact``: the block has control bytes,
-        so blanks are RE2's \\s exactly (else any byte ≤ 32: one comparison)."""
+        them), or None when the line is no layout to use; ``vtab``: the block has a vertical tab.
+
+        The ranges each column allows (blanks as RE2's \\s, digits, hex digits, the dot) checked
+        eight bytes at a time, a word column of every line at once (:func:`_swar_ok`), the few
+        other columns byte by byte; the numbers read as words too (:func:`_swar8`)."""
         tk = self._tokens
         v2 = self.version.startswith("2")
         line = buf[s0:e0]
@@ -244,84 +260,108 @@ class TrcReader(TextLogReader):
         width = toks[d][1] + 1 if has_d else len(line)   # through a blank after the first data token
         if width > len(line) or width > 160 or any(toks[i][1] - toks[i][0] > 15 for i in need):
             return None
-        win = np.lib.stride_tricks.sliding_window_view(rawp, width)
-        cells = win[st + _NUM_W]
-        own = win[s0 + _NUM_W]
-        blank = _SPACE[cells] if exact else cells <= 32
-        packed = np.packbits(blank, axis=1)
-        mine = np.packbits(_SPACE[own] if exact else own <= 32)
-        match = packed[:, 0] == mine[0]
-        for j in range(1, len(mine)):
-            match &= packed[:, j] == mine[j]
-        match &= (en - st >= width) if has_d else (en - st == width)
         o0, o1 = toks[tk["O"]]
         dot = line.find(b".", o0, o1)
         i0, i1 = toks[tk["I"]]
-        if dot == o0 or dot == o1 - 1 or i1 - i0 > 8:
-            return None
-
-        def kind_of(a: int, b: int, table: np.ndarray) -> np.ndarray:   # column by column: 1-D, fast
-            ok = table[cells[:, a]]
-            for j in range(a + 1, b):
-                ok &= table[cells[:, j]]
-            return ok
-
-        def code_in(a: int, b: int, codes: tuple[bytes, ...]) -> np.ndarray:
-            ok = np.zeros(len(cells), bool)
-            for c in codes:
-                if len(c) == b - a:
-                    hit = cells[:, a] == c[0]
-                    for j in range(1, b - a):
-                        hit &= cells[:, a + j] == c[j]
-                    ok |= hit
-            return ok
-
         n0, n1 = toks[tk.get("N", 0)]   # the message number: digits (1.x: then a ')')
+        if dot == o0 or dot == o1 - 1 or i1 - i0 > 8 or (not v2 and n1 - n0 < 2):
+            return None
+        P = _PAD   # the cells start P bytes before the line: a number's last 16 bytes are two words
+        spec = _Spec((P + width + 7) // 8 * 8)   # (the pad and the tail: not checked)
+        own = line[:width]
+        ink = []   # columns only said not to be blanks (a reserved column, the first data token)
+        for j, ch in enumerate(own):
+            if _SPACE[ch]:   # RE2's \\s: 9, 10, 12, 13 (the range takes 11, told apart below), 32
+                spec.range(P + j, P + j + 1, 9, 13)
+                spec.lo2[P + j] = spec.hi2[P + j] = 32
+            else:
+                ink.append(j)
+        exact = [] if v2 else [(n1 - 1, 41)]   # 1.x: "N)"
         if v2:
             if "N" in tk:
-                match &= kind_of(n0, n1, _IS_DIGIT)
+                spec.range(P + n0, P + n1, 48, 57)
         else:
-            match &= kind_of(n0, n1 - 1, _IS_DIGIT) & (cells[:, n1 - 1] == 41) & (n1 - n0 >= 2)
+            spec.range(P + n0, P + n1 - 1, 48, 57)
         if dot >= 0:   # the time stamp: digits, its dot where the layout has it (the regex allows one)
-            match &= kind_of(o0, dot, _IS_DIGIT) & kind_of(dot + 1, o1, _IS_DIGIT) & (cells[:, dot] == 46)
+            spec.range(P + o0, P + dot, 48, 57)
+            spec.exact(P + dot, P + dot + 1, 46)
+            spec.range(P + dot + 1, P + o1, 48, 57)
         else:
-            match &= kind_of(o0, o1, _IS_DIGIT)
+            spec.range(P + o0, P + o1, 48, 57)
         for col in ("B", "L", "l"):
             if col in tk:
-                match &= kind_of(*toks[tk[col]], _IS_DIGIT)
-        match &= kind_of(i0, i1, _IS_HEX) | (code_in(i0, i1, (b"-",)) if v2 else False)
+                spec.range(P + toks[tk[col]][0], P + toks[tk[col]][1], 48, 57)
+        dash_id = v2 and i1 - i0 == 1 and line[i0:i1] == b"-"   # an ER line's id
+        if dash_id:
+            exact.append((i0, 45))
+        else:
+            spec.hex(P + i0, P + i1)
+        coded = set()
+        for col in ("T", "d"):
+            if col in tk:
+                coded.update(range(*toks[tk[col]]))
+        ink = [j for j in ink if spec.need[0, P + j] == 0 and j not in coded and (j, 41) not in exact
+               and (j, 45) not in exact]
+        words = _u64_at(rawp)
+        base = st + (_NUM_W - P)   # each line's cells in rawp
+        match = _swar_ok(words, base, spec.consts(), spec.need_words()[0])
+        match &= (en - st >= width) if has_d else (en - st == width)
+        for at, ch in exact:
+            match &= rawp[base + P + at] == ch
+        for j in ink:
+            match &= ~_SPACE[rawp[base + P + j]]
+        if vtab:   # a vertical tab is no blank to RE2: not where the layout has a blank
+            for j in range(width):
+                if _SPACE[own[j]]:
+                    match &= rawp[base + P + j] != 11
+
+        def code_in(a: int, b: int, codes: tuple[bytes, ...]) -> np.ndarray:   # the token one of codes
+            mask = (1 << (8 * (b - a))) - 1
+            token = words[base + (P + a)] & np.uint64(mask)   # its bytes as one word (at most 8)
+            ok = np.zeros(len(base), bool)
+            for c in codes:
+                if len(c) == b - a:
+                    ok |= token == np.uint64(int.from_bytes(c, "little"))
+            return ok
+
         if "T" in tk:
             match &= code_in(*toks[tk["T"]], _V2_TYPES if v2 else (b"Rx", b"Tx", b"Error"))
         if "d" in tk:
             match &= code_in(*toks[tk["d"]], (b"Rx", b"Tx", b"-"))
-        cells = cells[match]
-        k = len(cells)
+        if not match.all():
+            base = base[match]
+        k = len(base)
         m_st = st[match]
 
-        def number(col: str, skip: int = -1) -> np.ndarray:
-            a, b = toks[tk[col]]
-            cols = [j for j in range(a, b) if j != skip]
-            w = 10.0 ** np.arange(len(cols) - 1, -1, -1)
-            return np.rint((cells[:, cols] - 48.0) @ w).astype(np.int64)
+        def number(a: int, b: int) -> np.ndarray:   # the digits of columns [a, b) (at most 16)
+            v = _swar8(_word(words, base + (P + b - 8), max(0, 8 - (b - a)), 8, 48))
+            if b - a > 8:
+                v += _swar8(_word(words, base + (P + b - 16), 16 - (b - a), 8, 48)) * 100_000_000
+            return v
 
-        ms = number("O", dot)
+        def col(j: int) -> np.ndarray:
+            return rawp[base + P + j]
+
+        if dot >= 0:
+            ms = number(o0, dot) * 10 ** (o1 - dot - 1) + number(dot + 1, o1)
+        else:
+            ms = number(o0, o1)
         dec = np.full(k, 0 if dot < 0 else o1 - dot - 1)
-        dlc = number("l" if "l" in tk else "L")
-        i0, i1 = toks[tk["I"]]
-        dash = cells[:, i0] == 45
-        nib = _HEXVAL0[cells[:, i0:i1]].astype(np.float64)
-        raw_id = np.where(dash, 0, np.rint(nib @ (16.0 ** np.arange(i1 - i0 - 1, -1, -1))).astype(np.int64))
+        dlc = number(*toks[tk["l" if "l" in tk else "L"]])
+        dash = np.full(k, dash_id)
+        raw_id = (np.zeros(k, np.int64) if dash_id
+                  else _swar_hex8(_word(words, base + (P + i1 - 8), 8 - (i1 - i0), 8, 48)))
         if "T" in tk:
             t0 = toks[tk["T"]][0]
-            typ = cells[:, t0].astype(np.uint16) << 8 | cells[:, t0 + 1]
+            typ = col(t0).astype(np.uint16) << 8 | col(t0 + 1)
         else:
             typ = np.full(k, _code(b"DT"), np.uint16)
         rtr_token = np.zeros(k, bool)
-        if has_d and not self.version.startswith("2"):
+        if has_d and not v2:
             d0, d1 = toks[d]
             if d1 - d0 == 3:
-                rtr_token = (cells[:, d0] == 82) & (cells[:, d0 + 1] == 84) & (cells[:, d0 + 2] == 82)
-        bus = number("B") if "B" in tk else np.ones(k, np.int64)
+                rtr_token = (col(d0) == 82) & (col(d0 + 1) == 84) & (col(d0 + 2) == 82)
+        bus = number(*toks[tk["B"]]) if "B" in tk else np.ones(k, np.int64)
         d_s = m_st + (toks[d][0] if has_d else 0)
         fields = (ms, dec, dlc, raw_id, np.full(k, i1 - i0), dash, typ, rtr_token, bus, np.zeros(k, bool),
                   np.full(k, has_d), d_s)
@@ -329,7 +369,15 @@ class TrcReader(TextLogReader):
 
     def _tokens_batch(self, buf: bytes, ends: np.ndarray, rows: np.ndarray, raw: np.ndarray,
                       rawp: np.ndarray) -> tuple[FrameBatch | None, np.ndarray]:
-        """The frames of the lines ``rows`` cut from their own tokens (:meth:`_cut`)."""
+        """The frames of the lines ``rows`` cut from their own tokens (:meth:`_cut`); a few lines
+        of a block (its layouts' left-overs) copied out first, so only their bytes are looked at."""
+        if len(rows) * 64 < len(ends):
+            starts = np.concatenate(([0], ends[:-1]))
+            sub = b"".join(buf[int(starts[r]):int(ends[r])] for r in rows.tolist())
+            sub_ends = np.cumsum(ends[rows] - starts[rows])
+            sub_raw = np.frombuffer(sub, np.uint8)
+            sub_rawp = np.concatenate((np.zeros(_NUM_W, np.uint8), sub_raw, np.zeros(256, np.uint8)))
+            buf, ends, rows, raw, rawp = sub, sub_ends, np.arange(len(rows)), sub_raw, sub_rawp
         sp = _SPACE[raw]   # the block ends with a newline: every token ends before it
         edges = np.flatnonzero(sp[1:] != sp[:-1]) + 1   # alternately a token's start and its end
         if not sp[0]:
