@@ -200,34 +200,22 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
     every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for rows a..b)
     within its allowed ranges; the first ``skip`` words are read, not checked.
 
+    The check is :func:`_swar_ok`'s, a word column at a time.
     SWAR, 8 bytes per operation: a byte x < 0x80 lies in [lo, hi] iff the high bit of
     x + (0x80 − lo) is set and that of x + (0x80 − hi − 1) is not — no sum carries into the next
     byte while x < 0x80, which is checked too; the second range applies to x | fold (hex letters
     folded to lower case)."""
     width = len(consts[0]) * 8
-    add_lo, add_hi, fold, add_lo2, add_hi2 = (c[skip:] for c in consts)
-    H = np.uint64(_H)
+    checked = tuple(c[skip:] for c in consts)
+    words = _u64_at(raw)
     win = np.lib.stride_tricks.sliding_window_view(raw, width)
     ok = np.empty(len(st), bool)
     cells = np.empty((len(st), width), np.uint8)
     for a in range(0, len(st), _CHECK_LINES):
         b = min(a + _CHECK_LINES, len(st))
-        c = cells[a:b]
-        c[:] = win[st[a:b]]
-        x = c.view("<u8")[:, skip:]
-        bad = x & H                                      # not ASCII
-        r = x + add_lo
-        r &= ~(x + add_hi)
-        f = x | fold
-        r2 = f + add_lo2
-        r2 &= ~(f + add_hi2)
-        r |= r2
-        bad |= ~r
-        bad &= need(a, b)[:, skip:]
-        any_bad = bad[:, 0].copy()
-        for j in range(1, bad.shape[1]):
-            any_bad |= bad[:, j]
-        ok[a:b] = any_bad == 0
+        cells[a:b] = win[st[a:b]]
+        nd = need(a, b)[:, skip:]
+        ok[a:b] = _swar_ok(words, st[a:b] + 8 * skip, checked, nd[0] if len(nd) == 1 else nd)
     return cells, ok
 
 
