@@ -207,15 +207,16 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
     folded to lower case)."""
     width = len(consts[0]) * 8
     checked = tuple(c[skip:] for c in consts)
-    words = _u64_at(raw)
     win = np.lib.stride_tricks.sliding_window_view(raw, width)
     ok = np.empty(len(st), bool)
     cells = np.empty((len(st), width), np.uint8)
     for a in range(0, len(st), _CHECK_LINES):
         b = min(a + _CHECK_LINES, len(st))
-        cells[a:b] = win[st[a:b]]
+        c = cells[a:b]
+        c[:] = win[st[a:b]]
+        x = c.view("<u8")[:, skip:]   # a word column: a strided view of the cells just gathered
         nd = need(a, b)[:, skip:]
-        ok[a:b] = _swar_ok(words, st[a:b] + 8 * skip, checked, nd[0] if len(nd) == 1 else nd)
+        ok[a:b] = _swar_columns(lambda j, x=x: x[:, j], b - a, checked, nd[0] if len(nd) == 1 else nd)
     return cells, ok
 
 
@@ -231,14 +232,19 @@ def _swar_ok(words: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], 
     ranges — :func:`_swar_check`'s test, one word column at a time: each a 1-D gather from
     ``words`` (:func:`_u64_at` of the buffer) and a few operations on a scalar constant (long
     inner loops: a row of a few words broadcast is several times slower)."""
+    return _swar_columns(lambda j: words[st + 8 * j], len(st), consts, need)
+
+
+def _swar_columns(column, n: int, consts: tuple[np.ndarray, ...], need: np.ndarray) -> np.ndarray:
+    """:func:`_swar_ok`'s test of ``n`` lines whose word column j is ``column(j)``."""
     add_lo, add_hi, fold, add_lo2, add_hi2 = consts
     H = np.uint64(_H)
-    bad_any = np.zeros(len(st), np.uint64)
+    bad_any = np.zeros(n, np.uint64)
     for j in range(len(add_lo)):
         nj = need[..., j]
         if nj.ndim == 0 and nj == 0:
             continue
-        x = words[st + 8 * j]
+        x = column(j)
         bad = x & H                                      # not ASCII
         r = x + add_lo[j]
         r &= ~(x + add_hi[j])
