@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -21,6 +19,9 @@ LOG_SUFFIXES = tuple(BY_SUFFIX)   # .log, .asc, .blf, .trc (also .gz / .zst afte
 
 
 def cyclictest_baseline(period_us: int, loops: int) -> dict:
+    import shutil
+    import subprocess
+
     exe = shutil.which("cyclictest")
     if exe is None:
         return {"error": "cyclictest not installed (Debian: apt-get install rt-tests)"}

@@ -20,6 +20,7 @@ lines, which Python's ``re`` tells from garbage without pyarrow.
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import TYPE_CHECKING
 
@@ -74,8 +75,16 @@ _ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK, _ASC_RTR_CHECK = (
     _check_re(r) for r in (ASC_RE, ASC_FD_RE, ASC_ERR_RE, ASC_RTR_RE))
 ASC_STRUCTURE_RE = (r"^\s*$|^\s*(date\s|base\s|(no\s+)?internal\s+events|begin\s+triggerblock|end\s+triggerblock|//)"
                     r"|^\s*\d+\.\d+\s+(start\s+of\s+measurement|statistic:|log\s+trigger|j1939)")
-_ASC_PY_CHECKS = [re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK, _ASC_RTR_CHECK)]   # Python's re
-_ASC_PY_STRUCTURE = re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE)
+
+
+@functools.cache
+def _asc_py() -> tuple[list[re.Pattern], re.Pattern]:
+    """The check regexes and the structure regex in Python's ``re``, compiled when an ASC log's
+    header is first read (~10 ms: not at every start of ``wmr-hil``)."""
+    return ([re.compile(r) for r in (_ASC_CHECK, _ASC_FD_CHECK, _ASC_ERR_CHECK, _ASC_RTR_CHECK)],
+            re.compile(ASC_STRUCTURE_RE.encode(), re.IGNORECASE))
+
+
 _ASC_DATA_PY = re.compile(rb"(?:[\t\n\f\r ]+[0-9A-Fa-f]{2})*")   # ASC_RE's data group (RE2's \s: no \v)
 _ASC_HEADER = re.compile(rb"(date|base)\s", re.IGNORECASE)
 _BASE_DEC = re.compile(rb"(?im)^\s*base\s+dec\b")
@@ -157,9 +166,10 @@ class AscReader(TextLogReader):
         lines = [buf[int(a):int(b)] for a, b in zip(starts, ends)]
         if any(b"\x0b" in line for line in lines):   # a vertical tab: blank to Python's re, not to RE2
             return False
-        if any(rx.match(line) for line in lines for rx in _ASC_PY_CHECKS):
+        checks, structure = _asc_py()
+        if any(rx.match(line) for line in lines for rx in checks):
             return False
-        self._count_bad(np.array([_ASC_PY_STRUCTURE.match(line) is None for line in lines]), line_numbers)
+        self._count_bad(np.array([structure.match(line) is None for line in lines]), line_numbers)
         return True
 
     def _asc_plain_batch(self, raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, ...],

@@ -21,6 +21,7 @@ candump's own output without ``-L`` (``candump -ta`` / ``-td`` / ``-tz`` / no ti
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import TYPE_CHECKING
 
@@ -48,7 +49,12 @@ if TYPE_CHECKING:
 
 CANDUMP_RE = (rb"^\s*\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})#"
               rb"(?P<fd>#[0-9A-Fa-f])?(?P<rtr>R[0-9A-Fa-f]?)?(?P<data>(?:[0-9A-Fa-f]{2})*)(?:\s+[RT])?\s*$")
-_SNIFF = re.compile(CANDUMP_RE)
+
+
+@functools.cache
+def _sniff_re(rx: bytes) -> re.Pattern:
+    """A sniff regex, compiled when a file gets that far (a BLF, ASC or TRC log does not)."""
+    return re.compile(rx)
 
 
 class CandumpReader(TextLogReader):
@@ -63,7 +69,7 @@ class CandumpReader(TextLogReader):
     def sniff(head: bytes) -> bool:
         """The first non-blank line a frame by ``CANDUMP_RE``."""
         line = next((x for x in head.split(b"\n")[:-1] if x.strip()), None)
-        return line is not None and _SNIFF.match(line + b"\n") is not None
+        return line is not None and _sniff_re(CANDUMP_RE).match(line + b"\n") is not None
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
         """A block of candump lines: the plain data frames laid out like the block's first line
@@ -445,7 +451,6 @@ def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_
 # ---------------------------------------------------------------- candump's human format
 HUMAN_RE = (rb"^\s*(?:\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+)?(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
             rb"(?P<id>[0-9A-Fa-f]{1,8})\s+\[(?P<len>\d{1,2})\](?P<rest>[^\r\n]*)")
-_HUMAN_SNIFF = re.compile(HUMAN_RE)
 
 
 class CandumpHumanReader(TextLogReader):
@@ -474,7 +479,7 @@ class CandumpHumanReader(TextLogReader):
     def sniff(head: bytes) -> bool:
         """The first non-blank line a frame by ``HUMAN_RE``."""
         line = next((x for x in head.split(b"\n")[:-1] if x.strip()), None)
-        return line is not None and _HUMAN_SNIFF.match(line) is not None
+        return line is not None and _sniff_re(HUMAN_RE).match(line) is not None
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
         pa, pc = _arrow()

@@ -9,7 +9,6 @@ the file's start), ``dlc`` the data length in bytes (CAN FD up to 64), ``can_id`
 
 from __future__ import annotations
 
-import gzip
 import io
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -129,6 +128,8 @@ def open_log(path: str | Path) -> BinaryIO:
     if kind is None:
         return open(path, "rb")
     if kind == "gzip":
+        import gzip
+
         inner = gzip.open(path, "rb")
     else:
         import zstandard  # a core dependency already (MCAP's chunk compression)
