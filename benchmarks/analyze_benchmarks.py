@@ -209,6 +209,7 @@ def speed_figure(fmt: str, frames: int, rounds: int) -> dict:
             runs[kind].append(r)
             print(f"  speed {path.name} {kind}: {r}", file=sys.stderr, flush=True)
     ratios = [a["wall_s"] / b["wall_s"] for a, b in zip(runs["analyze"], runs["python-can"])]
+    cpu = [a["cpu_s"] / b["cpu_s"] for a, b in zip(runs["analyze"], runs["python-can"])]   # a loaded host's check
     goal = SPEED_GOALS.get(frames, {}).get(fmt, 0.2)
     rss = max(r["max_rss_mb"] for r in runs["analyze"])
     return {"format": fmt, "frames": frames, "file": str(path), "size_mb": path.stat().st_size / 1e6,
@@ -216,6 +217,8 @@ def speed_figure(fmt: str, frames: int, rounds: int) -> dict:
             "analyze_wall_s": [r["wall_s"] for r in runs["analyze"]],
             "reference_wall_s": [r["wall_s"] for r in runs["python-can"]],
             "wall_ratios": ratios, "min_wall_ratio": min(ratios), "median_wall_ratio": statistics.median(ratios),
+            "cpu_ratios": cpu, "median_cpu_ratio_analyze_over_reference": statistics.median(cpu),
+            "load_during": [r["load"] for k in runs for r in runs[k]],
             "goal_wall_ratio": goal, "meets_goal": statistics.median(ratios) <= goal and rss <= RSS_GOAL_MB,
             "analyze_max_rss_mb": rss, "reference_max_rss_mb": max(r["max_rss_mb"] for r in runs["python-can"]),
             "goal_max_rss_mb": RSS_GOAL_MB, "frames_analyze": counts["analyze"],
