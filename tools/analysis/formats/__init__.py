@@ -6,14 +6,16 @@
   SWAR byte check, the RE2 (pyarrow) side.
 - :mod:`~tools.analysis.formats.candump`, :mod:`~tools.analysis.formats.asc`,
   :mod:`~tools.analysis.formats.blf`, :mod:`~tools.analysis.formats.trc` — one reader a CAN log
-  format, with its fast paths.
+  format, with its fast paths; :mod:`~tools.analysis.formats.mf4` — ASAM MDF4 bus logging through
+  asammdf (the optional ``[mf4]`` extra, imported only for an ``.mf4`` log).
 - :mod:`~tools.analysis.formats.mcap` — a run's MCAP files, topic by topic.
 
 Here: the registry of the CAN log readers, which reader serves a file (:func:`reader_for`), and
 :class:`CanLogReader`, the one door: ``CanLogReader(path)`` is that reader, opened.
 
 May import: nothing of ``tools`` but its own modules (a format knows its file, not the analysis);
-numpy, pyarrow, zstandard (a compressed log), ``wmr_hil_errors`` (and ``runlog.reader``'s error, for MCAP).
+numpy, pyarrow, zstandard (a compressed log), asammdf (an MF4 log, if installed), ``wmr_hil_errors``
+(and ``runlog.reader``'s error, for MCAP).
 """
 
 from __future__ import annotations
@@ -32,10 +34,11 @@ from tools.analysis.formats.frames import (
     log_suffix,
     open_log,
 )
+from tools.analysis.formats.mf4 import Mf4Reader
 from tools.analysis.formats.trc import TrcReader
 
 # the order they are sniffed in
-READERS: tuple[type[FrameReader], ...] = (BlfReader, AscReader, TrcReader, CandumpReader,
+READERS: tuple[type[FrameReader], ...] = (BlfReader, Mf4Reader, AscReader, TrcReader, CandumpReader,
                                            CandumpHumanReader)
 BY_SUFFIX: dict[str, type[FrameReader]] = {s: r for r in READERS for s in r.suffixes}
 HEAD_BYTES = 4096   # what a reader's sniff sees of a file
@@ -80,5 +83,5 @@ class CanLogReader:
 
 
 __all__ = ["BY_SUFFIX", "READERS", "AscReader", "BlfReader", "CanLogReader", "CandumpHumanReader", "CandumpReader",
-           "FrameBatch", "FrameReader", "LogReadError", "TrcReader", "compression", "log_suffix", "open_log",
-           "reader_for"]
+           "FrameBatch", "FrameReader", "LogReadError", "Mf4Reader", "TrcReader", "compression", "log_suffix",
+           "open_log", "reader_for"]
