@@ -187,6 +187,6 @@ def test_the_analysis_does_not_depend_on_where_blocks_end(tmp_path, fmt, monkeyp
         return [ac._log_timing(path, 1e6, None, w, None, None) for w in (1.0, 0.25)]
 
     whole = run(8 << 20)
-    assert sum(len(rows) for _, r in whole for rows in r.values()) >= 30   # 6 s: 6 + 24 windows
+    assert sum(len(rows) for _, r, _ in whole for rows in r.values()) >= 30   # 6 s: 6 + 24 windows
     for block_bytes in (1 << 12, 3 << 12):
         assert run(block_bytes) == whole

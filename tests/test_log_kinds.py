@@ -322,6 +322,20 @@ def test_candump_human_ta(tmp_path):
     assert r.timestamps == "absolute" and t == [1700000000_000_000_000 + k * 100_000 for k in range(6)]
 
 
+def test_candump_human_t_a_date(tmp_path):
+    # candump -tA: the date and time of day (2024-01-31 12:00:00 is 1706702400 s after the epoch)
+    r, t = _human(tmp_path, [f"2024-01-31 12:00:00.{k:06d}" for k in range(0, 600, 100)], "tA.log")
+    assert r.timestamps == "absolute (date)" and t == [1706702400_000_000_000 + k * 100_000 for k in range(6)]
+
+
+def test_candump_human_t_a_impossible_date_is_unreadable(tmp_path):
+    path = tmp_path / "bad.log"
+    path.write_text("(2024-01-31 12:00:00.000000)  can0  080   [0] \n(2024-13-45 12:00:00.000100)  can0  080   [0] \n"
+                    "(2024-01-31 12:00:00.000200)  can0  181   [2]  00 11\n")
+    got, r = ours(path)
+    assert got == [{"data": 2}] and (r.unreadable_lines, r.first_unreadable_line) == (1, 2)
+
+
 def test_candump_human_tz(tmp_path):
     r, t = _human(tmp_path, [f"000.{k:06d}" for k in range(0, 600, 100)], "tz.log")
     assert r.timestamps == "relative" and t == [k * 100_000 for k in range(6)]

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import tools.analysis.numpy_one_thread  # noqa: F401  (first: numpy with one OpenBLAS thread, see there)
-from tools.analysis.formats import BY_SUFFIX, CanLogReader, LogReadError, log_suffix
+from tools.analysis.formats import BY_SUFFIX, CanLogReader, LogReadError, log_suffix, reader_for
 from tools.analysis.histogram import ERROR_US
 from tools.analysis.timeline import worst_windows
 from tools.analysis.wire import WireAnalysis
@@ -38,8 +38,9 @@ def cyclictest_baseline(period_us: int, loops: int) -> dict:
 
 
 def _log_timing(p: Path, bitrate: float, channel: str | None, window_s: float, t_from: float | None,
-                t_to: float | None) -> tuple[dict, dict[str, list[dict]]]:
-    """The ``timing`` object of a CAN log (per interface) and its timeline rows by interface."""
+                t_to: float | None) -> tuple[dict, dict[str, list[dict]], dict | None]:
+    """The ``timing`` object of a CAN log (per interface), its timeline rows by interface and the
+    start time the file records (``log_start``: ISO-8601 and where it was read, or None)."""
     reader = CanLogReader(p)
     wa = WireAnalysis(window_s, t_from, t_to)
     for batch in reader:
@@ -67,7 +68,7 @@ def _log_timing(p: Path, bitrate: float, channel: str | None, window_s: float, t
     timing["unreadable_lines"] = unreadable
     timing["lines"] = reader.lines
     timing["percentile_error"] = ERROR_US
-    return timing, rows
+    return timing, rows, reader.log_start
 
 
 def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, channel: str | None = None,
@@ -75,10 +76,12 @@ def analyze(path: str, bitrate: float, plots: str | None, baseline: str | None, 
     p = Path(path)
     if log_suffix(p) in LOG_SUFFIXES:
         try:
-            timing, rows = _log_timing(p, bitrate, channel, window_s, t_from, t_to)
+            timing, rows, log_start = _log_timing(p, bitrate, channel, window_s, t_from, t_to)
         except LogReadError as exc:
             raise ValueError(str(exc)) from None
-        doc = {"source": str(p), "kind": "can log", "format": CanLogReader(p).format, "timing": timing}
+        # log_start: the file's own start time ({"time": ISO-8601, "source": …}; None: the format records none)
+        doc = {"source": str(p), "kind": "can log", "format": reader_for(p).format, "log_start": log_start,
+               "timing": timing}
     else:
         from tools.analysis.run import METRICS_TOPICS, read_run
 
@@ -188,6 +191,8 @@ def cmd_analyze(args) -> int:
     t = doc["timing"]
     print(f"{doc['source']}: {doc['kind']}, {t['frames']} frames"
           + ("" if doc.get("complete", True) else f" (cut off: {doc.get('read_error')})"))
+    if doc.get("log_start"):
+        print(f"  log start: {doc['log_start']['time']} ({doc['log_start']['source']})")
     bad = t.get("unreadable_lines")
     if bad and bad["count"]:
         print(f"  unreadable lines: {bad['count']} (first: line {bad['first_line']})")

@@ -121,7 +121,12 @@ class AscReader(TextLogReader):
         n = len(ends)
         starts = np.concatenate(([0], ends[:-1]))
         if first_line == 1:
-            self._asc_decimal = _BASE_DEC.search(buf[:int(ends[min(n, 20) - 1])]) is not None
+            head = buf[:int(ends[min(n, 20) - 1])]
+            self._asc_decimal = _BASE_DEC.search(head) is not None
+            date = re.search(rb"(?im)^[ \t]*date[ \t]+([^\r\n]*)", head)
+            if date is not None:
+                text = date.group(1).decode("utf-8", "replace").strip()
+                self._log_start(asc_date(text), f"ASC header line 'date {text}'")
         ok = np.zeros(n, bool)
         batches, where = [], []
         if not self._asc_decimal:
@@ -263,6 +268,78 @@ class AscReader(TextLogReader):
         ch = pa.concat_arrays([p[5] for p in parts]).take(pa.array(order))
         data = pa.concat_arrays([p[6] for p in parts]).take(pa.array(order))
         return FrameBatch(t_ns, can_id, dlc, kind, self._iface_ids(ch), _events(can_id, kind, data))
+
+
+# month names (lower case, no dots) in the locales CANoe/CANalyzer write ASC headers in: en, de, fr,
+# es, it, nl, pt, sv, pl, cs; a token names a month if it is one of these or a prefix (3 letters or
+# more) of exactly one month's names
+_MONTHS = (("jan", "january", "januar", "janv", "janvier", "ene", "enero", "gen", "gennaio", "januari", "janeiro",
+            "sty", "styczeń", "led", "leden"),
+           ("feb", "february", "februar", "févr", "fevr", "février", "febrero", "febbraio", "februari", "fev",
+            "fevereiro", "lut", "luty", "úno", "únor"),
+           ("mar", "march", "mär", "märz", "maerz", "mars", "marzo", "mrt", "maart", "março", "marco", "mars", "marz",
+            "marzec", "bře", "březen"),
+           ("apr", "april", "avr", "avril", "abr", "abril", "aprile", "kwi", "kwiecień", "dub", "duben"),
+           ("may", "mai", "mayo", "mag", "maggio", "mei", "maio", "maj", "maja", "kvě", "květen"),
+           ("jun", "june", "juni", "juin", "junio", "giu", "giugno", "junho", "cze", "czerwiec", "čvn", "červen"),
+           ("jul", "july", "juli", "juil", "juillet", "julio", "lug", "luglio", "julho", "lip", "lipiec", "čvc",
+            "červenec"),
+           ("aug", "august", "août", "aout", "ago", "agosto", "augustus", "augusti", "sie", "sierpień", "srp", "srpen"),
+           ("sep", "sept", "september", "septembre", "septiembre", "set", "settembre", "setembro", "wrz", "wrzesień",
+            "zář", "září"),
+           ("oct", "october", "okt", "oktober", "octobre", "octubre", "ott", "ottobre", "out", "outubro", "paź",
+            "październik", "říj", "říjen"),
+           ("nov", "november", "novembre", "noviembre", "novembro", "lis", "listopad"),
+           ("dec", "december", "dez", "dezember", "déc", "décembre", "dic", "diciembre", "dicembre", "dezembro", "gru",
+            "grudzień", "pro", "prosinec"))
+_PM = ("pm", "p.m.", "nachm.", "nachm")
+_AM = ("am", "a.m.", "vorm.", "vorm")
+
+
+def _month(token: str) -> int | None:
+    t = token.lower().strip(".,")
+    if t.isdigit():
+        return int(t) if 1 <= int(t) <= 12 else None
+    if t[:-1].isdigit() and t.endswith("月"):   # Japanese / Chinese: 1月
+        return int(t[:-1]) if 1 <= int(t[:-1]) <= 12 else None
+    if len(t) < 3:
+        return None
+    hits = {i + 1 for i, names in enumerate(_MONTHS) for name in names if name == t or name.startswith(t)}
+    return hits.pop() if len(hits) == 1 else None
+
+
+def asc_date(text: str):
+    """The ``datetime`` of an ASC header's ``date`` line (after ``date``), in any locale:
+    ``Wed Jan 31 12:00:00.123 pm 2024`` (python-can's, CANoe's English), ``Mi Jan 31 12:00:00.123
+    2024``, ``mer. janv. 31 …``, a numeric month; weekday ignored, ``am``/``pm`` applied, milliseconds
+    (or more digits) kept. None if no day, month, time and year can be told."""
+    import datetime as dt
+
+    tokens = text.replace(",", " ").split()
+    time_m = next((m for tok in tokens if (m := re.fullmatch(r"(\d{1,2}):(\d{2}):(\d{2})(?:[.,](\d+))?", tok))),
+                  None)
+    year = next((int(tok) for tok in tokens if re.fullmatch(r"\d{4}", tok)), None)
+    low = [tok.lower() for tok in tokens]
+    rest = [tok for tok in tokens if tok != (time_m.group(0) if time_m else None) and not re.fullmatch(r"\d{4}", tok)]
+    named = [m for tok in rest if not tok.strip(".").isdigit() and (m := _month(tok)) is not None]
+    if len(named) > 1 and _month(rest[0]) is not None:   # a weekday that is a month's prefix too (es/it/fr mar)
+        named = named[1:]
+    month = named[0] if named else None
+    days = [int(tok.strip(".")) for tok in rest if tok.strip(".").isdigit() and 1 <= int(tok.strip(".")) <= 31]
+    if month is None and len(days) >= 2:   # numeric: month then day (python-can's "%m %d")
+        month, days = days[0], days[1:]
+    if time_m is None or year is None or month is None or not days:
+        return None
+    hour, minute, second = int(time_m.group(1)), int(time_m.group(2)), int(time_m.group(3))
+    frac = (time_m.group(4) or "0")[:6].ljust(6, "0")
+    if any(t in _PM for t in low) and hour < 12:
+        hour += 12
+    elif any(t in _AM for t in low) and hour == 12:
+        hour = 0
+    try:
+        return dt.datetime(year, month, days[0], hour, minute, second, int(frac))
+    except ValueError:   # no such date or time
+        return None
 
 
 # ---------------------------------------------------------------- ASC without pyarrow

@@ -17,6 +17,7 @@ objects do not chain, are unpacked one by one with ``struct``.
 
 from __future__ import annotations
 
+import datetime
 import struct
 import zlib
 from collections.abc import Iterator
@@ -46,6 +47,13 @@ class BlfReader(FrameReader):
             if len(head) < 8 or head[:4] != b"LOGG":
                 raise LogReadError(f"{self.path}: not a BLF file (bad signature)")
             header_size = struct.unpack_from("<I", head, 4)[0]
+            if len(head) >= 56:   # the start time: a SYSTEMTIME at 40 (year, month, weekday, day, h, min, s, ms)
+                y, mo, _wd, d, h, mi, sec, ms = struct.unpack_from("<8H", head, 40)
+                try:
+                    when = datetime.datetime(y, mo, d, h, mi, sec, ms * 1000) if y else None
+                except ValueError:   # no date (zeros) or not one
+                    when = None
+                self._log_start(when, "BLF file header (start time, SYSTEMTIME)")
             fh.read(max(0, header_size - len(head)))   # no seek: a compressed stream reads on
             tail = b""
             pending: list[bytes] = []

@@ -196,6 +196,13 @@ class CandumpReader(TextLogReader):
         return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
 
 
+def _rows_of(ok: np.ndarray, sub: np.ndarray) -> np.ndarray:
+    """A mask over all lines of the ``sub`` mask over the ``ok`` ones."""
+    out = np.zeros(len(ok), bool)
+    out[np.flatnonzero(ok)[sub]] = True
+    return out
+
+
 def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
     """For each ``after``, the first of the sorted ``positions`` ≥ it (len(buffer) when none)."""
     k = np.searchsorted(positions, after)
@@ -449,16 +456,19 @@ def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_
 
 
 # ---------------------------------------------------------------- candump's human format
-HUMAN_RE = (rb"^\s*(?:\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+)?(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
+HUMAN_RE = (rb"^\s*(?:\((?:(?P<date>\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})|(?P<sec>\d+))\.(?P<frac>\d+)\)\s+)?"
+            rb"(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
             rb"(?P<id>[0-9A-Fa-f]{1,8})\s+\[(?P<len>\d{1,2})\](?P<rest>[^\r\n]*)")
 
 
 class CandumpHumanReader(TextLogReader):
     """candump's own output (no ``-L``): ``[(stamp)] iface id [len] data…``, as ``candump -ta``
-    (epoch stamps), ``-tz`` (from the start), ``-td`` (the delta to the line before) or without a
-    time stamp prints it. ``remote request``: a remote frame; ``ERRORFRAME`` (or the error flag in
-    an 8-digit id): an error frame; a two-digit length (``[08]``, ``[64]``, candump's ``%02d``): CAN FD;
-    more than 3 id digits: extended.
+    (epoch stamps), ``-tA`` (the date: ``(2024-01-31 12:00:00.123456)``, the capturing host's local
+    time, read as if UTC: differences exact but across a DST change), ``-tz`` (from the start),
+    ``-td`` (the delta to the line before) or without a time stamp prints it. ``remote request``:
+    a remote frame; ``ERRORFRAME`` (or the error flag in an 8-digit id): an error frame; a
+    two-digit length (``[08]``, ``[64]``, candump's ``%02d``): CAN FD; more than 3 id digits:
+    extended. A ``-tA`` date that is no date (``2024-13-45``) makes its line unreadable.
 
     Timing: ``-ta``/``-tz`` stamps are used as written; ``-td`` deltas are summed into a time from
     the first frame (told from ``-tz`` by the first block: stamps that ever go back are deltas);
@@ -472,7 +482,7 @@ class CandumpHumanReader(TextLogReader):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.timestamps: str | None = None   # "absolute", "relative", "delta", "none"
+        self.timestamps: str | None = None   # "absolute", "absolute (date)", "relative", "delta", "none"
         self._t_delta = 0
 
     @staticmethod
@@ -486,20 +496,40 @@ class CandumpHumanReader(TextLogReader):
         lines = _arrow_lines(buf, ends)
         m = pc.extract_regex(lines, HUMAN_RE)
         ok = m.is_valid().to_numpy(zero_copy_only=False)
+        bad = np.zeros(len(ok), bool)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
-            self._count_bad(~ok & ~blank, first_line)
+            bad = ~ok & ~blank
             if not ok.any():
+                self._count_bad(bad, first_line)
                 return None
             m = m.filter(pa.array(ok))
+        date = m.field("date")   # -tA: "2024-01-31 12:00:00" (the capturing host's local time)
+        dated = pc.binary_length(date).to_numpy() > 0
+        date_s = np.zeros(len(m), np.int64)
+        if dated.any():
+            parsed = pc.strptime(pc.if_else(pa.array(dated), date, pa.scalar(b"1970-01-01 00:00:00")).cast(pa.string()),
+                                 format="%Y-%m-%d %H:%M:%S", unit="s", error_is_null=True)
+            no_date = parsed.is_null().to_numpy(zero_copy_only=False)
+            if no_date.any():   # "2024-13-45 …": no such date, the line unreadable
+                bad |= _rows_of(ok, no_date)
+                keep = pa.array(~no_date)
+                m, dated, parsed = m.filter(keep), dated[~no_date], parsed.filter(keep)
+            date_s = parsed.cast(pa.int64()).to_numpy(zero_copy_only=False)
+        self._count_bad(bad, first_line)
+        if not len(m):
+            return None
         sec = m.field("sec")
-        stamped = pc.binary_length(sec).to_numpy() > 0
+        stamped = (pc.binary_length(sec).to_numpy() > 0) | dated
         t_ns = np.zeros(len(m), np.int64)
         if stamped.any():
-            t_ns = np.where(stamped, _time_ns(pc.if_else(pa.array(stamped), sec, pa.scalar(b"0")),
+            t_ns = np.where(stamped, _time_ns(pc.if_else(pa.array(stamped & ~dated), sec, pa.scalar(b"0")),
                                               pc.if_else(pa.array(stamped), m.field("frac"), pa.scalar(b"0"))), 0)
+            t_ns += np.where(dated, date_s * 1_000_000_000, 0)
         if self.timestamps is None:
-            if not stamped.any():
+            if dated.any():
+                self.timestamps = "absolute (date)"
+            elif not stamped.any():
                 self.timestamps = "none"
             elif int(t_ns[stamped][0]) >= 100_000_000 * 1_000_000_000:
                 self.timestamps = "absolute"

@@ -142,7 +142,9 @@ class FrameReader:
     """Iterate :class:`FrameBatch` blocks of one log format's file; counts as it goes.
 
     After iteration: ``lines``, ``unreadable_lines``, ``first_unreadable_line`` (1-based; for
-    BLF the object number), ``interfaces`` (names in order of appearance).
+    BLF the object number), ``interfaces`` (names in order of appearance), ``log_start``: the
+    start time the file itself records, ``{"time": ISO-8601, "source": where it was read}`` (as
+    written: no time zone unless the format stores one), or None when the format records none.
 
     A format's reader says what it is (``format``, ``title``), which file suffixes are its own
     (``suffixes``) and whether a file's first bytes are its (:meth:`sniff`): the registry in
@@ -165,6 +167,12 @@ class FrameReader:
         self._iface_index: dict[str, int] = {}
         self.compression = compression(self.path)   # "gzip", "zstd" or None
         self.stream_error: str | None = None
+        self.log_start: dict | None = None
+
+    def _log_start(self, when, source: str) -> None:
+        """Record the file's own start time (a ``datetime``; None: none recorded, or not a date)."""
+        if when is not None:
+            self.log_start = {"time": when.isoformat(), "source": source}
 
     @staticmethod
     def sniff(head: bytes) -> bool:

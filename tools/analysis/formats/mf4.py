@@ -76,6 +76,7 @@ class Mf4Reader(FrameReader):
                                ) from None
         try:
             start = mdf.header.start_time
+            self._log_start(start, "MDF header block (HD) start time")
             if start.tzinfo is None:
                 start = start.replace(tzinfo=UTC)
             self.start_ns = round(start.timestamp() * 1e6) * 1000

@@ -107,6 +107,14 @@ def v2_regex(columns: str) -> bytes | None:
     return rb"^\s*" + rb"\s+".join(parts) + rb"(?:\s|$)"
 
 
+def _start_datetime(value: bytes) -> datetime | None:
+    """``;$STARTTIME`` (days since 1899-12-30, fractional) as the time it writes (no zone)."""
+    try:
+        return datetime(1899, 12, 30) + timedelta(days=float(value.strip()))
+    except (ValueError, OverflowError):
+        return None
+
+
 def _start_ns(value: bytes) -> int | None:
     try:
         return round((_EPOCH_1899 + timedelta(days=float(value.strip()))).timestamp() * 1e9)
@@ -150,8 +158,20 @@ class TrcReader(TextLogReader):
                 self.version = value.decode("ascii", "replace")
             elif key == b"STARTTIME":
                 self.start_ns = _start_ns(value)
+                self._log_start(_start_datetime(value), f"TRC header ;$STARTTIME={value.decode('ascii', 'replace')}"
+                                " (days since 1899-12-30)")
             else:
                 self.columns = value.decode("ascii", "replace")
+        if self.log_start is None:   # 1.x: PEAK's comment ";   Start time: 31.01.2024 12:00:00.123.0"
+            m = re.search(rb"(?m)^\s*;\s*Start time:\s*(\d{1,2})\.(\d{1,2})\.(\d{4})\s+(\d{1,2}):(\d{2}):(\d{2})"
+                          rb"(?:\.(\d{1,3}))?", text)
+            if m is not None:
+                d, mo, y, h, mi, sec = (int(x) for x in m.groups()[:6])
+                try:
+                    when = datetime(y, mo, d, h, mi, sec, int((m.group(7) or b"0").ljust(3, b"0")) * 1000)
+                except ValueError:
+                    when = None
+                self._log_start(when, f"TRC header comment '{m.group(0).decode('ascii', 'replace').strip()}'")
         if self.version.startswith("2"):
             cols = [c.strip() for c in (self.columns or _DEFAULT_COLUMNS.get(self.version, _DEFAULT_COLUMNS["2.1"]))
                     .split(",")]
