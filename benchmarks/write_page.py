@@ -232,6 +232,13 @@ def rows_judge(r: dict) -> list[Row]:
 
 def rows_analyze(r: dict) -> list[Row]:
     out = []
+    for x in r.get("speed", {}).get("figures", []):   # issue 29: the whole command vs python-can's reader alone
+        out.append((f"`wmr-hil analyze` of a {x['format']} log, {fmt(x['frames'])} frames ({fmt(x['size_mb'], 'MB')}), "
+                    "wall time, whole process",
+                    f"max RSS {fmt(x['analyze_max_rss_mb'], 'MB')} (target ≤ {fmt(x['goal_max_rss_mb'], 'MB')})",
+                    "python-can's LogReader alone",
+                    f"{fmt(x['min_wall_ratio'])}–{fmt(x['median_wall_ratio'])} min–median "
+                    f"(target ≤ {fmt(x['goal_wall_ratio'])}; CPU {fmt(x['median_cpu_ratio_analyze_over_reference'])})"))
     for x in r.get("results", []):
         if "median_cpu_ratio" in x:
             out.append((f"{Path(x['file']).name} ({fmt(x['size_mb'], 'MB')}), CPU time",
