@@ -63,8 +63,17 @@ def _command_word(argv: list[str]) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command ``argv`` names (the process's own arguments if None: the ``wmr-hil`` script).
+    As the script, an analysis command ends the process when it is done, its outputs closed,
+    without the interpreter's teardown of its modules (numpy's among them: ~20 ms of CPU, a tenth
+    of the analysis of a 300 k-frame log; :func:`tools.command.end_process`)."""
+    command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
-    return command.run(build_parser(_command_word(argv) in analysis_commands.COMMANDS).parse_args(argv))
+    analysis = _command_word(argv) in analysis_commands.COMMANDS
+    status = command.run(build_parser(analysis).parse_args(argv))
+    if command_line and analysis:
+        command.end_process(status)
+    return status
 
 
 if __name__ == "__main__":

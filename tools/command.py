@@ -40,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
 
 def end_process(status: int) -> None:
     """End a plant or firmware process (``python -m tools.bench.commands``, as ``tools.bench.launch``
-    starts them) without the interpreter's teardown of its modules: freeing them one by one takes
-    ~50 ms of CPU at every process end, which the launcher waits for. The process's outputs are
+    starts them), or the ``wmr-hil`` script after an analysis command, without the interpreter's
+    teardown of its modules: freeing them one by one takes ~50 ms of CPU at every process end,
+    which the launcher (or the user) waits for. The process's outputs are
     closed by then (MCAP part, bus, summary line); logging is shut down and the standard streams
     are flushed. With a live view (``--live``: its server may register exit handlers of its own),
     while a thread other than a daemon runs, or when a stream cannot be flushed, it ends the
