@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     command_line = argv is None
     argv = sys.argv[1:] if argv is None else argv
     analysis = _command_word(argv) in analysis_commands.COMMANDS
-    status = command.run(build_parser(analysis).parse_args(argv))
+    status = command.run(build_parser(analysis).parse_args(argv), logs=not analysis)
     if command_line and analysis:
         command.end_process(status)
     return status

@@ -7,20 +7,24 @@ One table for every door (``tools.cli`` and the bench wing's ``tools.bench.comma
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
-log = logging.getLogger("wmr_hil")
+# logging is imported where it is set up: the analysis commands log nothing, and it (with traceback,
+# tokenize, linecache) is ~10 ms of a log's analysis
 
 
 def add_verbose(p: argparse.ArgumentParser) -> None:
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
 
 
-def run(args: argparse.Namespace) -> int:
-    """``args.func(args)`` with logging set up; an error becomes one line and its exit status."""
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+def run(args: argparse.Namespace, logs: bool = True) -> int:
+    """``args.func(args)`` with logging set up (``logs`` False: only with ``-v``, for commands that
+    log nothing); an error becomes one line and its exit status."""
+    if logs or args.verbose:
+        import logging
+
+        logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                            format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
     except (ValueError, OSError) as exc:   # a ScenarioError too (a ValueError): tools.scenario not imported here
@@ -33,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"wmr-hil {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # a process entry point exits with one line, never a traceback
-        log.debug("fatal error", exc_info=True)
+        if "logging" in sys.modules:
+            sys.modules["logging"].getLogger("wmr_hil").debug("fatal error", exc_info=True)
         print(f"wmr-hil {args.command}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
 
@@ -53,7 +58,8 @@ def end_process(status: int) -> None:
     if "--live" in sys.argv or any(t.is_alive() and not t.daemon for t in threading.enumerate()
                                    if t is not threading.main_thread()):
         sys.exit(status)
-    logging.shutdown()  # the one exit handler these processes register otherwise (the standard library's)
+    if "logging" in sys.modules:   # the one exit handler these processes register otherwise (the standard library's)
+        sys.modules["logging"].shutdown()
     try:
         sys.stdout.flush()
         sys.stderr.flush()
