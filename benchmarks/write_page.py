@@ -233,7 +233,7 @@ def rows_judge(r: dict) -> list[Row]:
 def rows_analyze(r: dict) -> list[Row]:
     out = []
     for x in r.get("speed", {}).get("figures", []):   # issue 29: the whole command vs python-can's reader alone
-        out.append((f"`wmr-hil analyze` of a {x['format']} log, {fmt(x['frames'])} frames ({fmt(x['size_mb'], 'MB')}), "
+        out.append((f"`wmr-hil analyze`, {x['format']} log of {fmt(x['frames'])} frames ({fmt(x['size_mb'], 'MB')}), "
                     "wall time, whole process",
                     f"max RSS {fmt(x['analyze_max_rss_mb'], 'MB')} (target ≤ {fmt(x['goal_max_rss_mb'], 'MB')})",
                     "python-can's LogReader alone",
