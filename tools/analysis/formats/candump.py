@@ -21,6 +21,7 @@ candump's own output without ``-L`` (``candump -ta`` / ``-td`` / ``-tz`` / no ti
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import TYPE_CHECKING
 
@@ -40,6 +41,7 @@ from tools.analysis.formats.text import (
     _swar_check,
     _swar_hex8,
     _time_ns,
+    _word_at,
 )
 
 if TYPE_CHECKING:
@@ -47,7 +49,12 @@ if TYPE_CHECKING:
 
 CANDUMP_RE = (rb"^\s*\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})#"
               rb"(?P<fd>#[0-9A-Fa-f])?(?P<rtr>R[0-9A-Fa-f]?)?(?P<data>(?:[0-9A-Fa-f]{2})*)(?:\s+[RT])?\s*$")
-_SNIFF = re.compile(CANDUMP_RE)
+
+
+@functools.cache
+def _sniff_re(rx: bytes) -> re.Pattern:
+    """A sniff regex, compiled when a file gets that far (a BLF, ASC or TRC log does not)."""
+    return re.compile(rx)
 
 
 class CandumpReader(TextLogReader):
@@ -62,7 +69,7 @@ class CandumpReader(TextLogReader):
     def sniff(head: bytes) -> bool:
         """The first non-blank line a frame by ``CANDUMP_RE``."""
         line = next((x for x in head.split(b"\n")[:-1] if x.strip()), None)
-        return line is not None and _SNIFF.match(line + b"\n") is not None
+        return line is not None and _sniff_re(CANDUMP_RE).match(line + b"\n") is not None
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
         """A block of candump lines: the plain data frames laid out like the block's first line
@@ -189,6 +196,13 @@ class CandumpReader(TextLogReader):
         return FrameBatch(t_ns, can_id, dlc, kind, iface, _events(can_id, kind, data))
 
 
+def _rows_of(ok: np.ndarray, sub: np.ndarray) -> np.ndarray:
+    """A mask over all lines of the ``sub`` mask over the ``ok`` ones."""
+    out = np.zeros(len(ok), bool)
+    out[np.flatnonzero(ok)[sub]] = True
+    return out
+
+
 def _first_after(positions: np.ndarray, after: np.ndarray) -> np.ndarray:
     """For each ``after``, the first of the sorted ``positions`` ≥ it (len(buffer) when none)."""
     k = np.searchsorted(positions, after)
@@ -272,7 +286,7 @@ def _candump_fast(raw: np.ndarray, st: np.ndarray, en: np.ndarray):
     fd = nxt == 35
     rtr = nxt == 82
     data_start = np.where(fd, h + 3, h + 1)
-    dlc = np.where(rtr, 0, (tok_end - data_start) // 2)
+    dlc = np.where(rtr, 0, (_data_end(raw, en, data_start) - data_start) // 2)
     good &= ~rtr & ~(fd & (raw[np.clip(h + 3, 0, top)] == 82))   # remote frames (also FD 'R'): the
     # capture path (how 'R', a length digit and data split is the regex's)
     return (sec * 1_000_000_000 + frac, raw_id, h - s2 - 1, dlc, fd, rtr, s1 + 1, s2, data_start, good)
@@ -339,13 +353,31 @@ def _candump_fixed(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[i
     fd = nxt == 35
     rtr = nxt == 82
     data_start = st + np.where(fd, h + 3, h + 1)
-    e = en - 1                                   # the newline; before it maybe '\r' and ' R' / ' T'
-    e = np.where(raw[e - 1] == 13, e - 1, e)
-    e = np.where(raw[e - 2] == 32, e - 2, e)
-    dlc = np.where(rtr, 0, (e - data_start) // 2)
+    dlc = np.where(rtr, 0, (_data_end(raw, en, data_start) - data_start) // 2)
     rtr |= fd & (raw[st + h + 3] == 82)
     return (sec * 1_000_000_000 + frac, raw_id, np.full(n, id_len), dlc, fd, rtr, st + s1 + 1, st + s2, data_start,
             ~rtr)   # remote frames: the capture path, as in _candump_fast
+
+
+_BLANK = np.zeros(256, bool)
+_BLANK[[9, 10, 12, 13, 32]] = True   # RE2's \s
+
+
+def _data_end(raw: np.ndarray, en: np.ndarray, data_start: np.ndarray) -> np.ndarray:
+    """Where the data of regex-checked lines ending at ``en`` ends: before the newline blanks,
+    maybe a direction ``R`` / ``T`` with blanks before it (``\\s+[RT]``), maybe blanks again."""
+    e = _strip_blanks(raw, en - 1, data_start)
+    direction = ((raw[e - 1] == 82) | (raw[e - 1] == 84)) & _BLANK[raw[e - 2]] & (e - 2 >= data_start)
+    return _strip_blanks(raw, np.where(direction, e - 1, e), data_start)
+
+
+def _strip_blanks(raw: np.ndarray, e: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """``e`` moved back over the blanks before it (not before ``floor``)."""
+    while True:
+        back = _BLANK[raw[e - 1]] & (e > floor)
+        if not back.any():
+            return e
+        e = e - back
 
 
 def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
@@ -362,7 +394,8 @@ def _fast_layout(line: bytes) -> tuple[int, int, int, int, int] | None:
 def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple[int, int, int, int, int],
                      crlf: bool = True):
     """The lines ``raw[st:en]`` laid out like ``lay`` (:func:`_layout`) that are plain classic data
-    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, ending in LF or CR LF —
+    frames — ``(sec.frac) iface id#hexpairs`` with at most 8 data bytes, maybe `` R`` or `` T`` after
+    them (python-can's direction), ending in LF or CR LF —
     checked byte by byte with numpy (:func:`_swar_check`), and cut: (ok, (t_ns, raw_id, id_len,
     dlc, name words)) for the ``ok`` rows, or (ok, None) if none. Every line this accepts matches
     ``CANDUMP_RE`` (with the same fields), so no regex needs to see it; the others take the regex
@@ -382,10 +415,12 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     base = np.where(col > P + h, 0, spec.need[0])
     spec.need = np.stack([np.where((col > P + h) & (col <= P + h + k), 0x80, base) for k in range(17)])
     table = spec.need_words()
-    length = en - st
-    dl = length - (h + 2)                                # data characters before the line end: LF
+    end = en - 1                                         # the line end: LF
     if crlf:                                             # or CR LF
-        dl -= raw[en - 2] == 13
+        end = end - (raw[en - 2] == 13)
+    # python-can's direction after the data, one blank before it: `` R`` / `` T`` (CanutilsLogWriter)
+    direction = (raw[end - 2] == 32) & ((raw[end - 1] == 82) | (raw[end - 1] == 84))
+    dl = end - st - (h + 1) - 2 * direction              # data characters
     cells, ok = _swar_check(raw, st - P, spec.consts(), lambda a, b: table.take(np.clip(dl[a:b], 0, 16), axis=0),
                             skip=P // 8)
     ok &= (dl >= 0) & (dl <= 16) & ((dl & 1) == 0)
@@ -406,14 +441,6 @@ def _candump_checked(raw: np.ndarray, st: np.ndarray, en: np.ndarray, lay: tuple
     return ok, (sec * 1_000_000_000 + frac, raw_id, id_len, (dl // 2).astype(np.int16), np.stack(names, axis=1))
 
 
-def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
-    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
-    outside [keep_from, keep_to) replaced by ``fill``."""
-    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
-    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
-    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
-
-
 def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_start: np.ndarray,
                     dlc: np.ndarray) -> list[tuple[int, bytes]]:
     """(row, data) of the classic data frames whose id is an event (EMCY, NMT, heartbeat: what the
@@ -429,17 +456,19 @@ def _event_payloads(raw: np.ndarray, can_id: np.ndarray, kind: np.ndarray, data_
 
 
 # ---------------------------------------------------------------- candump's human format
-HUMAN_RE = (rb"^\s*(?:\((?P<sec>\d+)\.(?P<frac>\d+)\)\s+)?(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
+HUMAN_RE = (rb"^\s*(?:\((?:(?P<date>\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})|(?P<sec>\d+))\.(?P<frac>\d+)\)\s+)?"
+            rb"(?P<iface>[^\s(]\S*)\s+(?:[RT]X\s+\S\s+\S\s+)?"
             rb"(?P<id>[0-9A-Fa-f]{1,8})\s+\[(?P<len>\d{1,2})\](?P<rest>[^\r\n]*)")
-_HUMAN_SNIFF = re.compile(HUMAN_RE)
 
 
 class CandumpHumanReader(TextLogReader):
     """candump's own output (no ``-L``): ``[(stamp)] iface id [len] data…``, as ``candump -ta``
-    (epoch stamps), ``-tz`` (from the start), ``-td`` (the delta to the line before) or without a
-    time stamp prints it. ``remote request``: a remote frame; ``ERRORFRAME`` (or the error flag in
-    an 8-digit id): an error frame; a two-digit length (``[08]``, ``[64]``, candump's ``%02d``): CAN FD;
-    more than 3 id digits: extended.
+    (epoch stamps), ``-tA`` (the date: ``(2024-01-31 12:00:00.123456)``, the capturing host's local
+    time, read as if UTC: differences exact but across a DST change), ``-tz`` (from the start),
+    ``-td`` (the delta to the line before) or without a time stamp prints it. ``remote request``:
+    a remote frame; ``ERRORFRAME`` (or the error flag in an 8-digit id): an error frame; a
+    two-digit length (``[08]``, ``[64]``, candump's ``%02d``): CAN FD; more than 3 id digits:
+    extended. A ``-tA`` date that is no date (``2024-13-45``) makes its line unreadable.
 
     Timing: ``-ta``/``-tz`` stamps are used as written; ``-td`` deltas are summed into a time from
     the first frame (told from ``-tz`` by the first block: stamps that ever go back are deltas);
@@ -453,34 +482,54 @@ class CandumpHumanReader(TextLogReader):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.timestamps: str | None = None   # "absolute", "relative", "delta", "none"
+        self.timestamps: str | None = None   # "absolute", "absolute (date)", "relative", "delta", "none"
         self._t_delta = 0
 
     @staticmethod
     def sniff(head: bytes) -> bool:
         """The first non-blank line a frame by ``HUMAN_RE``."""
         line = next((x for x in head.split(b"\n")[:-1] if x.strip()), None)
-        return line is not None and _HUMAN_SNIFF.match(line) is not None
+        return line is not None and _sniff_re(HUMAN_RE).match(line) is not None
 
     def _block(self, buf: bytes, ends: np.ndarray, first_line: int) -> FrameBatch | None:
         pa, pc = _arrow()
         lines = _arrow_lines(buf, ends)
         m = pc.extract_regex(lines, HUMAN_RE)
         ok = m.is_valid().to_numpy(zero_copy_only=False)
+        bad = np.zeros(len(ok), bool)
         if not ok.all():
             blank = pc.match_substring_regex(lines, r"^\s*$").to_numpy(zero_copy_only=False)
-            self._count_bad(~ok & ~blank, first_line)
+            bad = ~ok & ~blank
             if not ok.any():
+                self._count_bad(bad, first_line)
                 return None
             m = m.filter(pa.array(ok))
+        date = m.field("date")   # -tA: "2024-01-31 12:00:00" (the capturing host's local time)
+        dated = pc.binary_length(date).to_numpy() > 0
+        date_s = np.zeros(len(m), np.int64)
+        if dated.any():
+            parsed = pc.strptime(pc.if_else(pa.array(dated), date, pa.scalar(b"1970-01-01 00:00:00")).cast(pa.string()),
+                                 format="%Y-%m-%d %H:%M:%S", unit="s", error_is_null=True)
+            no_date = parsed.is_null().to_numpy(zero_copy_only=False)
+            if no_date.any():   # "2024-13-45 …": no such date, the line unreadable
+                bad |= _rows_of(ok, no_date)
+                keep = pa.array(~no_date)
+                m, dated, parsed = m.filter(keep), dated[~no_date], parsed.filter(keep)
+            date_s = parsed.cast(pa.int64()).to_numpy(zero_copy_only=False)
+        self._count_bad(bad, first_line)
+        if not len(m):
+            return None
         sec = m.field("sec")
-        stamped = pc.binary_length(sec).to_numpy() > 0
+        stamped = (pc.binary_length(sec).to_numpy() > 0) | dated
         t_ns = np.zeros(len(m), np.int64)
         if stamped.any():
-            t_ns = np.where(stamped, _time_ns(pc.if_else(pa.array(stamped), sec, pa.scalar(b"0")),
+            t_ns = np.where(stamped, _time_ns(pc.if_else(pa.array(stamped & ~dated), sec, pa.scalar(b"0")),
                                               pc.if_else(pa.array(stamped), m.field("frac"), pa.scalar(b"0"))), 0)
+            t_ns += np.where(dated, date_s * 1_000_000_000, 0)
         if self.timestamps is None:
-            if not stamped.any():
+            if dated.any():
+                self.timestamps = "absolute (date)"
+            elif not stamped.any():
                 self.timestamps = "none"
             elif int(t_ns[stamped][0]) >= 100_000_000 * 1_000_000_000:
                 self.timestamps = "absolute"

@@ -146,6 +146,14 @@ def _swar_hex8(w: np.ndarray) -> np.ndarray:
         np.int64)
 
 
+def _word_at(cells: np.ndarray, offset: int, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at ``offset`` of each row of ``cells`` as a little-endian uint64, the bytes
+    outside [keep_from, keep_to) replaced by ``fill``."""
+    w = np.ndarray((len(cells),), "<u8", cells, offset, (cells.strides[0],))
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (w & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
+
+
 class _Spec:
     """Per byte of a line: the allowed values as up to two ranges [lo, hi] (after ``| fold``), for
     :func:`_swar_check`. Bytes left unspecified are not checked."""
@@ -192,13 +200,13 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
     every byte marked in ``need(a, b)`` (uint64 words, 0x80 per byte checked, for rows a..b)
     within its allowed ranges; the first ``skip`` words are read, not checked.
 
+    The check is :func:`_swar_ok`'s, a word column at a time.
     SWAR, 8 bytes per operation: a byte x < 0x80 lies in [lo, hi] iff the high bit of
     x + (0x80 − lo) is set and that of x + (0x80 − hi − 1) is not — no sum carries into the next
     byte while x < 0x80, which is checked too; the second range applies to x | fold (hex letters
     folded to lower case)."""
     width = len(consts[0]) * 8
-    add_lo, add_hi, fold, add_lo2, add_hi2 = (c[skip:] for c in consts)
-    H = np.uint64(_H)
+    checked = tuple(c[skip:] for c in consts)
     win = np.lib.stride_tricks.sliding_window_view(raw, width)
     ok = np.empty(len(st), bool)
     cells = np.empty((len(st), width), np.uint8)
@@ -206,21 +214,55 @@ def _swar_check(raw: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...],
         b = min(a + _CHECK_LINES, len(st))
         c = cells[a:b]
         c[:] = win[st[a:b]]
-        x = c.view("<u8")[:, skip:]
+        x = c.view("<u8")[:, skip:]   # a word column: a strided view of the cells just gathered
+        nd = need(a, b)[:, skip:]
+        ok[a:b] = _swar_columns(lambda j, x=x: x[:, j], b - a, checked, nd[0] if len(nd) == 1 else nd)
+    return cells, ok
+
+
+def _u64_at(raw: np.ndarray) -> np.ndarray:
+    """``raw`` (uint8) as overlapping little-endian uint64 words, one at every byte:
+    ``_u64_at(raw)[pos]`` gathers the 8 bytes at each of ``pos`` as one word (a 1-D gather)."""
+    return np.ndarray((len(raw) - 7,), "<u8", raw, 0, (1,))
+
+
+def _swar_ok(words: np.ndarray, st: np.ndarray, consts: tuple[np.ndarray, ...], need: np.ndarray) -> np.ndarray:
+    """Which of the lines at ``st`` have every byte marked in ``need`` (uint64 words, 0x80 per
+    byte checked; (n_words,) for every line alike, or (n, n_words) a line) within its allowed
+    ranges — :func:`_swar_check`'s test, one word column at a time: each a 1-D gather from
+    ``words`` (:func:`_u64_at` of the buffer) and a few operations on a scalar constant (long
+    inner loops: a row of a few words broadcast is several times slower)."""
+    return _swar_columns(lambda j: words[st + 8 * j], len(st), consts, need)
+
+
+def _swar_columns(column, n: int, consts: tuple[np.ndarray, ...], need: np.ndarray) -> np.ndarray:
+    """:func:`_swar_ok`'s test of ``n`` lines whose word column j is ``column(j)``."""
+    add_lo, add_hi, fold, add_lo2, add_hi2 = consts
+    H = np.uint64(_H)
+    bad_any = np.zeros(n, np.uint64)
+    for j in range(len(add_lo)):
+        nj = need[..., j]
+        if nj.ndim == 0 and nj == 0:
+            continue
+        x = column(j)
         bad = x & H                                      # not ASCII
-        r = x + add_lo
-        r &= ~(x + add_hi)
-        f = x | fold
-        r2 = f + add_lo2
-        r2 &= ~(f + add_hi2)
+        r = x + add_lo[j]
+        r &= ~(x + add_hi[j])
+        f = x | fold[j]
+        r2 = f + add_lo2[j]
+        r2 &= ~(f + add_hi2[j])
         r |= r2
         bad |= ~r
-        bad &= need(a, b)[:, skip:]
-        any_bad = bad[:, 0].copy()
-        for j in range(1, bad.shape[1]):
-            any_bad |= bad[:, j]
-        ok[a:b] = any_bad == 0
-    return cells, ok
+        bad &= nj
+        bad_any |= bad
+    return bad_any == 0
+
+
+def _word(words: np.ndarray, pos: np.ndarray, keep_from: int, keep_to: int, fill: int) -> np.ndarray:
+    """The 8 bytes at each of ``pos`` (``words``: :func:`_u64_at`) as a little-endian uint64, the
+    bytes outside [keep_from, keep_to) replaced by ``fill``."""
+    keep = sum(0xFF << (8 * i) for i in range(keep_from, keep_to))
+    return (words[pos] & np.uint64(keep)) | np.uint64(int.from_bytes(bytes([fill]) * 8, "little") & ~keep)
 
 
 _HEXVAL = np.full(256, -1, np.int64)
