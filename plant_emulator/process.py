@@ -167,12 +167,13 @@ class PlantProcess:
 
     # ----------------------------------------------------------------- logging
     def _frame_record(self, can_id: int, data: bytes, direction: str, now_ns: int, kind: str,
-                      rx_stamp: float = 0.0) -> None:
-        """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``."""
+                      rx_stamp: float = 0.0, held_ns: int | None = None) -> None:
+        """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``;
+        ``held_ns``: how long the plant's wire held it."""
         if self._log_frames:   # a log level without the bus trace: not even built
             self.runlog.write(self._ch_frames, now_ns, now_ns,
                               can_frame_record(can_id, data, direction, now_ns, kind, "plant",
-                                               kernel_rx_ns(rx_stamp, self._rt_offset_ns)))
+                                               kernel_rx_ns(rx_stamp, self._rt_offset_ns), held_ns))
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
         self.counters["frames_tx"] += 1
@@ -218,8 +219,9 @@ class PlantProcess:
         return self.world.t if self.lockstep or self.t0_ns is None else (now_ns - self.t0_ns) * 1e-9
 
     # ----------------------------------------------------------------- frames
-    def handle(self, msg: can.Message, now_ns: int) -> None:
-        """One received frame; never raises for bad input (counted, logged, dropped)."""
+    def handle(self, msg: can.Message, now_ns: int, held_ns: int | None = None) -> None:
+        """One received frame; never raises for bad input (counted, logged, dropped). ``held_ns``:
+        how long the plant's wire held it (injections), logged with it."""
         self.counters["frames_rx"] += 1
         can_id = msg.arbitration_id
         if can_id in self._own_ids:  # udp_multicast hands a sender its own frames (python-can #1349)
@@ -241,7 +243,7 @@ class PlantProcess:
                                                                          and frame.to_server):
             self.last_master_ns = now_ns
         self._frame_record(can_id, data, "rx", now_ns, kind if not isinstance(frame, Undecodable) else frame.reason,
-                           msg.timestamp)
+                           msg.timestamp, held_ns)
         if isinstance(frame, Sync):
             arrival = int(msg.timestamp * 1e9) - self._rt_offset_ns if msg.timestamp else now_ns
             if self.notices is not None:
@@ -383,7 +385,8 @@ class PlantProcess:
                 drive.heartbeat_due(now_ns)
                 drive.check_watchdogs(now_ns, plant_ns)
         for msg in self.wire.pump(now_ns):
-            self.handle(msg, self.clock())
+            now = self.clock()
+            self.handle(msg, now, self.wire.held_ns(msg, now))
         self._notify_if_answered()
 
     def _idle(self, now_ns: int) -> bool:

@@ -57,6 +57,7 @@ class PlantWire:
         self._wire: list[_Frame] = []
         self._wire_free_ns = 0
         self._wire_rx_msgs: dict[int, can.Message] = {}
+        self._held_from: dict[int, int] = {}  # id of a received frame the wire holds → when it was read [ns]
 
     def _transmit(self, can_id: int, data: bytes, now_ns: int) -> None:
         try:
@@ -104,11 +105,19 @@ class PlantWire:
             f = _Frame(now_ns + delay, msg.arbitration_id, bytes(msg.data), True)
             self._wire.append(f)
             self._wire_rx_msgs[id(f)] = msg
+            self._held_from[id(msg)] = now_ns
             return None
         if delay:
             heapq.heappush(self._rx, (now_ns + delay, next(self._seq), msg))
+            self._held_from[id(msg)] = now_ns
             return None
         return msg
+
+    def held_ns(self, msg: can.Message, now_ns: int) -> int | None:
+        """How long the wire held ``msg`` (one ``pump`` returned) until ``now_ns`` [ns]: its injected
+        delay and wire time, with the pump's own lateness; None for a frame it did not hold."""
+        since = self._held_from.pop(id(msg), None)
+        return None if since is None else now_ns - since
 
     def pump(self, now_ns: int) -> list[can.Message]:
         """Send what is due, run the wire and the babbler; the received frames now due."""

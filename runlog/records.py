@@ -24,16 +24,20 @@ def tf_msg(now: int, px: float, py: float, yaw: float) -> dict:
 
 
 def can_frame_record(can_id: int, data: bytes, direction: str, t_ns: int, kind: str, source: str,
-                     kernel_rx_ns: int | None = None) -> dict:
+                     kernel_rx_ns: int | None = None, held_ns: int | None = None) -> dict:
     """A CAN frame as ROS can_msgs/Frame (11-bit data frame) seen at ``t_ns`` [ns] by ``source``
     ("plant" or "firmware"), ``direction`` "rx"/"tx" from that process, ``kind`` the decoded type;
     ``kernel_rx_ns``: of a received frame, when it was queued in the process's socket (the kernel's
-    receive time stamp on the process's monotonic clock), left out when unknown."""
+    receive time stamp on the process's monotonic clock), left out when unknown; ``held_ns``: how
+    long the plant's wire held a received frame by injection (latency, jitter, wire time) before the
+    plant took it, left out for a frame it did not hold."""
     rec = {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
            "direction": direction, "source": source, "kind": kind}
     if kernel_rx_ns is not None:   # never null (runlog.schemas._optional)
         rec["kernel_rx_ns"] = kernel_rx_ns
+    if held_ns is not None:
+        rec["held_ns"] = held_ns
     return rec
 
 

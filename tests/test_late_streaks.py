@@ -23,21 +23,24 @@ P = 1_000_000            # 1 kHz
 US = 1000
 
 
-def frame(t: int, can_id: int, direction: str, kernel: int | None = None) -> dict:
+def frame(t: int, can_id: int, direction: str, kernel: int | None = None, held: int | None = None) -> dict:
     rec = {"header": {"stamp": {"sec": t // 10**9, "nsec": t % 10**9}, "frame_id": "can"}, "id": can_id,
            "is_rtr": False, "is_extended": False, "is_error": False, "dlc": 8, "data": [0] * 8,
            "direction": direction, "source": "plant", "kind": "x"}
     if kernel is not None:
         rec["kernel_rx_ns"] = kernel
+    if held is not None:
+        rec["held_ns"] = held
     return rec
 
 
 def build(n_cycles: int, late_answers: dict[int, tuple[int, int, int, int, int]], reads: dict[int, list[int]],
-          kernel: bool = True) -> dict[str, list[dict]]:
+          kernel: bool = True, held: dict[int, int] | None = None) -> dict[str, list[dict]]:
     """A run of ``n_cycles``: drive 1 always on time; drive 2's answer to SYNC j takes the legs
     ``late_answers[j]`` = (SYNC transport, plant wake-up, compute, transport, firmware read) [µs]
     (on time otherwise: 10, 20, 60, 5, 15 µs), and then no fresh sample of cycle j; ``reads[k]``:
-    the SYNCs whose late answers cycle k read. ``kernel=False``: no kernel stamps (an old log)."""
+    the SYNCs whose late answers cycle k read. ``kernel=False``: no kernel stamps (an old log).
+    ``held[j]``: of SYNC j's wake-up, how much [µs] the plant's wire held it (an injected delay)."""
     frames, truth, cycles = [], [], []
     answers = {}
     for j in range(n_cycles):
@@ -48,7 +51,8 @@ def build(n_cycles: int, late_answers: dict[int, tuple[int, int, int, int, int]]
         tx1, tx2 = h + 40 * US, h + comp * US
         krx = tx2 + tr * US
         answers[j] = (h, krx, krx + rd * US)
-        frames.append(frame(h, 0x080, "rx", a if kernel else None))
+        held_ns = held[j] * US if held and j in held else None
+        frames.append(frame(h, 0x080, "rx", a if kernel else None, held_ns))
         frames += [frame(tx1, 0x181, "tx"), frame(tx2, 0x182, "tx")]
         truth.append({"t": j * 1e-3, "v": 0.0, "omega": 0.0, "sample_time_ns": h, "sync_arrival_ns": a if kernel else h,
                       "sync_counter": j % 240 + 1})
@@ -117,6 +121,36 @@ def test_legs_and_dominant_leg_of_a_hand_built_log():
     assert line.startswith("late streak: drive 2 at 0.003 s, 2 cycle(s) (2.0 ms): plant wake-up")
 
 
+def test_a_sync_the_plants_wire_held_is_an_injected_delay_not_the_hosts():
+    """Of the first streak's 1.1 ms wake-ups, 1 ms was the plant's wire holding the SYNC (an injected
+    RPDO-side latency): that is its own leg, the wake-up is the rest, and the streak is the
+    injection's, not the host's."""
+    ls = run_timing(build(12, LATE, READS, held={2: 1000, 3: 1000}))["late_streaks"]
+    a, b = ls["streaks"]
+    assert a["legs_us"]["injected_delay"] == {"p50": 1000.0, "max": 1000.0, "n": 2}
+    assert a["legs_us"]["plant_wake_up"] == {"p50": 100.0, "max": 100.0, "n": 2}
+    assert a["response_us"]["p50"] == 10 + 1100 + 120 + 5 + 20.0   # the legs still add up
+    assert a["dominant"] == "injected delay" and b["dominant"] == "firmware read"
+    assert not late_mod.host_made({"drive": 2, "leg": a["dominant"], "streak": a})
+    assert late_mod.host_made({"drive": 2, "leg": b["dominant"], "streak": b})
+
+
+def test_the_fault_of_a_streak_many_others_followed_is_still_found():
+    """The streak a FAULT came from is kept among each drive's longest, whatever number of short
+    streaks came after it (the firmware goes on reading late answers while it stops)."""
+    slow = (10, 1100, 120, 5, 20)
+    late = {}
+    for j in [*range(2, 82, 4), *range(110, 130, 4)]:   # one-cycle streaks: 20 before it (the listed
+        late[j] = late[j + 1] = slow                     # ones), 5 after (more than each drive's last)
+    late.update({j: slow for j in range(90, 102)})      # cycles 91 to 101 read late answers only
+    reads = {j + 1: [j] for j in late}
+    ls = run_timing(build(140, late, reads))["late_streaks"]
+    assert ls["count"] == 26 and ls["listed"] == 20
+    cause = "drive 2: no TPDO in time (late ones only) for 11.0 ms (11 cycles predicted; limit 10 ms)"
+    f = fault_streak(ls, cause, 100)
+    assert f is not None and (f["streak"]["cycle"], f["streak"]["cycles"]) == (91, 11)
+
+
 def test_the_legs_add_up_to_the_response():
     seen = []
 
@@ -136,7 +170,7 @@ def test_the_legs_add_up_to_the_response():
     e.finish()
     assert e.tpdos == 7 and len(seen) == 5
     for entry in seen:
-        assert set(entry["legs"]) == set(late_mod.LEGS)
+        assert set(entry["legs"]) == set(late_mod.LEGS) - {"injected_delay"}   # no SYNC held in this log
         assert sum(entry["legs"].values()) == entry["response"]
     assert sorted(entry["response"] for entry in seen) == sorted(
         1000 * sum(LATE[j]) for j in (2, 3, 6, 7, 8))

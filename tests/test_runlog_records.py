@@ -10,7 +10,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def test_record_is_the_schemas_frame():
     r = can_frame_record(0x181, b"\x27\x06\x10", "rx", 3_000_000_123, "TPDO1", "firmware")
-    assert set(r) == set(CAN_FRAME["properties"]) - {"kernel_rx_ns"}   # optional: absent when unknown
+    assert set(r) == set(CAN_FRAME["properties"]) - {"kernel_rx_ns", "held_ns"}   # optional: absent when unknown
     assert r["header"] == {"stamp": {"sec": 3, "nsec": 123}, "frame_id": "can"}
     assert (r["id"], r["dlc"], r["data"], r["direction"], r["source"], r["kind"]) == (
         0x181, 3, [0x27, 0x06, 0x10], "rx", "firmware", "TPDO1")
@@ -20,8 +20,9 @@ def test_record_is_the_schemas_frame():
 def test_a_received_frame_carries_its_kernel_time_on_the_monotonic_clock():
     from runlog.records import kernel_rx_ns
 
-    r = can_frame_record(0x181, b"\x01", "rx", 5_000, "TPDO1", "plant", kernel_rx_ns(1.5, 1_000_000_000))
+    r = can_frame_record(0x181, b"\x01", "rx", 5_000, "TPDO1", "plant", kernel_rx_ns(1.5, 1_000_000_000), 700)
     assert r["kernel_rx_ns"] == 500_000_000 and set(r) == set(CAN_FRAME["properties"])
+    assert r["held_ns"] == 700 and "held_ns" not in CAN_FRAME["required"]
     assert kernel_rx_ns(0.0, 123) is None   # no stamp: the field is left out, never null
     assert "kernel_rx_ns" not in CAN_FRAME["required"]
 

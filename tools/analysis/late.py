@@ -7,7 +7,10 @@ Each late TPDO of a streak is followed on its way back to the SYNC it answered, 
 to what the firmware saw (its SYNC sent → that TPDO read, ``response``):
 
 * ``sync_transport`` — the firmware sent the SYNC → it was in the plant's socket (kernel stamp);
-* ``plant_wake_up`` — in the plant's socket → the plant handled it (and latched the sample);
+* ``injected_delay`` — the SYNC held by the plant's wire (an injected latency, jitter or wire time:
+  the plant's frame record's ``held_ns``), between its socket and its handling;
+* ``plant_wake_up`` — in the plant's socket → the plant handled it (and latched the sample), less
+  the injected delay;
 * ``plant_compute`` — the plant handled it → it sent the drive's TPDO;
 * ``transport`` — the TPDO sent → in the firmware's socket (kernel stamp);
 * ``firmware_read`` — in the firmware's socket → the firmware read it.
@@ -29,13 +32,15 @@ from __future__ import annotations
 import re
 from bisect import bisect_left, bisect_right, insort
 from collections import deque
+from itertools import repeat
 
 import numpy as np
 
 from tools.analysis.histogram import StreamHistogram
 
-LEGS = ("sync_transport", "plant_wake_up", "plant_compute", "transport", "firmware_read")
-LEG_NAMES = {"sync_transport": "SYNC transport", "plant_wake_up": "plant wake-up", "plant_compute": "plant compute",
+LEGS = ("sync_transport", "injected_delay", "plant_wake_up", "plant_compute", "transport", "firmware_read")
+LEG_NAMES = {"sync_transport": "SYNC transport", "injected_delay": "injected delay", "plant_wake_up": "plant wake-up",
+             "plant_compute": "plant compute",
              "transport": "transport", "firmware_read": "firmware read"}
 # the legs that are the host's scheduling and its kernel, not the plant's work or an injected delay
 # (which falls in the plant's compute leg): a fault's late streak dominated by one of them is the host's
@@ -43,7 +48,9 @@ HOST_LEGS = ("sync_transport", "plant_wake_up", "transport", "firmware_read")
 SYNC_ID = 0x080
 TPDO1_BASE = 0x180          # TPDO1 of node n: 0x180 + n (the predefined connection set)
 STREAKS_LISTED = 20         # the first streaks listed in full (all are counted)
-LAST_KEPT = 4               # per drive, its last streaks kept too (the one a fault ended, say)
+LAST_KEPT = 4               # per drive, its last streaks kept too
+LONGEST_KEPT = 4            # per drive, its longest streaks kept too: a fault's (the first to outlast the
+                            # loss window while running) is among them, however many short ones follow
 KEEP_NS = 1_000_000_000     # plant events kept behind what may still need them
 STAMP_WRAP_NS = 65_536_000  # the 16-bit µs sample stamp wraps
 SYNC_MATCH_SLACK_NS = 200_000  # a plant kernel stamp may read a little before the firmware's send (two clocks' offsets)
@@ -80,6 +87,7 @@ class LateStreaks:
 
     def __init__(self) -> None:
         self._sync: dict[int, list] = {}      # plant SYNC handling time → [kernel arrival | None, counter | None]
+        self._held: dict[int, int] = {}       # plant SYNC handling time → how long its wire held it [ns]
         self._sync_keys: list[int] = []
         self._tx: dict[int, list[int]] = {}   # node → the plant's TPDO1 send times
         self._fw_t: list[int] = []            # firmware SYNC send times, with their cycles
@@ -101,17 +109,19 @@ class LateStreaks:
         self.first: list[dict] = []
         self.longest: dict | None = None
         self.last: dict[int, deque] = {}
+        self.longest_by_drive: dict[int, list[dict]] = {}
         # every late TPDO, in a streak or not (a late answer beside a fresh one, say): its legs
         self.tpdos = 0
         self.tpdo_legs = {leg: StreamHistogram() for leg in LEGS}
         self.tpdo_dominant: dict[str, int] = {}
 
     # --------------------------------------------------------------- the plant's side
-    def add_plant_frames(self, t, can_id, rx, kernel) -> None:
-        """Plant ``/can/frames`` columns (sequences): time, id, received (bool), kernel stamp (None
-        or a negative number for none)."""
+    def add_plant_frames(self, t, can_id, rx, kernel, held=None) -> None:
+        """Plant ``/can/frames`` columns (sequences): time, id, received (bool), kernel stamp, time
+        the wire held it (None or a negative number for none; ``held`` None: no such column)."""
         sync, keys, tx = self._sync, self._sync_keys, self._tx
-        for ti, ci, ri, ki in zip(t, can_id, rx, kernel):
+        held_of = self._held
+        for ti, ci, ri, ki, hi in zip(t, can_id, rx, kernel, held if held is not None else repeat(None)):
             ti, ci = int(ti), int(ci)
             if ci == SYNC_ID and ri:
                 entry = sync.get(ti)
@@ -123,6 +133,8 @@ class LateStreaks:
                         insort(keys, ti)
                 if ki is not None and ki >= 0:
                     entry[0] = int(ki)
+                if hi is not None and hi >= 0:
+                    held_of[ti] = int(hi)
             elif TPDO1_BASE < ci < TPDO1_BASE + 0x80 and not ri:
                 times = tx.setdefault(ci - TPDO1_BASE, [])
                 if not times or ti >= times[-1]:
@@ -261,6 +273,7 @@ class LateStreaks:
         i = bisect_left(self._sync_keys, limit)
         for h in self._sync_keys[:i]:
             del self._sync[h]
+            self._held.pop(h, None)
         del self._sync_keys[:i]
         for times in self._tx.values():
             del times[:bisect_left(times, limit)]
@@ -317,7 +330,10 @@ class LateStreaks:
                 if krx is not None and wait_end is not None:
                     e["in_wait"] = krx <= wait_end   # in the socket while its cycle still waited for it
             if arrival is not None:
-                legs["plant_wake_up"] = h - arrival
+                held = self._held.get(h)
+                if held is not None:
+                    legs["injected_delay"] = held
+                legs["plant_wake_up"] = h - arrival - (held or 0)
                 if sent is not None:
                     legs["sync_transport"] = arrival - sent
             if tx is not None:
@@ -375,6 +391,10 @@ class LateStreaks:
         if self.longest is None or rec["cycles"] > self.longest["cycles"]:
             self.longest = rec
         self.last.setdefault(st.node, deque(maxlen=LAST_KEPT)).append(rec)
+        longest = self.longest_by_drive.setdefault(st.node, [])
+        longest.append(rec)
+        longest.sort(key=lambda r: -r["cycles"])   # stable: of equal length, the earlier first
+        del longest[LONGEST_KEPT:]
 
     def finish(self) -> None:
         """The end of the log: open streaks close (``ended`` False), every late TPDO is attributed."""
@@ -384,7 +404,7 @@ class LateStreaks:
 
     def streak_at(self, node: int, cycle: int) -> dict | None:
         """The streak of ``node`` that holds ``cycle`` (among those kept: the first and each drive's last)."""
-        for rec in [*self.first, *self.last.get(node, ())]:
+        for rec in [*self.first, *self.last.get(node, ()), *self.longest_by_drive.get(node, ())]:
             if rec["drive"] == node and rec["cycle"] <= cycle < rec["cycle"] + rec["cycles"]:
                 return rec
         return None
@@ -397,13 +417,16 @@ class LateStreaks:
         (the firmware's wake-up or the plant's, the summary's ``host`` figures)."""
         first = sorted(self.first, key=lambda r: r["t_ns"])
         last = {str(n): d[-1] for n, d in sorted(self.last.items())}
+        longest = {str(n): sorted(recs, key=lambda r: r["t_ns"]) for n, recs in sorted(self.longest_by_drive.items())}
         if stall_budget_ns is not None:
-            for rec in [*first, *last.values(), *([self.longest] if self.longest else [])]:
+            for rec in [*first, *last.values(), *([self.longest] if self.longest else []),
+                        *(r for recs in longest.values() for r in recs)]:
                 _host(rec, stall_budget_ns)
         return {"count": self.count, "late_cycles": sum(self.late_cycles.values()),
                 "late_cycles_by_drive": {str(n): c for n, c in sorted(self.late_cycles.items())},
                 "by_dominant_leg": dict(self.by_dominant), "listed": len(first), "streaks": first,
-                "last_by_drive": last, **({"longest": self.longest} if self.longest else {}),
+                "last_by_drive": last, "longest_by_drive": longest,
+                **({"longest": self.longest} if self.longest else {}),
                 "late_tpdos": self.tpdo_report()}
 
     def tpdo_report(self) -> dict:
@@ -416,7 +439,7 @@ class LateStreaks:
         return {"count": self.tpdos, "by_leg": dict(self.tpdo_dominant), "legs_us": legs}
 
 
-UPSTREAM = LEGS[:4]   # the legs before the firmware's socket
+UPSTREAM = LEGS[:5]   # the legs before the firmware's socket
 
 
 def _cause(e: dict) -> str | None:
@@ -481,7 +504,8 @@ def fault_streak(report: dict, cause: str | None, fault_cycle: int | None) -> di
     if not m or not isinstance(fault_cycle, int):
         return None
     node = int(m.group(1))
-    for rec in [*report.get("streaks", ()), *report.get("last_by_drive", {}).values()]:
+    for rec in [*report.get("streaks", ()), *report.get("last_by_drive", {}).values(),
+                *(r for recs in report.get("longest_by_drive", {}).values() for r in recs)]:
         if rec["drive"] == node and rec["cycle"] <= fault_cycle < rec["cycle"] + rec["cycles"]:
             out = {"drive": node, "cycle": fault_cycle, "streak": rec}
             if "dominant" in rec:

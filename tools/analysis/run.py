@@ -66,7 +66,7 @@ def _frame_schema():
                                             ("frame_id", pa.string())])),
                       ("id", pa.int64()), ("dlc", pa.int64()), ("is_rtr", pa.bool_()), ("is_extended", pa.bool_()),
                       ("is_error", pa.bool_()), ("source", pa.string()), ("direction", pa.string()),
-                      ("kernel_rx_ns", pa.int64())])
+                      ("kernel_rx_ns", pa.int64()), ("held_ns", pa.int64())])
 
 
 def _frame_table(items: list[tuple[int, bytes]]):

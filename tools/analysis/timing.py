@@ -167,7 +167,7 @@ class RunTiming:
     def add_frames(self, records: list[dict]) -> None:
         t, ids, dlc, kind, iface = self._frames
         src = self.source
-        late_t, late_id, late_rx, late_k = [], [], [], []
+        late_t, late_id, late_rx, late_k, late_h = [], [], [], [], []
         for r in records:
             if src is not None and r.get("source") != src:
                 continue
@@ -178,6 +178,7 @@ class RunTiming:
                 late_id.append(r["id"])
                 late_rx.append(r.get("direction") == "rx")
                 late_k.append(r.get("kernel_rx_ns"))
+                late_h.append(r.get("held_ns"))
             ids.append(r["id"])
             dlc.append(r["dlc"])
             kind.append(EXT * bool(r.get("is_extended")) | ERR * bool(r.get("is_error"))
@@ -187,7 +188,7 @@ class RunTiming:
                 self.iface_names.append(name)
             iface.append(self.iface_names.index(name) if len(self.iface_names) > 1 else 0)
         if late_t:
-            self.late.add_plant_frames(late_t, late_id, late_rx, late_k)
+            self.late.add_plant_frames(late_t, late_id, late_rx, late_k, late_h)
         if t and self.wire.origin is None:
             self.wire.origin = t[0]   # windows and --from/--to count from the first frame
         if len(t) >= FRAME_BLOCK:
@@ -231,7 +232,10 @@ class RunTiming:
                 sel &= col(pc.equal(tb["source"], "plant").combine_chunks(), False)
             if sel.any():
                 krx = col(tb["kernel_rx_ns"].combine_chunks(), -1).astype(np.int64)
-                self.late.add_plant_frames(t[sel].tolist(), ids[sel].tolist(), rx[sel].tolist(), krx[sel].tolist())
+                held = (col(tb["held_ns"].combine_chunks(), -1).astype(np.int64)[sel].tolist()
+                        if "held_ns" in names else None)
+                self.late.add_plant_frames(t[sel].tolist(), ids[sel].tolist(), rx[sel].tolist(), krx[sel].tolist(),
+                                           held)
 
     def _flush_frames(self) -> None:
         t, ids, dlc, kind, iface = self._frames

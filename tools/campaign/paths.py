@@ -18,7 +18,8 @@ from functools import cache
 STATS = {"n": "num", "mean": "num", "p50": "num", "p99": "num", "p999": "num", "min": "num", "max": "num"}
 NODE = "*"  # any drive node id
 # tools.analysis.late.LEG_NAMES (tests/test_late_streaks.py holds them equal)
-LEG_NAMES = {"sync_transport": "SYNC transport", "plant_wake_up": "plant wake-up", "plant_compute": "plant compute",
+LEG_NAMES = {"sync_transport": "SYNC transport", "injected_delay": "injected delay",
+             "plant_wake_up": "plant wake-up", "plant_compute": "plant compute",
              "transport": "transport", "firmware_read": "firmware read"}
 
 TIMING = {
@@ -57,6 +58,7 @@ FIRMWARE = {
     "compute_us": {k: "num" for k in ("p50", "p99", "p999", "max")},
     "gaps": {k: "num" for k in ("count", "cycles_predicted", "max_us", "window_ms")},
     "late_only_cycles": {NODE: "num"},
+    "cpu_s": {"user": "num", "system": "num"},
 }
 PLANT = {
     "exit_status": "num", "syncs": "num", "physics_time_s": "num", "frames_rx": "num", "frames_tx": "num",
@@ -64,6 +66,7 @@ PLANT = {
     "lockstep_notices": {"sent": "num", "failed": "num"},
     "drives": {NODE: {k: "num" for k in ("nmt", "malformed", "rejected", "watchdog_trips", "saturated")}},
     "scaling": {"counts_per_motor_rev": "num", "gear_ratio": "num"},
+    "cpu_s": {"user": "num", "system": "num"},
 }
 
 
@@ -99,7 +102,8 @@ def metric_shapes() -> dict:
 def known_tree() -> dict:
     metrics = {k: "num" if s == "num" else {str(i): "num" for i in range(s[1])} for k, s in metric_shapes().items()}
     return {"metrics": metrics, "timing": TIMING, "firmware": FIRMWARE, "plant": PLANT, "wall_time_s": "num",
-            "plant_view": plant_view_tree(metrics), "dut": DUT, "host": HOST}
+            "plant_view": plant_view_tree(metrics), "dut": DUT, "host": HOST,
+            "cpu_s": {k: "num" for k in ("plant", "firmware", "launcher", "total")}}
 
 
 def check_metric_path(path: str) -> str | None:
