@@ -386,7 +386,7 @@ class PlantProcess:
                 drive.check_watchdogs(now_ns, plant_ns)
         for msg in self.wire.pump(now_ns):
             now = self.clock()
-            self.handle(msg, now, self.wire.held_ns(msg, now))
+            self.handle(msg, now, self.wire.held_ns(msg))
         self._notify_if_answered()
 
     def _idle(self, now_ns: int) -> bool:

@@ -58,6 +58,7 @@ class PlantWire:
         self._wire_free_ns = 0
         self._wire_rx_msgs: dict[int, can.Message] = {}
         self._held_from: dict[int, int] = {}  # id of a received frame the wire holds → when it was read [ns]
+        self._held: dict[int, int] = {}       # id of a frame just released → how long it was meant to be held [ns]
 
     def _transmit(self, can_id: int, data: bytes, now_ns: int) -> None:
         try:
@@ -113,11 +114,10 @@ class PlantWire:
             return None
         return msg
 
-    def held_ns(self, msg: can.Message, now_ns: int) -> int | None:
-        """How long the wire held ``msg`` (one ``pump`` returned) until ``now_ns`` [ns]: its injected
-        delay and wire time, with the pump's own lateness; None for a frame it did not hold."""
-        since = self._held_from.pop(id(msg), None)
-        return None if since is None else now_ns - since
+    def held_ns(self, msg: can.Message) -> int | None:
+        """How long the wire was to hold ``msg`` (one ``pump`` returned) [ns]: its injected delay and
+        wire time, not the pump's own lateness (the host's); None for a frame it did not hold."""
+        return self._held.pop(id(msg), None)
 
     def pump(self, now_ns: int) -> list[can.Message]:
         """Send what is due, run the wire and the babbler; the received frames now due."""
@@ -128,7 +128,9 @@ class PlantWire:
             _, _, can_id, data = heapq.heappop(self._tx)
             self._transmit(can_id, data, now_ns)
         while self._rx and self._rx[0][0] <= now_ns:
-            due.append(heapq.heappop(self._rx)[2])
+            due_ns, _, msg = heapq.heappop(self._rx)
+            due.append(msg)
+            self._held[id(msg)] = due_ns - self._held_from.pop(id(msg), due_ns)
         if self._wire:
             self._run_wire(now_ns, due)
         if self.active:

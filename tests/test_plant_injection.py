@@ -302,3 +302,30 @@ def test_realtime_latches_at_sync_arrival(tmp_path, mode):
     # 300 ‰ of 1 N·m per wheel, K_t = 0.1 N·m/A, gear 1: 3 A each; 1 Ω windings: 2 · 3² · 1 = 18 W
     assert truth[-1]["motor_current_a"] == pytest.approx([3.0, 3.0])
     assert truth[-1]["copper_loss_w"] == pytest.approx(18.0)
+
+
+def test_the_wire_says_how_long_it_was_to_hold_a_received_frame():
+    """A SYNC held by an injected rx latency (and by the wire's bit time) carries that hold, not the
+    pump's own lateness; a frame the wire did not hold carries none."""
+    import can
+
+    from plant_emulator.config import InjectionConfig
+    from plant_emulator.wire import PlantWire
+
+    bus = can.Bus(interface="virtual", channel=f"wire-held-{time.monotonic_ns()}")
+    try:
+        for cfg, hold in ((InjectionConfig(latency_rx_us=500.0), 500_000),
+                          (InjectionConfig(latency_rx_us=500.0, wire_bitrate=125000), 500_000 + 440_000)):
+            wire = PlantWire(bus, cfg, 1, lambda *a: None, lambda *a: None)
+            wire.active = True
+            sync = can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False)
+            assert wire.admit(sync, 1_000_000) is None
+            late = 1_000_000 + hold + 300_000          # the pump runs 0.3 ms after the frame was due
+            assert wire.pump(1_000_000 + hold - 1) == []
+            got = wire.pump(late) if cfg.wire_bitrate == 0 else wire.pump(late) + wire.pump(late)
+            assert got == [sync] and wire.held_ns(sync) == hold and wire.held_ns(sync) is None
+        plain = PlantWire(bus, InjectionConfig(), 1, lambda *a: None, lambda *a: None)
+        frame = can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False)
+        assert plain.admit(frame, 0) is frame and plain.held_ns(frame) is None
+    finally:
+        bus.shutdown()
