@@ -218,6 +218,20 @@ def rows_casecpu(r: dict) -> list[Row]:
                     + " ms CPU / simulated s", "the simulation, same round",
                     f"{_span(ratios)}x (median {fmt(r['median_ratio_to_simulate'][level])}x; target ≤ 6x full, "
                     "≤ 4x summary)"))
+    for level, procs in r.get("cpu_ms_per_simulated_s_by_process", {}).items():
+        out.append((f"  --log {level} by process: plant / firmware / launcher",
+                    " / ".join(_span(procs[p]) for p in ("plant", "firmware", "launcher")) + " ms CPU / simulated s",
+                    "the summary's cpu_s", "—"))
+    floor = r.get("transport_floor")
+    if floor:
+        raw = floor["raw"]["cpu_us_per_cycle"]
+        for kind, label in (("python-can", "python-can's bus, a can.Message a frame"),
+                            ("project", "this project's bus (short receive, send_data)"), ("raw", "raw datagrams")):
+            f = floor[kind]
+            out.append((f"transport floor: a cycle's 5 frames between 2 processes, {label}",
+                        f"{fmt(f['cpu_us_per_cycle'])} µs CPU / cycle ({fmt(f['cpu_ms_per_simulated_s_at_500_hz'])} "
+                        "ms / simulated s at 500 Hz)", "raw datagrams, same run",
+                        f"{fmt(f['cpu_us_per_cycle'] / raw)}x"))
     return out
 
 
