@@ -168,12 +168,14 @@ def _kill_session(sid: int) -> None:
 
 
 def stop_group(proc: subprocess.Popen, grace_s: float) -> None:
-    """SIGTERM to the case's process group, ``grace_s`` to stop, then SIGKILL to the group."""
+    """SIGTERM to the case's process group, ``grace_s`` to stop, then SIGKILL to every process of
+    the worker's session: the group alone would leave the bench's children (groups of their own)
+    running, holding the case's files, and a worker that had left its group would not be reached."""
     _kill_group(proc.pid, signal.SIGTERM)
     try:
         proc.wait(grace_s)
     except subprocess.TimeoutExpired:
-        _kill_group(proc.pid, signal.SIGKILL)
+        _kill_session(proc.pid)
         proc.wait()
 
 
