@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -302,12 +302,10 @@ class Firmware:
                 self._on_frame(msg, self.clock(), running)
         return intake.fresh
 
-    def _take_queued(self, running: bool, limit: int = 32) -> None:
-        """The frames queued on the bus now, without waiting (at most ``limit``: a babbling node
-        cannot hold the cycle), until every drive's sample is in."""
+    def _queued(self, limit: int = 32) -> Iterator[can.Message]:
+        """The frames queued on the bus now, without waiting: at most ``limit`` (a babbling node
+        cannot hold the cycle); an unreadable one is counted and skipped."""
         for _ in range(limit):
-            if self.intake.complete:
-                return
             try:
                 msg = self.bus.recv(0.0)
             except can.CanError:
@@ -315,7 +313,14 @@ class Firmware:
                 continue
             if msg is None:
                 return
+            yield msg
+
+    def _take_queued(self, running: bool) -> None:
+        """The frames queued on the bus now, until every drive's sample is in."""
+        for msg in self._queued():
             self._on_frame(msg, self.clock(), running)
+            if self.intake.complete:
+                return
 
     def _take_notices(self) -> None:
         """The plant's answer notices queued now; the one for this cycle's SYNC is kept."""
@@ -362,14 +367,7 @@ class Firmware:
         taken as this cycle's sample, the answer to this SYNC would wait in the socket for the next
         cycle, and that drive would stay one sample behind the other for good."""
         self.intake.begin_early()
-        for _ in range(limit):
-            try:
-                msg = self.bus.recv(0.0)
-            except can.CanError:
-                self.counters["malformed"] += 1
-                continue
-            if msg is None:
-                break
+        for msg in self._queued(limit):
             self._on_frame(msg, self.clock(), running=False, early=True)
 
     def _read(self, k: int) -> tuple[int, dict[int, Sample]]:
