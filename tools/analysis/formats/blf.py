@@ -24,7 +24,17 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, FrameReader, LogReadError, _event_id
+from tools.analysis.formats.frames import (
+    ERR,
+    EXT,
+    FD,
+    RTR,
+    FrameBatch,
+    FrameReader,
+    LogReadError,
+    _event_id,
+    channel_indices,
+)
 
 MAGIC = b"LOGG"
 
@@ -304,17 +314,10 @@ class BlfReader(FrameReader):
                           self._channel_ids(np.asarray(cols[4], np.int64)), [(int(i), cols[5][i]) for i in ev])
 
     def _channel_ids(self, ch: np.ndarray) -> np.ndarray:
-        """Indices into ``interfaces`` of BLF channel numbers (named ``ch1``, ``ch2``… in order of
-        appearance); one channel (the usual case) costs one comparison."""
-        if len(ch) and (ch == ch[0]).all():
-            uniq, first, inv = ch[:1], np.zeros(1, np.int64), np.zeros(len(ch), np.int64)
-        else:
-            uniq, first, inv = np.unique(ch, return_index=True, return_inverse=True)
-        local = np.zeros(len(uniq), np.int16)
-        for i in np.argsort(first).tolist():
-            local[i] = self._iface_index.setdefault(f"ch{int(uniq[i])}", len(self._iface_index))
+        """Indices into ``interfaces`` of BLF channel numbers (``frames.channel_indices``)."""
+        local = channel_indices(ch, self._iface_index)
         self.interfaces = list(self._iface_index)
-        return local[inv.ravel()]
+        return local
 
 
 _LOBJ = int.from_bytes(b"LOBJ", "little")

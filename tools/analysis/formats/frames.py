@@ -194,3 +194,17 @@ class FrameReader:
             if self.first_unreadable_line is None:
                 self.first_unreadable_line = self.lines + 1
             self.stream_error = error
+
+
+def channel_indices(ch: np.ndarray, iface_index: dict[str, int]) -> np.ndarray:
+    """Interface indices of bus channel numbers ``ch``, named ``ch1``, ``ch2``… in the order they
+    first appear (``iface_index``, name → index, grows with the new ones); one channel (the usual
+    case) costs one comparison."""
+    if len(ch) and (ch == ch[0]).all():
+        uniq, first, inv = ch[:1], np.zeros(1, np.int64), np.zeros(len(ch), np.int64)
+    else:
+        uniq, first, inv = np.unique(ch, return_index=True, return_inverse=True)
+    local = np.zeros(len(uniq), np.int16)
+    for i in np.argsort(first).tolist():
+        local[i] = iface_index.setdefault(f"ch{int(uniq[i])}", len(iface_index))
+    return local[inv.ravel()]

@@ -21,7 +21,17 @@ from datetime import UTC
 
 import numpy as np
 
-from tools.analysis.formats.frames import ERR, EXT, FD, RTR, FrameBatch, FrameReader, LogReadError, _event_id
+from tools.analysis.formats.frames import (
+    ERR,
+    EXT,
+    FD,
+    RTR,
+    FrameBatch,
+    FrameReader,
+    LogReadError,
+    _event_id,
+    channel_indices,
+)
 
 EXTRA = "pip install 'wmr-hil[mf4]'"
 CHUNK_RECORDS = 100_000   # records a group is read in at a time (its DataBytes: 64 bytes each)
@@ -165,10 +175,7 @@ class Mf4Reader(FrameReader):
             self.stream_error = what
 
     def _channel_ids(self, ch: np.ndarray) -> np.ndarray:
-        """Interface indices of bus channel numbers (named ``ch1``, ``ch2``… in order of appearance)."""
-        uniq, first, inv = np.unique(ch, return_index=True, return_inverse=True)
-        local = np.zeros(len(uniq), np.int16)
-        for i in np.argsort(first).tolist():
-            local[i] = self._iface_index.setdefault(f"ch{int(uniq[i])}", len(self._iface_index))
+        """Interface indices of bus channel numbers (``frames.channel_indices``)."""
+        local = channel_indices(ch, self._iface_index)
         self.interfaces = list(self._iface_index)
-        return local[inv.ravel()]
+        return local
