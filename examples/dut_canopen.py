@@ -210,9 +210,13 @@ def main(argv=None) -> int:
     booted = set()
     for n in nodes:
         network.subscribe(0x700 + n, lambda cob, data, _t, n=n: booted.add(n) if data[:1] == b"\x00" else None)
-    network.nmt.send_command(0x81)   # reset node (all): each drive answers with its boot-up message
-    deadline = time.monotonic() + 10.0
+    # reset node (all): each drive answers with its boot-up message; asked again each second until
+    # every drive has answered (a reset can be lost: a drive whose receive queue was not yet served)
+    deadline, again = time.monotonic() + 20.0, 0.0
     while booted != set(nodes) and time.monotonic() < deadline and not stop.is_set():
+        if time.monotonic() >= again:
+            network.nmt.send_command(0x81)
+            again = time.monotonic() + 1.0
         time.sleep(0.005)
     if booted != set(nodes):
         print(f"dut: no boot-up from drive(s) {sorted(set(nodes) - booted)}", file=sys.stderr)
