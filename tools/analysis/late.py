@@ -119,18 +119,11 @@ class LateStreaks:
     def add_plant_frames(self, t, can_id, rx, kernel, held=None) -> None:
         """Plant ``/can/frames`` columns (sequences): time, id, received (bool), kernel stamp, time
         the wire held it (None or a negative number for none; ``held`` None: no such column)."""
-        sync, keys, tx = self._sync, self._sync_keys, self._tx
-        held_of = self._held
+        tx, held_of = self._tx, self._held
         for ti, ci, ri, ki, hi in zip(t, can_id, rx, kernel, held if held is not None else repeat(None)):
             ti, ci = int(ti), int(ci)
             if ci == SYNC_ID and ri:
-                entry = sync.get(ti)
-                if entry is None:
-                    entry = sync[ti] = [None, None]
-                    if not keys or ti > keys[-1]:
-                        keys.append(ti)
-                    else:
-                        insort(keys, ti)
+                entry = self._sync_entry(ti)
                 if ki is not None and ki >= 0:
                     entry[0] = int(ki)
                 if hi is not None and hi >= 0:
@@ -144,6 +137,18 @@ class LateStreaks:
             if self._frames_t is None or ti > self._frames_t:
                 self._frames_t = ti
         self._progress()
+
+    def _sync_entry(self, h: int) -> list:
+        """The entry of the SYNC the plant handled at ``h`` [ns], made (and its key kept in order) if new."""
+        entry = self._sync.get(h)
+        if entry is None:
+            entry = self._sync[h] = [None, None]
+            keys = self._sync_keys
+            if not keys or h > keys[-1]:
+                keys.append(h)
+            else:
+                insort(keys, h)
+        return entry
 
     def add_truth(self, truth: list[dict]) -> None:
         """``/plant/truth``: its ``sample_time_ns`` is the SYNC's handling time (the plant latches at
@@ -161,11 +166,7 @@ class LateStreaks:
                     h = keys[i]
                     entry = sync[h]
             if entry is None:
-                entry = sync[h] = [None, None]
-                if not keys or h > keys[-1]:
-                    keys.append(h)
-                else:
-                    insort(keys, h)
+                entry = self._sync_entry(h)
             arrival = _int(r.get("sync_arrival_ns"))
             if entry[0] is None and arrival is not None and arrival != h:
                 entry[0] = arrival
