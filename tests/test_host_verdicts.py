@@ -1,8 +1,10 @@
 """Real-time verdicts that name the host: the host's stalls past the supervision's budget are counted
 and named in every real-time summary, and a campaign calls a failure taken under them ``error: host``.
 
-The stall of the integration test is made by the test (SIGSTOP of the firmware for 0.1 s, five
+The stall of the integration test is made by the test (SIGSTOP of the firmware for 0.4 s, four
 times the budget), so what it asserts holds on a loaded host too: a host's own stalls can only add.
+Its supervision windows are widened to 100 ms so that a loaded host's own holds (tens of ms) do not
+end the run before the test's stall.
 """
 
 from __future__ import annotations
@@ -108,19 +110,23 @@ def test_a_stall_of_the_firmware_is_named_and_the_fault_it_caused_is_the_hosts(t
         if t >= 0.5:
             moving.set()
 
-    with Pair(tmp_path, mode="realtime", duration=3.0, rate=500, progress=progress) as pair:
-        assert moving.wait(60), pair.firmware.poll()
+    wide = ("firmware.tpdo_loss_ms=100", "firmware.sync_watchdog_ms=100")
+    with Pair(tmp_path, mode="realtime", duration=3.0, rate=500, progress=progress, overrides=wide) as pair:
+        if not moving.wait(60):
+            pytest.fail(f"the run ended before 0.5 s: {pair.stop().firmware.get('reason')!r}\n"
+                        f"{pair.result.firmware_stderr[-1500:]}")
         os.kill(pair.firmware.pid, signal.SIGSTOP)
-        time.sleep(0.1)                                 # 100 ms: five times the 16 ms budget at 500 Hz
+        time.sleep(0.4)                                 # four times the 96 ms budget at 500 Hz
         os.kill(pair.firmware.pid, signal.SIGCONT)
         assert pair.wait(120)
-    summary = build_summary(pair.result, Scenario(), "realtime", 500.0, 1e6, tmp_path, 3.0)
+    sc = scenario_from_dict({"firmware": {"tpdo_loss_ms": 100.0, "sync_watchdog_ms": 100.0}})
+    summary = build_summary(pair.result, sc, "realtime", 500.0, 1e6, tmp_path, 3.0)
     host = summary["host"]
-    assert host["stall_budget_us"] == 16000.0
+    assert host["stall_budget_us"] == 96000.0
     assert host["stalled"] and host["firmware_wake_stalls"] >= 1
-    assert host["firmware_wake_max_us"] >= 90_000      # the stop less at most one period's sleep
+    assert host["firmware_wake_max_us"] >= 390_000     # the stop less at most one period's sleep
     assert "the firmware woke up" in host["stall"]
-    # the drives saw no SYNC for 100 ms (their SYNC watchdog: 20 ms) and faulted the run
+    # the drives saw no SYNC for 400 ms (their SYNC watchdog: 100 ms) and faulted the run
     assert summary["firmware"]["mode"] == "FAULT" or summary["firmware"]["cause"], summary["firmware"]
     verdict = judge("complete", [], {"exit_status": exit_status(summary)}, summary, tmp_path)
     assert verdict["verdict"] == "error" and verdict["error_kind"] == "host", verdict
