@@ -352,8 +352,16 @@ set = { "firmware.max_torque_nm" = 3.0 }
 """
 
 
-def test_ctrl_c_keeps_finished_cases_and_leaves_no_process(tmp_path):
-    # the Ctrl-C must come while the second case runs: a second case of 0.25 s (~1.2 s of wall time)
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_stop_signal_keeps_finished_cases_and_leaves_no_process(tmp_path, sig):
+    """Ctrl-C or a process manager's SIGTERM. The campaign is started with SIGINT ignored, as a
+    shell's ``cmd &`` (or a CI runner's) starts it: a ``kill -INT`` must stop it all the same (it
+    did not: under ``make test-stress`` this test waited 60 s for a campaign that ignored it)."""
+    # the signal must come while the second case runs: a second case of 0.25 s (~1.2 s of wall time)
     # was over, and the whole campaign with it, before a loaded host let this test send it (exit 0).
     # Now the run is an hour long: the first case ends by itself on its drive fault (expected, a
     # pass), the second runs until stopped, so the signal cannot come too late
@@ -362,7 +370,7 @@ def test_ctrl_c_keeps_finished_cases_and_leaves_no_process(tmp_path):
     out = tmp_path / "out"
     camp = load_campaign(path)
     proc = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--jobs", "1", "--no-report"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_ignore_sigint)
     first = out / "cases" / camp.cases[0].case_id / "case.json"
     second_pid = out / "cases" / camp.cases[1].case_id / "bench.pid"
     try:
@@ -371,16 +379,17 @@ def test_ctrl_c_keeps_finished_cases_and_leaves_no_process(tmp_path):
                 time.monotonic() < deadline):
             time.sleep(0.05)
         bench_pid = int(second_pid.read_text())
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:   # the second case would run for an hour: its bench follows the campaign
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, stdout + stderr
-    assert "interrupted" in stderr
+    assert proc.returncode == 128 + sig, stdout + stderr
+    assert f"interrupted by {sig.name}" in stderr
     doc = json.loads((out / "campaign.json").read_text())
-    assert doc["interrupted"] and [c["name"] for c in doc["cases"]] == [camp.cases[0].name]
+    assert doc["interrupted"] and doc["stopped_by_signal"] == sig.name
+    assert [c["name"] for c in doc["cases"]] == [camp.cases[0].name]
     assert json.loads(first.read_text())["verdict"] == "pass"
     assert not (out / "cases" / camp.cases[1].case_id / "case.json").exists()  # not complete: rerun next time
     with pytest.raises(ProcessLookupError):

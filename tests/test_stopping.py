@@ -130,15 +130,38 @@ def test_signal_during_bring_up_is_a_clean_stop(tmp_path, stage, sig):
     assert processes_of(b.run_id) == []
 
 
+def firmware_of(run_id: str) -> int:
+    """The pid of the run's firmware process (``tools.bench.commands firmware ...``)."""
+    for pid in processes_of(run_id):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"tools.bench.commands" in argv and b"firmware" in argv:
+            return pid
+    raise AssertionError(f"no firmware process of {run_id}")
+
+
 def test_second_signal_stops_at_once_and_still_merges(tmp_path):
+    """The firmware is held (SIGSTOP) so that the clean stop cannot end before the second signal:
+    on a loaded host it did, and the second signal found the run over (a flake, not an escalation)."""
     b = Bench(tmp_path)
     b.wait_for("RUNNING")
-    b.proc.send_signal(signal.SIGINT)
-    b.wait_for("stopping cleanly")        # two signals at once would be one (they do not queue)
-    b.proc.send_signal(signal.SIGINT)
-    rc, s = b.finish()
+    firmware = firmware_of(b.run_id)
+    os.kill(firmware, signal.SIGSTOP)
+    try:
+        b.proc.send_signal(signal.SIGINT)
+        b.wait_for("stopping cleanly")        # two signals at once would be one (they do not queue)
+        b.proc.send_signal(signal.SIGINT)
+        rc, s = b.finish()
+    finally:
+        try:
+            os.kill(firmware, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
     assert rc == 130
     assert s["stopped_by_signal"] == "SIGINT" and s["escalated"]
+    assert s["firmware"]["exit_status"] == -signal.SIGKILL   # held: killed after the escalation's grace
     read_part(tmp_path / "run.mcap")          # merged from what could be closed or recovered
     assert processes_of(b.run_id) == []
 

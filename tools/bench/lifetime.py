@@ -146,3 +146,30 @@ class StopFlag:
             yield
         finally:
             self._escalate = False
+
+
+class StopSignal(KeyboardInterrupt):
+    """Raised in the main thread by a stop signal inside ``stop_signals_interrupt``; ``signum`` is the
+    signal's number. A KeyboardInterrupt, so every ``except KeyboardInterrupt`` that cleans up for
+    a Ctrl-C does the same for SIGTERM and SIGHUP."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_signals_interrupt():
+    """Inside: SIGTERM, SIGINT and SIGHUP raise ``StopSignal`` in the main thread, also when the
+    process was started with one of them ignored (a shell's ``cmd &`` ignores SIGINT, so a
+    ``kill -INT`` would otherwise not reach it). For a driver of many runs (a campaign), whose
+    clean stop is the cleanup of its ``except KeyboardInterrupt``; the handlers before are restored."""
+    def handler(signum, _frame):
+        raise StopSignal(signum)
+
+    before = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)

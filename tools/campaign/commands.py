@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from tools.bench.lifetime import stop_signals_interrupt
 
 if TYPE_CHECKING:
     from tools.campaign.file import Campaign
@@ -79,7 +82,7 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
     started = datetime.now(UTC).isoformat(timespec="seconds")
     t0 = time.monotonic()
     on_event = Progress(len(camp.cases)) if progress and camp.cases else None
-    interrupted = False
+    interrupted, stopped_by = False, None
     records: list[dict] | None = None
     host = host_check(camp)
     if host is not None:
@@ -87,14 +90,16 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
 
         print(f"campaign {camp.name}: real time on {one_line()}", file=sys.stderr)
     try:
-        ex = Execution(executor, jobs, address, force)
-        records = run_cases(camp.cases, camp, out, ex, on_event)
-        if retry_host:
-            records = retry_host_errors(records, camp, out, Execution(executor, jobs, address, False), retry_host)
-        searches = run_searches(camp, out, ex) if camp.searches else []
+        with stop_signals_interrupt():
+            ex = Execution(executor, jobs, address, force)
+            records = run_cases(camp.cases, camp, out, ex, on_event)
+            if retry_host:
+                records = retry_host_errors(records, camp, out, Execution(executor, jobs, address, False), retry_host)
+            searches = run_searches(camp, out, ex) if camp.searches else []
     except CampaignInterruptedError as exc:
         # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
         records, searches, interrupted = (exc.records if records is None else records), [], True
+        stopped_by = signal.Signals(exc.signum)
     wall = time.monotonic() - t0
     order = {c.case_id: i for i, c in enumerate(camp.cases)}
     records.sort(key=lambda r: order.get(r["case_id"], len(order)))
@@ -108,7 +113,8 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
            "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
            "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
            "speedup": case_time / wall if wall > 0 and ran else None, "interrupted": interrupted,
-           "exit_status": 130 if interrupted else exit_status(records, searches),
+           "stopped_by_signal": stopped_by.name if stopped_by else None,
+           "exit_status": 128 + stopped_by.value if stopped_by else exit_status(records, searches),
            "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
            "cases": records}
     write_junit(out / "junit.xml", camp.name, records, searches, wall, " ".join(camp.dut))
@@ -159,5 +165,6 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print(f"{r['verdict'].upper()}: {r['name']}: {r['message']}")
     print(final_line(doc))
     if doc["interrupted"]:
-        print(f"wmr-hil campaign: interrupted; {len(doc['cases'])} finished cases kept in {out}", file=sys.stderr)
+        print(f"wmr-hil campaign: interrupted by {doc['stopped_by_signal']}; {len(doc['cases'])} finished cases "
+              f"kept in {out}", file=sys.stderr)
     return doc["exit_status"]

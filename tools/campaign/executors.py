@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import sys
 import threading
@@ -53,11 +54,13 @@ LOCAL = Execution()  # the default: the local pool, a case per CPU
 
 
 class CampaignInterruptedError(WmrHilError):
-    """Ctrl-C during a campaign: the finished cases are kept, the records so far are attached."""
+    """A stop signal (Ctrl-C, SIGTERM, SIGHUP) during a campaign: the finished cases are kept, the
+    records so far are attached; ``signum`` is the signal's number."""
 
-    def __init__(self, records: list[dict]):
-        super().__init__("interrupted")
+    def __init__(self, records: list[dict], signum: int = signal.SIGINT):
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
         self.records = records
+        self.signum = signum
 
 
 def _resumable(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, force: bool,
@@ -135,10 +138,10 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
                 if rec is not None:
                     records.append(rec)
                     on_event("done", futures[f], rec)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
-        raise CampaignInterruptedError(records) from None
+        raise CampaignInterruptedError(records, getattr(exc, "signum", signal.SIGINT)) from None
     finally:
         close_workers()
     pool.shutdown()
@@ -223,10 +226,10 @@ def run_ray(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, address: str
                 rec = finish_case(spec, camp, run, case_dir)
                 records.append(rec)
                 on_event("done", spec, rec)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         for ref in refs:
             ray.cancel(ref, force=True)
-        raise CampaignInterruptedError(records) from None
+        raise CampaignInterruptedError(records, getattr(exc, "signum", signal.SIGINT)) from None
     finally:
         if started_here:
             ray.shutdown()
