@@ -151,7 +151,10 @@ class Firmware:
         self._mode_cycles = 0
         self.t_traj = 0.0
         self._t_us = 0  # trajectory time of the last fresh sample in whole µs (the drives' stamps), exact
-        self._measured_cycle = 0  # the cycle of the last fresh sample used
+        # the SYNC's period on the master's grid: the loop's cycles plus, in real time, every period an
+        # overrun skipped (no SYNC went out then, but the drives' stamps went on counting)
+        self._grid_period = 0
+        self._measured_period = 0  # the grid period of the last fresh sample used
         self.step: DigitalControlStep | None = None
         self.traj = build_reference(setup.reference)
         self.armed = not cfg.require_arm
@@ -430,7 +433,7 @@ class Firmware:
         elif self.safety.mode == Mode.STOPPING:
             sup.zero_torque(cia402.CMD_DISABLE_VOLTAGE)
 
-    def _start_running(self, samples: dict[int, Sample], cycle: int) -> None:
+    def _start_running(self, samples: dict[int, Sample]) -> None:
         """The first sample with both drives enabled is trajectory time 0."""
         right, left = self.nodes
         c = self.setup.controller
@@ -441,19 +444,20 @@ class Firmware:
                                        (self.scaling[right].polarity, self.scaling[left].polarity), delay_samples=1)
         self.t_traj = 0.0
         self._t_us = 0
-        self._measured_cycle = cycle
+        self._measured_period = self._grid_period
         self.intake.mark_used(samples)
 
-    def _measure(self, samples: dict[int, Sample], cycle: int):
+    def _measure(self, samples: dict[int, Sample]):
         """The state from a fresh sample, with the sample interval measured by the drives' stamps."""
         stamp, last = samples[self.nodes[0]].stamp_us, self.intake.last_stamp[self.nodes[0]]
         dt_us = ((stamp - last) & 0xFFFF) if stamp is not None and last is not None else 0
         # the stamps are 16-bit µs (0x2001): they wrap every 65.536 ms, so after a gap that long the
-        # whole wraps are those the master's own count of periods since the last sample says
-        elapsed_us = (cycle - self._measured_cycle) * self.cfg.period_ns // 1000
+        # whole wraps are those the master's own count of periods since the last sample says (on its
+        # grid: the periods an overrun skipped count, the drives' clocks ran through them)
+        elapsed_us = (self._grid_period - self._measured_period) * self.cfg.period_ns // 1000
         if dt_us and elapsed_us > 0x8000:
             dt_us += round((elapsed_us - dt_us) / 0x10000) * 0x10000
-        self._measured_cycle = cycle
+        self._measured_period = self._grid_period
         dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
         self.intake.mark_used(samples)
         right, left = self.nodes
@@ -466,13 +470,13 @@ class Firmware:
         """One control step: on a fresh sample of both drives, or predicted when ``samples`` is None."""
         right, left = self.nodes
         if self.step is None:
-            self._start_running(samples, cycle)
+            self._start_running(samples)
             state = self.step.state
         elif samples is None:
             state = self.step.predict()
             self.counters["predicted"] += 1
         else:
-            state = self._measure(samples, cycle)
+            state = self._measure(samples)
         step = self.step
         x, y, th, v, w = state
         if 0.0 <= self.cfg.nan_test_time_s <= self.t_traj:
@@ -604,6 +608,7 @@ class Firmware:
                 wake = deadline = self.clock()
             rpdo_ns = self.cycle(k, deadline, wake)
             k += 1
+            self._grid_period += 1
             if self.mav is not None and (self.realtime or rpdo_ns >= self._next_mav_ns):
                 # idle time: in lockstep every 2 ms of wall time, in real time after every cycle
                 self._next_mav_ns = rpdo_ns + 2_000_000
@@ -626,6 +631,7 @@ class Firmware:
                 if now > deadline:  # overrun: skip to the next deadline in the future, no burst
                     skipped = (now - deadline) // period + 1
                     self.counters["skipped"] += skipped
+                    self._grid_period += skipped
                     deadline += skipped * period
                 # the RPDOs' echoes and anything late are taken now, not between the next wake and its SYNC
                 self._take_late_frames()

@@ -214,3 +214,41 @@ def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
              if any(t is not None for t in c["tpdo_rx_ns"])]
     assert max(waits) > 0.6e9            # the stall fell on a cycle that waited for its answer
     assert run.firmware["predicted"] == 0 and run.firmware["gaps"]["count"] == 0
+
+
+def test_a_host_stall_longer_than_the_stamps_wrap_keeps_trajectory_time_on_the_plants(tmp_path):
+    """Real time: the firmware held (SIGSTOP) for 150 ms, longer than the drives' 16-bit µs stamps
+    wrap (65.536 ms); the overrun skips the periods it missed. The wraps over the gap are counted
+    from the master's periods on its grid — skipped ones included (counting only the cycles run,
+    trajectory time fell 65.536 ms behind the plant's, and every later controller sample of a
+    loaded host's run lost its plant-truth record). Windows wide: the stall must not end the run."""
+    import os
+    import signal
+    import time
+
+    from runlog.reader import read_topics
+    from tools.analysis.series import result_from_topics
+
+    moving = threading.Event()
+
+    def progress(t: float, mode: str) -> None:
+        if t >= 0.5:
+            moving.set()
+
+    wide = ("firmware.tpdo_loss_ms=2000", "firmware.sync_watchdog_ms=2000", "firmware.missing_tpdo_limit=1000",
+            "firmware.drive_heartbeat_timeout_ms=5000", "firmware.master_heartbeat_timeout_ms=5000")
+    with Pair(tmp_path, mode="realtime", duration=1.5, rate=500, progress=progress, overrides=wide) as pair:
+        assert moving.wait(60), pair.stop().firmware_stderr[-1500:]
+        os.kill(pair.firmware.pid, signal.SIGSTOP)
+        time.sleep(0.15)
+        os.kill(pair.firmware.pid, signal.SIGCONT)
+        assert pair.wait(120)
+    run = pair.result
+    assert run.firmware_status == 0, run.firmware_stderr
+    assert run.firmware["skipped"] >= 0.15 / 0.002 - 2     # the stall's periods, skipped
+    topics, _ = read_topics(run.firmware_part, {"/controller/state", "/reference"})
+    topics.update(read_topics(run.plant_part, {"/plant/truth"})[0])
+    state = topics["/controller/state"]
+    steps = np.diff([s["t"] for s in state])
+    assert steps.max() >= 0.148                             # the jump over the stall, not 150 − 65.5 ms
+    assert len(result_from_topics(topics).data) == len(state)
