@@ -9,6 +9,21 @@ from __future__ import annotations
 import argparse
 import sys
 
+# python-can's ``can.io`` imports every optional log back end it finds, at ``import can``: with the
+# ``[mf4]`` extra installed that is asammdf and, through it, pandas — measured 0.5–0.6 s of CPU per
+# process on this host, more than a 2 s bench case's whole control loop
+MF4_BACKEND = "asammdf"
+
+
+def without_mf4_backend() -> None:
+    """Keep python-can from importing its MF4 back end in this process (before ``can`` is imported;
+    a no-op after): for the processes that never read or write MF4 — everything but ``wmr-hil
+    analyze``, whose MF4 reader imports asammdf itself. ``sys.modules[name] = None`` is Python's
+    own way to make ``import name`` raise ImportError, which python-can takes as "not installed"."""
+    if "can" not in sys.modules:
+        sys.modules.setdefault(MF4_BACKEND, None)
+
+
 # logging is imported where it is set up: the analysis commands log nothing, and it (with traceback,
 # tokenize, linecache) is ~10 ms of a log's analysis
 

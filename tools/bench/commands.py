@@ -243,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    command.without_mf4_backend()   # the plant, the firmware and the DUT's doors never touch MF4
     _status = main()
     if sys.argv[1:2] and sys.argv[1] in PROCESS_COMMANDS:
         command.end_process(_status)
