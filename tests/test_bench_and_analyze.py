@@ -158,7 +158,27 @@ def test_realtime_run_analysis_is_consistent(tmp_path):
     from tools.analysis.series import result_from_topics
 
     full, _ = read_topics(tmp_path / "run.mcap", {"/controller/state", "/plant/truth", "/reference"})
-    assert len(result_from_topics(full).data) == len(full["/controller/state"]) > 0
+    joined = result_from_topics(full).data
+    assert len(joined) == len(full["/controller/state"]) > 0, _unjoined(full, set(joined[:, 0].tolist()))
+
+
+def _unjoined(topics: dict, joined_t: set[float]) -> str:
+    """Which controller samples found no plant-truth record, with what was near them: the failure's
+    own account (on a loaded host it was 1 of 890 once, and the run's files were gone by then)."""
+    import bisect
+
+    truth_t = sorted({r["t"] for r in topics["/plant/truth"]})
+    refs = {round(r["t"] * 1e6) for r in topics["/reference"]}
+    states = topics["/controller/state"]
+    out = []
+    for i, s in enumerate(states):
+        if s["t"] in joined_t:
+            continue
+        j = bisect.bisect_left(truth_t, s["t"])
+        ref = "yes" if round(s["t"] * 1e6) in refs else "no"
+        out.append(f"sample {i} of {len(states)} t={s['t']!r} reference={ref} "
+                   f"truth near {truth_t[max(0, j - 2):j + 2]} previous t={states[i - 1]['t'] if i else None}")
+    return "; ".join(out[:10])
 
 
 def test_late_tpdos_never_pair_samples_of_different_syncs(tmp_path):

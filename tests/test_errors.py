@@ -40,7 +40,11 @@ def test_every_project_error_derives_from_the_base(name):
 def test_only_control_flow_signals_stand_outside_exception():
     # a BaseException that is not an Exception is a signal (like KeyboardInterrupt), not an error:
     # ``except Exception`` must not swallow it
-    assert sorted(n for n, c in EXCEPTIONS.items() if not issubclass(c, Exception)) == ["tools.bench.lifetime.StopNow"]
+    assert sorted(n for n, c in EXCEPTIONS.items() if not issubclass(c, Exception)) == [
+        "tools.bench.lifetime.StopNow", "tools.bench.lifetime.StopSignal"]
+    from tools.bench.lifetime import StopSignal
+
+    assert issubclass(StopSignal, KeyboardInterrupt)   # every Ctrl-C cleanup cleans up for SIGTERM too
 
 
 def test_one_except_catches_a_project_error():
