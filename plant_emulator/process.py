@@ -175,11 +175,11 @@ class PlantProcess:
                               can_frame_record(can_id, data, direction, now_ns, kind, "plant",
                                                kernel_rx_ns(rx_stamp, self._rt_offset_ns), held_ns))
 
-    def _on_sent(self, can_id: int, data: bytes, now_ns: int) -> None:
+    def _on_sent(self, can_id: int, data: bytes, now_ns: int, held_ns: int | None = None) -> None:
         self.counters["frames_tx"] += 1
         if self._answer is not None and can_id in self._tpdo_ids:
             self._answer.sent.add(can_id)
-        self._frame_record(can_id, data, "tx", self.clock(), "sent")
+        self._frame_record(can_id, data, "tx", self.clock(), "sent", held_ns=held_ns)
 
     def _on_lost(self, msg: can.Message) -> None:
         """A frame the wire dropped on its way in: for a SYNC, in lockstep, the firmware is told at

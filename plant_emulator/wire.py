@@ -31,6 +31,7 @@ class _Frame(NamedTuple):
     can_id: int
     data: bytes
     rx: bool  # True: towards the plant
+    from_ns: int  # when it was handed to the wire (a sent frame: by the plant, or the babbler) [ns]
 
 
 class PlantWire:
@@ -40,7 +41,9 @@ class PlantWire:
     def __init__(self, bus: can.BusABC, cfg: InjectionConfig, seed: int, on_injection: Report,
                  on_sent: Callable[[int, bytes, int], None],
                  on_lost: Callable[[can.Message], None] | None = None) -> None:
-        """``on_sent``: each frame that went out; ``on_lost``: each received frame the wire dropped."""
+        """``on_sent(can_id, data, now_ns, held_ns)``: each frame that went out, with how long the wire
+        was to hold it (its injected delay and wire time; None: not held); ``on_lost``: each received
+        frame the wire dropped."""
         self.bus = bus
         self._send_data = data_sender(bus)
         self.on_lost = on_lost
@@ -51,7 +54,7 @@ class PlantWire:
         self.on_sent = on_sent
         self.active = False
         self._effects = cfg.any_frame_effect
-        self._tx: list[tuple[int, int, int, bytes]] = []  # heap (due_ns, seq, can_id, data)
+        self._tx: list[tuple[int, int, int, bytes, int]] = []  # heap (due_ns, seq, can_id, data, queued_ns)
         self._rx: list[tuple[int, int, can.Message]] = []  # heap (due_ns, seq, msg)
         self._seq = itertools.count()
         self._wire: list[_Frame] = []
@@ -60,13 +63,13 @@ class PlantWire:
         self._held_from: dict[int, int] = {}  # id of a received frame the wire holds → when it was read [ns]
         self._held: dict[int, int] = {}       # id of a frame just released → how long it was meant to be held [ns]
 
-    def _transmit(self, can_id: int, data: bytes, now_ns: int) -> None:
+    def _transmit(self, can_id: int, data: bytes, now_ns: int, held_ns: int | None = None) -> None:
         try:
             self._send_data(can_id, data)
         except can.CanError as exc:
             self.on_injection("send_error", can_id, str(exc))
             return
-        self.on_sent(can_id, data, now_ns)
+        self.on_sent(can_id, data, now_ns, held_ns)
 
     # ----------------------------------------------------------------- sending
     def send(self, can_id: int, data: bytes, now_ns: int) -> None:
@@ -80,9 +83,9 @@ class PlantWire:
     def _queue_tx(self, can_id: int, data: bytes, now_ns: int) -> None:
         delay = self.effects.delay_ns(False, can_id)
         if self.cfg.wire_bitrate:
-            self._wire.append(_Frame(now_ns + delay, can_id, data, False))
+            self._wire.append(_Frame(now_ns + delay, can_id, data, False, now_ns))
         elif delay:
-            heapq.heappush(self._tx, (now_ns + delay, next(self._seq), can_id, data))
+            heapq.heappush(self._tx, (now_ns + delay, next(self._seq), can_id, data, now_ns))
         else:
             self._transmit(can_id, data, now_ns)
 
@@ -103,7 +106,7 @@ class PlantWire:
         msg = kept
         delay = self.effects.delay_ns(True, msg.arbitration_id)
         if self.cfg.wire_bitrate:
-            f = _Frame(now_ns + delay, msg.arbitration_id, bytes(msg.data), True)
+            f = _Frame(now_ns + delay, msg.arbitration_id, bytes(msg.data), True, now_ns)
             self._wire.append(f)
             self._wire_rx_msgs[id(f)] = msg
             self._held_from[id(msg)] = now_ns
@@ -125,8 +128,8 @@ class PlantWire:
         for can_id, data in self.effects.release_held(now_ns):
             self._queue_tx(can_id, data, now_ns)
         while self._tx and self._tx[0][0] <= now_ns:
-            _, _, can_id, data = heapq.heappop(self._tx)
-            self._transmit(can_id, data, now_ns)
+            due_ns, _, can_id, data, queued_ns = heapq.heappop(self._tx)
+            self._transmit(can_id, data, now_ns, due_ns - queued_ns)
         while self._rx and self._rx[0][0] <= now_ns:
             due_ns, _, msg = heapq.heappop(self._rx)
             due.append(msg)
@@ -152,13 +155,13 @@ class PlantWire:
                 msg = self._wire_rx_msgs.pop(id(frame))
                 heapq.heappush(self._rx, (end, next(self._seq), msg))
             else:
-                heapq.heappush(self._tx, (end, next(self._seq), frame.can_id, frame.data))
+                heapq.heappush(self._tx, (end, next(self._seq), frame.can_id, frame.data, frame.from_ns))
         # frames that finish in the past are released on the next pump
 
     def _babble(self, now_ns: int) -> None:
         for due_ns, can_id, data in self.babbler.due(now_ns):
             if self.cfg.wire_bitrate:
-                self._wire.append(_Frame(due_ns, can_id, data, False))
+                self._wire.append(_Frame(due_ns, can_id, data, False, due_ns))
             else:
                 self._transmit(can_id, data, now_ns)
 

@@ -29,8 +29,8 @@ def can_frame_record(can_id: int, data: bytes, direction: str, t_ns: int, kind: 
     ("plant" or "firmware"), ``direction`` "rx"/"tx" from that process, ``kind`` the decoded type;
     ``kernel_rx_ns``: of a received frame, when it was queued in the process's socket (the kernel's
     receive time stamp on the process's monotonic clock), left out when unknown; ``held_ns``: how
-    long the plant's wire held a received frame by injection (latency, jitter, wire time) before the
-    plant took it, left out for a frame it did not hold."""
+    long the plant's wire held the frame by injection (latency, jitter, wire time): a received one
+    before the plant took it, a sent one before it went out; left out for a frame it did not hold."""
     rec = {"header": {"stamp": stamp(t_ns), "frame_id": "can"}, "id": can_id, "is_rtr": False,
            "is_extended": False, "is_error": False, "dlc": len(data), "data": list(data),
            "direction": direction, "source": source, "kind": kind}

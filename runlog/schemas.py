@@ -55,8 +55,9 @@ CAN_FRAME = _obj("can_msgs/Frame", "A CAN frame as ROS can_msgs/Frame, plus wher
     "kind": {"type": "string", "description": "decoded frame type, or the decode error"},
     "kernel_rx_ns": _optional("integer", "received frames: the kernel's receive time stamp (SO_TIMESTAMPNS, "
                                          "socketcan's), on the logging process's monotonic clock [ns]"),
-    "held_ns": _optional("integer", "plant, received frames: how long its wire held the frame by injection "
-                                    "(latency, jitter, wire time) before the plant took it [ns]"),
+    "held_ns": _optional("integer", "plant: how long its wire held the frame by injection (latency, jitter, "
+                                    "wire time): a received one before the plant took it, a sent one before "
+                                    "it went out [ns]"),
 })
 
 PLANT_TRUTH = _obj("wmr_hil/PlantTruth", "Ground truth at a SYNC (SI units)", {

@@ -82,6 +82,16 @@ def test_a_late_streak_fault_is_the_hosts_when_a_host_leg_made_it(leg, hosts):
     assert not host_condition(CALM, 2e6, None)["stalled"]
 
 
+def test_a_tpdo_late_by_the_hosts_share_alone_makes_the_runs_timing_the_hosts():
+    calm = host_condition(CALM, 2e6, None, {"count": 40, "budget_us": 1200.0, "host_late": 0})
+    assert not calm["stalled"] and calm["host_late_tpdos"] == 0
+    host = host_condition(CALM, 2e6, None, {"count": 40, "budget_us": 1200.0, "host_late": 3})
+    assert host["stalled"] and host["host_late_tpdos"] == 3
+    assert host["stall"] == ("3 TPDO(s) late by the host's share alone (on time on the modelled bus: their "
+                             "injected delays within the 1.20 ms TPDO wait)")
+    assert not host_condition(CALM, 2e6)["stalled"]           # a log without late TPDOs
+
+
 def _summary(stalled: bool, max_torque: float, mode: str = "RUNNING") -> dict:
     """A real-time summary as the bench writes it, only the keys the verdict reads."""
     return {"firmware": {"exit_status": 0, "mode": mode, "cause": None, "reason": ""},

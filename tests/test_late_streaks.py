@@ -35,12 +35,14 @@ def frame(t: int, can_id: int, direction: str, kernel: int | None = None, held: 
 
 
 def build(n_cycles: int, late_answers: dict[int, tuple[int, int, int, int, int]], reads: dict[int, list[int]],
-          kernel: bool = True, held: dict[int, int] | None = None) -> dict[str, list[dict]]:
+          kernel: bool = True, held: dict[int, int] | None = None,
+          tx_held: dict[int, int] | None = None) -> dict[str, list[dict]]:
     """A run of ``n_cycles``: drive 1 always on time; drive 2's answer to SYNC j takes the legs
     ``late_answers[j]`` = (SYNC transport, plant wake-up, compute, transport, firmware read) [µs]
     (on time otherwise: 10, 20, 60, 5, 15 µs), and then no fresh sample of cycle j; ``reads[k]``:
     the SYNCs whose late answers cycle k read. ``kernel=False``: no kernel stamps (an old log).
-    ``held[j]``: of SYNC j's wake-up, how much [µs] the plant's wire held it (an injected delay)."""
+    ``held[j]``: of SYNC j's wake-up, how much [µs] the plant's wire held it (an injected delay);
+    ``tx_held[j]``: of drive 2's compute for SYNC j, how much [µs] the wire held its TPDO."""
     frames, truth, cycles = [], [], []
     answers = {}
     for j in range(n_cycles):
@@ -53,7 +55,8 @@ def build(n_cycles: int, late_answers: dict[int, tuple[int, int, int, int, int]]
         answers[j] = (h, krx, krx + rd * US)
         held_ns = held[j] * US if held and j in held else None
         frames.append(frame(h, 0x080, "rx", a if kernel else None, held_ns))
-        frames += [frame(tx1, 0x181, "tx"), frame(tx2, 0x182, "tx")]
+        frames += [frame(tx1, 0x181, "tx"),
+                   frame(tx2, 0x182, "tx", held=tx_held[j] * US if tx_held and j in tx_held else None)]
         truth.append({"t": j * 1e-3, "v": 0.0, "omega": 0.0, "sample_time_ns": h, "sync_arrival_ns": a if kernel else h,
                       "sync_counter": j % 240 + 1})
     for k in range(n_cycles):
@@ -133,6 +136,21 @@ def test_a_sync_the_plants_wire_held_is_an_injected_delay_not_the_hosts():
     assert a["dominant"] == "injected delay" and b["dominant"] == "firmware read"
     assert not late_mod.host_made({"drive": 2, "leg": a["dominant"], "streak": a})
     assert late_mod.host_made({"drive": 2, "leg": b["dominant"], "streak": b})
+
+
+def test_a_late_tpdo_the_modelled_bus_had_on_time_is_late_by_the_hosts_share():
+    """Modelled time = the SYNC's hold + the TPDO's hold; on time on the modelled bus when within the
+    firmware's TPDO wait (600 µs here). SYNC 2 held 700 µs: late on the model too; SYNC 3 held
+    100 µs and its TPDO 400 µs: 500 µs, on time on the model; SYNC 4's TPDO held 650 µs: late on the
+    model; SYNCs 6-9 not held at all (0 µs): late by the host alone. Host-late: SYNCs 3 and 6-9."""
+    late = {**LATE, 2: (10, 900, 100, 5, 20), 3: (10, 300, 520, 5, 20), 4: (10, 200, 800, 5, 20)}
+    recs = build(12, late, READS, held={2: 700, 3: 100}, tx_held={3: 400, 4: 650})
+    lt = run_timing(recs, tpdo_budget_ns=600 * US)["late_streaks"]["late_tpdos"]
+    assert lt["count"] == 7 and lt["modelled_us"]["n"] == 7 and lt["modelled_us"]["max"] == 700.0
+    assert lt["budget_us"] == 600.0 and lt["host_late"] == 5
+    # a wait of 800 µs has SYNC 2's (700) and SYNC 4's (650) on time as well
+    assert run_timing(recs, tpdo_budget_ns=800 * US)["late_streaks"]["late_tpdos"]["host_late"] == 7
+    assert "host_late" not in run_timing(recs)["late_streaks"]["late_tpdos"]   # no wait known: not judged
 
 
 def test_the_fault_of_a_streak_many_others_followed_is_still_found():

@@ -203,7 +203,7 @@ def test_wire_schedule_is_exact():
     bus = can.Bus(interface="virtual", channel=f"wire-{time.monotonic_ns()}")
     sent, handled = [], []
     wire = PlantWire(bus, InjectionConfig(wire_bitrate=125000), 1, lambda *a: None,
-                     lambda can_id, data, now: sent.append((can_id, now)))
+                     lambda can_id, data, now, held: sent.append((can_id, now, held)))
     wire.active = True
     sync = can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False)
     assert wire.admit(sync, 0) is None                 # on the wire now, not yet received
@@ -214,7 +214,9 @@ def test_wire_schedule_is_exact():
     bus.shutdown()
     # … arbitration: 0x080, then 0x181 before 0x182; each holds the wire for its bits at 125 kbit/s
     assert handled == [(0x80, 440_000)]
-    assert sent == [(0x181, 440_000 + 888_000), (0x182, 440_000 + 2 * 888_000)]
+    # handed to the wire at 0: each was held until its last bit was out
+    first, second = 440_000 + 888_000, 440_000 + 2 * 888_000
+    assert sent == [(0x181, first, first), (0x182, second, second)]
 
 
 def test_lockstep_is_deterministic(tmp_path):
@@ -302,6 +304,29 @@ def test_realtime_latches_at_sync_arrival(tmp_path, mode):
     # 300 ‰ of 1 N·m per wheel, K_t = 0.1 N·m/A, gear 1: 3 A each; 1 Ω windings: 2 · 3² · 1 = 18 W
     assert truth[-1]["motor_current_a"] == pytest.approx([3.0, 3.0])
     assert truth[-1]["copper_loss_w"] == pytest.approx(18.0)
+
+
+def test_the_wire_says_how_long_it_held_a_sent_frame():
+    """A TPDO delayed by an injected tx latency goes out with that hold (``on_sent``'s ``held_ns``),
+    not the pump's own lateness; a frame sent straight through carries none."""
+    import can
+
+    from plant_emulator.config import InjectionConfig
+    from plant_emulator.wire import PlantWire
+
+    bus = can.Bus(interface="virtual", channel=f"wire-tx-held-{time.monotonic_ns()}")
+    try:
+        sent = []
+        wire = PlantWire(bus, InjectionConfig(latency_tx_us=800.0), 1, lambda *a: None,
+                         lambda can_id, data, now, held: sent.append((can_id, now, held)))
+        wire.send(0x181, bytes(8), 0)                  # not active yet: straight through
+        wire.active = True
+        wire.send(0x182, bytes(8), 1_000_000)
+        wire.pump(1_000_000 + 800_000 - 1)
+        wire.pump(1_000_000 + 800_000 + 300_000)       # the pump runs 0.3 ms after it was due
+        assert sent == [(0x181, 0, None), (0x182, 2_100_000, 800_000)]
+    finally:
+        bus.shutdown()
 
 
 def test_the_wire_says_how_long_it_was_to_hold_a_received_frame():

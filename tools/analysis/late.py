@@ -90,6 +90,7 @@ class LateStreaks:
         self._held: dict[int, int] = {}       # plant SYNC handling time → how long its wire held it [ns]
         self._sync_keys: list[int] = []
         self._tx: dict[int, list[int]] = {}   # node → the plant's TPDO1 send times
+        self._tx_held: dict[int, dict[int, int]] = {}   # node → TPDO1 send time → how long the wire held it [ns]
         self._fw_t: list[int] = []            # firmware SYNC send times, with their cycles
         self._fw_cycle: list[int] = []
         self._fw_wait_end: list[int | None] = []   # when the cycle stopped waiting for TPDOs (RPDO sent − compute)
@@ -114,6 +115,9 @@ class LateStreaks:
         self.tpdos = 0
         self.tpdo_legs = {leg: StreamHistogram() for leg in LEGS}
         self.tpdo_dominant: dict[str, int] = {}
+        # every late TPDO whose SYNC and answer the log follows: its modelled time (the SYNC's and the
+        # TPDO's injected holds, the modelled bus's own) — the response on an ideal host
+        self.tpdo_modelled = StreamHistogram()
 
     # --------------------------------------------------------------- the plant's side
     def add_plant_frames(self, t, can_id, rx, kernel, held=None) -> None:
@@ -134,6 +138,8 @@ class LateStreaks:
                     times.append(ti)
                 else:
                     insort(times, ti)
+                if hi is not None and hi >= 0:
+                    self._tx_held.setdefault(ci - TPDO1_BASE, {})[ti] = int(hi)
             if self._frames_t is None or ti > self._frames_t:
                 self._frames_t = ti
         self._progress()
@@ -276,8 +282,13 @@ class LateStreaks:
             del self._sync[h]
             self._held.pop(h, None)
         del self._sync_keys[:i]
-        for times in self._tx.values():
-            del times[:bisect_left(times, limit)]
+        for node, times in self._tx.items():
+            i = bisect_left(times, limit)
+            held = self._tx_held.get(node)
+            if held:
+                for t in times[:i]:
+                    held.pop(t, None)
+            del times[:i]
         j = bisect_left(self._fw_t, limit)
         del self._fw_t[:j]
         del self._fw_cycle[:j]
@@ -341,6 +352,8 @@ class LateStreaks:
                 legs["plant_compute"] = tx - h
                 if krx is not None:
                     legs["transport"] = krx - tx
+                if sent is not None:   # what an ideal host adds nothing to: the holds the bus model made
+                    e["modelled"] = self._held.get(h, 0) + self._tx_held.get(e["node"], {}).get(tx, 0)
         if krx is not None:
             legs["firmware_read"] = rx - krx
         e["legs"] = legs
@@ -349,6 +362,8 @@ class LateStreaks:
         self.tpdos += 1
         for leg, v in legs.items():
             self.tpdo_legs[leg].add(np.array([v], np.int64))
+        if "modelled" in e:
+            self.tpdo_modelled.add(np.array([e["modelled"]], np.int64))
         cause = _cause(e)
         if cause is not None:
             e["cause"] = cause
@@ -410,12 +425,13 @@ class LateStreaks:
                 return rec
         return None
 
-    def report(self, stall_budget_ns: float | None = None) -> dict:
+    def report(self, stall_budget_ns: float | None = None, tpdo_budget_ns: float | None = None) -> dict:
         """``count``, late-only cycles (total and by drive), streaks by dominant leg, the first
         :data:`STREAKS_LISTED` (``streaks``, sorted by start), each drive's last (``last_by_drive``)
         and the ``longest`` (absent without streaks), every late TPDO's legs (``late_tpdos``); with
         ``stall_budget_ns``, each streak says whether the host stalled past it then
-        (the firmware's wake-up or the plant's, the summary's ``host`` figures)."""
+        (the firmware's wake-up or the plant's, the summary's ``host`` figures); with ``tpdo_budget_ns``
+        the late TPDOs say how many of them were late only by the host's share (``tpdo_report``)."""
         first = sorted(self.first, key=lambda r: r["t_ns"])
         last = {str(n): d[-1] for n, d in sorted(self.last.items())}
         longest = {str(n): sorted(recs, key=lambda r: r["t_ns"]) for n, recs in sorted(self.longest_by_drive.items())}
@@ -428,16 +444,30 @@ class LateStreaks:
                 "by_dominant_leg": dict(self.by_dominant), "listed": len(first), "streaks": first,
                 "last_by_drive": last, "longest_by_drive": longest,
                 **({"longest": self.longest} if self.longest else {}),
-                "late_tpdos": self.tpdo_report()}
+                "late_tpdos": self.tpdo_report(tpdo_budget_ns)}
 
-    def tpdo_report(self) -> dict:
-        """Every late TPDO of the run (in a streak or not): how many, by its longest leg, the legs' figures."""
+    def tpdo_report(self, tpdo_budget_ns: float | None = None) -> dict:
+        """Every late TPDO of the run (in a streak or not): how many, by its longest leg, the legs'
+        figures, and their modelled times (``modelled_us``: the injected holds of the SYNC and of the
+        TPDO, the bus model's wire time — what the response would have been on an ideal host).
+        With ``tpdo_budget_ns`` (the firmware's wait for the TPDOs after its SYNC), ``host_late``:
+        how many had a modelled time within it — on the modelled bus they were on time, so they were
+        late by the host's share alone (its scheduling, its kernel, the plant's Python)."""
         legs = {}
         for leg in LEGS:
             st = self.tpdo_legs[leg].stats()
             if st is not None:
                 legs[leg] = {k: st[k] for k in ("n", "p50", "p99", "max")}
-        return {"count": self.tpdos, "by_leg": dict(self.tpdo_dominant), "legs_us": legs}
+        out = {"count": self.tpdos, "by_leg": dict(self.tpdo_dominant), "legs_us": legs}
+        modelled = self.tpdo_modelled.stats()
+        if modelled is not None:
+            out["modelled_us"] = {k: modelled[k] for k in ("n", "p50", "max")}
+            if tpdo_budget_ns is not None:
+                out["budget_us"] = tpdo_budget_ns / 1e3
+                out["host_late"] = modelled["n"] - self.tpdo_modelled.count_above(tpdo_budget_ns)
+        elif tpdo_budget_ns is not None and self.tpdos == 0:
+            out["host_late"] = 0
+        return out
 
 
 UPSTREAM = LEGS[:5]   # the legs before the firmware's socket

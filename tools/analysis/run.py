@@ -200,14 +200,17 @@ def read_run(path: str | Path | Sequence[str | Path], bitrate: float = 1e6, lock
 
 def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
              lockstep_period_s: float | None = None, judge=None, metrics: bool = True,
-             stall_budget_ns: float | None = None) -> tuple[dict, dict, dict[str, list[dict]]]:
+             stall_budget_ns: float | None = None, tpdo_budget_ns: float | None = None
+             ) -> tuple[dict, dict, dict[str, list[dict]]]:
     """The bench's post-run analysis of a run's MCAP files (its two part files, or one merged
     ``run.mcap``): ``(timing, metrics, topics)`` — the ``timing`` object, the tracking metrics
     (``compute_metrics``' dict, or ``{"error": why}``) and the records of :data:`SUMMARY_TOPICS`.
     Files that do not exist are left out (no readable part: an empty timing report). ``judge``: fed
     on the same read (:func:`read_run`); ``metrics=False``: no firmware-side metrics (a run without
     the built-in firmware's records), ``{}``. ``stall_budget_ns``: the timing also counts the host's
-    stalls past it (``host_stalls``, :meth:`tools.analysis.timing.RunTiming.stalls`)."""
+    stalls past it (``host_stalls``, :meth:`tools.analysis.timing.RunTiming.stalls`);
+    ``tpdo_budget_ns`` (the firmware's TPDO wait after its SYNC): the late TPDOs the bus model alone
+    would have had within it (``late_streaks.late_tpdos.host_late``)."""
     from tools.analysis.timing import run_timing
 
     existing = [Path(p) for p in paths if Path(p).exists()]
@@ -218,6 +221,7 @@ def post_run(paths: Sequence[str | Path], scenario=None, bitrate: float = 1e6,
     run = read_run(existing, bitrate, lockstep_period_s, metrics=metrics, scenario=scenario,
                    keep_topics=SUMMARY_TOPICS, judge=judge)
     run.timing.stall_budget_ns = stall_budget_ns
+    run.timing.tpdo_budget_ns = tpdo_budget_ns
     timing = run.timing.report()
     if stall_budget_ns is not None:
         timing["host_stalls"] = run.timing.stalls(stall_budget_ns)

@@ -158,6 +158,7 @@ class RunTiming:
         self.gap_windows: dict[int, list[int]] = {}
         self.late = LateStreaks()   # late streaks, attributed (real time)
         self.stall_budget_ns: float | None = None   # set: each late streak says whether the host stalled then
+        self.tpdo_budget_ns: float | None = None    # set: late TPDOs the bus model alone would have had on time
 
     # --------------------------------------------------------------- records
     def add(self, topic: str, records: list[dict]) -> None:
@@ -400,7 +401,7 @@ class RunTiming:
                 "missing_tpdo_cycles": self.missing_tpdo_cycles,
             })
             if not self.lockstep:
-                out["late_streaks"] = self.late.report(self.stall_budget_ns)
+                out["late_streaks"] = self.late.report(self.stall_budget_ns, self.tpdo_budget_ns)
         if self.actuation.n:
             out["sample_to_actuation_us"] = self.actuation.stats()
         if self.latch_spread.n:
@@ -444,10 +445,13 @@ class RunTiming:
         return rows
 
 
-def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_period_s: float | None = None) -> dict:
+def run_timing(topics: dict[str, list[dict]], bitrate: float = 1e6, lockstep_period_s: float | None = None,
+               tpdo_budget_ns: float | None = None) -> dict:
     """The ``timing`` object of a run from its records by topic (what ``read_topics`` returns);
-    the same code path as the streamed read of a run file (``tools.analysis.run.post_run``)."""
+    the same code path as the streamed read of a run file (``tools.analysis.run.post_run``).
+    ``tpdo_budget_ns``: as ``post_run``'s (the late TPDOs the modelled bus had on time)."""
     rt = RunTiming(bitrate, lockstep_period_s)
+    rt.tpdo_budget_ns = tpdo_budget_ns
     for topic in RUN_TOPICS:
         recs = topics.get(topic, [])
         for i in range(0, len(recs), FRAME_BLOCK):

@@ -254,14 +254,20 @@ def stall_budget_ns(scenario: Scenario, rate_hz: float) -> float:
     return max(period, scenario.firmware.tpdo_loss_ms * 1e6 - 2 * period)
 
 
-def host_condition(stalls: dict, period_ns: float, late_fault: dict | None = None) -> dict:
+def host_condition(stalls: dict, period_ns: float, late_fault: dict | None = None,
+                   late_tpdos: dict | None = None) -> dict:
     """The ``host`` object of a real-time summary: the host's stalls past the supervision's budget
     during the run, named; a real-time verdict taken while ``stalled`` says more of the host than
     of the controller (a campaign calls such a failure ``error: host``). ``late_fault``: the late
     streak a FAULT came from (``tools.analysis.late.fault_streak``); one that a host leg dominated
     (the processes' wake-ups and reads, the kernel's delivery: not the plant's work, where an
-    injected delay falls) is the host's as well, however short each of its delays."""
+    injected delay falls) is the host's as well, however short each of its delays. ``late_tpdos``
+    (``late_streaks.late_tpdos``): a TPDO late only by the host's share — its modelled time (the
+    injected holds and the bus model's wire time) within the firmware's TPDO wait, so on time on
+    the modelled bus — makes the run's timing the host's too: what the controller got is not what
+    the scenario models, and a verdict on it would change with the host's load."""
     named = []
+    host_late = (late_tpdos or {}).get("host_late", 0)
     if host_made(late_fault):
         streak = late_fault["streak"]
         named.append(f"drive {late_fault['drive']} answered late for {streak['cycles']} cycles, most of each delay in "
@@ -272,7 +278,10 @@ def host_condition(stalls: dict, period_ns: float, late_fault: dict | None = Non
     if stalls["plant_latch"]:
         named.append(f"the plant answered a SYNC up to {stalls['plant_latch_max_us'] / 1e3:.1f} ms after it arrived "
                      f"({stalls['plant_latch']} SYNC(s) past {stalls['budget_us'] / 1e3:.1f} ms)")
-    return {"period_us": period_ns / 1e3, "stall_budget_us": stalls["budget_us"],
+    if host_late:
+        named.append(f"{host_late} TPDO(s) late by the host's share alone (on time on the modelled bus: their "
+                     f"injected delays within the {late_tpdos['budget_us'] / 1e3:.2f} ms TPDO wait)")
+    return {"period_us": period_ns / 1e3, "stall_budget_us": stalls["budget_us"], "host_late_tpdos": host_late,
             "firmware_wake_stalls": stalls["firmware_wake"], "firmware_wake_max_us": stalls["firmware_wake_max_us"],
             "plant_latch_stalls": stalls["plant_latch"], "plant_latch_max_us": stalls["plant_latch_max_us"],
             "stalled": bool(named), "stall": "; ".join(named) or None}
@@ -337,9 +346,10 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
     # one streamed read of the merged run: timing, tracking metrics, the judge and the log/injection records
     judge = PlantJudge(scenario, duration)
     budget = stall_budget_ns(scenario, fw_rate) if mode == "realtime" else None
+    tpdo_wait = scenario.firmware.tpdo_budget * 1e9 / fw_rate if mode == "realtime" else None
     timing, summary["metrics"], topics = post_run([out_dir / "run.mcap"], scenario, bitrate,
                                                   1.0 / fw_rate if mode == "lockstep" else None, judge,
-                                                  stall_budget_ns=budget)
+                                                  stall_budget_ns=budget, tpdo_budget_ns=tpdo_wait)
     summary["plant_view"] = judge.verdict()
     traj = res.firmware.get("t", 0.0)
     cyc = timing.get("cycle_time_us")
@@ -354,7 +364,8 @@ def build_summary(res: PairResult, scenario: Scenario, mode: str, rate: float | 
         if late_fault is not None:
             late["fault"] = late_fault
     stalls = timing.pop("host_stalls", None)
-    summary["host"] = host_condition(stalls, 1e9 / fw_rate, late_fault) if budget is not None else None
+    summary["host"] = (host_condition(stalls, 1e9 / fw_rate, late_fault, (late or {}).get("late_tpdos"))
+                       if budget is not None else None)
     summary["timing"] = timing
     summary["faults"] = [r["message"] for r in topics.get("/plant/log", []) + topics.get("/firmware/log", [])
                          if r["level"] >= 4]
@@ -437,7 +448,7 @@ def print_summary(s: dict) -> None:
     if s["injected"]:
         print(f"injected: {s['injected']}")
     if s.get("host") and s["host"]["stalled"]:
-        print(f"host: stalled past the supervision's budget: {s['host']['stall']}")
+        print(f"host: the run's timing was the host's: {s['host']['stall']}")
     cpu = s.get("cpu_s")
     if cpu and cpu.get("total") is not None:
         print(f"cpu: {cpu['total']:.2f} s (plant {cpu['plant']:.2f}, firmware {cpu['firmware']:.2f}, "

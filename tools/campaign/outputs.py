@@ -14,7 +14,8 @@ VERDICTS = ("pass", "fail", "error")
 
 def counts(records: list[dict]) -> dict[str, int]:
     """Cases per verdict, and ``host``: the errors the host spoiled (a real-time run that failed
-    while the host stalled past the supervision's budget)."""
+    while the host stalled past the supervision's budget or made a TPDO late that the modelled bus
+    had on time)."""
     out = {v: sum(1 for r in records if r["verdict"] == v) for v in VERDICTS}
     out["host"] = sum(1 for r in records if r.get("error_kind") == "host")
     return out

@@ -139,7 +139,8 @@ def _safe(name: str) -> str:
 
 def host_html(host: dict | None, spoiled: int) -> str:
     """The host the real-time verdicts were taken on (``wmr-hil doctor`` before the campaign) and how
-    many cases it spoiled (``error: host``: failed while the host stalled past the supervision's budget)."""
+    many cases it spoiled (``error: host``: failed while the host stalled past the supervision's budget
+    or made a TPDO late that the modelled bus had on time)."""
     esc = html.escape
     out = [f"<p>{spoiled} case(s) spoiled by the host (error: host).</p>"]
     if host is not None:

@@ -301,8 +301,9 @@ def judge_dut(expect: str, criteria: list[Criterion], summary: dict, within_ms: 
 def judge(expect: str, criteria: list[Criterion], run: dict, summary: dict | None, case_dir: Path,
           expect_cause: str = "", within_ms: float | None = None) -> dict:
     """pass / fail / error with the message naming what decided it (criterion, limit, value). A
-    real-time case that failed while the host stalled past the supervision's budget is ``error``
-    with ``error_kind = "host"``: the host, not the controller, decided it (the stall named)."""
+    real-time case that failed while the host stalled past the supervision's budget, or made a TPDO
+    late that the modelled bus had on time, is ``error`` with ``error_kind = "host"``: the host, not
+    the controller, decided it (what it did named: ``tools.bench.run.host_condition``)."""
     why = broken(run, summary, case_dir)
     if why:
         return {"verdict": "error", "message": why, "log_tail": log_tail(case_dir)}
