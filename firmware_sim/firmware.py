@@ -151,10 +151,8 @@ class Firmware:
         self._mode_cycles = 0
         self.t_traj = 0.0
         self._t_us = 0  # trajectory time of the last fresh sample in whole µs (the drives' stamps), exact
-        # the SYNC's period on the master's grid: the loop's cycles plus, in real time, every period an
-        # overrun skipped (no SYNC went out then, but the drives' stamps went on counting)
-        self._grid_period = 0
-        self._measured_period = 0  # the grid period of the last fresh sample used
+        self._cycle, self._sync_ns = 0, 0  # this cycle: its number, when its SYNC went out (master clock) [ns]
+        self._measured_at = (0, 0)  # the last fresh sample used: its cycle and its SYNC's send time [ns]
         self.step: DigitalControlStep | None = None
         self.traj = build_reference(setup.reference)
         self.armed = not cfg.require_arm
@@ -380,7 +378,8 @@ class Firmware:
         self._bench_ns = k * self.cfg.period_ns
         self._sync_counter = self._sync_counter % 240 + 1
         self._answered, self._answers_in = None, set()
-        sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
+        sync_ns = self._sync_ns = self._send(cob_id.SYNC, encode_sync(self._sync_counter), "Sync")
+        self._cycle = k
         self.intake.begin(sync_ns // 1000)
         cfg, mode = self.cfg, self.safety.mode
         if self.realtime:
@@ -444,7 +443,7 @@ class Firmware:
                                        (self.scaling[right].polarity, self.scaling[left].polarity), delay_samples=1)
         self.t_traj = 0.0
         self._t_us = 0
-        self._measured_period = self._grid_period
+        self._measured_at = (self._cycle, self._sync_ns)
         self.intake.mark_used(samples)
 
     def _measure(self, samples: dict[int, Sample]):
@@ -452,12 +451,16 @@ class Firmware:
         stamp, last = samples[self.nodes[0]].stamp_us, self.intake.last_stamp[self.nodes[0]]
         dt_us = ((stamp - last) & 0xFFFF) if stamp is not None and last is not None else 0
         # the stamps are 16-bit µs (0x2001): they wrap every 65.536 ms, so after a gap that long the
-        # whole wraps are those the master's own count of periods since the last sample says (on its
-        # grid: the periods an overrun skipped count, the drives' clocks ran through them)
-        elapsed_us = (self._grid_period - self._measured_period) * self.cfg.period_ns // 1000
+        # whole wraps are those the master's own clock says passed between the two samples' SYNCs —
+        # in real time the time between their sending (a host stall or a skipped period is in it,
+        # wherever it fell in the cycle: the drives' clocks ran through it), in lockstep the periods
+        # (bench time: one per SYNC)
+        cycle0, sync0 = self._measured_at
+        elapsed_us = ((self._sync_ns - sync0) // 1000 if self.realtime
+                      else (self._cycle - cycle0) * self.cfg.period_ns // 1000)
         if dt_us and elapsed_us > 0x8000:
             dt_us += round((elapsed_us - dt_us) / 0x10000) * 0x10000
-        self._measured_period = self._grid_period
+        self._measured_at = (self._cycle, self._sync_ns)
         dt = dt_us * 1e-6 if dt_us else 1.0 / self.cfg.rate_hz
         self.intake.mark_used(samples)
         right, left = self.nodes
@@ -608,7 +611,6 @@ class Firmware:
                 wake = deadline = self.clock()
             rpdo_ns = self.cycle(k, deadline, wake)
             k += 1
-            self._grid_period += 1
             if self.mav is not None and (self.realtime or rpdo_ns >= self._next_mav_ns):
                 # idle time: in lockstep every 2 ms of wall time, in real time after every cycle
                 self._next_mav_ns = rpdo_ns + 2_000_000
@@ -631,7 +633,6 @@ class Firmware:
                 if now > deadline:  # overrun: skip to the next deadline in the future, no burst
                     skipped = (now - deadline) // period + 1
                     self.counters["skipped"] += skipped
-                    self._grid_period += skipped
                     deadline += skipped * period
                 # the RPDOs' echoes and anything late are taken now, not between the next wake and its SYNC
                 self._take_late_frames()

@@ -219,9 +219,10 @@ def test_lockstep_waits_for_a_plant_the_host_stalled(tmp_path):
 def test_a_host_stall_longer_than_the_stamps_wrap_keeps_trajectory_time_on_the_plants(tmp_path):
     """Real time: the firmware held (SIGSTOP) for 150 ms, longer than the drives' 16-bit µs stamps
     wrap (65.536 ms); the overrun skips the periods it missed. The wraps over the gap are counted
-    from the master's periods on its grid — skipped ones included (counting only the cycles run,
+    from the master's clock — skipped periods included (counting only the cycles run,
     trajectory time fell 65.536 ms behind the plant's, and every later controller sample of a
-    loaded host's run lost its plant-truth record). Windows wide: the stall must not end the run."""
+    loaded host's run lost its plant-truth record). Now from the SYNCs' send times: wherever in the
+    cycle the stall falls. Windows wide: the stall must not end the run."""
     import os
     import signal
     import time
@@ -251,4 +252,7 @@ def test_a_host_stall_longer_than_the_stamps_wrap_keeps_trajectory_time_on_the_p
     state = topics["/controller/state"]
     steps = np.diff([s["t"] for s in state])
     assert steps.max() >= 0.148                             # the jump over the stall, not 150 − 65.5 ms
+    # one jump: the stall is not split between the sample after it and the next (it was when the
+    # stall came before the cycle's SYNC and the wraps were counted from the periods run)
+    assert sorted(steps)[-2] < 0.02
     assert len(result_from_topics(topics).data) == len(state)
