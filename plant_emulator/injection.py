@@ -48,7 +48,8 @@ class FrameEffects:
         self.seed = seed
         self.report = report
         self._rngs: dict[tuple[bool, int], random.Random] = {}
-        self._held: tuple[int, int, bytes] | None = None  # reordered frame: (deadline_ns, can_id, data)
+        # a reordered frame: (deadline_ns, can_id, data, when the plant sent it [ns])
+        self._held: tuple[int, int, bytes, int] | None = None
 
     def rng(self, rx: bool, can_id: int) -> random.Random:
         """The generator of the frames of ``can_id`` in one direction (rx: towards the plant),
@@ -83,9 +84,10 @@ class FrameEffects:
         self.report(f"corrupt_{what}", can_id, f"byte {i} 0x{data[i]:02X} -> 0x{flipped[i]:02X}")
         return bytes(flipped)
 
-    def outgoing(self, can_id: int, data: bytes, now_ns: int) -> list[tuple[int, bytes]]:
-        """The frames (can_id, data) to queue for one the plant sends: none (dropped or held back),
-        one, two (duplicated), plus a frame held back before, which goes out behind this one."""
+    def outgoing(self, can_id: int, data: bytes, now_ns: int) -> list[tuple[int, bytes, int]]:
+        """The frames (can_id, data, sent_ns) to queue for one the plant sends at ``now_ns``: none
+        (dropped or held back), one, two (duplicated), plus a frame held back before, which goes
+        out behind this one; ``sent_ns``: when the plant sent it (a held-back one: earlier)."""
         cfg = self.cfg
         rng = self.rng(False, can_id)
         if cfg.drop_tx and rng.random() < cfg.drop_tx:
@@ -97,10 +99,10 @@ class FrameEffects:
         if copies == 2:
             self.report("duplicate_tx", can_id, "")
         if cfg.reorder_tx and self._held is None and rng.random() < cfg.reorder_tx:
-            self._held = (now_ns + REORDER_HOLD_NS, can_id, data)
+            self._held = (now_ns + REORDER_HOLD_NS, can_id, data, now_ns)
             self.report("reorder_tx", can_id, "held back behind the next frame")
             return []
-        frames = [(can_id, data)] * copies
+        frames = [(can_id, data, now_ns)] * copies
         if self._held is not None:
             frames.append(self._held[1:])
             self._held = None
@@ -123,13 +125,13 @@ class FrameEffects:
         """When the frame held back goes out by itself if no other frame follows it (None: none held)."""
         return self._held[0] if self._held is not None else None
 
-    def release_held(self, now_ns: int) -> list[tuple[int, bytes]]:
-        """The held-back frame once its deadline has passed."""
+    def release_held(self, now_ns: int) -> list[tuple[int, bytes, int]]:
+        """The held-back frame (can_id, data, when the plant sent it) once its deadline has passed."""
         if self._held is None or now_ns < self._held[0]:
             return []
-        _, can_id, data = self._held
+        _, can_id, data, sent_ns = self._held
         self._held = None
-        return [(can_id, data)]
+        return [(can_id, data, sent_ns)]
 
 
 class Babbler:

@@ -39,7 +39,7 @@ class PlantWire:
     (kind, can_id, detail) reports each injection and each frame the bus refused."""
 
     def __init__(self, bus: can.BusABC, cfg: InjectionConfig, seed: int, on_injection: Report,
-                 on_sent: Callable[[int, bytes, int], None],
+                 on_sent: Callable[[int, bytes, int, int | None], None],
                  on_lost: Callable[[can.Message], None] | None = None) -> None:
         """``on_sent(can_id, data, now_ns, held_ns)``: each frame that went out, with how long the wire
         was to hold it (its injected delay and wire time; None: not held); ``on_lost``: each received
@@ -77,17 +77,19 @@ class PlantWire:
         if not (self.active and self._effects):
             self._transmit(can_id, data, now_ns)
             return
-        for out_id, out_data in self.effects.outgoing(can_id, data, now_ns):
-            self._queue_tx(out_id, out_data, now_ns)
+        for out_id, out_data, sent_ns in self.effects.outgoing(can_id, data, now_ns):
+            self._queue_tx(out_id, out_data, now_ns, sent_ns)
 
-    def _queue_tx(self, can_id: int, data: bytes, now_ns: int) -> None:
+    def _queue_tx(self, can_id: int, data: bytes, now_ns: int, sent_ns: int) -> None:
+        """Queue a frame the plant sent at ``sent_ns`` (before ``now_ns`` if held back to reorder it):
+        its hold, when it goes out, counts from then."""
         delay = self.effects.delay_ns(False, can_id)
         if self.cfg.wire_bitrate:
-            self._wire.append(_Frame(now_ns + delay, can_id, data, False, now_ns))
+            self._wire.append(_Frame(now_ns + delay, can_id, data, False, sent_ns))
         elif delay:
-            heapq.heappush(self._tx, (now_ns + delay, next(self._seq), can_id, data, now_ns))
+            heapq.heappush(self._tx, (now_ns + delay, next(self._seq), can_id, data, sent_ns))
         else:
-            self._transmit(can_id, data, now_ns)
+            self._transmit(can_id, data, now_ns, now_ns - sent_ns if now_ns > sent_ns else None)
 
     def tx_idle(self) -> bool:
         """Whether nothing the plant sent is still on its way out (delayed, held back, on the wire model)."""
@@ -125,8 +127,8 @@ class PlantWire:
     def pump(self, now_ns: int) -> list[can.Message]:
         """Send what is due, run the wire and the babbler; the received frames now due."""
         due: list[can.Message] = []
-        for can_id, data in self.effects.release_held(now_ns):
-            self._queue_tx(can_id, data, now_ns)
+        for can_id, data, sent_ns in self.effects.release_held(now_ns):
+            self._queue_tx(can_id, data, now_ns, sent_ns)
         while self._tx and self._tx[0][0] <= now_ns:
             due_ns, _, can_id, data, queued_ns = heapq.heappop(self._tx)
             self._transmit(can_id, data, now_ns, due_ns - queued_ns)

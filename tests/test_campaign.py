@@ -356,11 +356,14 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_stop_signal_keeps_finished_cases_and_leaves_no_process(tmp_path, sig):
-    """Ctrl-C or a process manager's SIGTERM. The campaign is started with SIGINT ignored, as a
-    shell's ``cmd &`` (or a CI runner's) starts it: a ``kill -INT`` must stop it all the same (it
-    did not: under ``make test-stress`` this test waited 60 s for a campaign that ignored it)."""
+@pytest.mark.parametrize("sig, times", [(signal.SIGINT, 1), (signal.SIGTERM, 1), (signal.SIGHUP, 1),
+                                        (signal.SIGINT, 3)], ids=["SIGINT", "SIGTERM", "SIGHUP", "SIGINT-x3"])
+def test_a_stop_signal_keeps_finished_cases_and_leaves_no_process(tmp_path, sig, times):
+    """Ctrl-C, a process manager's SIGTERM, a closed terminal's SIGHUP; and Ctrl-C pressed three
+    times (the later ones during the stop of the running case: the stop and campaign.json are never
+    cut short). The campaign is started with SIGINT ignored, as a shell's ``cmd &`` (or a CI
+    runner's) starts it: a ``kill -INT`` must stop it all the same (it did not: under ``make
+    test-stress`` this test waited 60 s for a campaign that ignored it)."""
     # the signal must come while the second case runs: a second case of 0.25 s (~1.2 s of wall time)
     # was over, and the whole campaign with it, before a loaded host let this test send it (exit 0).
     # Now the run is an hour long: the first case ends by itself on its drive fault (expected, a
@@ -379,7 +382,9 @@ def test_a_stop_signal_keeps_finished_cases_and_leaves_no_process(tmp_path, sig)
                 time.monotonic() < deadline):
             time.sleep(0.05)
         bench_pid = int(second_pid.read_text())
-        proc.send_signal(sig)
+        for _ in range(times):
+            proc.send_signal(sig)
+            time.sleep(0.05)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:   # the second case would run for an hour: its bench follows the campaign

@@ -89,7 +89,7 @@ def test_a_tpdo_late_by_the_hosts_share_alone_makes_the_runs_timing_the_hosts():
     assert host["stalled"] and host["host_late_tpdos"] == 3
     assert host["stall"] == ("3 TPDO(s) late by the host's share alone (on time on the modelled bus: their "
                              "injected delays within the 1.20 ms TPDO wait)")
-    assert not host_condition(CALM, 2e6)["stalled"]           # a log without late TPDOs
+    assert host_condition(CALM, 2e6)["host_late_tpdos"] == 0    # a log without late TPDOs
 
 
 def _summary(stalled: bool, max_torque: float, mode: str = "RUNNING") -> dict:

@@ -153,6 +153,24 @@ def test_a_late_tpdo_the_modelled_bus_had_on_time_is_late_by_the_hosts_share():
     assert "host_late" not in run_timing(recs)["late_streaks"]["late_tpdos"]   # no wait known: not judged
 
 
+def test_a_copy_of_a_sample_used_and_a_tpdo_read_in_time_did_not_miss_their_cycle():
+    """Late in the firmware's record but not on the wire: a second copy (a duplicated frame) of the
+    answer whose first copy was drive 2's sample of SYNC 0, read after that cycle's wait; and the
+    answer to SYNC 1, read inside the wait (at 110 µs of 350) but judged late by the latch gate.
+    Neither has a modelled time nor counts as late by the host's share."""
+    recs = build(12, LATE, READS)
+    cycles = recs["/firmware/cycle"]
+    truth = {r["sync_counter"] - 1: r["sample_time_ns"] for r in recs["/plant/truth"] if r["sync_counter"] <= 12}
+    s0, s1 = cycles[0]["sync_sent_ns"], cycles[1]["sync_sent_ns"]
+    cycles[0]["late_tpdo"] = [{"node": 2, "rx_ns": s0 + 500 * US, "kernel_rx_ns": s0 + 490 * US,
+                               "stamp_us": (truth[0] // 1000) & 0xFFFF}]
+    cycles[1]["late_tpdo"] = [{"node": 2, "rx_ns": s1 + 110 * US, "kernel_rx_ns": s1 + 95 * US,
+                               "stamp_us": (truth[1] // 1000) & 0xFFFF}]
+    cycles[1]["missing_tpdo"], cycles[1]["tpdo_rx_ns"] = [2], [cycles[1]["tpdo_rx_ns"][0], None]
+    lt = run_timing(recs, tpdo_budget_ns=800 * US)["late_streaks"]["late_tpdos"]
+    assert lt["count"] == 9 and lt["modelled_us"]["n"] == 7 and lt["host_late"] == 7
+
+
 def test_the_fault_of_a_streak_many_others_followed_is_still_found():
     """The streak a FAULT came from is kept among each drive's longest, whatever number of short
     streaks came after it (the firmware goes on reading late answers while it stops)."""

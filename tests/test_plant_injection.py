@@ -308,7 +308,8 @@ def test_realtime_latches_at_sync_arrival(tmp_path, mode):
 
 def test_the_wire_says_how_long_it_held_a_sent_frame():
     """A TPDO delayed by an injected tx latency goes out with that hold (``on_sent``'s ``held_ns``),
-    not the pump's own lateness; a frame sent straight through carries none."""
+    not the pump's own lateness, and one held back to reorder it with the time it was held; a frame
+    sent straight through carries none."""
     import can
 
     from plant_emulator.config import InjectionConfig
@@ -325,6 +326,14 @@ def test_the_wire_says_how_long_it_held_a_sent_frame():
         wire.pump(1_000_000 + 800_000 - 1)
         wire.pump(1_000_000 + 800_000 + 300_000)       # the pump runs 0.3 ms after it was due
         assert sent == [(0x181, 0, None), (0x182, 2_100_000, 800_000)]
+        # reordered: the first frame held back until the next one went out, 1.5 ms later
+        sent.clear()
+        wire = PlantWire(bus, InjectionConfig(reorder_tx=1.0), 1, lambda *a: None,
+                         lambda can_id, data, now, held: sent.append((can_id, now, held)))
+        wire.active = True
+        wire.send(0x181, bytes(8), 1_000_000)
+        wire.send(0x182, bytes(8), 2_500_000)
+        assert sent == [(0x182, 2_500_000, None), (0x181, 2_500_000, 1_500_000)]
     finally:
         bus.shutdown()
 

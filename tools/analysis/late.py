@@ -94,6 +94,7 @@ class LateStreaks:
         self._fw_t: list[int] = []            # firmware SYNC send times, with their cycles
         self._fw_cycle: list[int] = []
         self._fw_wait_end: list[int | None] = []   # when the cycle stopped waiting for TPDOs (RPDO sent − compute)
+        self._fw_missing: list[frozenset[int]] = []  # the drives without a fresh sample in the cycle
         self._open: dict[int, _Streak] = {}
         self._closing: list[_Streak] = []
         self._pending: deque[dict] = deque()  # late TPDOs not yet attributed, in order
@@ -115,8 +116,9 @@ class LateStreaks:
         self.tpdos = 0
         self.tpdo_legs = {leg: StreamHistogram() for leg in LEGS}
         self.tpdo_dominant: dict[str, int] = {}
-        # every late TPDO whose SYNC and answer the log follows: its modelled time (the SYNC's and the
-        # TPDO's injected holds, the modelled bus's own) — the response on an ideal host
+        # every late TPDO that missed its cycle (its drive had no fresh sample of that SYNC and it was
+        # read after the cycle's wait) whose SYNC and send the log follows: its modelled time (the
+        # SYNC's and the TPDO's injected holds, the modelled bus's own) — its response on an ideal host
         self.tpdo_modelled = StreamHistogram()
 
     # --------------------------------------------------------------- the plant's side
@@ -204,6 +206,7 @@ class LateStreaks:
             compute = _int(c.get("compute_ns"))
             rpdo = _int(c.get("rpdo_sent_ns"))
             self._fw_wait_end.append(rpdo - compute if rpdo is not None and compute is not None else None)
+            self._fw_missing.append(frozenset(n for n in (c.get("missing_tpdo") or ()) if isinstance(n, int)))
             late = [e for e in (c.get("late_tpdo") or ()) if isinstance(e, dict)
                     and _int(e.get("node")) is not None and _int(e.get("rx_ns")) is not None]
             missing = set(c.get("missing_tpdo") or ())
@@ -293,6 +296,7 @@ class LateStreaks:
         del self._fw_t[:j]
         del self._fw_cycle[:j]
         del self._fw_wait_end[:j]
+        del self._fw_missing[:j]
 
     def _sync_for(self, e: dict) -> int | None:
         """The plant's handling time of the SYNC the late TPDO ``e`` answered."""
@@ -336,11 +340,16 @@ class LateStreaks:
             # logged send time): the transport leg then reads a few µs below zero
             tx = times[j] if j < len(times) and times[j] <= rx else None
             j = self._fw_sync(arrival if arrival is not None else h, counter)
+            missed = False
             if j is not None:
                 sent, e["sync_cycle"] = self._fw_t[j], self._fw_cycle[j]
                 wait_end = self._fw_wait_end[j]
                 if krx is not None and wait_end is not None:
                     e["in_wait"] = krx <= wait_end   # in the socket while its cycle still waited for it
+                # it missed its cycle: its drive had no fresh sample of that SYNC and it was read after
+                # the wait (not a second copy of a sample used, nor one read in time that the latch
+                # gate judged late: neither is late on the wire)
+                missed = e["node"] in self._fw_missing[j] and wait_end is not None and rx > wait_end
             if arrival is not None:
                 held = self._held.get(h)
                 if held is not None:
@@ -352,7 +361,7 @@ class LateStreaks:
                 legs["plant_compute"] = tx - h
                 if krx is not None:
                     legs["transport"] = krx - tx
-                if sent is not None:   # what an ideal host adds nothing to: the holds the bus model made
+                if missed:   # what an ideal host adds nothing to: the holds the bus model made
                     e["modelled"] = self._held.get(h, 0) + self._tx_held.get(e["node"], {}).get(tx, 0)
         if krx is not None:
             legs["firmware_read"] = rx - krx
@@ -448,8 +457,10 @@ class LateStreaks:
 
     def tpdo_report(self, tpdo_budget_ns: float | None = None) -> dict:
         """Every late TPDO of the run (in a streak or not): how many, by its longest leg, the legs'
-        figures, and their modelled times (``modelled_us``: the injected holds of the SYNC and of the
-        TPDO, the bus model's wire time — what the response would have been on an ideal host).
+        figures, and the modelled times of those that missed their cycle (``modelled_us``: the
+        injected holds of the SYNC and of the TPDO, the bus model's wire time — what the response
+        would have been on an ideal host; a copy of a sample used, or a TPDO read in time that the
+        latch gate judged late, did not miss its cycle).
         With ``tpdo_budget_ns`` (the firmware's wait for the TPDOs after its SYNC), ``host_late``:
         how many had a modelled time within it — on the modelled bus they were on time, so they were
         late by the host's share alone (its scheduling, its kernel, the plant's Python)."""

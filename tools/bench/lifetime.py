@@ -149,27 +149,50 @@ class StopFlag:
 
 
 class StopSignal(KeyboardInterrupt):
-    """Raised in the main thread by a stop signal inside ``stop_signals_interrupt``; ``signum`` is the
-    signal's number. A KeyboardInterrupt, so every ``except KeyboardInterrupt`` that cleans up for
-    a Ctrl-C does the same for SIGTERM and SIGHUP."""
+    """Raised in the main thread by a stop signal inside ``StopSignals``; ``signum`` is the signal's
+    number. A KeyboardInterrupt, so every ``except KeyboardInterrupt`` that cleans up for a Ctrl-C
+    does the same for SIGTERM and SIGHUP."""
 
     def __init__(self, signum: int) -> None:
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
 
 
-@contextlib.contextmanager
-def stop_signals_interrupt():
-    """Inside: SIGTERM, SIGINT and SIGHUP raise ``StopSignal`` in the main thread, also when the
-    process was started with one of them ignored (a shell's ``cmd &`` ignores SIGINT, so a
-    ``kill -INT`` would otherwise not reach it). For a driver of many runs (a campaign), whose
-    clean stop is the cleanup of its ``except KeyboardInterrupt``; the handlers before are restored."""
-    def handler(signum, _frame):
-        raise StopSignal(signum)
+class StopSignals:
+    """The stop signals of a driver of many runs (a campaign), as a context manager.
 
-    before = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in before.items():
-            signal.signal(s, h)
+    Inside, the first SIGTERM, SIGINT or SIGHUP raises ``StopSignal`` in the main thread while
+    ``armed`` — also when the process was started with one of them ignored (a shell's ``cmd &``
+    ignores SIGINT, and a ``kill -INT`` would otherwise not reach it). Every stop signal is
+    remembered (``received``: the first one's number) and none raises a second time, so the first
+    one's cleanup (stopping the running cases) and, once ``armed`` is set False, the writing of
+    the outputs are never cut short. The handlers before are restored on exit (with the signals
+    held meanwhile, so none falls between two handlers)."""
+
+    def __init__(self) -> None:
+        self.armed = True
+        self.received: int | None = None
+        self._before: dict[int, object] = {}
+
+    def _handler(self, signum, _frame) -> None:
+        if self.received is None:
+            self.received = signum
+            if self.armed:
+                raise StopSignal(signum)
+
+    def __enter__(self) -> StopSignals:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            self._before = {s: signal.signal(s, self._handler) for s in STOP_SIGNALS}
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            for s, h in self._before.items():
+                signal.signal(s, h)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        return False

@@ -15,7 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from tools.bench.lifetime import stop_signals_interrupt
+from tools.bench.lifetime import StopSignals
 
 if TYPE_CHECKING:
     from tools.campaign.file import Campaign
@@ -74,58 +74,84 @@ def run_campaign(camp: Campaign, out: Path, executor: str = "local", jobs: int |
                  report: bool = True, retry_host: int = 0) -> dict:
     """Run every case and search of ``camp`` into ``out``; the campaign.json document."""
     from tools.campaign.executors import CampaignInterruptedError, Execution, Progress, run_cases
-    from tools.campaign.file import project_version
-    from tools.campaign.outputs import counts, exit_status, result_rows, write_json, write_junit, write_tables
+    from tools.campaign.outputs import result_rows, write_json, write_junit, write_tables
     from tools.campaign.search import run_searches
 
     out.mkdir(parents=True, exist_ok=True)
     started = datetime.now(UTC).isoformat(timespec="seconds")
     t0 = time.monotonic()
     on_event = Progress(len(camp.cases)) if progress and camp.cases else None
-    interrupted, stopped_by = False, None
+    interrupted = False
     records: list[dict] | None = None
-    host = host_check(camp)
-    if host is not None:
-        from tools.bench.doctor import one_line
+    searches: list[dict] = []
+    with StopSignals() as signals:
+        host = None
+        try:
+            host = host_check(camp)
+            if host is not None:
+                from tools.bench.doctor import one_line
 
-        print(f"campaign {camp.name}: real time on {one_line()}", file=sys.stderr)
-    try:
-        with stop_signals_interrupt():
+                print(f"campaign {camp.name}: real time on {one_line()}", file=sys.stderr)
             ex = Execution(executor, jobs, address, force)
             records = run_cases(camp.cases, camp, out, ex, on_event)
             if retry_host:
                 records = retry_host_errors(records, camp, out, Execution(executor, jobs, address, False), retry_host)
             searches = run_searches(camp, out, ex) if camp.searches else []
-    except CampaignInterruptedError as exc:
-        # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
-        records, searches, interrupted = (exc.records if records is None else records), [], True
-        stopped_by = signal.Signals(exc.signum)
-    wall = time.monotonic() - t0
+        except CampaignInterruptedError as exc:
+            # stopped in the grid: what it finished; stopped in a search: the grid's cases, all finished
+            records, searches, interrupted = (exc.records if records is None else records), [], True
+        except KeyboardInterrupt:
+            # stopped outside a run of cases (the host check, a resume's judging, Ray's start): the
+            # finished cases' folders are complete on disk, a rerun resumes them
+            records, searches, interrupted = records or [], [], True
+        signals.armed = False   # the outputs are written whole: a signal now only says so in the exit status
+        stopped_by = signal.Signals(signals.received) if interrupted and signals.received else None
+        doc = _document(camp, out, executor, jobs, host, started, time.monotonic() - t0, records, searches,
+                        interrupted, stopped_by)
+        write_junit(out / "junit.xml", camp.name, records, searches, doc["wall_s"], " ".join(camp.dut))
+        rows = result_rows(records + [p for s in searches for p in s.get("probe_records", [])], out / "cases")
+        write_tables(out, rows)
+        if report and not interrupted:
+            from tools.campaign.report import write_report
+
+            doc["report"] = str(write_report(out, camp, records, rows, searches, host))
+        _stopped_after(doc, signals.received)
+        write_json(out, doc)
+    _stopped_after(doc, signals.received)   # one that came while campaign.json was written
+    return doc
+
+
+def _stopped_after(doc: dict, signum: int | None) -> None:
+    """A stop signal that came once every case had finished (the outputs were being written): the
+    campaign is whole, its exit status says it was asked to stop."""
+    if signum and not doc["interrupted"]:
+        doc["stopped_by_signal"] = signal.Signals(signum).name
+        doc["exit_status"] = 128 + signum
+
+
+def _document(camp: Campaign, out: Path, executor: str, jobs: int | None, host: dict | None, started: str,
+              wall: float, records: list[dict], searches: list[dict], interrupted: bool,
+              stopped_by: signal.Signals | None) -> dict:
+    """``campaign.json``: the campaign, its host, counts, speed-up, exit status and every record."""
+    from tools.campaign.file import project_version
+    from tools.campaign.outputs import counts, exit_status
+
     order = {c.case_id: i for i, c in enumerate(camp.cases)}
     records.sort(key=lambda r: order.get(r["case_id"], len(order)))
     ran = [r for r in records if not r.get("resumed")]
     probes = [p for s in searches for p in s.get("probe_records", [])]
     case_time = sum(r["run"].get("wall_s", 0.0) for r in ran + probes)
-    doc = {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
-           "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
-           "dut": list(camp.dut) or None, "host": host, "log": camp.log,
-           "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
-           "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
-           "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
-           "speedup": case_time / wall if wall > 0 and ran else None, "interrupted": interrupted,
-           "stopped_by_signal": stopped_by.name if stopped_by else None,
-           "exit_status": 128 + stopped_by.value if stopped_by else exit_status(records, searches),
-           "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
-           "cases": records}
-    write_junit(out / "junit.xml", camp.name, records, searches, wall, " ".join(camp.dut))
-    rows = result_rows(records + probes, out / "cases")
-    write_tables(out, rows)
-    if report and not interrupted:
-        from tools.campaign.report import write_report
-
-        doc["report"] = str(write_report(out, camp, records, rows, searches, host))
-    write_json(out, doc)
-    return doc
+    return {"name": camp.name, "version": project_version(), "started": started, "wall_s": wall,
+            "executor": executor, "jobs": jobs, "mode": camp.mode, "rate": camp.rate, "duration": camp.duration,
+            "dut": list(camp.dut) or None, "host": host, "log": camp.log,
+            "axes": [{"key": k, "values": v} for k, v in camp.axes], "seeds": camp.seeds,
+            "criteria": [c.__dict__ for c in camp.criteria], "counts": counts(records),
+            "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
+            "speedup": case_time / wall if wall > 0 and ran else None, "interrupted": interrupted,
+            "stopped_by_signal": stopped_by.name if stopped_by else None,
+            "exit_status": 128 + stopped_by.value if stopped_by else exit_status(records, searches),
+            "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
+            "cases": records}
 
 
 def final_line(doc: dict) -> str:

@@ -128,8 +128,10 @@ def run_local(specs: list[CaseSpec], camp: Campaign, cases_dir: Path, jobs: int,
         return finish_case(spec, camp, run, cases_dir / spec.case_id)
 
     pool = ThreadPoolExecutor(max_workers=max(1, jobs), thread_name_prefix="case")
-    futures = {pool.submit(one, s): s for s in todo}
+    futures: dict = {}
     try:
+        for s in todo:   # inside: a stop while the cases are handed to the pool stops those handed
+            futures[pool.submit(one, s)] = s
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
