@@ -462,8 +462,9 @@ class LateStreaks:
         would have been on an ideal host; a copy of a sample used, or a TPDO read in time that the
         latch gate judged late, did not miss its cycle).
         With ``tpdo_budget_ns`` (the firmware's wait for the TPDOs after its SYNC), ``host_late``:
-        how many had a modelled time within it — on the modelled bus they were on time, so they were
-        late by the host's share alone (its scheduling, its kernel, the plant's Python)."""
+        how many had a modelled time within it (to the histogram's bin, 0.25 µs) — on the modelled
+        bus they were on time, so they were late by the host's share alone (its scheduling, its
+        kernel, the plant's Python)."""
         legs = {}
         for leg in LEGS:
             st = self.tpdo_legs[leg].stats()
