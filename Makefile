@@ -8,7 +8,7 @@ PACKAGES := bus controller firmware_sim host_realtime plant_emulator runlog tool
 
 # the benchmarks of benchmarks/ that `make benchmarks` runs (NAME_benchmarks.py each; mutation takes
 # hours: add it by hand), where their JSON reports go, and the page they are written into
-BENCHMARKS ?= controller bus plant firmware realtime runlog mavlink live campaign casecpu judge analyze
+BENCHMARKS ?= controller bus plant firmware realtime runlog mavlink live campaign repeat casecpu judge analyze
 BENCH_OUT ?= out/benchmarks
 BENCH_PAGE ?= docs/benchmarks.md
 

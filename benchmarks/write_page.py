@@ -26,7 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 ORDER = ("controller", "bus", "plant", "firmware", "realtime", "runlog", "mavlink", "live", "campaign",
-         "casecpu", "judge", "analyze", "mutation")
+         "repeat", "casecpu", "judge", "analyze", "mutation")
 TITLES = {
     "controller": "controller step, digital simulation, tracking floor",
     "bus": "codecs and the udp_multicast wire",
@@ -37,6 +37,7 @@ TITLES = {
     "mavlink": "the MAVLink link under load",
     "live": "the live view's cost",
     "campaign": "campaigns",
+    "repeat": "a real-time campaign run twice: the verdicts the host did not spoil",
     "casecpu": "CPU per simulated second of a bench case, by log level",
     "judge": "the plant-side judge's cost",
     "analyze": "streaming analysis of long captures",
@@ -207,6 +208,24 @@ def rows_campaign(r: dict) -> list[Row]:
     over = [x["case_overhead_s_median"] for runs in ex.values() for x in runs]
     out.append(("per-case overhead, median", _span(over) + " s", "target ≤ 1 s",
                 ratio(max(over), r.get("targets", {}).get("case_overhead_s_max", 1.0))))
+    return out
+
+
+def rows_repeat(r: dict) -> list[Row]:
+    runs = r["runs"]
+    out = []
+    for k, run in enumerate(runs, 1):
+        c = run["counts"]
+        out.append((f"run {k}: {r['cases']} real-time cases, --jobs {r['jobs']}",
+                    f"{c['pass']} pass, {c['fail']} fail, {c['error']} error ({c.get('host', 0)} error: host)",
+                    f"wall {fmt(run['wall_s'])} s, load {fmt(run['load_avg_before'])} before", "—"))
+    kinds = ", ".join(f"{k} {v}" for k, v in sorted(r["spoiled_by"].items())) or "—"
+    out.append(("cases the host spoiled in either run", str(r["spoiled_in_either"]), f"by kind (per run): {kinds}",
+                "—"))
+    out.append(("cases it spoiled in neither whose verdicts differ", f"{r['differ']} of {r['compared']}",
+                "target 0", "met" if r["differ"] == 0 else "NOT met"))
+    for d in r["differing_cases"][:10]:
+        out.append((f"  differs: {d['name']}", f"{d['first']} / {d['second']}", "—", "—"))
     return out
 
 
