@@ -1,9 +1,10 @@
-"""Campaign throughput of two checkouts of this project, side by side (issue 11). Prints JSON lines.
+"""Campaign throughput of two checkouts of this project, side by side (issues 11, 28). Prints JSON lines.
 
 The same lockstep cases as ``campaign_benchmarks.py`` (16 seeds of the paper scenario, 10 s at
 500 Hz) run one after another and two at a time, with the code of checkout A and of checkout B,
 in the order A B B A (``--rounds 2``: A B B A B A A B), each run in its own process whose imports
-come from that checkout (checked). For a change's effect measured in one session on one host,
+come from that checkout (checked); wall time and CPU time (the campaign's process and every case
+process, all waited for) per run. For a change's effect measured in one session on one host,
 instead of against figures from another day.
 
     python benchmarks/campaign_compare.py OLD_CHECKOUT NEW_CHECKOUT [--cases 16] [--duration 10]
@@ -30,11 +31,17 @@ if not tools.campaign.run.__file__.startswith(root):
     sys.exit(f"imports came from {tools.campaign.run.__file__}, not from {root}")
 from tools.campaign.commands import run_campaign
 camp = cb._campaign(cases, duration)
+import resource
+def cpu():
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 with tempfile.TemporaryDirectory() as tmp:
     load = os.getloadavg()[0]
+    cpu0 = cpu()
     doc = run_campaign(camp, Path(tmp), "local", jobs, force=True, progress=False, report=False)
+    cpu_s = cpu() - cpu0   # the campaign's and every case process's (each waited for by its parent)
     fig = cb._figures(doc, Path(tmp))
-print(json.dumps({"checkout": root, "jobs": jobs, "load_avg_1min": load, "wall_s": doc["wall_s"],
+print(json.dumps({"checkout": root, "jobs": jobs, "load_avg_1min": load, "wall_s": doc["wall_s"], "cpu_s": cpu_s,
                   "case_loop_s_median": fig["case_loop_s_median"],
                   "case_overhead_s_median": fig["case_overhead_s_median"], "counts": doc["counts"]}))
 """
@@ -60,7 +67,7 @@ def main() -> None:
     args = ap.parse_args()
     a, b = args.a.resolve(), args.b.resolve()
     for checkout in (a, b):
-        if not (checkout / "tools" / "campaign_run.py").exists():
+        if not (checkout / "tools" / "campaign" / "run.py").exists():
             raise SystemExit(f"{checkout}: not a checkout of this project (no tools/campaign/run.py)")
     order = []
     for rnd in range(args.rounds):

@@ -8,7 +8,12 @@ TPDOs late by the host's share alone — ``docs/supervision.md``) says nothing o
 is left out; every other case must have the same verdict in both runs (target: none differ). The
 report also gives each run's counts, wall time and load, and what spoiled the spoiled ones.
 
-    python benchmarks/repeat_benchmarks.py [--campaign FILE] [--jobs 2] [--json FILE]
+A control is run the same way (``--control``, default the shipped
+``scenarios/campaigns/late_on_the_model.toml``): cases whose TPDOs are late on the modelled bus
+itself, whose failures are the controller's — the host must spoil none of them, and their
+verdicts (fail among them) must repeat.
+
+    python benchmarks/repeat_benchmarks.py [--campaign FILE] [--control FILE] [--jobs 2] [--json FILE]
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from report import emit
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "scenarios" / "campaigns" / "latency_jitter.toml"
+CONTROL = ROOT / "scenarios" / "campaigns" / "late_on_the_model.toml"
 # what a host-spoiled case's message names (tools.bench.run.host_condition's phrases)
 SPOILERS = {"late TPDOs": "late by the host's share alone", "late-streak FAULT": "answered late for",
             "firmware stall": "the firmware woke up", "plant stall": "the plant answered a SYNC"}
@@ -75,18 +81,26 @@ def compare(a: dict, b: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--campaign", type=Path, default=DEFAULT)
+    ap.add_argument("--control", type=Path, default=CONTROL)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json")
     args = ap.parse_args()
+    report = twice(args.campaign, args.jobs)
+    report["control"] = twice(args.control, args.jobs)
+    report["target"] = {"differ": 0, "control_spoiled": 0}
+    emit(report, args.json)
+
+
+def twice(campaign: Path, jobs: int) -> dict:
+    """``campaign`` run twice and compared."""
     runs = []
     with tempfile.TemporaryDirectory(prefix="repeat-bench-") as tmp:
         for k in range(2):
-            runs.append(run_once(args.campaign, Path(tmp) / f"run{k}", args.jobs))
-    emit({"campaign": str(args.campaign.relative_to(ROOT) if args.campaign.is_relative_to(ROOT) else args.campaign),
-          "jobs": args.jobs,
-          "runs": [{"counts": d["counts"], "wall_s": d["wall_s"], "load_avg_before": d["load_avg_before"]}
-                   for d in runs],
-          **compare(*runs), "target": {"differ": 0}}, args.json)
+            runs.append(run_once(campaign, Path(tmp) / f"run{k}", jobs))
+    name = campaign.relative_to(ROOT) if campaign.is_relative_to(ROOT) else campaign
+    return {"campaign": str(name), "jobs": jobs,
+            "runs": [{"counts": d["counts"], "wall_s": d["wall_s"], "load_avg_before": d["load_avg_before"]}
+                     for d in runs], **compare(*runs)}
 
 
 if __name__ == "__main__":

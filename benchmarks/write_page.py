@@ -205,6 +205,10 @@ def rows_campaign(r: dict) -> list[Row]:
         walls = [x["wall_s"] for x in runs]
         out.append((f"{r['cases']} lockstep cases of {fmt(r['duration_s'])} s, {name}, wall", _span(walls) + " s",
                     "one after another", _span(r["speedup_vs_sequential"].get(name, [])) + "x faster"))
+    bound = r.get("speedup_if_cpu_bound")
+    if bound:
+        out.append(("the most two at a time can gain on 2 CPUs: CPUs ÷ CPUs one case keeps busy", _span(bound) + "x",
+                    "CPU per case is the lever (issue 28)", "—"))
     over = [x["case_overhead_s_median"] for runs in ex.values() for x in runs]
     out.append(("per-case overhead, median", _span(over) + " s", "target ≤ 1 s",
                 ratio(max(over), r.get("targets", {}).get("case_overhead_s_max", 1.0))))
@@ -212,17 +216,26 @@ def rows_campaign(r: dict) -> list[Row]:
 
 
 def rows_repeat(r: dict) -> list[Row]:
-    runs = r["runs"]
+    out = _repeat_rows(r, "")
+    if "control" in r:
+        c = r["control"]
+        out += _repeat_rows(c, "control: ")
+        out.append(("control: cases the host spoiled (TPDOs late on the modelled bus itself)",
+                    str(c["spoiled_in_either"]), "target 0", "met" if c["spoiled_in_either"] == 0 else "NOT met"))
+    return out
+
+
+def _repeat_rows(r: dict, label: str) -> list[Row]:
     out = []
-    for k, run in enumerate(runs, 1):
+    for k, run in enumerate(r["runs"], 1):
         c = run["counts"]
-        out.append((f"run {k}: {r['cases']} real-time cases, --jobs {r['jobs']}",
+        out.append((f"{label}run {k}: `{r.get('campaign', '')}`, {r['cases']} real-time cases, --jobs {r['jobs']}",
                     f"{c['pass']} pass, {c['fail']} fail, {c['error']} error ({c.get('host', 0)} error: host)",
                     f"wall {fmt(run['wall_s'])} s, load {fmt(run['load_avg_before'])} before", "—"))
     kinds = ", ".join(f"{k} {v}" for k, v in sorted(r["spoiled_by"].items())) or "—"
-    out.append(("cases the host spoiled in either run", str(r["spoiled_in_either"]), f"by kind (per run): {kinds}",
-                "—"))
-    out.append(("cases it spoiled in neither whose verdicts differ", f"{r['differ']} of {r['compared']}",
+    out.append((f"{label}cases the host spoiled in either run", str(r["spoiled_in_either"]),
+                f"by kind (per run): {kinds}", "—"))
+    out.append((f"{label}cases it spoiled in neither whose verdicts differ", f"{r['differ']} of {r['compared']}",
                 "target 0", "met" if r["differ"] == 0 else "NOT met"))
     for d in r["differing_cases"][:10]:
         out.append((f"  differs: {d['name']}", f"{d['first']} / {d['second']}", "—", "—"))

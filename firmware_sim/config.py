@@ -44,8 +44,11 @@ class FirmwareConfig:
                                       "(0: off, supervision in time only)", 0, 1000)
     heartbeat_ms: int = setting(100, "master heartbeat period (0x77F) [ms]", 1, 65535)
     drive_heartbeat_ms: int = setting(100, "heartbeat period written to the drives (0x1017) [ms]", 1, 65535)
-    drive_heartbeat_timeout_ms: int = setting(400, "a drive's heartbeat older than this → FAULT [ms]", 1, 65535)
-    master_heartbeat_timeout_ms: int = setting(500, "drives fault when the master's heartbeat is older "
+    # the timeouts are 4½ and 5½ heartbeat periods, never a whole number of them: whether three (four)
+    # heartbeats lost in a row fault must not depend on the host's microseconds (at 400 ms, exactly four
+    # periods, one seeded real-time case with 30 % of its frames dropped faulted in one run, not the next)
+    drive_heartbeat_timeout_ms: int = setting(450, "a drive's heartbeat older than this → FAULT [ms]", 1, 65535)
+    master_heartbeat_timeout_ms: int = setting(550, "drives fault when the master's heartbeat is older "
                                                "(0x1016) [ms]; 0 disables", 0, 65535)
     sync_watchdog_ms: float = setting(TPDO_LOSS_MS, "realtime: drive SYNC watchdog window (0x2003, if the drive "
                                       "has it) [ms]: the drive faults when SYNC stops for longer", 0.1, 6e4)

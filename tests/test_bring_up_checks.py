@@ -137,7 +137,7 @@ def test_a_good_bring_up_configures_both_drives_and_starts_them(run):
         # 10 N·m at the wheel through a 2:1 gear is 5 N·m at the motor: 5000 ‰ of 1 N·m rated
         assert (s.rated_nm, s.gear, s.counts_per_wheel_rev, s.max_permille) == (1.0, 2.0, 8192, 5000)
         assert w == {(0x6076, None): 1000, (0x6072, None): 5000, (0x6060, None): 10, (0x1006, None): 1000,
-                     (0x1017, None): 100, (0x1016, 1): (0x7F << 16) | 500, (0x2003, None): 20_000,
+                     (0x1017, None): 100, (0x1016, 1): (0x7F << 16) | 550, (0x2003, None): 20_000,
                      (0x2002, None): 20}
         assert drives[n].pdos_saved == 2
 

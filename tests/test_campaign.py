@@ -411,7 +411,7 @@ def test_ray_executor_without_ray_says_how_to_install(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("name", ["latency_jitter", "faults"])
+@pytest.mark.parametrize("name", ["latency_jitter", "faults", "late_on_the_model"])
 def test_shipped_campaigns_are_valid(name):
     camp = load_campaign(ROOT / "scenarios" / "campaigns" / f"{name}.toml")
     assert camp.cases and len({c.case_id for c in camp.cases}) == len(camp.cases)

@@ -199,8 +199,8 @@ def test_paper_scenario_tracks_the_same_path_with_each_drive(tmp_path, name):
 FAULTS = {  # name: (overrides, trajectory time)
     "drive_fault": (("injection.drive_fault_node=1", "injection.drive_fault_time_s=0.2"), 0.6),
     "missing_tpdo": (("injection.stop_tpdo_node=1", "injection.stop_tpdo_time_s=0.2"), 0.6),
-    # in lockstep a heartbeat is lost when it is late (400 ms) on the clock *and* in bench time: a run
-    # faster than real time needs more than 0.4 s of trajectory after the stop; 6 s leave room at 10x
+    # in lockstep a heartbeat is lost when it is late (450 ms) on the clock *and* in bench time: a run
+    # faster than real time needs more than 0.45 s of trajectory after the stop; 6 s leave room at 10x
     "drive_heartbeat_lost": (("injection.stop_heartbeat_node=2", "injection.stop_heartbeat_time_s=0.1"), 6.0),
     "stale_tpdo": (("injection.repeat_tpdo_node=1", "injection.repeat_tpdo_time_s=0.2"), 0.6),
 }
