@@ -122,8 +122,29 @@ def test_a_dut_that_never_enables_and_ignores_sigterm_is_killed_and_named(tmp_pa
     assert processes_with(str(tmp_path)) == []
 
 
+def test_a_dut_given_by_option_takes_its_settings_from_set(tmp_path):
+    """--dut names the program, --set dut.… its settings (a [dut] without a command is settings alone)."""
+    stubborn = (f"{sys.executable} -c \"import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                f"print('{tmp_path}', flush=True); time.sleep(120)\"")
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--dut", stubborn,
+                 "--set", "dut.ready_timeout_s=1.0", "--set", "dut.stop_grace_s=0.5")
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "within 1 s" in s["dut"]["error"] and s["dut"]["killed"]   # the defaults: 30 s, 5 s
+    assert processes_with(str(tmp_path)) == []
+
+
+def test_dut_settings_without_a_dut_are_refused_before_anything_starts(tmp_path):
+    r, s = bench(tmp_path, "--mode", "lockstep", "--duration", "1", "--set", "dut.ready_timeout_s=5")
+    assert r.returncode == 2 and "--dut" in r.stderr and "dut.command" in r.stderr, r.stdout + r.stderr
+    assert s is None and not (tmp_path / "run" / "plant.mcap").exists()
+
+
 def test_the_dut_section_is_checked_field_by_field():
     assert scenario_from_dict({"dut": {"command": "a {rate}"}}).dut.command == ("a", "{rate}")
+    settings = scenario_from_dict({"dut": {"ready_timeout_s": 60.0}}).dut   # its command from --dut
+    assert settings.command == () and settings.ready_timeout_s == 60.0
+    with pytest.raises(ScenarioError, match=r"dut\.ready_timeout_s"):
+        scenario_from_dict({"dut": {"ready_timeout_s": 0.0}})
     for bad, field in (({"command": []}, "dut.command"), ({"command": "x", "env": {"A": 1}}, "dut.env"),
                        ({"command": "x", "ready_timeout_s": 0.0}, "dut.ready_timeout_s"),
                        ({"command": "x", "stop_grace_s": -1.0}, "dut.stop_grace_s"),

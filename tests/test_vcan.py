@@ -92,7 +92,12 @@ def test_cansend_malformed_frames_are_counted_and_survived(tmp_path):
 
 def test_a_foreign_master_on_vcan_is_judged_from_the_plant_side(tmp_path):
     """The example DUT (canopen on a raw CAN socket, nothing of this project) as the master on vcan0."""
-    r, s = bench(tmp_path, "--duration", "1", "--dut", "{python} examples/dut_canopen.py")
+    # the DUT's own start is the VM's slowest step: `import can` imports python-can's MF4 back end
+    # (asammdf, pandas) where the [mf4] extra is installed, as in CI, and `import can, canopen` took
+    # 34-42 s under the VM's software emulation (0.7 s on the host) — past the 30 s default, with no
+    # frame sent yet; the ready timeout here is a safety net, not the claim
+    r, s = bench(tmp_path, "--duration", "1", "--dut", "{python} examples/dut_canopen.py",
+                 "--set", "dut.ready_timeout_s=400")
     assert r.returncode == 0, r.stdout + r.stderr
     assert s["transport"] == "socketcan on vcan0" and s["judged"] and s["dut"]["exit_status"] == 0
     assert 500 <= s["plant_view"]["cycles"] <= 510

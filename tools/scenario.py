@@ -66,21 +66,26 @@ class DutConfig:
                                   0.0, 600.0)
 
 
-def dut_from_table(table: Any, prefix: str = "dut") -> DutConfig:
-    """``[dut]`` checked: ``command`` a non-empty list of strings or a string, ``env`` a table of strings."""
+def dut_from_table(table: Any, prefix: str = "dut", need_command: bool = True) -> DutConfig:
+    """``[dut]`` checked: ``command`` a non-empty list of strings or a string, ``env`` a table of strings.
+    ``need_command=False``: a table without ``command`` holds only the DUT's settings (its command comes
+    from ``bench --dut`` or a campaign's ``dut``) and gives an empty ``command``."""
     import shlex
 
     if not isinstance(table, dict):
         raise ScenarioError(f"{prefix} must be a table")
     table = dict(table)
     command = table.pop("command", None)
-    if isinstance(command, str):
-        try:
-            command = shlex.split(command)
-        except ValueError as exc:
-            raise ScenarioError(f"{prefix}.command = {command!r}: {exc}") from None
-    if not isinstance(command, list) or not command or not all(isinstance(a, str) for a in command):
-        raise ScenarioError(f"{prefix}.command = {command!r} must be a non-empty list of strings or a string")
+    if command is None and not need_command:
+        command = []   # the settings alone
+    else:
+        if isinstance(command, str):
+            try:
+                command = shlex.split(command)
+            except ValueError as exc:
+                raise ScenarioError(f"{prefix}.command = {command!r}: {exc}") from None
+        if not isinstance(command, list) or not command or not all(isinstance(a, str) for a in command):
+            raise ScenarioError(f"{prefix}.command = {command!r} must be a non-empty list of strings or a string")
     env = table.pop("env", {})
     if not isinstance(env, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in env.items()):
         raise ScenarioError(f"{prefix}.env = {env!r} must be a table of strings (NAME = \"value\")")
@@ -214,7 +219,9 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     for i, d in enumerate(dist):
         _check_disturbance(d, f"disturbance[{i}]")
     _check_reference(sections["reference"])
-    dut = dut_from_table(data["dut"]) if "dut" in data else None
+    # a [dut] without a command is the settings of a DUT named elsewhere (bench --dut, a campaign's dut),
+    # so that `--dut CMD --set dut.ready_timeout_s=…` works; the processes a bench starts get the same
+    dut = dut_from_table(data["dut"], need_command=False) if "dut" in data else None
     return Scenario(name=str(meta.get("name", "paper")), description=str(meta.get("description", "")),
                     disturbance=dist, dut=dut, **sections)
 

@@ -67,6 +67,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         table = {"command": args.dut, "env": dict(base.env), "cwd": base.cwd,
                  "ready_timeout_s": base.ready_timeout_s, "stop_grace_s": base.stop_grace_s}
         sc = replace(sc, dut=dut_from_table(table, "--dut"))
+    elif sc.dut is not None and not sc.dut.command:
+        from tools.scenario import ScenarioError
+
+        raise ScenarioError("dut settings without a device under test to run: give --dut 'COMMAND' or dut.command")
     check_bench(sc, mode, args.rate, duration, args.bitrate)  # every setting, before anything starts
     if sc.dut is not None:
         return _bench_dut(args, sc, scenario_args, mode, duration)
