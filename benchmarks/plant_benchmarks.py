@@ -26,6 +26,7 @@ import uuid
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 from mcap.reader import make_reader
 
 from bus.cia402 import CMD_ENABLE_OPERATION, CMD_SHUTDOWN, CMD_SWITCH_ON, MODE_CYCLIC_SYNC_TORQUE, State
@@ -47,9 +48,24 @@ def _pct(values: list[float]) -> dict:
             "min": v[0], "max": v[-1]}
 
 
+class _StampedBus(VirtualBus):
+    """python-can's virtual bus with the short send the plant's wire takes where a bus has one
+    (``bus.transport.data_sender``), stamping when each TPDO1 has gone out into ``sent``."""
+
+    def __init__(self, channel: str, sent: list[int]) -> None:
+        super().__init__(channel=channel)
+        self.sent = sent
+
+    def send_data(self, can_id: int, data: bytes) -> None:
+        self.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        if can_id in (0x181, 0x182):
+            self.sent.append(time.perf_counter_ns())
+
+
 def bench_lockstep(n: int = 5000, logging: bool = False) -> dict:
     channel = f"bench-{uuid.uuid4()}"
-    bus = can.Bus(interface="virtual", channel=channel)
+    sent: list[int] = []
+    bus = _StampedBus(channel, sent)
     master = can.Bus(interface="virtual", channel=channel)
     tmp = tempfile.mkdtemp()
     runlog = RunLog(Path(tmp) / "p.mcap", "plant") if logging else NullLog()
@@ -77,15 +93,6 @@ def bench_lockstep(n: int = 5000, logging: bool = False) -> dict:
         sync(k)
     enabled = all(d.state == State.OPERATION_ENABLED for d in proc.drives.values())
     t_start = proc.world.t
-    sent: list[int] = []
-    original = proc.link._transmit
-
-    def transmit(can_id, data, now_ns):
-        original(can_id, data, now_ns)
-        if can_id in (0x181, 0x182):
-            sent.append(time.perf_counter_ns())
-
-    proc.link._transmit = transmit
     to_tpdo, whole, drain = [], [], []
     for k in range(n):
         rpdos(CMD_ENABLE_OPERATION, TORQUE_PERMILLE)  # before SYNC k, as on the bus; not timed
