@@ -149,7 +149,8 @@ def _document(camp: Campaign, out: Path, executor: str, jobs: int | None, host: 
             "cases_run": len(ran), "cases_resumed": len(records) - len(ran), "sum_case_wall_s": case_time,
             "speedup": case_time / wall if wall > 0 and ran else None, "interrupted": interrupted,
             "stopped_by_signal": stopped_by.name if stopped_by else None,
-            "exit_status": 128 + stopped_by.value if stopped_by else exit_status(records, searches),
+            "exit_status": (128 + stopped_by.value if stopped_by else 128 + signal.SIGINT if interrupted
+                            else exit_status(records, searches)),
             "searches": [{k: v for k, v in s.items() if k != "probe_records"} for s in searches],
             "cases": records}
 
