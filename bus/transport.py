@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import can
 
+from bus.frame import Frame
 from bus.udp_multicast import UdpMulticastBus
 from wmr_hil_errors import WmrHilError
 
@@ -157,3 +158,10 @@ def data_sender(bus: can.BusABC) -> Callable[[int, bytes], None]:
         bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     return send
+
+
+def frame_receiver(bus: can.BusABC) -> Callable[[float | None], Frame | can.Message | None]:
+    """``recv(timeout)`` of received frames on ``bus`` [timeout in s]: the bus's short way where it
+    has one (``UdpMulticastBus.recv_frame``: a :class:`bus.frame.Frame`), else ``bus.recv`` (a
+    ``can.Message``; both have the attributes a bench node reads)."""
+    return getattr(bus, "recv_frame", None) or bus.recv

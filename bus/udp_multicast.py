@@ -16,10 +16,15 @@ after their receive, before unpacking.
 
 Receive times are the kernel's (``SO_TIMESTAMPNS``), as in python-can.
 
-A bench cycle takes some ten frames through this bus, so its two hot calls are kept short: a
-``recv`` with no filters set takes a queued datagram without python-can's generic receive loop
-(filters set: that loop, as python-can's buses do), and ``send_data`` packs an 11-bit data frame
-from a reused field map without a ``can.Message``. The datagrams are the same either way.
+A bench cycle takes some ten frames through this bus, so its hot calls are kept short: ``recv``
+with no filters set takes a queued datagram without python-can's generic receive loop (filters set:
+that loop, as python-can's buses do); ``recv_frame`` is the same receive returning a
+:class:`bus.frame.Frame` instead of a ``can.Message`` for a classic 11-bit data frame (the rest,
+checked by python-can, as messages); ``send_data`` sends an 11-bit data frame as the datagram
+``pack_message`` makes, from bytes built once per identifier and length. In a two-process
+exchange of a cycle's five frames these took the bus's CPU above raw datagrams from ~80 to ~40 µs
+a cycle (``benchmarks/casecpu_benchmarks.py``, transport floor). The datagrams are the same either
+way (``tests/test_udp_multicast_bus.py``).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ import time
 import can
 import msgpack
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+from bus.frame import Frame
 
 _TIMESPEC = struct.Struct("@ll")
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
@@ -102,10 +109,7 @@ class UdpMulticastBus(can.BusABC):
         self.kernel_filter = kernel_filter and _attach_filter(rx, _drop_from(self._own))
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
         self.own_dropped = 0  # our own datagrams that passed the kernel's filter (or all, without it)
-        # pack_message's field map for an 11-bit data frame, reused by send_data (only three fields change)
-        self._data_frame = {"timestamp": 0.0, "arbitration_id": 0, "is_extended_id": False, "is_remote_frame": False,
-                            "is_error_frame": False, "channel": None, "dlc": 0, "data": b"", "is_fd": False,
-                            "bitrate_switch": False, "error_state_indicator": False}
+        self._templates: dict[tuple[int, int], tuple[bytes, bytes]] = {}   # send_data's, by (id, length)
 
     def _apply_filters(self, filters) -> None:
         """python-can's hook for filters in hardware: here they stay in software (``BusABC.recv``),
@@ -131,17 +135,30 @@ class UdpMulticastBus(can.BusABC):
             return data, time.time()
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """python-can's ``recv`` [timeout in s; None: for ever]. With no filters set, its own loop:
-        take what is queued, else wait on the socket (``select``: microseconds, where ``poll``
-        would round a timeout up to the next millisecond) — without python-can's generic loop
-        around ``_recv_internal``, which cost a cycle of the bench some 50 µs of CPU."""
+        """python-can's ``recv`` [timeout in s; None: for ever]. With no filters set, its own loop
+        (:meth:`_receive`) without python-can's generic one around ``_recv_internal``, which cost a
+        cycle of the bench some 50 µs of CPU."""
         if self._filtered:
             return super().recv(timeout)
+        return self._receive(timeout, self._message)
+
+    def recv_frame(self, timeout: float | None = None) -> Frame | can.Message | None:
+        """``recv`` that returns a classic 11-bit data frame as a :class:`bus.frame.Frame` (the
+        attributes of a ``can.Message`` the bench reads, without building one); any other frame,
+        and every frame while filters are set, as the ``can.Message`` of ``recv``."""
+        if self._filtered:
+            return super().recv(timeout)
+        return self._receive(timeout, self._frame)
+
+    def _receive(self, timeout: float | None, decode):
+        """Take what is queued, else wait on the socket (``select``: microseconds, where ``poll``
+        would round a timeout up to the next millisecond); ``decode(datagram, stamp)`` makes the
+        frame (None: dropped, look again)."""
         deadline = None
         while True:
             taken = self._take()
             if taken is not None:
-                msg = self._message(*taken)
+                msg = decode(*taken)
                 if msg is not None:
                     return msg
                 continue  # an FD frame on a classic bus: dropped, look again
@@ -167,6 +184,22 @@ class UdpMulticastBus(can.BusABC):
         except Exception as exc:  # whatever a datagram that is not a frame makes msgpack or Message raise
             raise can.CanOperationError(f"could not unpack received message: {exc}") from exc
         return None if msg.is_fd and not self._fd else msg
+
+    def _frame(self, data: bytes, stamp: float) -> Frame | can.Message | None:
+        """:meth:`_message` for what is not a plain classic 11-bit data frame; that one, which
+        ``can.Message``'s check would pass as it is, as a :class:`Frame`."""
+        try:
+            fields = msgpack.unpackb(data, raw=False)
+            can_id, payload = fields["arbitration_id"], fields["data"]
+            plain = (type(can_id) is int and 0 <= can_id < 0x800 and type(payload) is bytes and len(payload) <= 8
+                     and fields["dlc"] == len(payload) and not (
+                         fields["is_extended_id"] or fields["is_remote_frame"] or fields["is_error_frame"]
+                         or fields.get("is_fd", False)))
+        except Exception:  # not a map of a frame's fields: python-can's unpacking says why
+            plain = False
+        if not plain:
+            return self._message(data, stamp)
+        return Frame(can_id, payload, stamp, len(payload))
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         taken = self._take()
@@ -197,15 +230,26 @@ class UdpMulticastBus(can.BusABC):
 
     def send_data(self, can_id: int, data: bytes) -> None:
         """Send an 11-bit classic data frame: the datagram ``send(can.Message(arbitration_id=can_id,
-        data=data, is_extended_id=False))`` sends, without building the message."""
-        if not 0 <= can_id < 0x800 or len(data) > 8:
-            raise can.CanOperationError(f"not an 11-bit classic data frame: id 0x{can_id:X}, {len(data)} bytes")
-        fields = self._data_frame
-        fields["arbitration_id"], fields["dlc"], fields["data"] = can_id, len(data), data
+        data=data, is_extended_id=False))`` sends, without building the message or packing a map."""
+        template = self._templates.get((can_id, len(data)))
+        if template is None:
+            template = self._template(can_id, len(data))
         try:
-            self._tx.send(msgpack.packb(fields, use_bin_type=True))
+            self._tx.send(template[0] + data + template[1])
         except OSError as exc:
             raise can.CanOperationError(f"udp_multicast: send failed: {exc}") from exc
+
+    def _template(self, can_id: int, length: int) -> tuple[bytes, bytes]:
+        """The bytes of ``pack_message``'s datagram for a data frame of ``can_id`` and ``length``
+        bytes before and after its data (msgpack's ``bin`` holds them as they are, whatever they are)."""
+        if not (type(can_id) is int and 0 <= can_id < 0x800) or length > 8:
+            raise can.CanOperationError(f"not an 11-bit classic data frame: id 0x{can_id:X}, {length} bytes")
+        marker = bytes(length)
+        packed = pack_message(can.Message(arbitration_id=can_id, data=marker, is_extended_id=False, timestamp=0.0))
+        bin_head = b"\xa4data\xc4" + bytes([length])   # the key "data", then bin 8 of ``length`` bytes
+        at = packed.rindex(bin_head) + len(bin_head)
+        template = self._templates[(can_id, length)] = (packed[:at], packed[at + length:])
+        return template
 
     def fileno(self) -> int:
         return self._rx.fileno()

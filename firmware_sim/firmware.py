@@ -47,7 +47,7 @@ from bus.codecs import (
 )
 from bus.lockstep_notice import NoticeReceiver
 from bus.object_dictionary import EDS_PATH, drive_features, load_od
-from bus.transport import data_sender
+from bus.transport import data_sender, frame_receiver
 from controller.config import ControllerConfig
 from controller.digital_step import DigitalControlStep
 from controller.model import RobotModel
@@ -103,6 +103,7 @@ class Firmware:
         self.cfg = cfg = setup.firmware
         self.bus = bus
         self._send_data = data_sender(bus)
+        self._recv = frame_receiver(bus)
         self.clock = clock
         self.runlog = runlog or NullLog()
         self.realtime = cfg.mode == "realtime"
@@ -295,7 +296,7 @@ class Firmware:
                     continue
                 timeout = 0.0
             try:
-                msg = self.bus.recv(timeout)
+                msg = self._recv(timeout)
             except can.CanError:
                 self.counters["malformed"] += 1
                 continue
@@ -308,7 +309,7 @@ class Firmware:
         cannot hold the cycle); an unreadable one is counted and skipped."""
         for _ in range(limit):
             try:
-                msg = self.bus.recv(0.0)
+                msg = self._recv(0.0)
             except can.CanError:
                 self.counters["malformed"] += 1
                 continue

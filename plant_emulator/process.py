@@ -46,6 +46,7 @@ from bus.object_dictionary import (
     load_od,
     od_default,
 )
+from bus.transport import frame_receiver
 from plant_emulator.config import InjectionConfig, PlantConfig
 from plant_emulator.disturbances import Disturbance
 from plant_emulator.drive import EmulatedDrive
@@ -106,6 +107,7 @@ class PlantProcess:
         self.setup = setup
         self.cfg = setup.plant
         self.bus = bus
+        self._recv = frame_receiver(bus)
         self.clock = clock
         self.runlog = runlog or NullLog()
         self.lockstep = self.cfg.mode == "lockstep"
@@ -406,7 +408,7 @@ class PlantProcess:
         if due is not None:
             timeout_s = max(0.0, min(timeout_s, (due - self.clock()) * 1e-9))
         try:
-            msg = self.bus.recv(timeout_s)
+            msg = self._recv(timeout_s)
         except can.CanError as exc:  # e.g. a datagram on the group that is not a python-can frame
             self.counters["malformed"] += 1
             self._event("bad_input", f"unreadable frame: {exc}")
@@ -424,7 +426,7 @@ class PlantProcess:
                 self.timers(now)
                 timers_due = now + TIMER_PERIOD_NS
             try:
-                msg = self.bus.recv(0.0)
+                msg = self._recv(0.0)
             except can.CanError as exc:
                 self.counters["malformed"] += 1
                 self._event("bad_input", f"unreadable frame: {exc}")
@@ -450,10 +452,10 @@ class PlantProcess:
             return
         period_ns = self.drives[self.cfg.nodes[0]].cycle_period_us * 1000
         give_up = self.clock() + due + period_ns // 2
-        bus, clock = self.bus, self.clock
+        recv, clock = self._recv, self.clock
         while clock() < give_up:
             try:
-                msg = bus.recv(0.0)
+                msg = recv(0.0)
             except can.CanError as exc:
                 self.counters["malformed"] += 1
                 self._event("bad_input", f"unreadable frame: {exc}")

@@ -9,9 +9,13 @@ import sys
 import time
 
 import can
+import msgpack
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+from bus.frame import Frame
 from bus.udp_multicast import UdpMulticastBus
 
 
@@ -182,3 +186,77 @@ def test_filters_still_apply_on_the_short_receive(group):
     finally:
         a.shutdown()
         b.shutdown()
+
+
+_CLASSIC_ID = st.integers(0, 0x7FF)
+_DATA = st.binary(max_size=8)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(frames=st.lists(st.tuples(_CLASSIC_ID, _DATA), min_size=1, max_size=12))
+def test_send_data_datagrams_are_pack_messages_for_any_id_and_data(group, frames):
+    """Built from per-(id, length) bytes, each datagram is still ``pack_message``'s of the frame
+    (the same id and length sent again reuses them)."""
+    bus, raw = _open(group), _listener(group)
+    try:
+        for can_id, data in frames + frames[:1]:
+            bus.send_data(can_id, data)
+            assert raw.recv(4096) == pack_message(_frame(can_id, data))
+    finally:
+        bus.shutdown()
+        raw.close()
+
+
+_ANY_FRAME = st.one_of(
+    st.builds(lambda i, d: can.Message(arbitration_id=i, data=d, is_extended_id=False), _CLASSIC_ID, _DATA),
+    st.builds(lambda i, d: can.Message(arbitration_id=i, data=d, is_extended_id=True),
+              st.integers(0, 0x1FFFFFFF), _DATA),
+    st.builds(lambda i, n: can.Message(arbitration_id=i, is_remote_frame=True, dlc=n, is_extended_id=False),
+              _CLASSIC_ID, st.integers(0, 8)),
+    st.builds(lambda i: can.Message(arbitration_id=i, is_error_frame=True, is_extended_id=False), _CLASSIC_ID))
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(messages=st.lists(_ANY_FRAME, min_size=1, max_size=8))
+def test_recv_frame_reads_what_recv_reads(group, messages):
+    """Each frame sent twice: ``recv_frame`` and ``recv`` agree on every attribute a bench node
+    reads; a plain classic data frame comes as a ``Frame`` (no ``can.Message`` built), the rest as
+    the message ``recv`` returns."""
+    a, b = _open(group), _open(group)
+    fields = ("arbitration_id", "dlc", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd")
+    try:
+        for msg in messages:
+            a.send(msg)
+            a.send(msg)
+            short, full = b.recv_frame(2.0), b.recv(2.0)
+            assert [getattr(short, f) for f in fields] == [getattr(full, f) for f in fields]
+            assert bytes(short.data) == bytes(full.data) == bytes(msg.data)
+            assert abs(short.timestamp - time.time()) < 60   # the kernel's receive time, as recv's
+            plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame)
+            assert isinstance(short, Frame) is plain
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_recv_frame_refuses_what_recv_refuses_and_the_next_frame_comes(group):
+    """A datagram on the group that is not a frame, or a frame python-can's check refuses (an 11-bit
+    id beyond 0x7FF), is the same error as ``recv``'s; an FD frame on a classic bus is skipped."""
+    a, b = _open(group), _open(group)
+    g, port = group
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", 0))
+    try:
+        bad_id = pack_message(_frame(0x181, b"\x01")).replace(b"\xcd\x01\x81", b"\xcd\x08\x00")
+        for datagram in (b"\x00not msgpack", msgpack.packb({"arbitration_id": 1, "colour": 2}), bad_id):
+            raw.sendto(datagram, (g, port))
+            with pytest.raises(can.CanOperationError, match="could not unpack received message"):
+                b.recv_frame(2.0)
+        raw.sendto(pack_message(_frame(0x181, b"\x02", fd=True)), (g, port))
+        a.send(_frame(0x182, b"\x03"))
+        got = b.recv_frame(2.0)
+        assert (got.arbitration_id, got.data) == (0x182, b"\x03")
+    finally:
+        a.shutdown()
+        b.shutdown()
+        raw.close()
