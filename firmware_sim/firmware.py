@@ -71,7 +71,7 @@ from runlog.schemas import (
     FOXGLOVE_POSE_IN_FRAME,
     REFERENCE,
 )
-from runlog.writer import NullLog, RunLog
+from runlog.writer import LOCKSTEP_DRAIN_BATCH, NullLog, RunLog
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MCAP)
@@ -107,6 +107,10 @@ class Firmware:
         self.clock = clock
         self.runlog = runlog or NullLog()
         self.realtime = cfg.mode == "realtime"
+        # messages encoded per look at the bus while waiting for TPDOs: in real time few, so that a TPDO
+        # is taken within microseconds; in lockstep the plant needs some 50 µs to answer a SYNC, time
+        # for a cycle's whole log (each look at an empty socket is a failed receive)
+        self._drain_batch = 2 if self.realtime else LOCKSTEP_DRAIN_BATCH
         self.nodes = cfg.nodes
         self.notices = None if self.realtime else notices
         self._answered: frozenset[int] | None = None  # the TPDOs the plant says answer this SYNC
@@ -286,7 +290,7 @@ class Firmware:
                     self.counters["tpdo_wait_timeouts"] += 1
                 break
             timeout = (deadline_ns - now) * 1e-9
-            if runlog.drain(2):
+            if runlog.drain(self._drain_batch):
                 timeout = 0.0  # keep encoding while the bus is quiet, never block on the log
             if notices is not None and timeout > 0.0:  # (while the log drains, the notice waits)
                 frame_in, notice_in = notices.wait(self.bus.fileno(), timeout)

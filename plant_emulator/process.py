@@ -57,7 +57,7 @@ from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
 from runlog.records import can_frame_record, kernel_rx_ns
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
-from runlog.writer import NullLog, RunLog
+from runlog.writer import LOCKSTEP_DRAIN_BATCH, NullLog, RunLog
 
 log = logging.getLogger("wmr_hil.plant")
 
@@ -111,6 +111,10 @@ class PlantProcess:
         self.clock = clock
         self.runlog = runlog or NullLog()
         self.lockstep = self.cfg.mode == "lockstep"
+        # messages encoded per look at the bus in idle time: in real time few (a SYNC must not wait behind
+        # them), in lockstep a cycle's log at once while the firmware computes (an idle look at the bus
+        # is a failed receive and a pass of the timers)
+        self._drain_batch = LOCKSTEP_DRAIN_BATCH if self.lockstep else 2
         nodes = self.cfg.nodes
         self.eds = self.cfg.eds or EDS_PATH
         od = load_od(nodes[0], self.eds)  # EdsError (one line) for a file that is not an EDS
@@ -402,7 +406,7 @@ class PlantProcess:
     def step(self, timeout_s: float) -> None:
         """Log in idle time, wait at most ``timeout_s`` for a frame, handle it, run the timers."""
         if self.runlog.pending and self._idle(self.clock()):
-            self.runlog.drain(2)
+            self.runlog.drain(self._drain_batch)
             timeout_s = 0.0  # more to log: only look at the bus, do not block
         due = self.wire.next_due_ns()
         if due is not None:

@@ -94,6 +94,10 @@ LOG_LEVELS: dict[str, dict[str, frozenset[str]]] = {
 # only ids two parts share: a decompression, a rewrite and a compression of every chunk of one part)
 ID_BASES = {"plant": 0, "firmware": 0x1000, "dut": 0x2000}
 SKIPPED = -1
+LOCKSTEP_DRAIN_BATCH = 8
+"""Messages a lockstep process encodes per look at the bus in its idle time (a cycle's log, about 6 of
+the plant's and 9 of the firmware's at the full level): there is no deadline, and each look at an
+empty socket costs a failed receive; in real time a process encodes 2 at a time."""
 """The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
 
 
@@ -168,11 +172,15 @@ class RunLog:
         pending = self._pending
         if not pending:
             return 0
-        batch = pending[:max_messages]
-        del pending[:max_messages]
+        if len(pending) <= max_messages:
+            batch, self._pending = pending, []
+        else:
+            batch = pending[:max_messages]
+            del pending[:max_messages]
+        add = self._add
         for channel_id, log_ns, publish_ns, message, args in batch:
-            self._add(channel_id, log_ns, publish_ns, message if args is None else message(*args))
-        return len(pending)
+            add(channel_id, log_ns, publish_ns, message if args is None else message(*args))
+        return len(self._pending)
 
     @property
     def pending(self) -> int:
