@@ -69,3 +69,18 @@ def test_analyze_still_reads_an_mf4_log_as_a_command(tmp_path):
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "50" in r.stdout
+
+
+def test_the_bench_reads_its_run_without_importing_pandas(tmp_path):
+    """pyarrow imports pandas on its first array wherever pandas is installed; the bench's post-run
+    read (pyarrow's JSON reader for the bus trace) runs without it."""
+    pytest.importorskip("pandas")
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "tools.cli", "bench", "--mode", "lockstep",
+                        "--transport", "udp_multicast", "--duration", "0.3", "--quiet", "--out", str(tmp_path),
+                        "--json", str(tmp_path / "summary.json")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr[-2000:]
+    names = _modules(r.stderr)
+    assert _loaded(names, "pyarrow")   # the post-run read used pyarrow: the check below means something
+    assert not _loaded(names, "pandas")
+    assert json.loads((tmp_path / "summary.json").read_text())["timing"]

@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     analysis = _command_word(argv) in analysis_commands.COMMANDS
     if command_line and not analysis:
-        command.without_mf4_backend()
+        command.without_unused_backends()
     status = command.run(build_parser(analysis).parse_args(argv), logs=not analysis)
     if command_line and analysis:
         command.end_process(status)

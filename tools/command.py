@@ -13,15 +13,33 @@ import sys
 # ``[mf4]`` extra installed that is asammdf and, through it, pandas — measured 0.5–0.6 s of CPU per
 # process on this host, more than a 2 s bench case's whole control loop
 MF4_BACKEND = "asammdf"
+# pyarrow imports pandas, wherever it is installed (the [mf4] extra, Ray, a user's environment), on its
+# first array: 0.33–0.38 s of CPU in the bench's post-run read of a run, which uses no pandas
+PANDAS = "pandas"
 
 
-def without_mf4_backend() -> None:
-    """Keep python-can from importing its MF4 back end in this process (before ``can`` is imported;
-    a no-op after): for the processes that never read or write MF4 — everything but ``wmr-hil
-    analyze``, whose MF4 reader imports asammdf itself. ``sys.modules[name] = None`` is Python's
-    own way to make ``import name`` raise ImportError, which python-can takes as "not installed"."""
-    if "can" not in sys.modules:
-        sys.modules.setdefault(MF4_BACKEND, None)
+class _KeptOut:
+    """An import finder, first on ``sys.meta_path``, that refuses the packages ``names``: ``import``
+    of them raises ModuleNotFoundError, which python-can and pyarrow take as "not installed" (where
+    ``sys.modules[name] = None`` would not do: pyarrow's compiled import returns that None)."""
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = frozenset(names)
+
+    def find_spec(self, fullname: str, path=None, target=None):
+        if fullname.partition(".")[0] in self.names:
+            raise ModuleNotFoundError(f"{fullname} is kept out of this process "
+                                      "(tools.command.without_unused_backends)", name=fullname)
+        return None
+
+
+def without_unused_backends() -> None:
+    """Keep out of this process the optional back ends it would import and never use: python-can's
+    MF4 back end and pandas under pyarrow (an import of them from now on fails as if they were not
+    installed; one imported already stays) — for the processes that never read or write MF4 nor use
+    pandas: everything but ``wmr-hil analyze``, whose MF4 reader imports asammdf (and pandas)."""
+    if not any(isinstance(f, _KeptOut) for f in sys.meta_path):
+        sys.meta_path.insert(0, _KeptOut((MF4_BACKEND, PANDAS)))
 
 
 # logging is imported where it is set up: the analysis commands log nothing, and it (with traceback,

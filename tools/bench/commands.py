@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    command.without_mf4_backend()   # the plant, the firmware and the DUT's doors never touch MF4
+    command.without_unused_backends()   # the plant, the firmware and the DUT's doors: no MF4, no pandas
     _status = main()
     if sys.argv[1:2] and sys.argv[1] in PROCESS_COMMANDS:
         command.end_process(_status)

@@ -85,8 +85,8 @@ def serve(inp=None, out=None) -> int:
 
 
 if __name__ == "__main__":
-    from tools.command import without_mf4_backend
+    from tools.command import without_unused_backends
 
-    without_mf4_backend()   # it runs benches only (their forked plant and firmware inherit this)
+    without_unused_backends()   # it runs benches only (their forked plant and firmware inherit this)
     set_parent_death_signal(signal.SIGTERM)
     sys.exit(serve())

@@ -52,13 +52,15 @@ def _str_map(buf: bytes, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+_LENGTH_BYTES = np.arange(1, 9)
+
+
 def _slices(data: bytes, buf: np.ndarray, entries: np.ndarray) -> list[tuple[int, bytes]]:
     """(log time, message data) of the message records at ``entries[:, 1]`` (message index
     entries: log time, offset) of the decompressed chunk ``data`` (``buf``: its uint8 view)."""
     offset = entries[:, 1]
-    lengths = np.zeros(len(offset), np.int64)
-    for i in range(8):
-        lengths |= buf[offset + 1 + i].astype(np.int64) << (8 * i)
+    # each record's u64 length after its opcode, gathered as rows of 8 bytes (one fancy index, not 8 shifts)
+    lengths = buf[offset[:, None] + _LENGTH_BYTES].view("<u8")[:, 0].astype(np.int64)
     return [(t, data[a:b]) for t, a, b in zip(entries[:, 0].tolist(), (offset + 31).tolist(),
                                              (offset + 9 + lengths).tolist())]
 
