@@ -12,7 +12,7 @@ summary's ``cpu_s``: plant, firmware, launcher), differenced the same way.
 The transport's floor, measured in the same run: two processes exchange a lockstep cycle's five
 frames (SYNC and two RPDOs one way, two TPDOs back) for ``--floor-cycles`` cycles, each frame sent
 and received (a) by python-can's own ``UdpMulticastBus`` with a ``can.Message`` each, (b) by this
-project's bus (``bus.udp_multicast``: the short receive and ``send_data``), (c) as raw datagrams
+project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the bench's nodes use it), (c) as raw datagrams
 of the same size with no message at all; CPU of both processes per cycle, and per simulated
 second at 500 Hz.
 
@@ -93,7 +93,7 @@ def _floor_peer(kind: str, group: str, port: int, cycles: int, first: bool, out)
             bus.send_data(can_id, data)
 
         def take() -> None:
-            if bus.recv(5.0) is None:
+            if bus.recv_frame(5.0) is None:
                 raise RuntimeError("floor: no frame within 5 s")
     else:
         bus = UdpMulticastBus(group, port)   # its sockets and filter; raw datagrams through them

@@ -177,25 +177,25 @@ class RunLog:
         else:
             batch = pending[:max_messages]
             del pending[:max_messages]
-        add = self._add
+        # one message's encoding, inline (the loop runs some 14 times a bench cycle): NaN and inf are
+        # logged as null, never lost
+        dumps, seqs, add_message, tap = orjson.dumps, self._seq, self._writer.add_message, self.tap
         for channel_id, log_ns, publish_ns, message, args in batch:
-            add(channel_id, log_ns, publish_ns, message if args is None else message(*args))
+            if args is not None:
+                message = message(*args)
+            try:
+                data = dumps(message, default=_as_json_type, option=_ORJSON_OPTIONS)
+            except TypeError:  # what orjson refuses (an integer beyond 64 bits, …) the stdlib encoder may take
+                data = self._dumps_stdlib(_clean(message)).encode()
+            seq = seqs[channel_id] = seqs[channel_id] + 1
+            add_message(channel_id, log_ns, data, publish_ns, seq)
+            if tap is not None:
+                tap.offer(channel_id, log_ns, data)
         return len(self._pending)
 
     @property
     def pending(self) -> int:
         return len(self._pending)
-
-    def _add(self, channel_id: int, log_ns: int, publish_ns: int, message: dict) -> None:
-        """Encode one JSON message; NaN and inf are logged as null, never lost."""
-        try:
-            data = orjson.dumps(message, default=_as_json_type, option=_ORJSON_OPTIONS)
-        except TypeError:  # what orjson refuses (an integer beyond 64 bits, …) the stdlib encoder may take
-            data = self._dumps_stdlib(_clean(message)).encode()
-        seq = self._seq[channel_id] = self._seq[channel_id] + 1
-        self._writer.add_message(channel_id, log_ns, data, publish_ns, seq)
-        if self.tap is not None:
-            self.tap.offer(channel_id, log_ns, data)
 
     def log(self, t_ns: int, level: str, message: str, topic: str = "/log") -> None:
         """A ``foxglove.Log`` event."""
