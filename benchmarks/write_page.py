@@ -258,7 +258,7 @@ def rows_casecpu(r: dict) -> list[Row]:
     if floor:
         raw = floor["raw"]["cpu_us_per_cycle"]
         for kind, label in (("python-can", "python-can's bus, a can.Message a frame"),
-                            ("project", "this project's bus (short receive, send_data)"), ("raw", "raw datagrams")):
+                            ("project", "this project's bus (recv_frame, send_data)"), ("raw", "raw datagrams")):
             f = floor[kind]
             out.append((f"transport floor: a cycle's 5 frames between 2 processes, {label}",
                         f"{fmt(f['cpu_us_per_cycle'])} µs CPU / cycle ({fmt(f['cpu_ms_per_simulated_s_at_500_hz'])} "
