@@ -12,8 +12,8 @@ summary's ``cpu_s``: plant, firmware, launcher), differenced the same way.
 The transport's floor, measured in the same run: two processes exchange a lockstep cycle's five
 frames (SYNC and two RPDOs one way, two TPDOs back) for ``--floor-cycles`` cycles, each frame sent
 and received (a) by python-can's own ``UdpMulticastBus`` with a ``can.Message`` each, (b) by this
-project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the bench's nodes use it), (c) as raw datagrams
-of the same size with no message at all; CPU of both processes per cycle, and per simulated
+project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the bench's nodes use
+it), (c) as raw datagrams of the same size with no message at all; CPU of both processes per cycle, and per simulated
 second at 500 Hz.
 
     python benchmarks/casecpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--json FILE]
