@@ -12,7 +12,7 @@ BENCHMARKS ?= controller bus plant firmware realtime runlog mavlink live campaig
 BENCH_OUT ?= out/benchmarks
 BENCH_PAGE ?= docs/benchmarks.md
 
-.PHONY: setup bytecode run simulate test test-stress stress-deps bench benchmarks bench-deps clean
+.PHONY: setup bytecode run simulate test test-stress stress-deps bench benchmarks bench-deps profile-deps clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -63,9 +63,15 @@ test-stress: $(STAMP) bytecode stress-deps
 bench-deps:
 	command -v cyclictest >/dev/null || (apt-get update -q && apt-get install -y -q rt-tests)
 
+# casecpu's split by bucket samples the processes with py-spy (the [profile] extra)
+profile-deps: $(STAMP)
+	@$(BIN)/python -c "import shutil, sys; sys.exit(not shutil.which('py-spy', path='$(BIN)'))" \
+		|| $(BIN)/pip install -qq -e ".[profile]"
+
 # every benchmark prints its JSON report; benchmarks/write_page.py writes docs/benchmarks.md from
 # them (machine and date at the top; a benchmark not run keeps its earlier figures)
-benchmarks: $(STAMP) bytecode $(if $(filter firmware realtime,$(BENCHMARKS)),bench-deps)
+benchmarks: $(STAMP) bytecode $(if $(filter firmware realtime,$(BENCHMARKS)),bench-deps) \
+		$(if $(filter casecpu,$(BENCHMARKS)),profile-deps)
 	@mkdir -p $(BENCH_OUT)
 	@for b in $(BENCHMARKS); do \
 	  echo "benchmark $$b → $(BENCH_OUT)/$$b.json"; \

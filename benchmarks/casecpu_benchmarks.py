@@ -16,7 +16,13 @@ project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the b
 it), (c) as raw datagrams of the same size with no message at all; CPU of both processes per cycle, and per simulated
 second at 500 Hz.
 
-    python benchmarks/casecpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--json FILE]
+Where the plant's and the firmware's Python time goes, by bucket: one full-log case of
+``--profile-s`` simulated seconds sampled by py-spy (``pip install py-spy``; the figure is left out
+without it), only samples holding the GIL (Python time: a send's or a receive's system call is not
+in them) inside each process's cyclic loop; a sample counts to the bucket of its innermost frame in
+the project's code (a call into orjson from the log writer is logging's).
+
+    python benchmarks/casecpu_benchmarks.py [--rounds 2] [--long 12] [--short 2] [--profile-s 20] [--json FILE]
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 import argparse
 import json
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -43,6 +50,15 @@ LEVELS = ("full", "summary", "minimal")
 
 
 PROCESSES = ("plant", "firmware", "launcher")
+# a sample's bucket: the first of these its innermost project frame's file starts with; the rest of a
+# process's loop (its cycle's own logic: firmware_sim/, the plant's process, drives, wire, injections) is "cycle"
+BUCKETS = (("transport", ("bus/udp_multicast.py", "bus/lockstep_notice.py", "bus/frame.py", "bus/transport.py")),
+           ("codecs", ("bus/",)),
+           ("logging", ("runlog/", "firmware_sim/records.py")),
+           ("physics", ("plant_emulator/robot.py", "plant_emulator/drivetrain.py", "plant_emulator/disturbances.py",
+                        "plant_emulator/world.py", "plant_emulator/encoder.py")),
+           ("controller", ("controller/",)))
+LOOPS = {"plant": "PlantProcess.run (plant_emulator/process.py", "firmware": "Firmware._loop (firmware_sim/firmware.py"}
 
 
 def cpu_s(cmd: list[str]) -> float:
@@ -151,6 +167,39 @@ def transport_floor(cycles: int) -> dict:
     return out
 
 
+def _bucket(frames: list[str]) -> str:
+    """The bucket of one sampled stack (outermost frame first), by its innermost project frame."""
+    for frame in reversed(frames):
+        where = frame.rpartition("(")[2]
+        if where.startswith(("bus/", "runlog/", "controller/", "plant_emulator/", "firmware_sim/")):
+            return next((name for name, prefixes in BUCKETS if where.startswith(prefixes)), "cycle")
+    return "cycle"
+
+
+def profile_buckets(seconds: float, out: Path) -> dict | None:
+    """Shares [%] of the plant's and the firmware's GIL-holding samples in their loops, by bucket;
+    None without py-spy."""
+    spy = shutil.which("py-spy") or shutil.which("py-spy", path=str(Path(sys.executable).parent))
+    if spy is None:
+        return None
+    raw = out / "profile.txt"
+    subprocess.run([spy, "record", "--gil", "--subprocesses", "--format", "raw", "--rate", "500", "-o", str(raw),
+                    "--", *bench("full", seconds, out / "profiled")], cwd=ROOT, check=True, capture_output=True)
+    counts = {p: {} for p in LOOPS}
+    for line in raw.read_text().splitlines():
+        stack, _, n = line.rpartition(" ")
+        frames = stack.split(";")
+        for proc, loop in LOOPS.items():
+            at = next((i for i, f in enumerate(frames) if f.startswith(loop)), None)
+            if at is not None:
+                bucket = _bucket(frames[at:])
+                counts[proc][bucket] = counts[proc].get(bucket, 0) + int(n)
+    return {proc: {"samples": sum(c.values()),
+                   "percent": {b: round(100 * k / max(1, sum(c.values())), 1)
+                               for b, k in sorted(c.items(), key=lambda kv: -kv[1])}}
+            for proc, c in counts.items()}
+
+
 def bench(level: str, duration: float, out: Path) -> list[str]:
     return [sys.executable, "-m", "tools.cli", "bench", "--mode", "lockstep", "--transport", "udp_multicast",
             "--quiet", "--rate", "500", "--duration", str(duration), "--log", level, "--out", str(out)]
@@ -178,6 +227,7 @@ def main() -> None:
     ap.add_argument("--long", type=float, default=12.0)
     ap.add_argument("--short", type=float, default=2.0)
     ap.add_argument("--floor-cycles", type=int, default=20000)
+    ap.add_argument("--profile-s", type=float, default=20.0)
     ap.add_argument("--json")
     a = ap.parse_args()
     variants = ["simulate", *LEVELS]
@@ -200,13 +250,14 @@ def main() -> None:
                 got[v].append(this[v])
             for v in LEVELS:
                 ratios[v].append(this[v] / this["simulate"])
+        profile = profile_buckets(a.profile_s, Path(tmp))
     emit({"case": "paper scenario, 500 Hz, lockstep", "long_s": a.long, "short_s": a.short, "rounds": a.rounds,
           "cpu_ms_per_simulated_s": {v: [round(x * 1e3, 1) for x in xs] for v, xs in got.items()},
           "ratio_to_simulate": {v: [round(x, 1) for x in xs] for v, xs in ratios.items()},
           "median_ratio_to_simulate": {v: round(statistics.median(xs), 1) for v, xs in ratios.items()},
           "cpu_ms_per_simulated_s_by_process": {v: {p: [round(x * 1e3, 1) for x in xs] for p, xs in ps.items()}
                                                 for v, ps in by_process.items()},
-          "transport_floor": transport_floor(a.floor_cycles)}, a.json)
+          "profile_buckets": profile, "transport_floor": transport_floor(a.floor_cycles)}, a.json)
 
 
 if __name__ == "__main__":

@@ -254,6 +254,10 @@ def rows_casecpu(r: dict) -> list[Row]:
         out.append((f"  --log {level} by process: plant / firmware / launcher",
                     " / ".join(_span(procs[p]) for p in ("plant", "firmware", "launcher")) + " ms CPU / simulated s",
                     "the summary's cpu_s", "—"))
+    for proc, prof in (r.get("profile_buckets") or {}).items():
+        out.append((f"  --log full, {proc}'s Python time in its loop by bucket (py-spy, {prof['samples']} samples)",
+                    ", ".join(f"{b} {fmt(pct)} %" for b, pct in prof["percent"].items()),
+                    "samples holding the GIL (system calls not in them)", "—"))
     floor = r.get("transport_floor")
     if floor:
         raw = floor["raw"]["cpu_us_per_cycle"]

@@ -1,0 +1,30 @@
+"""The casecpu benchmark's profile buckets (benchmarks/casecpu_benchmarks.py): a sampled stack counts
+to the bucket of its innermost frame in the project's code, whatever library it called into."""
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import casecpu_benchmarks as cb  # noqa: E402
+
+LOOP = "Firmware._loop (firmware_sim/firmware.py:620)"
+
+
+def test_a_library_call_counts_to_the_project_frame_that_made_it():
+    stack = [LOOP, "Firmware._collect (firmware_sim/firmware.py:290)", "RunLog.drain (runlog/writer.py:185)",
+             "dumps (orjson/__init__.py:1)"]
+    assert cb._bucket(stack) == "logging"
+    stack = [LOOP, "Firmware._collect (firmware_sim/firmware.py:300)",
+             "UdpMulticastBus._take (bus/udp_multicast.py:125)"]
+    assert cb._bucket(stack) == "transport"
+
+
+def test_the_cycles_own_code_and_the_rest_of_bus_have_their_buckets():
+    assert cb._bucket([LOOP, "Firmware._update (firmware_sim/firmware.py:420)"]) == "cycle"
+    assert cb._bucket([LOOP, "FrameCodec.decode (bus/codecs.py:240)"]) == "codecs"
+    assert cb._bucket([LOOP, "DigitalControlStep.control (controller/digital_step.py:80)",
+                       "TrackingController.compute (controller/tracking_controller.py:93)"]) == "controller"
+    assert cb._bucket(["PlantProcess.run (plant_emulator/process.py:490)",
+                       "RobotPlant.advance (plant_emulator/robot.py:110)", "<built-in> (math:0)"]) == "physics"
