@@ -30,6 +30,7 @@ way (``tests/test_udp_multicast_bus.py``).
 from __future__ import annotations
 
 import ctypes
+import operator
 import select
 import socket
 import struct
@@ -231,6 +232,8 @@ class UdpMulticastBus(can.BusABC):
     def send_data(self, can_id: int, data: bytes) -> None:
         """Send an 11-bit classic data frame: the datagram ``send(can.Message(arbitration_id=can_id,
         data=data, is_extended_id=False))`` sends, without building the message or packing a map."""
+        if type(data) is not bytes:
+            data = bytes(data)   # a bytearray or memoryview: the datagram is bytes
         template = self._templates.get((can_id, len(data)))
         if template is None:
             template = self._template(can_id, len(data))
@@ -242,10 +245,14 @@ class UdpMulticastBus(can.BusABC):
     def _template(self, can_id: int, length: int) -> tuple[bytes, bytes]:
         """The bytes of ``pack_message``'s datagram for a data frame of ``can_id`` and ``length``
         bytes before and after its data (msgpack's ``bin`` holds them as they are, whatever they are)."""
-        if not (type(can_id) is int and 0 <= can_id < 0x800) or length > 8:
-            raise can.CanOperationError(f"not an 11-bit classic data frame: id 0x{can_id:X}, {length} bytes")
+        try:
+            number = operator.index(can_id)   # an int, or a numpy integer
+        except TypeError:
+            raise can.CanOperationError(f"not an 11-bit classic data frame: id {can_id!r}") from None
+        if not 0 <= number < 0x800 or length > 8:
+            raise can.CanOperationError(f"not an 11-bit classic data frame: id 0x{number:X}, {length} bytes")
         marker = bytes(length)
-        packed = pack_message(can.Message(arbitration_id=can_id, data=marker, is_extended_id=False, timestamp=0.0))
+        packed = pack_message(can.Message(arbitration_id=number, data=marker, is_extended_id=False, timestamp=0.0))
         bin_head = b"\xa4data\xc4" + bytes([length])   # the key "data", then bin 8 of ``length`` bytes
         at = packed.rindex(bin_head) + len(bin_head)
         template = self._templates[(can_id, length)] = (packed[:at], packed[at + length:])

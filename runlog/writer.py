@@ -94,11 +94,11 @@ LOG_LEVELS: dict[str, dict[str, frozenset[str]]] = {
 # only ids two parts share: a decompression, a rewrite and a compression of every chunk of one part)
 ID_BASES = {"plant": 0, "firmware": 0x1000, "dut": 0x2000}
 SKIPPED = -1
+"""The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
 LOCKSTEP_DRAIN_BATCH = 8
 """Messages a lockstep process encodes per look at the bus in its idle time (a cycle's log, about 6 of
 the plant's and 9 of the firmware's at the full level): there is no deadline, and each look at an
 empty socket costs a failed receive; in real time a process encodes 2 at a time."""
-"""The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
 
 
 def check_log_level(level: str) -> str:

@@ -260,3 +260,18 @@ def test_recv_frame_refuses_what_recv_refuses_and_the_next_frame_comes(group):
         a.shutdown()
         b.shutdown()
         raw.close()
+
+
+def test_send_data_takes_a_bytearray_and_a_numpy_id_as_send_does(group):
+    np = pytest.importorskip("numpy")
+    bus, raw = _open(group), _listener(group)
+    try:
+        bus.send_data(np.int64(0x181), bytearray(b"\x01\x02"))
+        bus.send_data(0x181, memoryview(b"\x03"))
+        assert raw.recv(4096) == pack_message(_frame(0x181, b"\x01\x02"))
+        assert raw.recv(4096) == pack_message(_frame(0x181, b"\x03"))
+        with pytest.raises(can.CanOperationError, match="not an 11-bit classic data frame: id '0x181'"):
+            bus.send_data("0x181", b"")
+    finally:
+        bus.shutdown()
+        raw.close()
