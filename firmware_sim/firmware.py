@@ -57,11 +57,11 @@ from firmware_sim.config import FirmwareConfig
 from firmware_sim.intake import LATE, Sample, SampleIntake
 from firmware_sim.mavlink_link import MavlinkLink, VehicleState, load_signing_key
 from firmware_sim.params import ParameterBridge
-from firmware_sim.records import cycle_msg, frame_msg, gap_msg, ref_msg, state_msg
+from firmware_sim.records import cycle_msg, gap_msg, ref_msg, state_msg
 from firmware_sim.safety import Mode, SafetyMachine
 from firmware_sim.supervisor import Gap, Supervisor
 from host_realtime import gc_off_hot_path, gc_restore, request_realtime
-from runlog.records import can_frame_record, pose_msg, tf_msg
+from runlog.records import can_frame_record, pose_msg, stamped_frame_record, tf_msg
 from runlog.schemas import (
     CAN_FRAME,
     CONTROLLER_STATE,
@@ -261,8 +261,8 @@ class Firmware:
     # ----------------------------------------------------------------- read
     def _frame(self, can_id: int, data: bytes, direction: str, t_ns: int, kind: str, rx_stamp: float = 0.0) -> None:
         """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``."""
-        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, frame_msg, can_id, data, direction, t_ns, kind,
-                                rx_stamp, self._rt_offset_ns)
+        self.runlog.write_later(self._ch["frames"], t_ns, t_ns, stamped_frame_record, can_id, data, direction, t_ns,
+                                kind, "firmware", rx_stamp, self._rt_offset_ns)
 
     def _send(self, can_id: int, data: bytes, kind: str) -> int:
         self._send_data(can_id, data)

@@ -4,7 +4,7 @@ poses are ``runlog.records``')."""
 
 from __future__ import annotations
 
-from runlog.records import can_frame_record, kernel_rx_ns
+from runlog.records import kernel_rx_ns
 
 
 def state_msg(t, out, v, w, x, y, th, tq, pr, pl) -> dict:
@@ -40,12 +40,6 @@ def _late_tpdo(node: int, rx_ns: int, rx_stamp: float, stamp_us: int | None, rt_
     if stamp_us is not None:
         rec["stamp_us"] = stamp_us
     return rec
-
-
-def frame_msg(can_id, data, direction, t_ns, kind, rx_stamp, rt_offset_ns) -> dict:
-    """The firmware's ``/can/frames`` record of a frame it received (``rx_stamp``: python-can's
-    receive time stamp [s], 0: none; ``rt_offset_ns``: realtime − monotonic)."""
-    return can_frame_record(can_id, data, direction, t_ns, kind, "firmware", kernel_rx_ns(rx_stamp, rt_offset_ns))
 
 
 def gap_msg(record: dict) -> dict:

@@ -55,7 +55,7 @@ from plant_emulator.injection import TimedEffects
 from plant_emulator.robot import InitialState, RobotParameters
 from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
-from runlog.records import can_frame_record, kernel_rx_ns
+from runlog.records import stamped_frame_record
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
 from runlog.writer import LOCKSTEP_DRAIN_BATCH, NullLog, RunLog
 
@@ -176,10 +176,10 @@ class PlantProcess:
                       rx_stamp: float = 0.0, held_ns: int | None = None) -> None:
         """``rx_stamp``: a received frame's python-can time stamp (0: none), logged as ``kernel_rx_ns``;
         ``held_ns``: how long the plant's wire held it."""
-        if self._log_frames:   # a log level without the bus trace: not even built
-            self.runlog.write(self._ch_frames, now_ns, now_ns,
-                              can_frame_record(can_id, data, direction, now_ns, kind, "plant",
-                                               kernel_rx_ns(rx_stamp, self._rt_offset_ns), held_ns))
+        if self._log_frames:   # a log level without the bus trace: not even queued
+            # built when the log is encoded: between a SYNC and its TPDOs the plant only queues
+            self.runlog.write_later(self._ch_frames, now_ns, now_ns, stamped_frame_record, can_id, data, direction,
+                                    now_ns, kind, "plant", rx_stamp, self._rt_offset_ns, held_ns)
 
     def _on_sent(self, can_id: int, data: bytes, now_ns: int, held_ns: int | None = None) -> None:
         self.counters["frames_tx"] += 1

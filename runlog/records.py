@@ -45,3 +45,12 @@ def kernel_rx_ns(timestamp: float, rt_offset_ns: int) -> int | None:
     """A python-can receive time stamp (CLOCK_REALTIME seconds: the kernel's where the transport has
     one) on the monotonic clock, ``rt_offset_ns`` = realtime − monotonic; None for no stamp (0)."""
     return int(timestamp * 1e9) - rt_offset_ns if timestamp else None
+
+
+def stamped_frame_record(can_id: int, data: bytes, direction: str, t_ns: int, kind: str, source: str,
+                         rx_stamp: float, rt_offset_ns: int, held_ns: int | None = None) -> dict:
+    """:func:`can_frame_record` of a frame with its python-can receive time stamp ``rx_stamp`` [s]
+    (0: none, e.g. a sent frame; realtime − monotonic ``rt_offset_ns``), for ``RunLog.write_later``:
+    built when the log is encoded, off the cycle's path."""
+    return can_frame_record(can_id, data, direction, t_ns, kind, source, kernel_rx_ns(rx_stamp, rt_offset_ns),
+                            held_ns)

@@ -30,3 +30,15 @@ def test_a_received_frame_carries_its_kernel_time_on_the_monotonic_clock():
 def test_neither_process_builds_its_own_copy():
     for path in ("plant_emulator/process.py", "firmware_sim/firmware.py", "firmware_sim/records.py"):
         assert '"is_rtr"' not in (ROOT / path).read_text(), path
+
+
+def test_a_queued_frame_record_is_the_same_record_built_later():
+    """``stamped_frame_record`` (what both processes queue with ``write_later``) converts the receive
+    stamp [s since the epoch] to the monotonic clock itself: 1.5 s with realtime − monotonic 1 s is
+    0.5 s; a frame with no stamp (0) has no kernel time."""
+    from runlog.records import stamped_frame_record
+
+    r = stamped_frame_record(0x181, b"\x01", "rx", 5_000, "TPDO1", "plant", 1.5, 1_000_000_000, 700)
+    assert (r["kernel_rx_ns"], r["held_ns"], r["source"]) == (500_000_000, 700, "plant")
+    sent = stamped_frame_record(0x201, b"\x02", "tx", 5_000, "RxPdo1", "firmware", 0.0, 123)
+    assert "kernel_rx_ns" not in sent and "held_ns" not in sent
