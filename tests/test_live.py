@@ -312,7 +312,8 @@ def test_a_viewer_that_never_reads_does_not_slow_the_run(live_run):
 
 
 def test_non_loopback_bind_refused_without_explicit_host():
-    from tools.live.server import LiveError, LiveServer, live_bind
+    from tools.live.options import live_bind
+    from tools.live.server import LiveError, LiveServer
 
     with pytest.raises(LiveError, match="not loopback"):
         LiveServer("0.0.0.0", 0)

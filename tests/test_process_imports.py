@@ -71,16 +71,27 @@ def test_analyze_still_reads_an_mf4_log_as_a_command(tmp_path):
     assert "50" in r.stdout
 
 
-def test_the_bench_reads_its_run_without_importing_pandas(tmp_path):
+@pytest.fixture(scope="module")
+def bench_imports(tmp_path_factory):
+    """The modules a short lockstep bench's launcher imported, start-up to summary (``-X importtime``)."""
+    out = tmp_path_factory.mktemp("bench")
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "tools.cli", "bench", "--mode", "lockstep",
+                        "--transport", "udp_multicast", "--duration", "0.3", "--quiet", "--out", str(out),
+                        "--json", str(out / "summary.json")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads((out / "summary.json").read_text())["timing"]   # it ran and read its run
+    return _modules(r.stderr)
+
+
+def test_the_bench_reads_its_run_without_importing_pandas(bench_imports):
     """pyarrow imports pandas on its first array wherever pandas is installed; the bench's post-run
     read (pyarrow's JSON reader for the bus trace) runs without it."""
     pytest.importorskip("pandas")
-    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "tools.cli", "bench", "--mode", "lockstep",
-                        "--transport", "udp_multicast", "--duration", "0.3", "--quiet", "--out", str(tmp_path),
-                        "--json", str(tmp_path / "summary.json")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=180)
-    assert r.returncode == 0, r.stderr[-2000:]
-    names = _modules(r.stderr)
-    assert _loaded(names, "pyarrow")   # the post-run read used pyarrow: the check below means something
-    assert not _loaded(names, "pandas")
-    assert json.loads((tmp_path / "summary.json").read_text())["timing"]
+    assert _loaded(bench_imports, "pyarrow")   # the post-run read used pyarrow: the check below means something
+    assert not _loaded(bench_imports, "pandas")
+
+
+def test_a_bench_without_live_imports_the_live_options_only(bench_imports):
+    """Without --live the launcher never imports the live view's server (asyncio, the WebSocket code)."""
+    assert "tools.live.options" in bench_imports and "tools.live.server" not in bench_imports

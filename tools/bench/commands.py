@@ -78,9 +78,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from tools.bench.doctor import one_line
 
         print(one_line(), flush=True)
-    from tools.live.server import start_bench_live
+    live = None   # without --live; else the server, the processes' taps pointed at it
+    if getattr(args, "live", False):
+        from tools.live.server import start_bench_live
 
-    live = start_bench_live(args)  # None without --live; else the server, the processes' taps pointed at it
+        live = start_bench_live(args)
     try:
         summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
                       Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet, log_level=args.log)
@@ -106,9 +108,11 @@ def _finish(args: argparse.Namespace, summary: dict, live_counts: dict | None, s
 def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str, duration: float) -> int:
     """``bench`` with a device under test in place of the built-in firmware (tools/bench/dut.py)."""
     from tools.bench.run import dut_exit_status, print_dut_summary, run_dut
-    from tools.live.server import start_bench_live
+    live = None   # with --live: the plant's taps; the reference and the judge's error from its truth
+    if getattr(args, "live", False):
+        from tools.live.server import start_bench_live
 
-    live = start_bench_live(args)  # the plant's taps; the reference and the judge's error from its truth
+        live = start_bench_live(args)
     judge = None
     if live is not None:
         from tools.judge.live import LiveJudge
@@ -158,7 +162,7 @@ def add_log_arg(p: argparse.ArgumentParser) -> None:
 def add_process_parsers(sub) -> None:
     """``plant`` and ``firmware``: the two processes of a pair."""
     from tools.bench.plant import NO_MASTER_TIMEOUT_S, add_transport_args, no_master_timeout
-    from tools.live.server import add_live_args
+    from tools.live.options import add_live_args
 
     pl = sub.add_parser("plant", help="run the plant emulator process (two CiA 402 drives + robot)")
     add_scenario_args(pl)
@@ -191,7 +195,7 @@ def add_process_parsers(sub) -> None:
 
 def add_parsers(sub) -> None:
     """Every command of the wing, on ``sub`` (an ``argparse`` sub-parsers action)."""
-    from tools.live.server import add_live_args, add_live_wait_arg
+    from tools.live.options import add_live_args, add_live_wait_arg
 
     v = sub.add_parser("vcan", help="create or remove a virtual SocketCAN interface (root)")
     v.add_argument("action", choices=("up", "down"))

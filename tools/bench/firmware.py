@@ -54,9 +54,11 @@ def run_firmware(sc: Scenario, args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()  # first: a stop asked for during start-up is kept, not lost
     sc = with_firmware_args(sc, args)
-    from tools.live.server import start_firmware_live
+    live = None   # without --live; else the server in this process, fed by the tap
+    if getattr(args, "live", False):
+        from tools.live.server import start_firmware_live
 
-    live = start_firmware_live(args)  # None without --live; else the server in this process, fed by the tap
+        live = start_firmware_live(args)
     # the launcher's go: the plant is ready (the bus is opened after it: no frame of its start is left queued)
     go = wait_for_go() if getattr(args, "wait_go", False) else True
     notices = None

@@ -1,6 +1,6 @@
 """The live wing's command: ``replay`` (a recorded run served as if live).
 
-``--live`` of ``bench`` and ``firmware`` is added by their own parsers (:func:`tools.live.server.add_live_args`).
+``--live`` of ``bench`` and ``firmware`` is added by their own parsers (:func:`tools.live.options.add_live_args`).
 """
 
 from __future__ import annotations

@@ -17,11 +17,11 @@ from pathlib import Path
 
 from runlog.live_tap import _SOURCE, COUNTS_TOPIC, FRAME_COUNTS, RATE_HZ, FrameCounter, RateLimiter, burst_of
 from runlog.reader import read_part
+from tools.live.options import DEFAULT_PORT
 from tools.live.server import (
     _BUS_LOAD_JSON,
     BUS_LOAD,
     BUS_LOAD_TOPIC,
-    DEFAULT_PORT,
     BusLoadRelay,
     LegacyRelay,
     LiveServer,
@@ -111,7 +111,7 @@ def replay(path: str | Path, speed: float = 1.0, host: str = "127.0.0.1", port: 
 
 
 def cmd_replay(args) -> int:
-    from tools.live.server import live_bind
+    from tools.live.options import live_bind
 
     host, port, allow = live_bind(args)
     out = replay(args.run, args.speed, host, port, allow, args.wait, bitrate=getattr(args, "bitrate", 1e6),

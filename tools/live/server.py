@@ -41,10 +41,10 @@ from pathlib import Path
 
 from bus.bus_time import frame_bits
 from runlog.live_tap import ANNOUNCE, COUNTS_TOPIC, ENV, FRAME_COUNTS, HEADER, RATE_HZ, RateLimiter, burst_of
+from tools.live.options import DEFAULT_PORT, live_bind
 from wmr_hil_errors import WmrHilError
 
 INSTALL_HINT = "the live view needs foxglove-sdk: pip install -e '.[live]'"
-DEFAULT_PORT = 8765
 BACKLOG = 256
 STOP_TIMEOUT_S = 5.0  # the longest a bench waits for the live server to close its connections [s]
 """Messages queued per client before the oldest is dropped (foxglove-sdk's default is 1024)."""
@@ -389,16 +389,6 @@ class BenchLive:
                 **({"legacy_url": self.legacy.url, "legacy_viewers": self.legacy.viewers} if self.legacy else {})}
 
 
-def add_live_args(p) -> None:
-    """--live, --live-port, --live-host on an argparse parser."""
-    p.add_argument("--live", action="store_true", help="serve the run to Foxglove while it runs (ws://127.0.0.1:8765)")
-    p.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="port of the live view (default 8765)")
-    p.add_argument("--live-host", help="bind the live view to this address instead of 127.0.0.1 (explicit opt-in)")
-    p.add_argument("--live-legacy-port", type=int, metavar="PORT",
-                   help="also serve viewers that speak foxglove.websocket.v1 only (Foxglove Studio 1.x, older "
-                        "Lichtblick) on this port, relayed (0: a free port)")
-
-
 def start_legacy(args, server: LiveServer) -> LegacyRelay | None:
     """The relay ``--live-legacy-port`` asks for (bound as the server is), or None."""
     port = getattr(args, "live_legacy_port", None)
@@ -408,18 +398,6 @@ def start_legacy(args, server: LiveServer) -> LegacyRelay | None:
     relay = LegacyRelay(server.url.replace("0.0.0.0", "127.0.0.1"), host, port, allow)
     print(f"live: foxglove.websocket.v1 (Foxglove Studio 1.x, Lichtblick) on {relay.url}", flush=True)
     return relay
-
-
-def add_live_wait_arg(p) -> None:
-    """--live-wait on the bench's parser (the firmware's own server has no start to hold)."""
-    p.add_argument("--live-wait", type=float, default=0.0, metavar="SECONDS",
-                   help="with --live: hold the start until a viewer subscribes, at most SECONDS (then start anyway)")
-
-
-def live_bind(args) -> tuple[str, int, bool]:
-    """(host, port, allow_remote) from --live-host/--live-port: only a named host may be non-loopback."""
-    host = getattr(args, "live_host", None)
-    return (host or "127.0.0.1", args.live_port, host is not None)
 
 
 class FirmwareLive:
