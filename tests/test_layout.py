@@ -67,7 +67,7 @@ WINGS = {
 }
 FACES = {
     "tracking": {"metrics", "simulation", "plots"},
-    "live": {"server"},
+    "live": {"server", "options"},
     "analysis": {"run", "formats.mcap"},
     "bench": {"commands", "launch", "lifetime", "run", "doctor"},
     "judge": {"plant_view", "live"},

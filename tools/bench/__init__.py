@@ -12,5 +12,6 @@
   :mod:`~tools.bench.udp_echo` a CAN peer for transport tests.
 
 May import: ``tools.scenario``, ``tools.command``, ``tools.tracking``, ``tools.judge``, the run reader of
-``tools.analysis`` (:mod:`tools.analysis.run`), and ``tools.live.server`` (the live taps).
+``tools.analysis`` (:mod:`tools.analysis.run`), and ``tools.live.server`` (the live taps) with its
+options (:mod:`tools.live.options`).
 """
