@@ -203,23 +203,9 @@ class UdpMulticastBus(can.BusABC):
         return Frame(can_id, payload, stamp, len(payload))
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        taken = self._take()
-        if taken is None:
-            if timeout is not None and timeout <= 0:
-                return None, False
-            deadline = None if timeout is None else time.monotonic() + timeout
-            while taken is None:
-                left = None if deadline is None else deadline - time.monotonic()
-                if left is not None and left <= 0:
-                    return None, False
-                try:
-                    ready, _, _ = select.select([self._rx], [], [], left)
-                except OSError as exc:
-                    raise can.CanOperationError(f"udp_multicast: wait for a frame failed: {exc}") from exc
-                if not ready:
-                    return None, False
-                taken = self._take()
-        return self._message(*taken), False
+        """python-can's hook under ``BusABC.recv`` (used while filters are set): :meth:`_receive`'s
+        loop, the filters applied by python-can above it."""
+        return self._receive(timeout, self._message), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and not self._fd:

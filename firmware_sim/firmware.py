@@ -71,7 +71,7 @@ from runlog.schemas import (
     FOXGLOVE_POSE_IN_FRAME,
     REFERENCE,
 )
-from runlog.writer import LOCKSTEP_DRAIN_BATCH, NullLog, RunLog
+from runlog.writer import LOCKSTEP_DRAIN_BATCH, REALTIME_DRAIN_BATCH, NullLog, RunLog
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MCAP)
@@ -110,7 +110,7 @@ class Firmware:
         # messages encoded per look at the bus while waiting for TPDOs: in real time few, so that a TPDO
         # is taken within microseconds; in lockstep the plant needs some 50 µs to answer a SYNC, time
         # for a cycle's whole log (each look at an empty socket is a failed receive)
-        self._drain_batch = 2 if self.realtime else LOCKSTEP_DRAIN_BATCH
+        self._drain_batch = REALTIME_DRAIN_BATCH if self.realtime else LOCKSTEP_DRAIN_BATCH
         self.nodes = cfg.nodes
         self.notices = None if self.realtime else notices
         self._answered: frozenset[int] | None = None  # the TPDOs the plant says answer this SYNC
@@ -645,7 +645,7 @@ class Firmware:
                 # so none is started closer than 400 µs plus the spin window to the next deadline
                 margin = 400_000 + int(self.cfg.spin_us * 1000)
                 while self.runlog.pending and self.clock() < deadline - margin:
-                    self.runlog.drain(2)
+                    self.runlog.drain(REALTIME_DRAIN_BATCH)
 
     def _wait_until(self, deadline_ns: int) -> None:
         """Sleep to ``spin_us`` before the deadline, then spin on the monotonic clock."""

@@ -95,10 +95,12 @@ LOG_LEVELS: dict[str, dict[str, frozenset[str]]] = {
 ID_BASES = {"plant": 0, "firmware": 0x1000, "dut": 0x2000}
 SKIPPED = -1
 """The channel id of a topic the log level leaves out: ``write`` and ``write_later`` drop it at once."""
+REALTIME_DRAIN_BATCH = 2
+"""Messages a real-time process encodes per look at the bus in its idle time: a SYNC or a TPDO that
+comes meanwhile waits behind them, microseconds at most."""
 LOCKSTEP_DRAIN_BATCH = 8
-"""Messages a lockstep process encodes per look at the bus in its idle time (a cycle's log, about 6 of
-the plant's and 9 of the firmware's at the full level): there is no deadline, and each look at an
-empty socket costs a failed receive; in real time a process encodes 2 at a time."""
+"""The same in lockstep (a cycle's log, about 6 of the plant's and 9 of the firmware's at the full
+level): there is no deadline, and each look at an empty socket costs a failed receive."""
 
 
 def check_log_level(level: str) -> str:
