@@ -14,7 +14,9 @@ frames (SYNC and two RPDOs one way, two TPDOs back) for ``--floor-cycles`` cycle
 and received (a) by python-can's own ``UdpMulticastBus`` with a ``can.Message`` each, (b) by this
 project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the bench's nodes use
 it), (c) as raw datagrams of the same size with no message at all; CPU of both processes per cycle, and per simulated
-second at 500 Hz.
+second at 500 Hz. From it and the simulation, the least a bench case could cost (``least_cost``:
+the simulation's work plus the floor, as a ratio to the simulation the targets cannot go below)
+and what each log level spends above it.
 
 Where the plant's and the firmware's Python time goes, by bucket: one full-log case of
 ``--profile-s`` simulated seconds sampled by py-spy (``pip install py-spy``; the figure is left out
@@ -167,6 +169,22 @@ def transport_floor(cycles: int) -> dict:
     return out
 
 
+def least_cost(simulate_ms: float, floor: dict, levels: dict[str, float]) -> dict:
+    """The least a bench case could cost [ms CPU per simulated s at 500 Hz], by the transport under it
+    (``project``: this project's bus; ``raw``: datagrams with no frame handling at all): the
+    simulation's work (controller and physics, done either way) plus that transport's floor (a
+    cycle's five frames, both ends, nothing else); its ratio to the simulation, which no level's
+    ratio can go below whatever else is cut; and what each level spends above it (the cycles' own
+    logic, the log, the launcher's post-run read). ``levels``: each level's median [ms/s]."""
+    out = {}
+    for kind in ("project", "raw"):
+        least = simulate_ms + floor[kind]["cpu_ms_per_simulated_s_at_500_hz"]
+        out[kind] = {"least_ms_per_simulated_s": round(least, 1),
+                     "least_ratio_to_simulate": round(least / simulate_ms, 2),
+                     "above_least_ms_per_simulated_s": {v: round(ms - least, 1) for v, ms in levels.items()}}
+    return out
+
+
 def _bucket(frames: list[str]) -> str:
     """The bucket of one sampled stack (outermost frame first), by its innermost project frame."""
     for frame in reversed(frames):
@@ -251,13 +269,16 @@ def main() -> None:
             for v in LEVELS:
                 ratios[v].append(this[v] / this["simulate"])
         profile = profile_buckets(a.profile_s, Path(tmp))
+    floor = transport_floor(a.floor_cycles)
+    medians = {v: statistics.median(xs) * 1e3 for v, xs in got.items()}
     emit({"case": "paper scenario, 500 Hz, lockstep", "long_s": a.long, "short_s": a.short, "rounds": a.rounds,
           "cpu_ms_per_simulated_s": {v: [round(x * 1e3, 1) for x in xs] for v, xs in got.items()},
           "ratio_to_simulate": {v: [round(x, 1) for x in xs] for v, xs in ratios.items()},
           "median_ratio_to_simulate": {v: round(statistics.median(xs), 1) for v, xs in ratios.items()},
           "cpu_ms_per_simulated_s_by_process": {v: {p: [round(x * 1e3, 1) for x in xs] for p, xs in ps.items()}
                                                 for v, ps in by_process.items()},
-          "profile_buckets": profile, "transport_floor": transport_floor(a.floor_cycles)}, a.json)
+          "profile_buckets": profile, "transport_floor": floor,
+          "least_cost": least_cost(medians["simulate"], floor, {v: medians[v] for v in LEVELS})}, a.json)
 
 
 if __name__ == "__main__":

@@ -268,6 +268,15 @@ def rows_casecpu(r: dict) -> list[Row]:
                         f"{fmt(f['cpu_us_per_cycle'])} µs CPU / cycle ({fmt(f['cpu_ms_per_simulated_s_at_500_hz'])} "
                         "ms / simulated s at 500 Hz)", "raw datagrams, same run",
                         f"{fmt(f['cpu_us_per_cycle'] / raw)}x"))
+    for kind, label in (("project", "this project's bus"), ("raw", "raw datagrams")):
+        least = (r.get("least_cost") or {}).get(kind)
+        if least:
+            above = least["above_least_ms_per_simulated_s"]
+            out.append((f"the least a bench case could cost over {label}: the simulation's work + that floor",
+                        f"{fmt(least['least_ms_per_simulated_s'])} ms CPU / simulated s; each level above it: "
+                        + ", ".join(f"{level} {fmt(ms)}" for level, ms in above.items()),
+                        "the simulation, same run",
+                        f"{fmt(least['least_ratio_to_simulate'])}x (no level's ratio can go below it)"))
     return out
 
 

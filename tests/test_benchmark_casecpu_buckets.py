@@ -1,4 +1,4 @@
-"""The casecpu benchmark's profile buckets (benchmarks/casecpu_benchmarks.py): a sampled stack counts
+"""The casecpu benchmark's profile buckets and least cost (benchmarks/casecpu_benchmarks.py): a sampled stack counts
 to the bucket of its innermost frame in the project's code, whatever library it called into."""
 
 import sys
@@ -28,3 +28,12 @@ def test_the_cycles_own_code_and_the_rest_of_bus_have_their_buckets():
                        "TrackingController.compute (controller/tracking_controller.py:93)"]) == "controller"
     assert cb._bucket(["PlantProcess.run (plant_emulator/process.py:490)",
                        "RobotPlant.advance (plant_emulator/robot.py:110)", "<built-in> (math:0)"]) == "physics"
+
+
+def test_the_least_cost_is_the_simulation_plus_the_floor_and_levels_are_counted_above_it():
+    floor = {"project": {"cpu_ms_per_simulated_s_at_500_hz": 60.0}, "raw": {"cpu_ms_per_simulated_s_at_500_hz": 30.0}}
+    got = cb.least_cost(20.0, floor, {"full": 240.0, "minimal": 190.0})
+    assert got["project"] == {"least_ms_per_simulated_s": 80.0, "least_ratio_to_simulate": 4.0,
+                              "above_least_ms_per_simulated_s": {"full": 160.0, "minimal": 110.0}}
+    assert got["raw"]["least_ratio_to_simulate"] == 2.5
+    assert got["raw"]["above_least_ms_per_simulated_s"]["full"] == 190.0
