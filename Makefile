@@ -78,7 +78,7 @@ benchmarks: $(STAMP) bytecode $(if $(filter firmware realtime,$(BENCHMARKS)),ben
 	  PYTHONPATH=$(CURDIR):$(CURDIR)/benchmarks $(BIN)/python benchmarks/$${b}_benchmarks.py \
 	    --json $(BENCH_OUT)/$$b.json > $(BENCH_OUT)/$$b.log || { tail -20 $(BENCH_OUT)/$$b.log; exit 1; }; \
 	done
-	$(BIN)/python benchmarks/write_page.py $(foreach b,$(BENCHMARKS),$(BENCH_OUT)/$(b).json) --out $(BENCH_PAGE) \
+	$(BIN)/python benchmarks/write_page.py $(foreach b,$(BENCHMARKS),$(BENCH_OUT)/$(b).json) --out $(BENCH_PAGE) --update-carried \
 	  --command 'make benchmarks$(if $(filter command line,$(origin BENCHMARKS)), BENCHMARKS="$(BENCHMARKS)")'
 
 # the four quick ones (as before `make benchmarks` existed)

@@ -7,9 +7,11 @@ A report's file name names its benchmark (``controller.json`` or ``controller_be
 → ``controller``). The page states the machine (``uname``, CPU count, Python), the date and the
 command once at the top, then one table a benchmark: figure, value, its reference, the ratio. A
 benchmark with a formatter below gets its chosen rows; any other report gets its numbers
-flattened. Benchmarks without a report in this run keep their section of ``--carried`` (figures
-measured earlier, whose date and machine that file's first line states), so a partial run never
-loses the figures it did not measure.
+flattened. Each section carries the date it was measured (an HTML comment under its heading).
+Benchmarks without a report in this run keep their section of ``--carried`` (figures measured
+earlier; that file's first paragraph says where, each section's comment when), so a partial run
+never loses the figures it did not measure; the page's head lists the carried sections by date.
+``--update-carried`` (``make benchmarks``) then writes this run's sections into ``--carried``.
 """
 
 from __future__ import annotations
@@ -427,7 +429,11 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
-def section(name: str, report: dict) -> str:
+MEASURED = re.compile(r"^<!-- measured (.+?) -->$", re.M)
+
+
+def section(name: str, report: dict, date: str = "") -> str:
+    """The page's section of one report; ``date``: when it was measured, kept under the heading."""
     try:
         rows = FORMATTERS[name](report) if name in FORMATTERS else flatten(report)
     except (KeyError, TypeError, IndexError, ValueError, StopIteration) as e:
@@ -435,7 +441,8 @@ def section(name: str, report: dict) -> str:
         rows += flatten(report)
     command = COMMANDS.get(name, f"python benchmarks/{name}_benchmarks.py")
     speed = report.get("python_speed_us")
-    head = f"## {name} — {TITLES.get(name, name)}\n\n`{command}`"
+    stamp = f"<!-- measured {date} -->\n" if date else ""
+    head = f"## {name} — {TITLES.get(name, name)}\n\n{stamp}`{command}`"
     if speed is not None:
         head += f" (this run's `python_speed_us`: {fmt(speed)})"
     try:
@@ -458,6 +465,31 @@ def carried_sections(path: Path) -> tuple[str, dict[str, str]]:
             name = part.split()[0]
             sections[name] = "## " + part.rstrip() + "\n"
     return head.strip(), sections
+
+
+def measured(section_text: str) -> str:
+    """The date a section says it was measured, or "an undated run"."""
+    found = MEASURED.search(section_text)
+    return found.group(1) if found else "an undated run"
+
+
+def carried_line(head: str, sections: dict[str, str], names: list[str]) -> str:
+    """The page's line on the carried sections ``names``: ``head``, then each date and its sections."""
+    by_date: dict[str, list[str]] = {}
+    for name in names:
+        by_date.setdefault(measured(sections[name]), []).append(name)
+    dates = "; ".join(f"{date} for {_and(group)}" for date, group in sorted(by_date.items()))
+    return f"{head.rstrip(':. ')}: {dates}; not rerun since."
+
+
+def _and(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
+def carried_file(head: str, sections: dict[str, str]) -> str:
+    """The carried-over file: its head paragraph, then every section in the page's order."""
+    names = sorted(sections, key=lambda n: (ORDER.index(n) if n in ORDER else len(ORDER), n))
+    return head.strip() + "\n\n" + "\n".join(sections[n].rstrip() + "\n" for n in names)
 
 
 def machine() -> str:
@@ -484,7 +516,7 @@ def page(reports: dict[str, dict], carried: tuple[str, dict[str, str]], command:
         + (f": {', '.join(fresh)}." if fresh else " (no report in this run)."),
     ]
     if old and carried_head:
-        out += ["", f"{carried_head} Those sections: {', '.join(old)}."]
+        out += ["", carried_line(carried_head, carried, old)]
     out += [
         "",
         "The host is a shared 2-core VM whose speed changes from day to day, so each figure stands "
@@ -500,7 +532,7 @@ def page(reports: dict[str, dict], carried: tuple[str, dict[str, str]], command:
         "",
     ]
     for name in names:
-        out.append(section(name, reports[name]) if name in reports else carried[name])
+        out.append(section(name, reports[name], date) if name in reports else carried[name])
     return "\n".join(out).rstrip() + "\n"
 
 
@@ -510,6 +542,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks.md")
     ap.add_argument("--carried", type=Path, default=ROOT / "benchmarks" / "carried_over.md",
                     help="figures measured earlier, kept for benchmarks without a report")
+    ap.add_argument("--update-carried", action="store_true",
+                    help="write this run's sections into --carried, for the next partial run")
     ap.add_argument("--command", default="make benchmarks")
     ap.add_argument("--date", default=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"))
     args = ap.parse_args(argv)
@@ -521,8 +555,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"write_page: {path}: {e}", file=sys.stderr)
             return 2
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(page(reports, carried_sections(args.carried), args.command, args.date), encoding="utf-8")
+    carried = carried_sections(args.carried)
+    args.out.write_text(page(reports, carried, args.command, args.date), encoding="utf-8")
     print(f"wrote {args.out} ({len(reports)} fresh report(s))", file=sys.stderr)
+    if args.update_carried and reports:
+        head, sections = carried
+        sections = {**sections, **{n: section(n, r, args.date) for n, r in reports.items()}}
+        args.carried.write_text(carried_file(head, sections), encoding="utf-8")
+        print(f"wrote {args.carried} ({len(sections)} section(s))", file=sys.stderr)
     return 0
 
 
