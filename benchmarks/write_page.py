@@ -1,7 +1,8 @@
 """Write docs/benchmarks.md from the benchmarks' JSON reports (``make benchmarks`` runs it).
 
     python benchmarks/write_page.py out/benchmarks/controller.json out/benchmarks/bus.json … \\
-        [--out docs/benchmarks.md] [--carried benchmarks/carried_over.md] [--command "make benchmarks"]
+        [--out docs/benchmarks.md] [--carried benchmarks/carried_over.md] [--update-carried] \\
+        [--command "make benchmarks"] [--date "YYYY-MM-DD HH:MM UTC"]
 
 A report's file name names its benchmark (``controller.json`` or ``controller_benchmarks.json``
 → ``controller``). The page states the machine (``uname``, CPU count, Python), the date and the
