@@ -16,7 +16,8 @@ project's bus (``bus.udp_multicast``: ``recv_frame`` and ``send_data``, as the b
 it), (c) as raw datagrams of the same size with no message at all; CPU of both processes per cycle, and per simulated
 second at 500 Hz. From it and the simulation, the least a bench case could cost (``least_cost``:
 the simulation's work plus the floor, as a ratio to the simulation the targets cannot go below)
-and what each log level spends above it.
+and what each log level spends above it; and, with the simulation at 1 kHz, the most real-time
+factor a lockstep cycle at 1 kHz could reach over each transport (``rtf_bound``).
 
 Where the plant's and the firmware's Python time goes, by bucket: one full-log case of
 ``--profile-s`` simulated seconds sampled by py-spy (``pip install py-spy``; the figure is left out
@@ -223,9 +224,20 @@ def bench(level: str, duration: float, out: Path) -> list[str]:
             "--quiet", "--rate", "500", "--duration", str(duration), "--log", level, "--out", str(out)]
 
 
-def simulate(duration: float) -> list[str]:
+def simulate(duration: float, rate_hz: int = 500) -> list[str]:
     return [sys.executable, "-m", "tools.cli", "simulate", "--mode", "digital", "--set",
-            "simulation.sample_rate=500", "--duration", str(duration)]
+            f"simulation.sample_rate={rate_hz}", "--duration", str(duration)]
+
+
+def rtf_bound(simulate_ms_at_1khz: float, floor: dict) -> dict:
+    """The most real-time factor a lockstep cycle at 1 kHz could reach, by the transport under it:
+    the two processes run one after the other, so a cycle takes at least the simulation's work of
+    one cycle [µs: its ms CPU per simulated s at 1 kHz] plus the floor's five frames [µs CPU]."""
+    out = {}
+    for kind in ("project", "raw"):
+        least_us = simulate_ms_at_1khz + floor[kind]["cpu_us_per_cycle"]
+        out[kind] = {"least_cycle_us": round(least_us, 1), "real_time_factor_at_most": round(1000.0 / least_us, 2)}
+    return out
 
 
 def per_sim_second(make, long_s: float, short_s: float) -> float:
@@ -269,6 +281,7 @@ def main() -> None:
             for v in LEVELS:
                 ratios[v].append(this[v] / this["simulate"])
         profile = profile_buckets(a.profile_s, Path(tmp))
+    sim_1khz = per_sim_second(lambda d: simulate(d, 1000), a.long * 10, a.short) * 1e3
     floor = transport_floor(a.floor_cycles)
     medians = {v: statistics.median(xs) * 1e3 for v, xs in got.items()}
     emit({"case": "paper scenario, 500 Hz, lockstep", "long_s": a.long, "short_s": a.short, "rounds": a.rounds,
@@ -278,7 +291,9 @@ def main() -> None:
           "cpu_ms_per_simulated_s_by_process": {v: {p: [round(x * 1e3, 1) for x in xs] for p, xs in ps.items()}
                                                 for v, ps in by_process.items()},
           "profile_buckets": profile, "transport_floor": floor,
-          "least_cost": least_cost(medians["simulate"], floor, {v: medians[v] for v in LEVELS})}, a.json)
+          "least_cost": least_cost(medians["simulate"], floor, {v: medians[v] for v in LEVELS}),
+          "simulate_1khz_ms_per_simulated_s": round(sim_1khz, 1), "rtf_bound_1khz": rtf_bound(sim_1khz, floor)},
+         a.json)
 
 
 if __name__ == "__main__":

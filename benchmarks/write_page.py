@@ -280,6 +280,13 @@ def rows_casecpu(r: dict) -> list[Row]:
                         + ", ".join(f"{level} {fmt(ms)}" for level, ms in above.items()),
                         "the simulation, same run",
                         f"{fmt(least['least_ratio_to_simulate'])}x (no level's ratio can go below it)"))
+    for kind, label in (("project", "this project's bus"), ("raw", "raw datagrams")):
+        bound = (r.get("rtf_bound_1khz") or {}).get(kind)
+        if bound:
+            out.append((f"lockstep at 1 kHz over {label}: the shortest a cycle could be (the simulation's cycle "
+                        "+ that floor, one process after the other)",
+                        f"{fmt(bound['least_cycle_us'])} µs", "1 ms of simulated time",
+                        f"real-time factor ≤ {fmt(bound['real_time_factor_at_most'])}x (target ≥ 10x)"))
     return out
 
 

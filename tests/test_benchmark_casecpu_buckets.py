@@ -37,3 +37,10 @@ def test_the_least_cost_is_the_simulation_plus_the_floor_and_levels_are_counted_
                               "above_least_ms_per_simulated_s": {"full": 160.0, "minimal": 110.0}}
     assert got["raw"]["least_ratio_to_simulate"] == 2.5
     assert got["raw"]["above_least_ms_per_simulated_s"]["full"] == 190.0
+
+
+def test_the_real_time_factor_bound_is_one_ms_over_the_simulated_cycle_plus_the_floor():
+    floor = {"project": {"cpu_us_per_cycle": 125.0}, "raw": {"cpu_us_per_cycle": 60.0}}
+    got = cb.rtf_bound(40.0, floor)   # 40 ms CPU per simulated s at 1 kHz: 40 µs a cycle
+    assert got["project"] == {"least_cycle_us": 165.0, "real_time_factor_at_most": round(1000 / 165, 2)}
+    assert got["raw"]["real_time_factor_at_most"] == 10.0
