@@ -71,7 +71,7 @@ from runlog.schemas import (
     FOXGLOVE_POSE_IN_FRAME,
     REFERENCE,
 )
-from runlog.writer import LOCKSTEP_DRAIN_BATCH, REALTIME_DRAIN_BATCH, NullLog, RunLog
+from runlog.writer import REALTIME_DRAIN_BATCH, NullLog, RunLog, drain_batch
 
 POSE_EVERY = 10        # cycles between Foxglove pose messages
 GAPS_IN_SUMMARY = 20   # the first gaps listed in the summary (all are in the MCAP)
@@ -110,7 +110,7 @@ class Firmware:
         # messages encoded per look at the bus while waiting for TPDOs: in real time few, so that a TPDO
         # is taken within microseconds; in lockstep the plant needs some 50 µs to answer a SYNC, time
         # for a cycle's whole log (each look at an empty socket is a failed receive)
-        self._drain_batch = REALTIME_DRAIN_BATCH if self.realtime else LOCKSTEP_DRAIN_BATCH
+        self._drain_batch = drain_batch(lockstep=not self.realtime)
         self.nodes = cfg.nodes
         self.notices = None if self.realtime else notices
         self._answered: frozenset[int] | None = None  # the TPDOs the plant says answer this SYNC

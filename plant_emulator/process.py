@@ -57,7 +57,7 @@ from plant_emulator.wire import PlantWire
 from plant_emulator.world import World
 from runlog.records import stamped_frame_record
 from runlog.schemas import CAN_FRAME, INJECTION, PLANT_TRUTH
-from runlog.writer import LOCKSTEP_DRAIN_BATCH, REALTIME_DRAIN_BATCH, NullLog, RunLog
+from runlog.writer import NullLog, RunLog, drain_batch
 
 log = logging.getLogger("wmr_hil.plant")
 
@@ -114,7 +114,7 @@ class PlantProcess:
         # messages encoded per look at the bus in idle time: in real time few (a SYNC must not wait behind
         # them), in lockstep a cycle's log at once while the firmware computes (an idle look at the bus
         # is a failed receive and a pass of the timers)
-        self._drain_batch = LOCKSTEP_DRAIN_BATCH if self.lockstep else REALTIME_DRAIN_BATCH
+        self._drain_batch = drain_batch(self.lockstep)
         nodes = self.cfg.nodes
         self.eds = self.cfg.eds or EDS_PATH
         od = load_od(nodes[0], self.eds)  # EdsError (one line) for a file that is not an EDS

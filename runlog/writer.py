@@ -103,6 +103,12 @@ LOCKSTEP_DRAIN_BATCH = 8
 level): there is no deadline, and each look at an empty socket costs a failed receive."""
 
 
+def drain_batch(lockstep: bool) -> int:
+    """Messages a process encodes per look at the bus while it waits: :data:`LOCKSTEP_DRAIN_BATCH`
+    in lockstep, else :data:`REALTIME_DRAIN_BATCH`."""
+    return LOCKSTEP_DRAIN_BATCH if lockstep else REALTIME_DRAIN_BATCH
+
+
 def check_log_level(level: str) -> str:
     if level not in LOG_LEVELS:
         raise ValueError(f"log level {level!r} must be one of {', '.join(LOG_LEVELS)}")

@@ -78,11 +78,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from tools.bench.doctor import one_line
 
         print(one_line(), flush=True)
-    live = None   # without --live; else the server, the processes' taps pointed at it
-    if getattr(args, "live", False):
-        from tools.live.server import start_bench_live
-
-        live = start_bench_live(args)
+    live = _live(args)   # None without --live; else the server, the processes' taps pointed at it
     try:
         summary = run(sc, scenario_args, mode, args.transport, args.channel, args.can_interface, args.rate, duration,
                       Path(args.out).absolute(), args.bitrate, show_progress=not args.quiet, log_level=args.log)
@@ -105,14 +101,19 @@ def _finish(args: argparse.Namespace, summary: dict, live_counts: dict | None, s
     return status(summary)
 
 
+def _live(args: argparse.Namespace):
+    """``tools.live.server.start_bench_live`` with ``--live``; None, and the server never imported, without."""
+    if not getattr(args, "live", False):
+        return None
+    from tools.live.server import start_bench_live
+
+    return start_bench_live(args)
+
+
 def _bench_dut(args: argparse.Namespace, sc, scenario_args: list[str], mode: str, duration: float) -> int:
     """``bench`` with a device under test in place of the built-in firmware (tools/bench/dut.py)."""
     from tools.bench.run import dut_exit_status, print_dut_summary, run_dut
-    live = None   # with --live: the plant's taps; the reference and the judge's error from its truth
-    if getattr(args, "live", False):
-        from tools.live.server import start_bench_live
-
-        live = start_bench_live(args)
+    live = _live(args)   # with --live: the plant's taps; the reference and the judge's error from its truth
     judge = None
     if live is not None:
         from tools.judge.live import LiveJudge

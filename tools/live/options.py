@@ -9,8 +9,10 @@ DEFAULT_PORT = 8765
 
 def add_live_args(p) -> None:
     """--live, --live-port, --live-host on an argparse parser."""
-    p.add_argument("--live", action="store_true", help="serve the run to Foxglove while it runs (ws://127.0.0.1:8765)")
-    p.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="port of the live view (default 8765)")
+    p.add_argument("--live", action="store_true",
+                   help=f"serve the run to Foxglove while it runs (ws://127.0.0.1:{DEFAULT_PORT})")
+    p.add_argument("--live-port", type=int, default=DEFAULT_PORT,
+                   help=f"port of the live view (default {DEFAULT_PORT})")
     p.add_argument("--live-host", help="bind the live view to this address instead of 127.0.0.1 (explicit opt-in)")
     p.add_argument("--live-legacy-port", type=int, metavar="PORT",
                    help="also serve viewers that speak foxglove.websocket.v1 only (Foxglove Studio 1.x, older "
